@@ -1,0 +1,36 @@
+cmake_minimum_required(VERSION 3.25)
+project(navchat VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_CXX_COMPILER_LAUNCHER "${CCACHE_PROGRAM}")
+endif()
+
+# Where the real data lives (tests and benchmarks only; the project runs without it).
+set(NAVCHAT_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH
+    "Real data folder (matterport/, cvdn/, ndh/) used by tests and benchmarks")
+# Debian's Python modules (nltk, networkx, grpcio) belong to this interpreter.
+set(NAVCHAT_PYTHON "/usr/bin/python3" CACHE FILEPATH "Python with python3-nltk and python3-networkx")
+
+find_package(absl CONFIG REQUIRED)
+find_package(simdjson CONFIG REQUIRED)
+find_package(nlohmann_json CONFIG REQUIRED)
+find_package(Eigen3 CONFIG REQUIRED)
+find_package(CLI11 CONFIG REQUIRED)
+find_package(GTest CONFIG REQUIRED)
+find_package(benchmark CONFIG REQUIRED)
+
+enable_testing()
+include(GoogleTest)
+
+add_subdirectory(simulator)
+add_subdirectory(clients)
+add_subdirectory(tests)
+add_subdirectory(bench)

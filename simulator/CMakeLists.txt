@@ -1,0 +1,25 @@
+add_library(navchat_simulator
+  bleu.cc
+  episode.cc
+  json_util.cc
+  metrics.cc
+  nav_state.cc
+  planner.cc
+  sample_world.cc
+  scene.cc
+  world.cc)
+add_library(navchat::simulator ALIAS navchat_simulator)
+target_include_directories(navchat_simulator PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(navchat_simulator
+  PUBLIC absl::status absl::statusor absl::strings absl::str_format absl::flat_hash_map Eigen3::Eigen simdjson::simdjson
+  PRIVATE nlohmann_json::nlohmann_json)
+
+add_executable(simulator_test
+  bleu_test.cc
+  episode_test.cc
+  metrics_test.cc
+  nav_state_test.cc
+  scene_test.cc
+  world_test.cc)
+target_link_libraries(simulator_test PRIVATE navchat::simulator nlohmann_json::nlohmann_json GTest::gtest_main GTest::gmock)
+gtest_discover_tests(simulator_test DISCOVERY_TIMEOUT 60)

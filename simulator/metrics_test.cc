@@ -1,0 +1,136 @@
+#include "simulator/metrics.h"
+
+#include <filesystem>
+
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "simulator/planner.h"
+#include "simulator/test_graphs.h"
+
+namespace navchat::sim {
+namespace {
+
+using ::testing::ElementsAre;
+using ::testing::HasSubstr;
+
+// A line a - b - c - d - e, 2 m apart, plus f hanging off e. Goal room {d, e}.
+class MetricsTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    WorldFiles files;
+    files.connectivity.emplace_back(
+        "line", testing::ConnectivityJson(
+                    {{"a", 0, 0, 0}, {"b", 2, 0, 0}, {"c", 4, 0, 0}, {"d", 6, 0, 0}, {"e", 8, 0, 0}, {"f", 8, 2, 0}},
+                    {{0, 1}, {1, 2}, {2, 3}, {3, 4}, {4, 5}}));
+    auto world = LoadWorldFromFiles(files);
+    ASSERT_TRUE(world.ok()) << world.status();
+    world_ = *world;
+    scene_ = world_->Find("line");
+    ep_.view.id = "1";
+    ep_.view.scan = "line";
+    ep_.view.start_viewpoint = 0;
+    ep_.goal.end_viewpoints = {4, 3};
+    ep_.goal.planner_path = {0, 1, 2, 3};
+    ep_.goal.player_path = {0, 1, 2, 3, 4, 5};
+  }
+  std::shared_ptr<const World> world_;
+  const Scene* scene_ = nullptr;
+  Episode ep_;
+};
+
+TEST_F(MetricsTest, GoalProgressSuccessAndSpl) {
+  // a a b c c -> ends at c: 2 m from d.
+  std::vector<int> traj = {0, 0, 1, 2, 2};
+  auto s = ScoreTrajectory(*scene_, ep_, traj, GoalKind::kEndViewpoints);
+  ASSERT_TRUE(s.ok()) << s.status();
+  EXPECT_DOUBLE_EQ(s->ceiling, 6.0);
+  EXPECT_DOUBLE_EQ(s->goal_progress, 4.0);
+  EXPECT_DOUBLE_EQ(s->nav_error, 2.0);
+  EXPECT_TRUE(s->success);
+  EXPECT_DOUBLE_EQ(s->path_length, 4.0);
+  EXPECT_DOUBLE_EQ(s->spl, 6.0 / 6.0 * 1.0);  // shortest 6 > walked 4: shortest / max(4, 6)
+  EXPECT_THAT(s->gp_curve, ElementsAre(4.0, 4.0));
+  // Against the human's end f (2 m beyond e): 6 m from c, failure.
+  s = ScoreTrajectory(*scene_, ep_, traj, GoalKind::kPlayerPathEnd);
+  ASSERT_TRUE(s.ok());
+  EXPECT_DOUBLE_EQ(s->nav_error, 6.0);
+  EXPECT_FALSE(s->success);
+  EXPECT_DOUBLE_EQ(s->spl, 0.0);
+}
+
+TEST_F(MetricsTest, OracleStoppingUsesTheBestPoint) {
+  std::vector<int> traj = {0, 1, 2, 3, 4, 3, 2, 1};  // reaches e, walks back to b
+  auto s = ScoreTrajectory(*scene_, ep_, traj, GoalKind::kEndViewpoints);
+  ASSERT_TRUE(s.ok());
+  EXPECT_DOUBLE_EQ(s->goal_progress, 2.0);
+  EXPECT_DOUBLE_EQ(s->oracle_goal_progress, 6.0);
+  EXPECT_FALSE(s->success);
+  EXPECT_TRUE(s->oracle_success);
+  EXPECT_DOUBLE_EQ(s->path_length, 14.0);
+  EXPECT_THAT(s->gp_curve, ElementsAre(6.0, 2.0));  // point 4 (at e), then the final
+}
+
+TEST_F(MetricsTest, InvalidTrajectoriesAreReportedStepByStep) {
+  std::vector<int> traj = {0, 2, 3, 5};
+  auto s = ScoreTrajectory(*scene_, ep_, traj, GoalKind::kEndViewpoints);
+  EXPECT_EQ(s.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s.status().message(), HasSubstr("2 move(s) between non-adjacent viewpoints: step 1 'a' -> 'c'; step 3 'd' -> 'f'"));
+  traj = {1, 2};
+  s = ScoreTrajectory(*scene_, ep_, traj, GoalKind::kEndViewpoints);
+  EXPECT_THAT(s.status().message(), HasSubstr("trajectory[0] is 'b', the episode starts at 'a'"));
+}
+
+TEST_F(MetricsTest, ScoreResultsListsEveryProblemAndScoresTheRest) {
+  Episode ep2 = ep_;
+  ep2.view.id = "2";
+  Episode ep3 = ep_;
+  ep3.view.id = "3";
+  std::vector<Episode> eps = {ep_, ep2, ep3};
+  std::vector<ResultEntry> results = {
+      {"1", {{"a", 0, 0}, {"b", 0, 0}}},
+      {"2", {{"a", 0, 0}, {"zz", 0, 0}}},
+      {"1", {{"a", 0, 0}}},
+      {"9", {{"a", 0, 0}}},
+  };
+  ScoreReport report = ScoreResults(*world_, eps, results, GoalKind::kEndViewpoints);
+  ASSERT_EQ(report.items.size(), 1u);
+  EXPECT_EQ(report.summary.scored, 1);
+  EXPECT_EQ(report.summary.invalid, 3);
+  EXPECT_EQ(report.summary.missing, 1);
+  ASSERT_EQ(report.errors.size(), 4u);
+  EXPECT_THAT(report.errors[0].message, HasSubstr("results[1]: inst_idx 2: trajectory[1]: unknown viewpoint 'zz'"));
+  EXPECT_THAT(report.errors[1].message, HasSubstr("results[2]: inst_idx 1 repeats results[0]"));
+  EXPECT_THAT(report.errors[2].message, HasSubstr("inst_idx 9 is not an episode"));
+  EXPECT_THAT(report.errors[3].message, HasSubstr("inst_idx 3: no trajectory in the results"));
+}
+
+TEST_F(MetricsTest, ResultsFileRoundTripsAndIsWrittenWhole) {
+  std::vector<ResultEntry> results = {{"12", {{"a", 0.5, 0.0}, {"b", 0.5, -0.5}}}};
+  const std::string path = (std::filesystem::temp_directory_path() / "navchat_results_test.json").string();
+  ASSERT_TRUE(WriteResults(path, results).ok());
+  EXPECT_FALSE(std::filesystem::exists(path + ".tmp"));
+  auto back = ReadResults(path);
+  ASSERT_TRUE(back.ok()) << back.status();
+  ASSERT_EQ(back->size(), 1u);
+  EXPECT_EQ((*back)[0].inst_idx, "12");
+  ASSERT_EQ((*back)[0].trajectory.size(), 2u);
+  EXPECT_EQ((*back)[0].trajectory[1].viewpoint, "b");
+  EXPECT_DOUBLE_EQ((*back)[0].trajectory[1].elevation, -0.5);
+  auto bad = ParseResults(R"([{"inst_idx": 3, "trajectory": [["a", "north", 0]]}])", "r.json");
+  EXPECT_THAT(bad.status().message(), HasSubstr("r.json: [0].trajectory[0][1]: expected a number"));
+  auto numeric = ParseResults(R"([{"inst_idx": 3, "trajectory": [["a", 0, 0]]}])", "r.json");
+  ASSERT_TRUE(numeric.ok());
+  EXPECT_EQ((*numeric)[0].inst_idx, "3");
+}
+
+TEST_F(MetricsTest, PlannerTakesFewestNodesThenFirstInList) {
+  // From a: e has 5 nodes, d has 4: d wins though e is listed first.
+  EXPECT_EQ(PlannerEnd(*scene_, 0, ep_.goal.end_viewpoints), 3);
+  EXPECT_THAT(PlannerPath(*scene_, 0, ep_.goal.end_viewpoints, 2), ElementsAre(0, 1, 2));
+  EXPECT_THAT(PlannerPath(*scene_, 4, ep_.goal.end_viewpoints), ElementsAre(4));
+  std::vector<int> tied = {5, 3};  // from e: f and d both 2 nodes: f first
+  EXPECT_EQ(PlannerEnd(*scene_, 4, tied), 5);
+}
+
+}  // namespace
+}  // namespace navchat::sim
