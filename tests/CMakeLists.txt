@@ -1,1 +1,10 @@
+add_executable(real_data_test real_data_test.cc)
+target_link_libraries(real_data_test PRIVATE navchat::simulator nlohmann_json::nlohmann_json GTest::gtest_main GTest::gmock)
+gtest_discover_tests(real_data_test
+  DISCOVERY_TIMEOUT 60
+  PROPERTIES ENVIRONMENT "NAVCHAT_DATA=${NAVCHAT_DATA_DIR}")
+target_compile_definitions(real_data_test PRIVATE
+  NAVCHAT_PYTHON="${NAVCHAT_PYTHON}" NAVCHAT_NLTK_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/nltk_bleu.py")
 
+add_test(NAME cli_test
+  COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.py --navchat $<TARGET_FILE:navchat> --data ${NAVCHAT_DATA_DIR})

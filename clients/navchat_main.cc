@@ -1,0 +1,288 @@
+// navchat: the command line. Every subcommand prints JSON, one object per line.
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "CLI/CLI.hpp"
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
+#include "nlohmann/json.hpp"
+#include "simulator/bleu.h"
+#include "simulator/episode.h"
+#include "simulator/metrics.h"
+#include "simulator/nav_state.h"
+#include "simulator/planner.h"
+#include "simulator/sample_world.h"
+#include "simulator/status_macros.h"
+#include "simulator/world.h"
+
+namespace navchat::cli {
+namespace {
+
+using nlohmann::json;
+namespace sim = navchat::sim;
+
+constexpr int kExitError = 1;
+constexpr int kExitPartial = 3;  // score: some items invalid or missing
+
+struct DataFlags {
+  std::string connectivity;  // empty: the built-in sample
+  std::string annotations;
+  std::vector<std::string> scans;
+  void Add(CLI::App* cmd) {
+    cmd->add_option("--connectivity", connectivity,
+                    "Matterport connectivity directory (<scan>_connectivity.json); default: the built-in sample");
+    cmd->add_option("--annotations", annotations,
+                    "CVDN annotation directory (house_region_to_panorama.json, house_obj_regions.json, ...)");
+    cmd->add_option("--scans", scans, "only these scans")->delimiter(',');
+  }
+  bool builtin() const { return connectivity.empty(); }
+  absl::StatusOr<std::shared_ptr<const sim::World>> Load() const {
+    if (builtin()) {
+      if (!annotations.empty() || !scans.empty()) {
+        return absl::InvalidArgumentError("--annotations and --scans need --connectivity");
+      }
+      return sim::LoadWorldFromFiles(sim::SampleWorldFiles().world);
+    }
+    return sim::LoadWorld({.connectivity_dir = connectivity, .annotations_dir = annotations, .scans = scans});
+  }
+};
+
+absl::StatusOr<std::vector<sim::Episode>> LoadEpisodesOrSample(const std::string& path, const DataFlags& data,
+                                                               const sim::World& world) {
+  if (!path.empty()) return sim::LoadEpisodes(path, world);
+  if (!data.builtin()) return absl::InvalidArgumentError("--episodes is required with --connectivity");
+  return sim::ParseEpisodes(sim::SampleWorldFiles().episodes_json, "built-in sample games", world);
+}
+
+void Print(const json& j) { std::cout << j.dump() << '\n'; }
+
+int Fail(const absl::Status& status) {
+  std::cerr << "navchat: " << status.message() << '\n';
+  return kExitError;
+}
+
+json Ids(const sim::Scene& scene, const std::vector<int>& path) {
+  json out = json::array();
+  for (int v : path) out.push_back(scene.viewpoint(v).id);
+  return out;
+}
+
+int RunScenes(const DataFlags& data) {
+  auto world = data.Load();
+  if (!world.ok()) return Fail(world.status());
+  json total = {{"scans", 0}, {"viewpoints", 0}, {"included", 0}, {"edges", 0}, {"isolated", 0},
+                {"rooms", 0}, {"objects", 0}, {"game_setups", 0}};
+  for (const auto& scene : (*world)->scenes()) {
+    int isolated = 0;
+    for (int i = 0; i < scene->num_viewpoints(); ++i) {
+      if (scene->viewpoint(i).included && scene->Neighbors(i).empty()) ++isolated;
+    }
+    json row = {{"scan", scene->scan()},
+                {"viewpoints", scene->num_viewpoints()},
+                {"included", scene->num_included()},
+                {"edges", scene->num_edges()},
+                {"isolated", isolated},
+                {"floors", scene->num_floors()},
+                {"rooms", scene->rooms().size()},
+                {"objects", scene->objects().size()},
+                {"game_setups", (*world)->TargetTuples(scene->scan()).size()}};
+    Print(row);
+    total["scans"] = total["scans"].get<int>() + 1;
+    for (const char* key : {"viewpoints", "included", "edges", "isolated", "rooms", "objects", "game_setups"}) {
+      total[key] = total[key].get<long>() + row[key].get<long>();
+    }
+  }
+  Print({{"total", total}});
+  return 0;
+}
+
+int RunPlanner(const DataFlags& data, const std::string& episodes_path, int hops) {
+  if (hops < 1) return Fail(absl::InvalidArgumentError("--hops must be at least 1"));
+  auto world = data.Load();
+  if (!world.ok()) return Fail(world.status());
+  auto episodes = LoadEpisodesOrSample(episodes_path, data, **world);
+  if (!episodes.ok()) return Fail(episodes.status());
+  for (const sim::Episode& ep : *episodes) {
+    const sim::Scene& scene = *(*world)->Find(ep.view.scan);
+    const std::vector<int> path = sim::PlannerPath(scene, ep.view.start_viewpoint, ep.goal.end_viewpoints, hops);
+    json row = {{"inst_idx", ep.view.id}, {"planner_path", Ids(scene, path)}};
+    if (path.empty()) row["error"] = "no end viewpoint is reachable from the start";
+    Print(row);
+  }
+  return 0;
+}
+
+json StateJson(const sim::NavState& s) {
+  const sim::Scene& scene = s.scene();
+  json nav = json::array();
+  for (const sim::NavigableEntry& e : s.Navigable()) nav.push_back(scene.viewpoint(e.viewpoint).id);
+  return {{"viewpoint", scene.viewpoint(s.viewpoint()).id}, {"heading", s.heading()}, {"elevation", s.elevation()},
+          {"view_index", s.view_index()}, {"navigable", nav}, {"stopped", s.stopped()}};
+}
+
+int RunWalk(const DataFlags& data, const std::string& scan, const std::string& viewpoint, double heading,
+            double elevation, const std::string& actions) {
+  auto world = data.Load();
+  if (!world.ok()) return Fail(world.status());
+  const sim::Scene* scene = (*world)->Find(scan);
+  if (scene == nullptr) return Fail(absl::NotFoundError(absl::StrCat("--scan: scan '", scan, "' is not loaded")));
+  std::optional<int> vp = scene->Find(viewpoint);
+  if (!vp) {
+    return Fail(absl::NotFoundError(absl::StrCat("--viewpoint: unknown viewpoint '", viewpoint, "' in scan ", scan)));
+  }
+  std::vector<sim::Action> parsed;
+  int k = 0;
+  for (absl::string_view name : absl::StrSplit(actions, ',', absl::SkipEmpty())) {
+    auto a = sim::ParseAction(name);
+    if (!a.ok()) return Fail(absl::InvalidArgumentError(absl::StrCat("--actions[", k, "]: ", a.status().message())));
+    parsed.push_back(*a);
+    ++k;
+  }
+  auto state = sim::NavState::Start(scene, *vp, heading, elevation);
+  if (!state.ok()) return Fail(state.status());
+  json first = StateJson(*state);
+  first["step"] = 0;
+  Print(first);
+  for (size_t i = 0; i < parsed.size(); ++i) {
+    absl::Status st = state->Apply(parsed[i]);
+    if (!st.ok()) {
+      return Fail(absl::Status(st.code(), absl::StrCat("--actions[", i, "] ", sim::ActionName(parsed[i]), ": ", st.message())));
+    }
+    json row = StateJson(*state);
+    row["step"] = i + 1;
+    row["action"] = std::string(sim::ActionName(parsed[i]));
+    Print(row);
+  }
+  return 0;
+}
+
+json ScoreJson(const sim::ItemScore& s) {
+  return {{"inst_idx", s.inst_idx}, {"goal_progress", s.goal_progress}, {"oracle_goal_progress", s.oracle_goal_progress},
+          {"ceiling", s.ceiling}, {"nav_error", s.nav_error}, {"oracle_nav_error", s.oracle_nav_error},
+          {"success", s.success}, {"oracle_success", s.oracle_success}, {"spl", s.spl},
+          {"path_length", s.path_length}, {"shortest_length", s.shortest_length}, {"points", s.points},
+          {"gp_curve", s.gp_curve}};
+}
+
+int RunScore(const DataFlags& data, const std::string& episodes_path, const std::string& results_path,
+             const std::string& goal_name) {
+  auto goal = sim::ParseGoalKind(goal_name);
+  if (!goal.ok()) return Fail(goal.status());
+  auto world = data.Load();
+  if (!world.ok()) return Fail(world.status());
+  auto episodes = LoadEpisodesOrSample(episodes_path, data, **world);
+  if (!episodes.ok()) return Fail(episodes.status());
+  auto results = sim::ReadResults(results_path);
+  if (!results.ok()) return Fail(results.status());
+  sim::ScoreReport report = sim::ScoreResults(**world, *episodes, *results, *goal);
+  for (const sim::ItemScore& s : report.items) Print(ScoreJson(s));
+  for (const sim::ItemError& e : report.errors) Print({{"inst_idx", e.inst_idx}, {"error", e.message}});
+  const sim::Summary& m = report.summary;
+  Print({{"summary",
+          {{"goal", goal_name}, {"scored", m.scored}, {"invalid", m.invalid}, {"missing", m.missing},
+           {"goal_progress", m.goal_progress}, {"oracle_goal_progress", m.oracle_goal_progress},
+           {"ceiling", m.ceiling}, {"nav_error", m.nav_error}, {"oracle_nav_error", m.oracle_nav_error},
+           {"success_rate", m.success_rate}, {"oracle_success_rate", m.oracle_success_rate}, {"spl", m.spl},
+           {"path_length", m.path_length}}}});
+  return report.errors.empty() ? 0 : kExitPartial;
+}
+
+absl::StatusOr<std::vector<std::vector<std::string>>> ReadSentences(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) return absl::NotFoundError(absl::StrCat(path, ": cannot open file"));
+  std::vector<std::vector<std::string>> out;
+  std::string line;
+  while (std::getline(in, line)) out.push_back(sim::SplitSentence(line));
+  return out;
+}
+
+int RunBleu(const std::string& hyp_path, const std::string& ref_path) {
+  auto hyps = ReadSentences(hyp_path);
+  if (!hyps.ok()) return Fail(hyps.status());
+  auto refs = ReadSentences(ref_path);
+  if (!refs.ok()) return Fail(refs.status());
+  if (hyps->size() != refs->size()) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat(hyp_path, " has ", hyps->size(), " lines but ", ref_path,
+                                                        " has ", refs->size(), "; they must pair line by line")));
+  }
+  std::vector<std::vector<std::vector<std::string>>> ref_sets;
+  for (auto& r : *refs) ref_sets.push_back({std::move(r)});
+  sim::BleuResult b = sim::CorpusBleu(*hyps, ref_sets);
+  Print({{"bleu", b.bleu}, {"precisions", b.precisions}, {"brevity_penalty", b.brevity_penalty}, {"ratio", b.ratio},
+         {"hypothesis_length", b.hypothesis_length}, {"reference_length", b.reference_length},
+         {"sentences", hyps->size()}});
+  return 0;
+}
+
+}  // namespace
+
+int Main(int argc, char** argv) {
+  CLI::App app{"navchat: two-agent dialogue navigation (CVDN / RMM). Every command prints JSON lines."};
+  app.require_subcommand(1);
+
+  DataFlags scenes_data;
+  auto* scenes = app.add_subcommand("scenes", "Counts per scan and in total");
+  scenes_data.Add(scenes);
+
+  DataFlags planner_data;
+  std::string planner_episodes;
+  int hops = sim::kPlannerHops;
+  auto* planner = app.add_subcommand("planner", "The guide's planner view at the start of every episode");
+  planner_data.Add(planner);
+  planner->add_option("--episodes", planner_episodes, "CVDN or NDH episode file");
+  planner->add_option("--hops", hops, "hops of the planner view")->capture_default_str();
+
+  DataFlags walk_data;
+  std::string walk_scan, walk_viewpoint, walk_actions;
+  double walk_heading = 0, walk_elevation = 0;
+  auto* walk = app.add_subcommand("walk", "Apply actions from a viewpoint; one line per step");
+  walk_data.Add(walk);
+  walk->add_option("--scan", walk_scan)->required();
+  walk->add_option("--viewpoint", walk_viewpoint)->required();
+  walk->add_option("--heading", walk_heading, "radians, 0 = +y, clockwise")->capture_default_str();
+  walk->add_option("--elevation", walk_elevation, "radians")->capture_default_str();
+  walk->add_option("--actions", walk_actions, "comma-separated: left,right,up,down,forward,stop");
+
+  DataFlags score_data;
+  std::string score_episodes, score_results, score_goal = "end_panos";
+  auto* score = app.add_subcommand("score", "Score a results file; exit 3 when items are invalid or missing");
+  score_data.Add(score);
+  score->add_option("--episodes", score_episodes, "CVDN or NDH episode file");
+  score->add_option("--results", score_results, "RMM/CVDN results JSON")->required();
+  score->add_option("--goal", score_goal, "success measured against end_panos|planner_path|player_path")
+      ->capture_default_str();
+
+  std::string bleu_hyp, bleu_ref;
+  auto* bleu = app.add_subcommand("bleu", "Corpus BLEU-4 (add-one smoothing, CVDN tokenisation)");
+  bleu->add_option("--hypotheses", bleu_hyp, "one sentence per line")->required();
+  bleu->add_option("--references", bleu_ref, "one sentence per line")->required();
+
+  std::string sample_out;
+  auto* sample = app.add_subcommand("sample", "Write the built-in sample world as data files");
+  sample->add_option("--out", sample_out)->required();
+
+  CLI11_PARSE(app, argc, argv);
+  if (*scenes) return RunScenes(scenes_data);
+  if (*planner) return RunPlanner(planner_data, planner_episodes, hops);
+  if (*walk) return RunWalk(walk_data, walk_scan, walk_viewpoint, walk_heading, walk_elevation, walk_actions);
+  if (*score) return RunScore(score_data, score_episodes, score_results, score_goal);
+  if (*bleu) return RunBleu(bleu_hyp, bleu_ref);
+  if (*sample) {
+    absl::Status st = sim::WriteSampleWorld(sample_out);
+    if (!st.ok()) return Fail(st);
+    Print({{"written", sample_out}});
+    return 0;
+  }
+  return kExitError;
+}
+
+}  // namespace navchat::cli
+
+int main(int argc, char** argv) { return navchat::cli::Main(argc, argv); }

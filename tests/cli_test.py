@@ -1,0 +1,100 @@
+"""End-to-end tests of the navchat command line on the built-in sample and the real data."""
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+failures = []
+
+
+def check(cond, what):
+    print(("ok   " if cond else "FAIL ") + what)
+    if not cond:
+        failures.append(what)
+
+
+def run(navchat, *args):
+    p = subprocess.run([navchat, *args], capture_output=True, text=True)
+    lines = [json.loads(l) for l in p.stdout.splitlines() if l.strip()]
+    return p.returncode, lines, p.stderr
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--navchat", required=True)
+    ap.add_argument("--data", required=True)
+    a = ap.parse_args()
+    nc = a.navchat
+    tmp = tempfile.mkdtemp(prefix="navchat_cli_")
+
+    rc, lines, _ = run(nc, "scenes")
+    check(rc == 0 and lines[-1]["total"]["scans"] == 2, "scenes on the built-in sample")
+    builtin_total = lines[-1]["total"]
+    rc, _, _ = run(nc, "sample", "--out", tmp + "/sample")
+    rc, lines, err = run(nc, "scenes", "--connectivity", tmp + "/sample/matterport/connectivity",
+                         "--annotations", tmp + "/sample/cvdn")
+    check(rc == 0 and lines[-1]["total"] == builtin_total, "the written sample loads like the built-in one " + err)
+    rc, lines, _ = run(nc, "planner")
+    games = json.load(open(tmp + "/sample/cvdn/sample_games.json"))
+    check(rc == 0 and [l["planner_path"] for l in lines] == [g["planner_nav_steps"] for g in games],
+          "planner on the sample matches its games' planner_nav_steps")
+
+    rc, _, err = run(nc, "walk", "--scan", "sampleFlat01", "--viewpoint", "nope", "--actions", "left")
+    check(rc == 1 and "unknown viewpoint 'nope'" in err, "walk names an unknown viewpoint")
+
+    hyp, ref = tmp + "/h.txt", tmp + "/r.txt"
+    open(hyp, "w").write("go up the stairs\nturn left\n")
+    open(ref, "w").write("go up the stairs\n")
+    rc, _, err = run(nc, "bleu", "--hypotheses", hyp, "--references", ref)
+    check(rc == 1 and "has 2 lines but" in err, "bleu refuses unpaired files")
+    open(ref, "w").write("go up the stairs\nturn right\n")
+    rc, lines, _ = run(nc, "bleu", "--hypotheses", hyp, "--references", ref)
+    check(rc == 0 and 0 < lines[0]["bleu"] < 1 and lines[0]["sentences"] == 2, "bleu scores paired files")
+
+    data = a.data
+    if not os.path.isdir(data + "/matterport/connectivity"):
+        if os.environ.get("CI"):
+            check(False, "real data present at " + data)
+        else:
+            print("real data missing at %s: real-data checks not run" % data)
+        return
+    conn, ndh = data + "/matterport/connectivity", data + "/ndh/val_seen.json"
+    episodes = json.load(open(ndh))
+    rc, lines, _ = run(nc, "planner", "--connectivity", conn, "--episodes", ndh)
+    want = {str(e["inst_idx"]): e["planner_path"] for e in episodes}
+    check(rc == 0 and sum(l["planner_path"] == want[l["inst_idx"]] for l in lines) == 382,
+          "planner reproduces all 382 NDH planner paths")
+
+    results = [{"inst_idx": e["inst_idx"], "trajectory": [[v, 0, 0] for v in e["player_path"]]} for e in episodes]
+    path = tmp + "/human.json"
+    json.dump(results, open(path, "w"))
+    rc, lines, err = run(nc, "score", "--connectivity", conn, "--episodes", ndh, "--results", path,
+                         "--goal", "planner_path")
+    summary = lines[-1]["summary"]
+    want_sr = sum(e["R2R_success"] for e in episodes) / len(episodes)
+    check(rc == 0 and summary["scored"] == 382 and abs(summary["success_rate"] - want_sr) < 1e-12,
+          "score: human paths give the file's success rate %.4f" % want_sr)
+
+    bad = results[:3]
+    bad[0] = {"inst_idx": bad[0]["inst_idx"], "trajectory": [bad[0]["trajectory"][0], ["deadbeef", 0, 0]]}
+    bad[1] = {"inst_idx": bad[1]["inst_idx"], "trajectory": [bad[1]["trajectory"][0], results[5]["trajectory"][-1]]}
+    json.dump(bad, open(path, "w"))
+    rc, lines, _ = run(nc, "score", "--connectivity", conn, "--episodes", ndh, "--results", path)
+    errors = [l for l in lines if "error" in l]
+    summary = lines[-1]["summary"]
+    check(rc == 3 and summary["scored"] == 1 and summary["invalid"] == 2 and summary["missing"] == 379,
+          "score reports invalid and missing items and scores the rest")
+    check(any("unknown viewpoint 'deadbeef'" in e["error"] for e in errors), "score names the unknown viewpoint")
+    check(any("non-adjacent" in e["error"] or "unknown" in e["error"] for e in errors if e["inst_idx"] == str(bad[1]["inst_idx"])),
+          "score names the impossible move")
+    open(path, "w").write('[{"inst_idx": 1, "trajectory": [["a", 0')
+    rc, _, err = run(nc, "score", "--connectivity", conn, "--episodes", ndh, "--results", path)
+    check(rc == 1 and "human.json: invalid JSON" in err, "score names a truncated results file")
+
+
+if __name__ == "__main__":
+    main()
+    print("%d passed, %d failed" % (0, len(failures)) if failures else "cli_test: all checks passed")
+    sys.exit(1 if failures else 0)

@@ -1,0 +1,236 @@
+// Tests on the real data in ../shared/data (NAVCHAT_DATA). They fail, not skip, under CI when the data
+// is missing.
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <random>
+
+#include "absl/container/flat_hash_map.h"
+#include "absl/container/flat_hash_set.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "nlohmann/json.hpp"
+#include "simulator/bleu.h"
+#include "simulator/episode.h"
+#include "simulator/json_util.h"
+#include "simulator/metrics.h"
+#include "simulator/nav_state.h"
+#include "simulator/planner.h"
+#include "simulator/world.h"
+
+namespace navchat {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string DataDir() {
+  const char* env = std::getenv("NAVCHAT_DATA");
+  return env ? env : "";
+}
+
+#define REQUIRE_DATA()                                                                         \
+  do {                                                                                         \
+    if (!fs::is_directory(DataDir() + "/matterport/connectivity")) {                           \
+      if (std::getenv("CI") != nullptr) FAIL() << "real data missing at '" << DataDir() << "'"; \
+      GTEST_SKIP() << "real data missing at '" << DataDir() << "' (set NAVCHAT_DATA)";          \
+    }                                                                                          \
+  } while (false)
+
+class RealDataTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    if (!fs::is_directory(DataDir() + "/matterport/connectivity")) return;
+    auto world = sim::LoadWorld({.connectivity_dir = DataDir() + "/matterport/connectivity",
+                                 .annotations_dir = DataDir() + "/cvdn"});
+    ASSERT_TRUE(world.ok()) << world.status();
+    world_ = new std::shared_ptr<const sim::World>(*world);
+    auto episodes = sim::LoadEpisodes(DataDir() + "/ndh/val_seen.json", **world_);
+    ASSERT_TRUE(episodes.ok()) << episodes.status();
+    episodes_ = new std::vector<sim::Episode>(*std::move(episodes));
+  }
+  const sim::World& world() { return **world_; }
+  const std::vector<sim::Episode>& episodes() { return *episodes_; }
+
+  static std::shared_ptr<const sim::World>* world_;
+  static std::vector<sim::Episode>* episodes_;
+};
+std::shared_ptr<const sim::World>* RealDataTest::world_ = nullptr;
+std::vector<sim::Episode>* RealDataTest::episodes_ = nullptr;
+
+TEST_F(RealDataTest, AllNinetyGraphsLoadWithTheirCounts) {
+  REQUIRE_DATA();
+  int included = 0, edges = 0, isolated = 0;
+  for (const auto& scene : world().scenes()) {
+    included += scene->num_included();
+    edges += scene->num_edges();
+    for (int i = 0; i < scene->num_viewpoints(); ++i) {
+      if (scene->viewpoint(i).included && scene->Neighbors(i).empty()) ++isolated;
+    }
+  }
+  EXPECT_EQ(world().scenes().size(), 90u);
+  EXPECT_EQ(included, 10567);
+  EXPECT_EQ(edges, 21468);
+  EXPECT_EQ(isolated, 8);
+}
+
+TEST_F(RealDataTest, EveryUnobstructedRelationIsSymmetric) {
+  REQUIRE_DATA();
+  long pairs = 0, asymmetric = 0;
+  for (const auto& entry : fs::directory_iterator(DataDir() + "/matterport/connectivity")) {
+    auto text = sim::json::ReadFile(entry.path().string());
+    ASSERT_TRUE(text.ok());
+    auto data = sim::ParseConnectivity("x", *text, entry.path().string());
+    ASSERT_TRUE(data.ok()) << data.status();
+    const size_t n = data->viewpoints.size();
+    std::vector<std::vector<char>> un(n, std::vector<char>(n, 0));
+    for (size_t i = 0; i < n; ++i) {
+      for (int j : data->unobstructed[i]) un[i][j] = 1;
+    }
+    for (size_t i = 0; i < n; ++i) {
+      for (size_t j = 0; j < n; ++j) {
+        if (un[i][j]) {
+          ++pairs;
+          if (!un[j][i]) ++asymmetric;
+        }
+      }
+    }
+  }
+  EXPECT_GT(pairs, 0);
+  EXPECT_EQ(asymmetric, 0);
+}
+
+TEST_F(RealDataTest, PlannerReproducesEveryNdhPlannerPath) {
+  REQUIRE_DATA();
+  ASSERT_EQ(episodes().size(), 382u);
+  int same = 0;
+  for (const sim::Episode& ep : episodes()) {
+    const sim::Scene& scene = *world().Find(ep.view.scan);
+    ASSERT_FALSE(ep.goal.planner_path.empty());
+    const std::vector<int> path = sim::PlannerPath(scene, ep.goal.planner_path[0], ep.goal.end_viewpoints);
+    if (path == ep.goal.planner_path) {
+      ++same;
+    } else {
+      ADD_FAILURE() << "inst_idx " << ep.view.id << ": planner path differs";
+    }
+  }
+  EXPECT_EQ(same, 382);
+}
+
+TEST_F(RealDataTest, ScoringHumanPathsReproducesTheFileMetrics) {
+  REQUIRE_DATA();
+  int success_same = 0, oracle_same = 0, quirk_same = 0;
+  double spl_sum = 0;
+  for (const sim::Episode& ep : episodes()) {
+    const sim::Scene& scene = *world().Find(ep.view.scan);
+    auto score = sim::ScoreTrajectory(scene, ep, ep.goal.player_path, sim::GoalKind::kPlannerPathEnd);
+    ASSERT_TRUE(score.ok()) << score.status();
+    ASSERT_TRUE(ep.goal.r2r_success && ep.goal.r2r_oracle_success && ep.goal.r2r_spl);
+    success_same += score->success == (*ep.goal.r2r_success != 0);
+    oracle_same += score->oracle_success == (*ep.goal.r2r_oracle_success != 0);
+    // The file's R2R_spl is R2R_success / len(player_path), not SPL.
+    quirk_same += std::abs(*ep.goal.r2r_spl - *ep.goal.r2r_success / ep.goal.player_path.size()) < 1e-9;
+    spl_sum += score->spl;
+  }
+  EXPECT_EQ(success_same, 382);
+  EXPECT_EQ(oracle_same, 382);
+  EXPECT_EQ(quirk_same, 382);
+  std::cout << "NDH val_seen human paths vs planner_path[-1]: mean SPL " << spl_sum / 382 << "\n";
+}
+
+TEST_F(RealDataTest, GoalProgressCeilingOverTheGames) {
+  REQUIRE_DATA();
+  // A game starts where its navigator started: nav_history[0], or the start of a game-start instance.
+  absl::flat_hash_map<int, double> ceiling;
+  for (const sim::Episode& ep : episodes()) {
+    const sim::Scene& scene = *world().Find(ep.view.scan);
+    const int start = ep.view.nav_history.empty() ? ep.view.start_viewpoint : ep.view.nav_history.front();
+    const double c = sim::DistanceToNearest(scene, start, ep.goal.end_viewpoints);
+    auto [it, fresh] = ceiling.emplace(ep.view.game_idx, c);
+    if (!fresh) EXPECT_NEAR(it->second, c, 1e-9) << "game " << ep.view.game_idx << " has two starts";
+  }
+  ASSERT_EQ(ceiling.size(), 94u);
+  double sum = 0;
+  for (const auto& [game, c] : ceiling) sum += c;
+  const double mean = sum / ceiling.size();
+  RecordProperty("mean_gp_ceiling_m", std::to_string(mean));
+  std::cout << "mean GP ceiling over the 94 val_seen games: " << mean << " m\n";
+  EXPECT_GT(mean, 5.0);
+  EXPECT_LT(mean, 40.0);
+}
+
+TEST_F(RealDataTest, BleuEqualsNltkOnHumanQuestionsAgainstAnswers) {
+  REQUIRE_DATA();
+  // Unique (game, turn) question -> answer pairs; questions of at least 4 tokens.
+  absl::flat_hash_set<std::string> seen;
+  std::vector<std::vector<std::string>> hyps;
+  std::vector<std::vector<std::vector<std::string>>> refs;
+  nlohmann::json pairs = nlohmann::json::array();
+  for (const sim::Episode& ep : episodes()) {
+    const auto& turns = ep.view.history;
+    for (size_t k = 0; k + 1 < turns.size(); ++k) {
+      if (turns[k].speaker != sim::Speaker::kNavigator || turns[k + 1].speaker != sim::Speaker::kGuide) continue;
+      if (!seen.insert(std::to_string(ep.view.game_idx) + "/" + std::to_string(k)).second) continue;
+      std::vector<std::string> q = sim::SplitSentence(turns[k].message);
+      std::vector<std::string> a = sim::SplitSentence(turns[k + 1].message);
+      if (q.size() < 4) continue;
+      pairs.push_back({q, a});
+      hyps.push_back(std::move(q));
+      refs.push_back({std::move(a)});
+    }
+  }
+  ASSERT_GT(hyps.size(), 200u);
+  const sim::BleuResult ours = sim::CorpusBleu(hyps, refs);
+  const std::string path = (fs::temp_directory_path() / "navchat_bleu_pairs.json").string();
+  std::ofstream(path) << pairs.dump();
+  const std::string cmd =
+      std::string(NAVCHAT_PYTHON) + " " + NAVCHAT_NLTK_SCRIPT + " " + path;
+  FILE* pipe = popen(cmd.c_str(), "r");
+  ASSERT_NE(pipe, nullptr);
+  char buffer[256] = {0};
+  const bool read = fgets(buffer, sizeof buffer, pipe) != nullptr;
+  const int rc = pclose(pipe);
+  ASSERT_TRUE(read && rc == 0) << "'" << cmd << "' failed (is python3-nltk installed?)";
+  const double nltk = std::stod(buffer);
+  std::cout << hyps.size() << " pairs: navchat BLEU " << ours.bleu << ", NLTK " << nltk << "\n";
+  EXPECT_NEAR(ours.bleu, nltk, 1e-6);
+  EXPECT_GT(ours.bleu, 0.0);
+}
+
+TEST_F(RealDataTest, RandomWalksNeverLeaveTheGraph) {
+  REQUIRE_DATA();
+  std::mt19937 rng(7);
+  for (const auto& scene : world().scenes()) {
+    std::vector<int> starts;
+    for (int i = 0; i < scene->num_viewpoints(); ++i) {
+      if (scene->viewpoint(i).included) starts.push_back(i);
+    }
+    auto fresh = [&] {
+      return *sim::NavState::Start(scene.get(), starts[rng() % starts.size()], (rng() % 12) * sim::kAngleStep);
+    };
+    sim::NavState s = fresh();
+    int moves = 0;
+    for (int step = 0; step < 10000; ++step) {
+      const auto action = static_cast<sim::Action>(rng() % sim::kNumActions);
+      const int before = s.viewpoint();
+      const bool had_forward = !s.Navigable().empty();
+      absl::Status st = s.Apply(action);
+      if (action == sim::Action::kForward) {
+        ASSERT_EQ(st.ok(), had_forward) << st;
+      } else {
+        ASSERT_TRUE(st.ok()) << st;
+      }
+      ASSERT_TRUE(scene->viewpoint(s.viewpoint()).included);
+      if (s.viewpoint() != before) {
+        ASSERT_TRUE(scene->Adjacent(before, s.viewpoint())) << scene->scan();
+        ++moves;
+      }
+      if (s.stopped()) s = fresh();
+    }
+    EXPECT_GT(moves, 100) << scene->scan();
+  }
+}
+
+}  // namespace
+}  // namespace navchat
