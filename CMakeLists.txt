@@ -19,6 +19,7 @@ set(NAVCHAT_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH
 # Debian's Python modules (nltk, networkx, grpcio) belong to this interpreter.
 set(NAVCHAT_PYTHON "/usr/bin/python3" CACHE FILEPATH "Python with python3-nltk and python3-networkx")
 
+find_package(Threads REQUIRED)
 find_package(absl CONFIG REQUIRED)
 find_package(simdjson CONFIG REQUIRED)
 find_package(nlohmann_json CONFIG REQUIRED)

@@ -1,1 +1,5 @@
+add_executable(navchat_bench_startup startup_main.cc)
+target_link_libraries(navchat_bench_startup PRIVATE navchat::simulator)
 
+add_executable(navchat_bench_simulator simulator_bench.cc)
+target_link_libraries(navchat_bench_simulator PRIVATE navchat::simulator benchmark::benchmark)

@@ -11,7 +11,7 @@ add_library(navchat_simulator
 add_library(navchat::simulator ALIAS navchat_simulator)
 target_include_directories(navchat_simulator PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(navchat_simulator
-  PUBLIC absl::status absl::statusor absl::strings absl::str_format absl::flat_hash_map Eigen3::Eigen simdjson::simdjson
+  PUBLIC Threads::Threads absl::status absl::statusor absl::strings absl::str_format absl::flat_hash_map Eigen3::Eigen simdjson::simdjson
   PRIVATE nlohmann_json::nlohmann_json)
 
 add_executable(simulator_test

@@ -204,28 +204,43 @@ void Scene::ComputeNavigable() {
   const int n = num_viewpoints();
   nav_offsets_.assign(static_cast<size_t>(n) * kNumViews + 1, 0);
   const double cos_half_fov = std::cos(kHalfFovRadians);
+  // MatterSim: heading 0 looks along +y, clockwise positive; camera direction (sin h, cos h).
+  double cam_x[kHeadingSteps], cam_y[kHeadingSteps];
+  for (int h = 0; h < kHeadingSteps; ++h) {
+    cam_x[h] = std::sin(h * kAngleStep);
+    cam_y[h] = std::cos(h * kAngleStep);
+  }
+  struct Neighbour {
+    int viewpoint;
+    double dx, dy, planar, pitch, distance;  // pitch = atan2(dz, |dxy|)
+  };
+  std::vector<Neighbour> neighbours;
   std::vector<std::pair<double, NavigableEntry>> candidates;
   for (int v = 0; v < n; ++v) {
-    for (int view = 0; view < kNumViews; ++view) {
-      const size_t slot = static_cast<size_t>(v) * kNumViews + view;
-      nav_offsets_[slot] = static_cast<int>(nav_.size());
-      if (!viewpoints_[v].included) continue;
-      const double heading = (view % kHeadingSteps) * kAngleStep;
-      const double elevation = (view / kHeadingSteps - 1) * kAngleStep;
-      // MatterSim: heading 0 looks along +y, clockwise positive.
-      const double cx = std::sin(heading), cy = std::cos(heading);
-      candidates.clear();
+    neighbours.clear();
+    if (viewpoints_[v].included) {
       for (int k = adj_offsets_[v]; k < adj_offsets_[v + 1]; ++k) {
         const int u = adj_[k];
         const Eigen::Vector3d d = viewpoints_[u].position - viewpoints_[v].position;
         const double planar = std::hypot(d.x(), d.y());
         if (planar == 0.0) continue;  // normalize() of a zero vector is NaN in MatterSim: never visible
-        if ((d.x() * cx + d.y() * cy) / planar < cos_half_fov) continue;
-        const double rel_heading = std::atan2(d.x() * cy - d.y() * cx, d.x() * cx + d.y() * cy);
-        const double rel_elevation = std::atan2(d.z(), planar) - elevation;
+        neighbours.push_back({u, d.x(), d.y(), planar, std::atan2(d.z(), planar), d.norm()});
+      }
+    }
+    for (int view = 0; view < kNumViews; ++view) {
+      nav_offsets_[static_cast<size_t>(v) * kNumViews + view] = static_cast<int>(nav_.size());
+      if (neighbours.empty()) continue;
+      const int h = view % kHeadingSteps;
+      const double cx = cam_x[h], cy = cam_y[h];
+      const double elevation = (view / kHeadingSteps - 1) * kAngleStep;
+      candidates.clear();
+      for (const Neighbour& nb : neighbours) {
+        if ((nb.dx * cx + nb.dy * cy) / nb.planar < cos_half_fov) continue;
+        const double rel_heading = std::atan2(nb.dx * cy - nb.dy * cx, nb.dx * cx + nb.dy * cy);
+        const double rel_elevation = nb.pitch - elevation;
         candidates.emplace_back(std::sqrt(rel_heading * rel_heading + rel_elevation * rel_elevation),
-                                NavigableEntry{u, static_cast<float>(rel_heading),
-                                               static_cast<float>(rel_elevation), static_cast<float>(d.norm())});
+                                NavigableEntry{nb.viewpoint, static_cast<float>(rel_heading),
+                                               static_cast<float>(rel_elevation), static_cast<float>(nb.distance)});
       }
       std::stable_sort(candidates.begin(), candidates.end(),
                        [](const auto& a, const auto& b) { return a.first < b.first; });

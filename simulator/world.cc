@@ -1,7 +1,10 @@
 #include "simulator/world.h"
 
 #include <algorithm>
+#include <atomic>
 #include <filesystem>
+#include <functional>
+#include <thread>
 
 #include "absl/status/status.h"
 #include "absl/strings/match.h"
@@ -25,6 +28,19 @@ constexpr absl::string_view kRegionsFile = "house_region_to_panorama.json";
 constexpr absl::string_view kObjectsFile = "house_obj_regions.json";
 constexpr absl::string_view kTuplesFile = "house_target_tuple.json";
 
+// Runs fn(0..n-1) on up to hardware_concurrency threads.
+void ParallelFor(size_t n, const std::function<void(size_t)>& fn) {
+  const size_t threads = std::min<size_t>(n, std::max(1u, std::thread::hardware_concurrency()));
+  std::atomic<size_t> next{0};
+  auto work = [&] {
+    for (size_t i = next++; i < n; i = next++) fn(i);
+  };
+  std::vector<std::thread> pool;
+  for (size_t t = 1; t < threads; ++t) pool.emplace_back(work);
+  work();
+  for (std::thread& t : pool) t.join();
+}
+
 std::string Elem(absl::string_view where, size_t i) { return absl::StrCat(where, "[", i, "]"); }
 std::string Key(absl::string_view where, absl::string_view key) { return absl::StrCat(where, "[\"", key, "\"]"); }
 
@@ -36,7 +52,8 @@ absl::StatusOr<std::vector<int>> BoolMask(simdjson::dom::element e, absl::string
   std::vector<int> on;
   size_t j = 0;
   for (simdjson::dom::element b : a) {
-    ASSIGN_OR_RETURN(bool value, json::Bool(b, Elem(where, j)));
+    bool value;
+    if (b.get_bool().get(value)) return json::Bool(b, Elem(where, j)).status();  // names the element
     if (value) on.push_back(static_cast<int>(j));
     ++j;
   }
@@ -230,12 +247,18 @@ absl::StatusOr<std::shared_ptr<const World>> WorldBuilder::Build(std::vector<Sce
   auto world = std::make_shared<World>();
   world->has_annotations_ = annotated;
   std::sort(scenes.begin(), scenes.end(), [](const SceneData& a, const SceneData& b) { return a.scan < b.scan; });
-  for (SceneData& data : scenes) {
-    const std::string scan = data.scan;
-    if (world->index_.contains(scan)) return absl::InvalidArgumentError(absl::StrCat("scan ", scan, " given twice"));
-    ASSIGN_OR_RETURN(std::shared_ptr<const Scene> scene, Scene::Build(std::move(data)));
-    world->index_.emplace(scan, static_cast<int>(world->scenes_.size()));
-    world->scenes_.push_back(std::move(scene));
+  for (size_t i = 1; i < scenes.size(); ++i) {
+    if (scenes[i].scan == scenes[i - 1].scan) {
+      return absl::InvalidArgumentError(absl::StrCat("scan ", scenes[i].scan, " given twice"));
+    }
+  }
+  // Scenes are independent: build them (shortest paths, navigable tables) on all cores.
+  std::vector<absl::StatusOr<std::shared_ptr<const Scene>>> built(scenes.size());
+  ParallelFor(scenes.size(), [&](size_t i) { built[i] = Scene::Build(std::move(scenes[i])); });
+  for (auto& scene : built) {
+    if (!scene.ok()) return scene.status();
+    world->index_.emplace((*scene)->scan(), static_cast<int>(world->scenes_.size()));
+    world->scenes_.push_back(*std::move(scene));
   }
   if (!files.target_tuples.empty()) {
     simdjson::dom::parser parser;
@@ -281,12 +304,16 @@ absl::StatusOr<std::shared_ptr<const World>> LoadWorld(const WorldOptions& optio
     }
   }
   std::sort(scans.begin(), scans.end());
+  std::vector<absl::StatusOr<SceneData>> parsed(scans.size());
+  ParallelFor(scans.size(), [&](size_t i) {
+    const std::string path = absl::StrCat(options.connectivity_dir, "/", scans[i], kConnectivitySuffix);
+    absl::StatusOr<std::string> text = json::ReadFile(path);
+    parsed[i] = text.ok() ? ParseConnectivity(scans[i], *text, path) : absl::StatusOr<SceneData>(text.status());
+  });
   std::vector<SceneData> scenes;
-  for (const std::string& scan : scans) {
-    const std::string path = absl::StrCat(options.connectivity_dir, "/", scan, kConnectivitySuffix);
-    ASSIGN_OR_RETURN(std::string text, json::ReadFile(path));
-    ASSIGN_OR_RETURN(SceneData data, ParseConnectivity(scan, text, path));
-    scenes.push_back(std::move(data));
+  for (auto& data : parsed) {
+    if (!data.ok()) return data.status();
+    scenes.push_back(*std::move(data));
   }
   WorldFiles files;
   if (!options.annotations_dir.empty()) {
