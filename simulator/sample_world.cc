@@ -66,7 +66,7 @@ Built BuildHouse(const HouseSpec& house) {
   b.adj.assign(n, std::vector<bool>(n, false));
   for (size_t a = 0; a < n; ++a) {
     for (size_t c = a + 1; c < n; ++c) {
-      if (b.room_of[a] == b.room_of[c] && dist(a, c) < 1.5 * kSpacing * 1.5) b.adj[a][c] = b.adj[c][a] = true;
+      if (b.room_of[a] == b.room_of[c] && dist(a, c) < 1.5 * kSpacing) b.adj[a][c] = b.adj[c][a] = true;
     }
   }
   auto join_closest = [&](int ra, int rb) {

@@ -8,3 +8,7 @@ target_compile_definitions(real_data_test PRIVATE
 
 add_test(NAME cli_test
   COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.py --navchat $<TARGET_FILE:navchat> --data ${NAVCHAT_DATA_DIR})
+
+add_executable(sim_server_test sim_server_test.cc)
+target_link_libraries(sim_server_test PRIVATE navchat::clients navchat::server GTest::gtest_main GTest::gmock)
+gtest_discover_tests(sim_server_test DISCOVERY_TIMEOUT 60)

@@ -1,0 +1,118 @@
+#include "clients/sim_client.h"
+
+#include "server/grpc_status.h"
+
+namespace navchat::clients {
+
+SimClient::SimClient(std::shared_ptr<grpc::Channel> channel, std::string token, absl::Duration deadline)
+    : stub_(v1::Simulator::NewStub(std::move(channel))), token_(std::move(token)), deadline_(deadline) {}
+
+SimClient SimClient::Connect(const std::string& address, std::string token) {
+  return SimClient(grpc::CreateChannel(address, grpc::InsecureChannelCredentials()), std::move(token));
+}
+
+void SimClient::Prepare(grpc::ClientContext* context) const {
+  context->AddMetadata("authorization", "Bearer " + token_);
+  context->set_deadline(std::chrono::system_clock::now() + absl::ToChronoMilliseconds(deadline_));
+}
+
+namespace {
+template <typename Response, typename Call>
+absl::StatusOr<Response> Invoke(Call call) {
+  Response response;
+  grpc::Status status = call(&response);
+  if (!status.ok()) return server::FromGrpc(status);
+  return response;
+}
+}  // namespace
+
+#define NAVCHAT_RPC(Method, request, Response)                                   \
+  grpc::ClientContext context;                                                   \
+  Prepare(&context);                                                             \
+  absl::StatusOr<Response> r = Invoke<Response>([&](Response* out) {             \
+    return stub_->Method(&context, request, out);                                \
+  })
+
+absl::StatusOr<v1::ListScenesResponse> SimClient::ListScenes() {
+  v1::ListScenesRequest req;
+  NAVCHAT_RPC(ListScenes, req, v1::ListScenesResponse);
+  return r;
+}
+
+absl::StatusOr<v1::ListEpisodesResponse> SimClient::ListEpisodes(const std::string& split, int page_size,
+                                                                 const std::string& page_token) {
+  v1::ListEpisodesRequest req;
+  req.set_split(split);
+  req.set_page_size(page_size);
+  req.set_page_token(page_token);
+  NAVCHAT_RPC(ListEpisodes, req, v1::ListEpisodesResponse);
+  return r;
+}
+
+absl::StatusOr<v1::Observation> SimClient::Start(const std::string& episode_id, const std::string& guide) {
+  v1::StartSessionRequest req;
+  req.set_episode_id(episode_id);
+  req.set_guide(guide);
+  NAVCHAT_RPC(StartSession, req, v1::StartSessionResponse);
+  if (!r.ok()) return r.status();
+  return r->observation();
+}
+
+absl::StatusOr<v1::Observation> SimClient::Observe(const std::string& session_id) {
+  v1::ObserveRequest req;
+  req.set_session_id(session_id);
+  NAVCHAT_RPC(Observe, req, v1::ObserveResponse);
+  if (!r.ok()) return r.status();
+  return r->observation();
+}
+
+absl::StatusOr<v1::Observation> SimClient::Act(const std::string& session_id, v1::Action action) {
+  v1::ActRequest req;
+  req.set_session_id(session_id);
+  req.set_action(action);
+  NAVCHAT_RPC(Act, req, v1::ActResponse);
+  if (!r.ok()) return r.status();
+  return r->observation();
+}
+
+absl::StatusOr<v1::ActBatchResponse> SimClient::ActBatch(const v1::ActBatchRequest& req) {
+  NAVCHAT_RPC(ActBatch, req, v1::ActBatchResponse);
+  return r;
+}
+
+absl::StatusOr<std::vector<v1::Observation>> SimClient::Fork(const std::string& session_id, int count) {
+  v1::ForkRequest req;
+  req.set_session_id(session_id);
+  req.set_count(count);
+  NAVCHAT_RPC(Fork, req, v1::ForkResponse);
+  if (!r.ok()) return r.status();
+  return std::vector<v1::Observation>(r->observations().begin(), r->observations().end());
+}
+
+absl::StatusOr<int> SimClient::Close(const std::vector<std::string>& session_ids) {
+  v1::CloseRequest req;
+  for (const std::string& id : session_ids) req.add_session_ids(id);
+  NAVCHAT_RPC(Close, req, v1::CloseResponse);
+  if (!r.ok()) return r.status();
+  return r->closed();
+}
+
+absl::StatusOr<v1::PlannerViewResponse> SimClient::PlannerView(const std::string& session_id, int hops) {
+  v1::PlannerViewRequest req;
+  req.set_session_id(session_id);
+  req.set_hops(hops);
+  NAVCHAT_RPC(PlannerView, req, v1::PlannerViewResponse);
+  return r;
+}
+
+absl::StatusOr<v1::Score> SimClient::Score(const std::string& session_id) {
+  v1::ScoreRequest req;
+  req.set_session_id(session_id);
+  NAVCHAT_RPC(Score, req, v1::ScoreResponse);
+  if (!r.ok()) return r.status();
+  return r->score();
+}
+
+#undef NAVCHAT_RPC
+
+}  // namespace navchat::clients

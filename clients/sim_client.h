@@ -1,0 +1,44 @@
+// A small client over the Simulator stub: one method per RPC, absl::StatusOr results, the bearer
+// token attached to every call, a per-call deadline. Thread-safe (the stub is).
+#ifndef NAVCHAT_CLIENTS_SIM_CLIENT_H_
+#define NAVCHAT_CLIENTS_SIM_CLIENT_H_
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+#include "grpcpp/grpcpp.h"
+#include "navchat/v1/simulator.grpc.pb.h"
+
+namespace navchat::clients {
+
+class SimClient {
+ public:
+  SimClient(std::shared_ptr<grpc::Channel> channel, std::string token, absl::Duration deadline = absl::Seconds(30));
+  // An insecure channel to `address` (loopback and tests).
+  static SimClient Connect(const std::string& address, std::string token);
+
+  absl::StatusOr<v1::ListScenesResponse> ListScenes();
+  absl::StatusOr<v1::ListEpisodesResponse> ListEpisodes(const std::string& split, int page_size = 0,
+                                                        const std::string& page_token = "");
+  absl::StatusOr<v1::Observation> Start(const std::string& episode_id, const std::string& guide = "");
+  absl::StatusOr<v1::Observation> Observe(const std::string& session_id);
+  absl::StatusOr<v1::Observation> Act(const std::string& session_id, v1::Action action);
+  absl::StatusOr<v1::ActBatchResponse> ActBatch(const v1::ActBatchRequest& request);
+  absl::StatusOr<std::vector<v1::Observation>> Fork(const std::string& session_id, int count);
+  absl::StatusOr<int> Close(const std::vector<std::string>& session_ids);
+  absl::StatusOr<v1::PlannerViewResponse> PlannerView(const std::string& session_id, int hops = 0);
+  absl::StatusOr<v1::Score> Score(const std::string& session_id);
+
+ private:
+  void Prepare(grpc::ClientContext* context) const;
+  std::unique_ptr<v1::Simulator::Stub> stub_;
+  std::string token_;
+  absl::Duration deadline_;
+};
+
+}  // namespace navchat::clients
+
+#endif  // NAVCHAT_CLIENTS_SIM_CLIENT_H_

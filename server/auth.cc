@@ -1,0 +1,91 @@
+#include "server/auth.h"
+
+#include "absl/status/status.h"
+#include "absl/strings/match.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
+#include "nlohmann/json.hpp"
+
+namespace navchat::server {
+
+absl::string_view RoleName(Role role) {
+  switch (role) {
+    case Role::kNavigator: return "navigator";
+    case Role::kGuide: return "guide";
+    case Role::kEvaluator: return "evaluator";
+    case Role::kAdmin: return "admin";
+  }
+  return "unknown";
+}
+
+absl::StatusOr<Role> ParseRole(absl::string_view name) {
+  for (Role r : {Role::kNavigator, Role::kGuide, Role::kEvaluator, Role::kAdmin}) {
+    if (RoleName(r) == name) return r;
+  }
+  return absl::InvalidArgumentError(
+      absl::StrCat("role '", name, "': expected navigator, guide, evaluator or admin"));
+}
+
+absl::Status Authenticator::Add(std::string token, Principal principal, absl::string_view where) {
+  if (token.size() < 8) return absl::InvalidArgumentError(absl::StrCat(where, ".token: shorter than 8 characters"));
+  if (principal.name.empty()) return absl::InvalidArgumentError(absl::StrCat(where, ".name: empty"));
+  if (!by_token_.emplace(std::move(token), std::move(principal)).second) {
+    return absl::InvalidArgumentError(absl::StrCat(where, ".token: given twice"));
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<Authenticator> Authenticator::FromJson(absl::string_view text, absl::string_view source) {
+  nlohmann::json doc = nlohmann::json::parse(text.begin(), text.end(), nullptr, /*allow_exceptions=*/false);
+  if (doc.is_discarded()) return absl::InvalidArgumentError(absl::StrCat(source, ": invalid JSON"));
+  if (!doc.contains("credentials") || !doc["credentials"].is_array()) {
+    return absl::InvalidArgumentError(absl::StrCat(source, ": credentials: expected an array"));
+  }
+  Authenticator auth;
+  size_t i = 0;
+  for (const auto& c : doc["credentials"]) {
+    const std::string where = absl::StrCat(source, ": credentials[", i++, "]");
+    for (const char* key : {"name", "role", "token"}) {
+      if (!c.contains(key) || !c[key].is_string()) {
+        return absl::InvalidArgumentError(absl::StrCat(where, ".", key, ": expected a string"));
+      }
+    }
+    absl::StatusOr<Role> role = ParseRole(c["role"].get<std::string>());
+    if (!role.ok()) return absl::InvalidArgumentError(absl::StrCat(where, ".role: ", role.status().message()));
+    Principal p{c["name"].get<std::string>(), *role, c.value("trusted", false)};
+    absl::Status st = auth.Add(c["token"].get<std::string>(), std::move(p), where);
+    if (!st.ok()) return st;
+  }
+  return auth;
+}
+
+absl::StatusOr<Authenticator> Authenticator::FromSpecs(const std::vector<std::string>& specs) {
+  Authenticator auth;
+  for (size_t i = 0; i < specs.size(); ++i) {
+    std::vector<std::string> parts = absl::StrSplit(specs[i], absl::MaxSplits(':', 2));
+    const std::string where = absl::StrCat("--credential[", i, "]");
+    if (parts.size() != 3) return absl::InvalidArgumentError(absl::StrCat(where, ": expected role:name:token"));
+    bool trusted = false;
+    std::string role_name = parts[0];
+    if (absl::EndsWith(role_name, "+trusted")) {
+      trusted = true;
+      role_name.resize(role_name.size() - 8);
+    }
+    absl::StatusOr<Role> role = ParseRole(role_name);
+    if (!role.ok()) return absl::InvalidArgumentError(absl::StrCat(where, ": ", role.status().message()));
+    absl::Status st = auth.Add(parts[2], Principal{parts[1], *role, trusted}, where);
+    if (!st.ok()) return st;
+  }
+  return auth;
+}
+
+absl::StatusOr<Principal> Authenticator::Authenticate(absl::string_view header) const {
+  constexpr absl::string_view kBearer = "Bearer ";
+  if (header.empty()) return absl::UnauthenticatedError("missing 'authorization: Bearer <token>' metadata");
+  if (!absl::StartsWith(header, kBearer)) return absl::UnauthenticatedError("authorization metadata is not 'Bearer <token>'");
+  auto it = by_token_.find(header.substr(kBearer.size()));
+  if (it == by_token_.end()) return absl::UnauthenticatedError("unknown bearer token");
+  return it->second;
+}
+
+}  // namespace navchat::server

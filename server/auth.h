@@ -1,0 +1,43 @@
+// Credentials and roles. A caller presents "authorization: Bearer <token>"; the token maps to a named
+// principal with one role. Loaded once; thread-safe to read.
+#ifndef NAVCHAT_SERVER_AUTH_H_
+#define NAVCHAT_SERVER_AUTH_H_
+
+#include <string>
+#include <vector>
+
+#include "absl/container/flat_hash_map.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+
+namespace navchat::server {
+
+enum class Role { kNavigator, kGuide, kEvaluator, kAdmin };
+absl::string_view RoleName(Role role);
+absl::StatusOr<Role> ParseRole(absl::string_view name);
+
+struct Principal {
+  std::string name;
+  Role role = Role::kNavigator;
+  bool trusted = false;  // a guide allowed to read planner views of hidden splits
+};
+
+class Authenticator {
+ public:
+  // JSON: {"credentials": [{"name": "nav1", "role": "navigator", "token": "...", "trusted": false}]}.
+  static absl::StatusOr<Authenticator> FromJson(absl::string_view json_text, absl::string_view source);
+  // "role:name:token" entries (flags).
+  static absl::StatusOr<Authenticator> FromSpecs(const std::vector<std::string>& specs);
+
+  // Unauthenticated for a missing or unknown token.
+  absl::StatusOr<Principal> Authenticate(absl::string_view authorization_header) const;
+  size_t size() const { return by_token_.size(); }
+
+ private:
+  absl::Status Add(std::string token, Principal principal, absl::string_view where);
+  absl::flat_hash_map<std::string, Principal> by_token_;
+};
+
+}  // namespace navchat::server
+
+#endif  // NAVCHAT_SERVER_AUTH_H_

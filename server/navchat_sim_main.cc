@@ -1,0 +1,100 @@
+// navchat-sim: the simulator server. Prints {"listening": "HOST:PORT"} once serving; SIGTERM or
+// SIGINT stops it gracefully (in-flight calls finish, new ones are refused).
+#include <csignal>
+#include <iostream>
+#include <thread>
+
+#include "CLI/CLI.hpp"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
+#include "server/simulator_service.h"
+#include "simulator/json_util.h"
+#include "simulator/sample_world.h"
+
+namespace {
+
+int Fail(const absl::Status& status) {
+  std::cerr << "navchat-sim: " << status.message() << '\n';
+  return 1;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  namespace sim = navchat::sim;
+  namespace server = navchat::server;
+  CLI::App app{"navchat-sim: the navchat simulator server (gRPC)"};
+  server::Server::Options options;
+  server::CoreOptions core_options;
+  std::string connectivity, annotations, credentials_file;
+  std::vector<std::string> episode_specs, credential_specs, hidden;
+  int idle_seconds = 1800;
+  app.add_option("--address", options.address, "host:port to listen on")->capture_default_str();
+  app.add_option("--connectivity", connectivity, "Matterport connectivity directory; default: the built-in sample");
+  app.add_option("--annotations", annotations, "CVDN annotation directory");
+  app.add_option("--episodes", episode_specs, "SPLIT=FILE (CVDN or NDH), repeatable");
+  app.add_option("--hidden-splits", hidden, "splits whose goals never leave the server")->delimiter(',');
+  app.add_option("--credentials", credentials_file, "JSON credentials file (docs/protocol.md)");
+  app.add_option("--credential", credential_specs, "ROLE:NAME:TOKEN, repeatable (ROLE may end in +trusted)");
+  app.add_option("--max-sessions", core_options.max_sessions)->capture_default_str();
+  app.add_option("--max-sessions-per-credential", core_options.max_sessions_per_principal)->capture_default_str();
+  app.add_option("--max-batch", core_options.max_batch)->capture_default_str();
+  app.add_option("--max-fork", core_options.max_fork)->capture_default_str();
+  app.add_option("--idle-seconds", idle_seconds)->capture_default_str();
+  app.add_option("--max-message-bytes", options.max_message_bytes)->capture_default_str();
+  CLI11_PARSE(app, argc, argv);
+  core_options.idle_timeout = absl::Seconds(idle_seconds);
+  core_options.hidden_splits = hidden;
+
+  absl::StatusOr<std::shared_ptr<const sim::World>> world =
+      connectivity.empty() ? sim::LoadWorldFromFiles(sim::SampleWorldFiles().world)
+                           : sim::LoadWorld({.connectivity_dir = connectivity, .annotations_dir = annotations});
+  if (!world.ok()) return Fail(world.status());
+  std::vector<server::SplitEpisodes> splits;
+  if (episode_specs.empty() && connectivity.empty()) {
+    auto eps = sim::ParseEpisodes(sim::SampleWorldFiles().episodes_json, "built-in sample games", **world);
+    if (!eps.ok()) return Fail(eps.status());
+    splits.push_back({"sample", *std::move(eps)});
+  }
+  for (const std::string& spec : episode_specs) {
+    std::vector<std::string> parts = absl::StrSplit(spec, absl::MaxSplits('=', 1));
+    if (parts.size() != 2 || parts[0].empty()) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat("--episodes '", spec, "': expected SPLIT=FILE")));
+    }
+    auto eps = sim::LoadEpisodes(parts[1], **world);
+    if (!eps.ok()) return Fail(eps.status());
+    splits.push_back({parts[0], *std::move(eps)});
+  }
+  absl::StatusOr<server::Authenticator> auth = server::Authenticator::FromSpecs(credential_specs);
+  if (!auth.ok()) return Fail(auth.status());
+  if (!credentials_file.empty()) {
+    auto text = sim::json::ReadFile(credentials_file);
+    if (!text.ok()) return Fail(text.status());
+    auth = server::Authenticator::FromJson(*text, credentials_file);
+    if (!auth.ok()) return Fail(auth.status());
+  }
+  if (auth->size() == 0) return Fail(absl::InvalidArgumentError("no credentials: give --credentials or --credential"));
+
+  // Block the stop signals in every thread; one thread waits for them.
+  sigset_t stop_signals;
+  sigemptyset(&stop_signals);
+  sigaddset(&stop_signals, SIGTERM);
+  sigaddset(&stop_signals, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
+
+  auto core = std::make_unique<server::SimulatorCore>(*world, std::move(splits), core_options);
+  absl::StatusOr<std::unique_ptr<server::Server>> srv =
+      server::Server::BuildAndStart(options, std::move(core), *std::move(auth));
+  if (!srv.ok()) return Fail(srv.status());
+  const std::string host = options.address.substr(0, options.address.rfind(':'));
+  std::cout << "{\"listening\": \"" << host << ":" << (*srv)->port() << "\"}" << std::endl;
+  std::thread stopper([&] {
+    int signal = 0;
+    sigwait(&stop_signals, &signal);
+    std::cerr << "navchat-sim: signal " << signal << ", shutting down\n";
+    (*srv)->Shutdown();
+  });
+  (*srv)->Wait();
+  stopper.join();
+  return 0;
+}

@@ -1,0 +1,270 @@
+#include "server/simulator_core.h"
+
+#include <algorithm>
+#include <random>
+
+#include "absl/status/status.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "simulator/planner.h"
+
+namespace navchat::server {
+
+SimulatorCore::SimulatorCore(std::shared_ptr<const sim::World> world, std::vector<SplitEpisodes> splits,
+                             CoreOptions options)
+    : world_(std::move(world)), splits_(std::move(splits)), options_(std::move(options)) {
+  for (const SplitEpisodes& s : splits_) {
+    const bool hidden = std::find(options_.hidden_splits.begin(), options_.hidden_splits.end(), s.split) !=
+                        options_.hidden_splits.end();
+    for (const sim::Episode& ep : s.episodes) {
+      // Ids are unique per server: a second split with the same id is reachable as "<split>/<id>".
+      std::string id = ep.view.id;
+      if (episodes_.contains(id)) id = absl::StrCat(s.split, "/", id);
+      episodes_.emplace(id, EpisodeRef{&ep, &s.split, hidden});
+    }
+  }
+}
+
+absl::Status SimulatorCore::CheckRole(const Principal& who, std::initializer_list<Role> roles,
+                                      absl::string_view what) const {
+  if (who.role == Role::kAdmin) return absl::OkStatus();
+  for (Role r : roles) {
+    if (who.role == r) return absl::OkStatus();
+  }
+  std::vector<std::string> names;
+  for (Role r : roles) names.emplace_back(RoleName(r));
+  return absl::PermissionDeniedError(absl::StrCat(what, " needs the ", absl::StrJoin(names, " or "), " role; '",
+                                                  who.name, "' is a ", RoleName(who.role)));
+}
+
+absl::StatusOr<SimulatorCore::EpisodePage> SimulatorCore::ListEpisodes(const std::string& split, int offset,
+                                                                       int page_size) const {
+  if (page_size < 0 || offset < 0) return absl::InvalidArgumentError("page_size and page_token must be non-negative");
+  if (page_size == 0 || page_size > options_.max_page_size) page_size = options_.max_page_size;
+  bool found = split.empty();
+  EpisodePage page;
+  int index = 0;
+  for (const SplitEpisodes& s : splits_) {
+    if (!split.empty() && s.split != split) continue;
+    found = true;
+    for (const sim::Episode& ep : s.episodes) {
+      if (index++ < offset) continue;
+      if (static_cast<int>(page.episodes.size()) == page_size) {
+        page.next_offset = index - 1;
+        return page;
+      }
+      page.episodes.emplace_back(&ep.view, &s.split);
+    }
+  }
+  if (!found) return absl::NotFoundError(absl::StrCat("split '", split, "' is not loaded"));
+  return page;
+}
+
+std::string SimulatorCore::NewId() {
+  static thread_local std::random_device device;
+  std::string id;
+  do {
+    id = absl::StrFormat("%08x%08x%08x%08x", device(), device(), device(), device());
+  } while (sessions_.contains(id));
+  return id;
+}
+
+absl::StatusOr<SimulatorCore::Session*> SimulatorCore::FindLocked(const std::string& id) {
+  if (id.empty()) return absl::InvalidArgumentError("session_id: empty");
+  auto it = sessions_.find(id);
+  if (it == sessions_.end()) return absl::NotFoundError(absl::StrCat("session '", id, "' not found (closed, expired or never started)"));
+  const absl::Time now = options_.clock();
+  if (now - it->second.last_used > options_.idle_timeout) {
+    EraseLocked(id);
+    return absl::NotFoundError(absl::StrCat("session '", id, "' expired after ",
+                                            absl::FormatDuration(options_.idle_timeout), " idle"));
+  }
+  it->second.last_used = now;
+  return &it->second;
+}
+
+absl::Status SimulatorCore::CheckOwner(const Principal& who, const Session& s, const std::string& id) const {
+  if (who.role == Role::kAdmin || s.owner == who.name) return absl::OkStatus();
+  return absl::PermissionDeniedError(absl::StrCat("session '", id, "' belongs to another navigator"));
+}
+
+absl::StatusOr<std::string> SimulatorCore::InsertLocked(Session session) {
+  if (static_cast<int>(sessions_.size()) >= options_.max_sessions) {
+    ExpireIdleLocked();
+  }
+  if (static_cast<int>(sessions_.size()) >= options_.max_sessions) {
+    return absl::ResourceExhaustedError(absl::StrCat("the server holds its limit of ", options_.max_sessions,
+                                                     " sessions; close some"));
+  }
+  int& owned = per_owner_[session.owner];
+  if (owned >= options_.max_sessions_per_principal) {
+    return absl::ResourceExhaustedError(absl::StrCat("'", session.owner, "' holds its limit of ",
+                                                     options_.max_sessions_per_principal, " sessions; close some"));
+  }
+  ++owned;
+  std::string id = NewId();
+  sessions_.emplace(id, std::move(session));
+  return id;
+}
+
+void SimulatorCore::EraseLocked(const std::string& id) {
+  auto it = sessions_.find(id);
+  if (it == sessions_.end()) return;
+  if (--per_owner_[it->second.owner] <= 0) per_owner_.erase(it->second.owner);
+  sessions_.erase(it);
+}
+
+int SimulatorCore::ExpireIdleLocked() {
+  const absl::Time now = options_.clock();
+  std::vector<std::string> stale;
+  for (const auto& [id, s] : sessions_) {
+    if (now - s.last_used > options_.idle_timeout) stale.push_back(id);
+  }
+  for (const std::string& id : stale) EraseLocked(id);
+  return static_cast<int>(stale.size());
+}
+
+int SimulatorCore::ExpireIdle() {
+  absl::MutexLock lock(&mu_);
+  return ExpireIdleLocked();
+}
+
+int SimulatorCore::num_sessions() const {
+  absl::MutexLock lock(&mu_);
+  return static_cast<int>(sessions_.size());
+}
+
+absl::StatusOr<SessionView> SimulatorCore::Start(const Principal& who, const std::string& episode_id,
+                                                 const std::string& guide) {
+  if (absl::Status st = CheckRole(who, {Role::kNavigator}, "StartSession"); !st.ok()) return st;
+  if (episode_id.empty()) return absl::InvalidArgumentError("episode_id: empty");
+  auto it = episodes_.find(episode_id);
+  if (it == episodes_.end()) return absl::NotFoundError(absl::StrCat("episode '", episode_id, "' not found"));
+  const sim::Episode& ep = *it->second.episode;
+  const sim::Scene* scene = world_->Find(ep.view.scan);
+  absl::StatusOr<sim::NavState> state = sim::NavState::Start(scene, ep.view.start_viewpoint, ep.view.start_heading);
+  if (!state.ok()) return state.status();
+  Session s{it->second, *state, {ep.view.start_viewpoint}, who.name, guide, options_.clock()};
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<std::string> id = InsertLocked(std::move(s));
+  if (!id.ok()) return id.status();
+  return SessionView{*id, *state};
+}
+
+absl::StatusOr<SessionView> SimulatorCore::Observe(const Principal& who, const std::string& id) {
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<Session*> s = FindLocked(id);
+  if (!s.ok()) return s.status();
+  const bool attached_guide = who.role == Role::kGuide && !(*s)->guide.empty() && (*s)->guide == who.name;
+  if (!attached_guide) {
+    if (absl::Status st = CheckOwner(who, **s, id); !st.ok()) return st;
+  }
+  return SessionView{id, (*s)->state};
+}
+
+absl::StatusOr<SessionView> SimulatorCore::Act(const Principal& who, const std::string& id, sim::Action action) {
+  if (absl::Status st = CheckRole(who, {Role::kNavigator}, "Act"); !st.ok()) return st;
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<Session*> s = FindLocked(id);
+  if (!s.ok()) return s.status();
+  if (absl::Status st = CheckOwner(who, **s, id); !st.ok()) return st;
+  if (absl::Status st = (*s)->state.Apply(action); !st.ok()) {
+    return absl::Status(st.code(), absl::StrCat("session '", id, "': ", st.message()));
+  }
+  if (action != sim::Action::kStop) (*s)->trajectory.push_back((*s)->state.viewpoint());
+  return SessionView{id, (*s)->state};
+}
+
+absl::StatusOr<std::vector<SessionView>> SimulatorCore::Fork(const Principal& who, const std::string& id, int count) {
+  if (absl::Status st = CheckRole(who, {Role::kNavigator}, "Fork"); !st.ok()) return st;
+  if (count < 1 || count > options_.max_fork) {
+    return absl::InvalidArgumentError(absl::StrCat("count: ", count, ", expected 1..", options_.max_fork));
+  }
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<Session*> s = FindLocked(id);
+  if (!s.ok()) return s.status();
+  if (absl::Status st = CheckOwner(who, **s, id); !st.ok()) return st;
+  if (static_cast<int>(sessions_.size()) + count > options_.max_sessions ||
+      per_owner_[(*s)->owner] + count > options_.max_sessions_per_principal) {
+    return absl::ResourceExhaustedError(absl::StrCat("forking ", count, " copies would pass the session limit (",
+                                                     options_.max_sessions, " in all, ",
+                                                     options_.max_sessions_per_principal, " per credential)"));
+  }
+  const Session original = **s;  // copy: inserting may rehash and move the original
+  std::vector<SessionView> out;
+  for (int k = 0; k < count; ++k) {
+    absl::StatusOr<std::string> copy = InsertLocked(original);
+    if (!copy.ok()) return copy.status();
+    out.push_back({*copy, original.state});
+  }
+  return out;
+}
+
+absl::StatusOr<int> SimulatorCore::Close(const Principal& who, const std::vector<std::string>& ids) {
+  if (absl::Status st = CheckRole(who, {Role::kNavigator}, "Close"); !st.ok()) return st;
+  if (static_cast<int>(ids.size()) > options_.max_batch) {
+    return absl::ResourceExhaustedError(absl::StrCat("session_ids: ", ids.size(), " ids, at most ", options_.max_batch));
+  }
+  absl::MutexLock lock(&mu_);
+  for (const std::string& id : ids) {  // check all first: a refused call closes nothing
+    absl::StatusOr<Session*> s = FindLocked(id);
+    if (!s.ok()) return s.status();
+    if (absl::Status st = CheckOwner(who, **s, id); !st.ok()) return st;
+  }
+  int closed = 0;
+  for (const std::string& id : ids) {
+    if (sessions_.contains(id)) {
+      EraseLocked(id);
+      ++closed;
+    }
+  }
+  return closed;
+}
+
+absl::StatusOr<PlannerResult> SimulatorCore::Planner(const Principal& who, const std::string& id, int hops) {
+  if (absl::Status st = CheckRole(who, {Role::kGuide}, "PlannerView"); !st.ok()) return st;
+  if (hops < 0 || hops > sim::kPlannerHops) {
+    return absl::InvalidArgumentError(absl::StrCat("hops: ", hops, ", expected 0..", sim::kPlannerHops));
+  }
+  if (hops == 0) hops = sim::kPlannerHops;
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<Session*> s = FindLocked(id);
+  if (!s.ok()) return s.status();
+  const Session& session = **s;
+  if (who.role != Role::kAdmin) {
+    if (session.guide.empty() || session.guide != who.name) {
+      return absl::PermissionDeniedError(absl::StrCat("guide '", who.name, "' is not attached to session '", id, "'"));
+    }
+    if (session.ref.hidden && !who.trusted) {
+      return absl::PermissionDeniedError(absl::StrCat("session '", id, "' is on hidden split '", *session.ref.split,
+                                                      "': only a trusted guide may read its planner view"));
+    }
+  }
+  const sim::Scene& scene = session.state.scene();
+  PlannerResult r;
+  r.path = sim::PlannerPath(scene, session.state.viewpoint(), session.ref.episode->goal.end_viewpoints, hops);
+  for (size_t k = 0; k < r.path.size(); ++k) {
+    double heading = session.state.heading();
+    if (k + 1 < r.path.size()) {
+      const Eigen::Vector3d d = scene.viewpoint(r.path[k + 1]).position - scene.viewpoint(r.path[k]).position;
+      heading = std::atan2(d.x(), d.y());  // heading 0 = +y, clockwise
+    }
+    absl::StatusOr<sim::NavState> view = sim::NavState::Start(&scene, r.path[k], heading);
+    if (!view.ok()) return view.status();
+    r.views.push_back(*view);
+  }
+  return r;
+}
+
+absl::StatusOr<sim::ItemScore> SimulatorCore::Score(const Principal& who, const std::string& id) {
+  if (absl::Status st = CheckRole(who, {Role::kEvaluator}, "Score"); !st.ok()) return st;
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<Session*> s = FindLocked(id);
+  if (!s.ok()) return s.status();
+  const Session& session = **s;
+  return sim::ScoreTrajectory(session.state.scene(), *session.ref.episode, session.trajectory,
+                              sim::GoalKind::kEndViewpoints);
+}
+
+}  // namespace navchat::server

@@ -1,0 +1,113 @@
+// The simulator service's core, free of gRPC: episodes by split, sessions, roles and limits. The
+// session table is the one place with a mutex. Thread-safe.
+#ifndef NAVCHAT_SERVER_SIMULATOR_CORE_H_
+#define NAVCHAT_SERVER_SIMULATOR_CORE_H_
+
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/container/flat_hash_map.h"
+#include "absl/container/flat_hash_set.h"
+#include "absl/status/statusor.h"
+#include "absl/synchronization/mutex.h"
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
+#include "server/auth.h"
+#include "simulator/episode.h"
+#include "simulator/metrics.h"
+#include "simulator/nav_state.h"
+#include "simulator/world.h"
+
+namespace navchat::server {
+
+struct CoreOptions {
+  int max_sessions = 100000;
+  int max_sessions_per_principal = 10000;
+  absl::Duration idle_timeout = absl::Minutes(30);
+  int max_batch = 4096;     // ActBatch items, Close ids
+  int max_fork = 64;        // copies per Fork
+  int max_page_size = 1000;
+  std::vector<std::string> hidden_splits;  // planner views only for trusted guides; scores only
+  std::function<absl::Time()> clock = [] { return absl::Now(); };
+};
+
+struct SplitEpisodes {
+  std::string split;
+  std::vector<sim::Episode> episodes;
+};
+
+// What a handler converts into an Observation.
+struct SessionView {
+  std::string id;
+  sim::NavState state;
+};
+
+struct PlannerResult {
+  std::vector<int> path;
+  std::vector<sim::NavState> views;  // at each node, facing the next one
+};
+
+class SimulatorCore {
+ public:
+  SimulatorCore(std::shared_ptr<const sim::World> world, std::vector<SplitEpisodes> splits, CoreOptions options);
+
+  const sim::World& world() const { return *world_; }
+  // The public part of the episodes of `split` (all when empty), from `offset`.
+  struct EpisodePage {
+    std::vector<std::pair<const sim::EpisodeView*, const std::string*>> episodes;  // view, split
+    int next_offset = -1;
+  };
+  absl::StatusOr<EpisodePage> ListEpisodes(const std::string& split, int offset, int page_size) const;
+
+  absl::StatusOr<SessionView> Start(const Principal& who, const std::string& episode_id, const std::string& guide);
+  absl::StatusOr<SessionView> Observe(const Principal& who, const std::string& id);
+  absl::StatusOr<SessionView> Act(const Principal& who, const std::string& id, sim::Action action);
+  absl::StatusOr<std::vector<SessionView>> Fork(const Principal& who, const std::string& id, int count);
+  absl::StatusOr<int> Close(const Principal& who, const std::vector<std::string>& ids);
+  absl::StatusOr<PlannerResult> Planner(const Principal& who, const std::string& id, int hops);
+  absl::StatusOr<sim::ItemScore> Score(const Principal& who, const std::string& id);
+
+  // Drops sessions idle longer than idle_timeout; returns how many.
+  int ExpireIdle();
+  int num_sessions() const;
+  const CoreOptions& options() const { return options_; }
+
+ private:
+  struct EpisodeRef {
+    const sim::Episode* episode;
+    const std::string* split;
+    bool hidden;
+  };
+  struct Session {
+    EpisodeRef ref;
+    sim::NavState state;
+    std::vector<int> trajectory;  // viewpoints, one per action, start included
+    std::string owner;
+    std::string guide;
+    absl::Time last_used;
+  };
+
+  absl::Status CheckRole(const Principal& who, std::initializer_list<Role> roles, absl::string_view what) const;
+  // The session if it exists and has not expired. Caller holds mu_.
+  absl::StatusOr<Session*> FindLocked(const std::string& id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::Status CheckOwner(const Principal& who, const Session& s, const std::string& id) const;
+  absl::StatusOr<std::string> InsertLocked(Session session) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  void EraseLocked(const std::string& id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  int ExpireIdleLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  std::string NewId() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+
+  std::shared_ptr<const sim::World> world_;
+  std::vector<SplitEpisodes> splits_;
+  absl::flat_hash_map<std::string, EpisodeRef> episodes_;
+  CoreOptions options_;
+
+  mutable absl::Mutex mu_;
+  absl::flat_hash_map<std::string, Session> sessions_ ABSL_GUARDED_BY(mu_);
+  absl::flat_hash_map<std::string, int> per_owner_ ABSL_GUARDED_BY(mu_);
+};
+
+}  // namespace navchat::server
+
+#endif  // NAVCHAT_SERVER_SIMULATOR_CORE_H_

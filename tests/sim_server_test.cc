@@ -1,0 +1,284 @@
+// End-to-end tests of navchat-sim's service through a real gRPC server on loopback.
+#include <algorithm>
+
+#include "clients/sim_client.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "server/simulator_service.h"
+#include "simulator/sample_world.h"
+
+namespace navchat {
+namespace {
+
+using ::testing::HasSubstr;
+
+constexpr char kNav[] = "navigator-token-1";
+constexpr char kNav2[] = "navigator-token-2";
+constexpr char kGuide[] = "guide-token-1";
+constexpr char kTrustedGuide[] = "trusted-guide-token";
+constexpr char kEval[] = "evaluator-token-1";
+
+class SimServerTest : public ::testing::Test {
+ protected:
+  void SetUp() override { Restart({}); }
+
+  void Restart(server::CoreOptions options) {
+    server_.reset();
+    auto world = sim::LoadWorldFromFiles(sim::SampleWorldFiles().world);
+    ASSERT_TRUE(world.ok());
+    auto eps = sim::ParseEpisodes(sim::SampleWorldFiles().episodes_json, "sample", **world);
+    ASSERT_TRUE(eps.ok());
+    std::vector<server::SplitEpisodes> splits = {{"sample", *eps}, {"test", *eps}};
+    options.hidden_splits = {"test"};
+    options.clock = [this] { return now_; };
+    goal_ids_.clear();
+    for (const sim::Episode& ep : *eps) {
+      for (int v : ep.goal.end_viewpoints) goal_ids_.push_back((*world)->Find(ep.view.scan)->viewpoint(v).id);
+    }
+    auto auth = server::Authenticator::FromSpecs({absl::StrCat("navigator:nav1:", kNav),
+                                                  absl::StrCat("navigator:nav2:", kNav2),
+                                                  absl::StrCat("guide:guide1:", kGuide),
+                                                  absl::StrCat("guide+trusted:house-guide:", kTrustedGuide),
+                                                  absl::StrCat("evaluator:eval:", kEval)});
+    ASSERT_TRUE(auth.ok()) << auth.status();
+    auto core = std::make_unique<server::SimulatorCore>(*world, std::move(splits), options);
+    auto srv = server::Server::BuildAndStart({}, std::move(core), *std::move(auth));
+    ASSERT_TRUE(srv.ok()) << srv.status();
+    server_ = *std::move(srv);
+    address_ = absl::StrCat("127.0.0.1:", server_->port());
+  }
+  clients::SimClient As(const char* token) { return clients::SimClient::Connect(address_, token); }
+
+  // One action towards `next` (a neighbour id): forward when it is first in view; else turn (or tilt)
+  // so that it becomes first.
+  static v1::Action Towards(const v1::Observation& o, const std::string& next) {
+    for (int k = 0; k < o.navigable_size(); ++k) {
+      const v1::NavigableViewpoint& n = o.navigable(k);
+      if (n.viewpoint() != next) continue;
+      if (k == 0) return v1::ACTION_FORWARD;
+      if (n.rel_heading() > 0.27) return v1::ACTION_RIGHT;
+      if (n.rel_heading() < -0.27) return v1::ACTION_LEFT;
+      if (n.rel_elevation() > 0.27) return v1::ACTION_UP;
+      if (n.rel_elevation() < -0.27) return v1::ACTION_DOWN;
+      return n.rel_heading() > 0 ? v1::ACTION_RIGHT : v1::ACTION_LEFT;
+    }
+    return v1::ACTION_RIGHT;
+  }
+
+  absl::Time now_ = absl::FromUnixSeconds(1000000);
+  std::unique_ptr<server::Server> server_;
+  std::string address_;
+  std::vector<std::string> goal_ids_;
+};
+
+TEST_F(SimServerTest, AFullEpisodeGuidedByThePlannerReachesTheGoal) {
+  auto nav = As(kNav);
+  auto guide = As(kGuide);
+  auto eval = As(kEval);
+  auto scenes = nav.ListScenes();
+  ASSERT_TRUE(scenes.ok()) << scenes.status();
+  EXPECT_EQ(scenes->scenes_size(), 2);
+  auto obs = nav.Start("0", "guide1");
+  ASSERT_TRUE(obs.ok()) << obs.status();
+  const std::string id = obs->session_id();
+  int actions = 0;
+  while (actions < 80) {
+    auto plan = guide.PlannerView(id);
+    ASSERT_TRUE(plan.ok()) << plan.status();
+    if (plan->path_size() == 1) break;  // in the goal room
+    auto next = nav.Act(id, Towards(*obs, plan->path(1)));
+    ASSERT_TRUE(next.ok()) << next.status();
+    obs = next;
+    ++actions;
+  }
+  ASSERT_LT(actions, 80) << "stuck at " << obs->viewpoint();
+  ASSERT_TRUE(nav.Act(id, v1::ACTION_STOP).ok());
+  auto score = eval.Score(id);
+  ASSERT_TRUE(score.ok()) << score.status();
+  EXPECT_TRUE(score->success());
+  EXPECT_NEAR(score->goal_progress(), score->ceiling(), 1e-9);
+  EXPECT_GT(score->ceiling(), 4.0);
+  // After stop the session is terminal.
+  auto after = nav.Act(id, v1::ACTION_LEFT);
+  EXPECT_EQ(after.status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(after.status().message(), HasSubstr("already stopped"));
+}
+
+TEST_F(SimServerTest, ForkedSessionsDiverge) {
+  auto nav = As(kNav);
+  auto obs = nav.Start("0");
+  ASSERT_TRUE(obs.ok());
+  auto copies = nav.Fork(obs->session_id(), 3);
+  ASSERT_TRUE(copies.ok()) << copies.status();
+  ASSERT_EQ(copies->size(), 3u);
+  for (const auto& c : *copies) {
+    EXPECT_EQ(c.viewpoint(), obs->viewpoint());
+    EXPECT_NE(c.session_id(), obs->session_id());
+  }
+  ASSERT_TRUE(nav.Act((*copies)[0].session_id(), v1::ACTION_RIGHT).ok());
+  absl::StatusOr<v1::Observation> moved = (*copies)[1];
+  while (moved.ok() && moved->navigable_size() == 0) moved = nav.Act((*copies)[1].session_id(), v1::ACTION_RIGHT);
+  ASSERT_TRUE(moved.ok()) << moved.status();
+  moved = nav.Act((*copies)[1].session_id(), v1::ACTION_FORWARD);
+  ASSERT_TRUE(moved.ok()) << moved.status();
+  auto original = nav.Observe(obs->session_id());
+  auto a = nav.Observe((*copies)[0].session_id());
+  ASSERT_TRUE(original.ok() && a.ok());
+  EXPECT_EQ(original->heading(), obs->heading());
+  EXPECT_NE(a->heading(), original->heading());
+  EXPECT_NE(moved->viewpoint(), original->viewpoint());
+  EXPECT_EQ(server_->core().num_sessions(), 4);
+}
+
+TEST_F(SimServerTest, OneCallActsOnAHundredSessions) {
+  auto nav = As(kNav);
+  auto obs = nav.Start("1");
+  ASSERT_TRUE(obs.ok());
+  auto copies = nav.Fork(obs->session_id(), 64);
+  auto more = nav.Fork(obs->session_id(), 35);
+  ASSERT_TRUE(copies.ok() && more.ok());
+  copies->insert(copies->end(), more->begin(), more->end());
+  copies->push_back(*obs);
+  ASSERT_EQ(copies->size(), 100u);
+  v1::ActBatchRequest batch;
+  for (size_t k = 0; k < copies->size(); ++k) {
+    v1::ActRequest* act = batch.add_acts();
+    act->set_session_id((*copies)[k].session_id());
+    act->set_action(k % 2 ? v1::ACTION_RIGHT : v1::ACTION_LEFT);
+  }
+  v1::ActRequest* missing = batch.add_acts();
+  missing->set_session_id("no-such-session");
+  missing->set_action(v1::ACTION_LEFT);
+  auto result = nav.ActBatch(batch);
+  ASSERT_TRUE(result.ok()) << result.status();
+  ASSERT_EQ(result->results_size(), 101);
+  for (int k = 0; k < 100; ++k) {
+    EXPECT_EQ(result->results(k).code(), 0) << result->results(k).error();
+    EXPECT_EQ(result->results(k).observation().steps(), 1);
+  }
+  EXPECT_EQ(result->results(100).code(), static_cast<int>(absl::StatusCode::kNotFound));
+  EXPECT_THAT(result->results(100).error(), HasSubstr("'no-such-session' not found"));
+}
+
+TEST_F(SimServerTest, EveryRoleViolationIsDenied) {
+  auto nav = As(kNav), nav2 = As(kNav2), guide = As(kGuide), eval = As(kEval);
+  auto obs = nav.Start("0", "guide1");
+  ASSERT_TRUE(obs.ok());
+  const std::string id = obs->session_id();
+  auto denied = [](const absl::Status& st, const std::string& what) {
+    EXPECT_EQ(st.code(), absl::StatusCode::kPermissionDenied) << what << ": " << st;
+    EXPECT_FALSE(st.message().empty()) << what;
+  };
+  denied(nav.PlannerView(id).status(), "navigator PlannerView");
+  denied(nav.Score(id).status(), "navigator Score");
+  denied(guide.Act(id, v1::ACTION_LEFT).status(), "guide Act");
+  denied(guide.Start("0").status(), "guide Start");
+  denied(guide.Score(id).status(), "guide Score");
+  denied(eval.Act(id, v1::ACTION_LEFT).status(), "evaluator Act");
+  denied(eval.PlannerView(id).status(), "evaluator PlannerView");
+  denied(nav2.Act(id, v1::ACTION_LEFT).status(), "another navigator's Act");
+  denied(nav2.Observe(id).status(), "another navigator's Observe");
+  denied(nav2.Fork(id, 1).status(), "another navigator's Fork");
+  denied(nav2.Close({id}).status(), "another navigator's Close");
+  auto unattached = nav.Start("0", "someone-else");
+  ASSERT_TRUE(unattached.ok());
+  auto st = guide.PlannerView(unattached->session_id()).status();
+  denied(st, "unattached guide");
+  EXPECT_THAT(st.message(), HasSubstr("guide 'guide1' is not attached"));
+  // Hidden split: the attached guide is refused unless trusted.
+  auto hidden = nav.Start("test/0", "guide1");
+  ASSERT_TRUE(hidden.ok()) << hidden.status();
+  st = guide.PlannerView(hidden->session_id()).status();
+  denied(st, "untrusted guide on a hidden split");
+  EXPECT_THAT(st.message(), HasSubstr("hidden split 'test'"));
+  auto trusted_session = nav.Start("test/0", "house-guide");
+  ASSERT_TRUE(trusted_session.ok());
+  EXPECT_TRUE(As(kTrustedGuide).PlannerView(trusted_session->session_id()).ok());
+  // No credential, or a wrong one.
+  auto anon = As("not-a-real-token");
+  EXPECT_EQ(anon.ListScenes().status().code(), absl::StatusCode::kUnauthenticated);
+}
+
+TEST_F(SimServerTest, BadRequestsGetTheirCodeAndAClearMessage) {
+  auto nav = As(kNav);
+  auto code = [](const absl::Status& st, absl::StatusCode want, const std::string& text) {
+    EXPECT_EQ(st.code(), want) << st;
+    EXPECT_THAT(st.message(), HasSubstr(text));
+  };
+  code(nav.Observe("deadbeef").status(), absl::StatusCode::kNotFound, "session 'deadbeef' not found");
+  code(nav.Start("999").status(), absl::StatusCode::kNotFound, "episode '999' not found");
+  code(nav.Start("").status(), absl::StatusCode::kInvalidArgument, "episode_id: empty");
+  auto obs = nav.Start("0");
+  ASSERT_TRUE(obs.ok());
+  code(nav.Act(obs->session_id(), static_cast<v1::Action>(42)).status(), absl::StatusCode::kInvalidArgument,
+       "action: 42 is not an action");
+  code(nav.Act(obs->session_id(), v1::ACTION_UNSPECIFIED).status(), absl::StatusCode::kInvalidArgument, "action: 0");
+  code(nav.Fork(obs->session_id(), 0).status(), absl::StatusCode::kInvalidArgument, "count: 0, expected 1..64");
+  code(nav.Fork(obs->session_id(), 65).status(), absl::StatusCode::kInvalidArgument, "count: 65");
+  ASSERT_TRUE(nav.Close({obs->session_id()}).ok());
+  code(nav.Fork(obs->session_id(), 1).status(), absl::StatusCode::kNotFound, "not found");
+  code(nav.Act(obs->session_id(), v1::ACTION_LEFT).status(), absl::StatusCode::kNotFound, "not found");
+  v1::ActBatchRequest big;
+  for (int k = 0; k < 4097; ++k) big.add_acts()->set_session_id("x");
+  code(nav.ActBatch(big).status(), absl::StatusCode::kResourceExhausted, "4097 items, at most 4096");
+  code(nav.ListEpisodes("nope").status(), absl::StatusCode::kNotFound, "split 'nope' is not loaded");
+}
+
+TEST_F(SimServerTest, SessionLimitsAndIdleExpiry) {
+  server::CoreOptions options;
+  options.max_sessions_per_principal = 3;
+  options.max_sessions = 4;
+  options.idle_timeout = absl::Seconds(60);
+  Restart(options);
+  auto nav = As(kNav), nav2 = As(kNav2);
+  auto obs = nav.Start("0");
+  ASSERT_TRUE(obs.ok());
+  ASSERT_TRUE(nav.Fork(obs->session_id(), 2).ok());
+  auto st = nav.Start("0").status();
+  EXPECT_EQ(st.code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_THAT(st.message(), HasSubstr("'nav1' holds its limit of 3 sessions"));
+  ASSERT_TRUE(nav2.Start("0").ok());
+  st = nav2.Start("0").status();
+  EXPECT_EQ(st.code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_THAT(st.message(), HasSubstr("limit of 4 sessions"));
+  now_ += absl::Seconds(61);
+  st = nav.Observe(obs->session_id()).status();
+  EXPECT_EQ(st.code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(st.message(), HasSubstr("expired after 1m idle"));
+  // The other idle sessions are swept when a new one needs room.
+  EXPECT_TRUE(nav2.Start("0").ok());
+  EXPECT_EQ(server_->core().num_sessions(), 4);
+  EXPECT_TRUE(nav2.Start("0").ok());
+  EXPECT_EQ(server_->core().num_sessions(), 2);
+}
+
+TEST_F(SimServerTest, NoNavigatorResponseCarriesGoalViewpoints) {
+  auto nav = As(kNav);
+  std::vector<std::string> responses;
+  auto eps = nav.ListEpisodes("");
+  ASSERT_TRUE(eps.ok());
+  responses.push_back(eps->SerializeAsString());
+  auto scenes = nav.ListScenes();
+  responses.push_back(scenes->SerializeAsString());
+  auto obs = nav.Start("0");
+  ASSERT_TRUE(obs.ok());
+  responses.push_back(obs->SerializeAsString());
+  // A few turns at the start, far from the goal room (its viewpoints are not neighbours there).
+  for (v1::Action a : {v1::ACTION_LEFT, v1::ACTION_UP, v1::ACTION_DOWN, v1::ACTION_RIGHT}) {
+    auto o = nav.Act(obs->session_id(), a);
+    ASSERT_TRUE(o.ok());
+    responses.push_back(o->SerializeAsString());
+  }
+  responses.push_back(nav.Observe(obs->session_id())->SerializeAsString());
+  auto forks = nav.Fork(obs->session_id(), 2);
+  for (const auto& f : *forks) responses.push_back(f.SerializeAsString());
+  responses.push_back(nav.PlannerView(obs->session_id()).status().ToString());
+  responses.push_back(nav.Score(obs->session_id()).status().ToString());
+  ASSERT_FALSE(goal_ids_.empty());
+  for (const std::string& r : responses) {
+    for (const std::string& goal : goal_ids_) EXPECT_EQ(r.find(goal), std::string::npos) << "goal " << goal << " leaked";
+  }
+}
+
+}  // namespace
+}  // namespace navchat
