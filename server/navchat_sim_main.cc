@@ -25,6 +25,7 @@ int main(int argc, char** argv) {
   namespace server = navchat::server;
   CLI::App app{"navchat-sim: the navchat simulator server (gRPC)"};
   server::Server::Options options;
+  options.address = "127.0.0.1:50051";
   server::CoreOptions core_options;
   std::string connectivity, annotations, credentials_file;
   std::vector<std::string> episode_specs, credential_specs, hidden;
