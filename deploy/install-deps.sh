@@ -8,7 +8,7 @@ packages=(
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
   libopencv-dev libgoogle-glog-dev libspdlog-dev libcpp-httplib-dev
   libtorch-dev
-  python3-nltk python3-networkx python3-grpcio
+  python3-nltk python3-networkx python3-grpcio python3-protobuf
 )
 missing=()
 for p in "${packages[@]}"; do
