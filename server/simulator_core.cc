@@ -15,6 +15,7 @@ SimulatorCore::SimulatorCore(std::shared_ptr<const sim::World> world, std::vecto
                              CoreOptions options)
     : world_(std::move(world)), splits_(std::move(splits)), options_(std::move(options)) {
   for (const SplitEpisodes& s : splits_) {
+    std::vector<std::string>& ids = episode_ids_.emplace_back();
     const bool hidden = std::find(options_.hidden_splits.begin(), options_.hidden_splits.end(), s.split) !=
                         options_.hidden_splits.end();
     for (const sim::Episode& ep : s.episodes) {
@@ -22,6 +23,7 @@ SimulatorCore::SimulatorCore(std::shared_ptr<const sim::World> world, std::vecto
       std::string id = ep.view.id;
       if (episodes_.contains(id)) id = absl::StrCat(s.split, "/", id);
       episodes_.emplace(id, EpisodeRef{&ep, &s.split, hidden});
+      ids.push_back(std::move(id));
     }
   }
 }
@@ -45,16 +47,17 @@ absl::StatusOr<SimulatorCore::EpisodePage> SimulatorCore::ListEpisodes(const std
   bool found = split.empty();
   EpisodePage page;
   int index = 0;
-  for (const SplitEpisodes& s : splits_) {
+  for (size_t si = 0; si < splits_.size(); ++si) {
+    const SplitEpisodes& s = splits_[si];
     if (!split.empty() && s.split != split) continue;
     found = true;
-    for (const sim::Episode& ep : s.episodes) {
+    for (size_t e = 0; e < s.episodes.size(); ++e) {
       if (index++ < offset) continue;
       if (static_cast<int>(page.episodes.size()) == page_size) {
         page.next_offset = index - 1;
         return page;
       }
-      page.episodes.emplace_back(&ep.view, &s.split);
+      page.episodes.push_back({&s.episodes[e].view, &s.split, &episode_ids_[si][e]});
     }
   }
   if (!found) return absl::NotFoundError(absl::StrCat("split '", split, "' is not loaded"));

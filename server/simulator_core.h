@@ -56,7 +56,12 @@ class SimulatorCore {
   const sim::World& world() const { return *world_; }
   // The public part of the episodes of `split` (all when empty), from `offset`.
   struct EpisodePage {
-    std::vector<std::pair<const sim::EpisodeView*, const std::string*>> episodes;  // view, split
+    struct Entry {
+      const sim::EpisodeView* view;
+      const std::string* split;
+      const std::string* id;  // the id StartSession takes
+    };
+    std::vector<Entry> episodes;
     int next_offset = -1;
   };
   absl::StatusOr<EpisodePage> ListEpisodes(const std::string& split, int offset, int page_size) const;
@@ -100,6 +105,7 @@ class SimulatorCore {
 
   std::shared_ptr<const sim::World> world_;
   std::vector<SplitEpisodes> splits_;
+  std::vector<std::vector<std::string>> episode_ids_;  // aligned with splits_
   absl::flat_hash_map<std::string, EpisodeRef> episodes_;
   CoreOptions options_;
 

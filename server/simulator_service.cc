@@ -76,10 +76,10 @@ grpc::Status SimulatorService::ListEpisodes(grpc::ServerContext* context, const 
   }
   absl::StatusOr<SimulatorCore::EpisodePage> page = core_->ListEpisodes(request->split(), offset, request->page_size());
   if (!page.ok()) return ToGrpc(page.status());
-  for (const auto& [view, split] : page->episodes) {
+  for (const auto& [view, split, episode_id] : page->episodes) {
     const sim::Scene& scene = *core_->world().Find(view->scan);
     v1::Episode* e = response->add_episodes();
-    e->set_episode_id(view->id);
+    e->set_episode_id(*episode_id);
     e->set_split(*split);
     e->set_scan(view->scan);
     e->set_target(view->target);

@@ -186,7 +186,11 @@ TEST_F(SimServerTest, EveryRoleViolationIsDenied) {
   denied(st, "unattached guide");
   EXPECT_THAT(st.message(), HasSubstr("guide 'guide1' is not attached"));
   // Hidden split: the attached guide is refused unless trusted.
-  auto hidden = nav.Start("test/0", "guide1");
+  auto listed = nav.ListEpisodes("test");
+  ASSERT_TRUE(listed.ok()) << listed.status();
+  ASSERT_EQ(listed->episodes_size(), 2);
+  EXPECT_EQ(listed->episodes(0).episode_id(), "test/0");  // the id repeats split "sample"'s
+  auto hidden = nav.Start(listed->episodes(0).episode_id(), "guide1");
   ASSERT_TRUE(hidden.ok()) << hidden.status();
   st = guide.PlannerView(hidden->session_id()).status();
   denied(st, "untrusted guide on a hidden split");
