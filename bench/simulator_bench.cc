@@ -46,9 +46,14 @@ struct Walker {
   }
 };
 
+const Walker& TheWalker() {
+  static const Walker* walker = new Walker();
+  return *walker;
+}
+
 // A random walk: one Apply per iteration.
 void BM_RandomWalkStep(benchmark::State& state) {
-  static Walker w;
+  const Walker& w = TheWalker();
   NavState s = w.starts[0];
   size_t k = 0, start = 0;
   for (auto _ : state) {
@@ -62,7 +67,7 @@ BENCHMARK(BM_RandomWalkStep);
 
 // Baseline: one random read of the same navigable tables (what a step fundamentally is).
 void BM_BaselineTableRead(benchmark::State& state) {
-  static Walker w;
+  const Walker& w = TheWalker();
   size_t k = 0;
   int sum = 0;
   for (auto _ : state) {
@@ -78,7 +83,7 @@ BENCHMARK(BM_BaselineTableRead);
 
 // Fork: a session's navigation state is copied.
 void BM_Fork(benchmark::State& state) {
-  static Walker w;
+  const Walker& w = TheWalker();
   size_t k = 0;
   for (auto _ : state) {
     NavState copy = w.starts[k++ % w.starts.size()];

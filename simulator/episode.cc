@@ -189,13 +189,11 @@ absl::StatusOr<Episode> ParseCvdn(const Reader& r, const Scene& scene) {
   }
   if (!have_heading && r.Has("nav_camera")) {
     ASSIGN_OR_RETURN(simdjson::dom::element cam_el, r.Get("nav_camera"));
+    simdjson::dom::array messages;
     simdjson::dom::element heading;
-    if (!cam_el.at(0).at_key("message").at(0).get(heading)) {
-      simdjson::dom::array messages;
-      if (!cam_el.at(0).at_key("message").get_array().get(messages) && messages.size() > 0 &&
-          !messages.at(messages.size() - 1).at_key("heading").get(heading)) {
-        ASSIGN_OR_RETURN(ep.view.start_heading, json::Number(heading, r.At("nav_camera[0].message[-1].heading")));
-      }
+    if (!cam_el.at(0).at_key("message").get_array().get(messages) && messages.size() > 0 &&
+        !messages.at(messages.size() - 1).at_key("heading").get(heading)) {
+      ASSIGN_OR_RETURN(ep.view.start_heading, json::Number(heading, r.At("nav_camera[0].message[-1].heading")));
     }
   }
   ASSIGN_OR_RETURN(ep.goal.r2r_spl, r.OptNum("R2R_spl"));

@@ -109,6 +109,10 @@ TEST_F(MetricsTest, ResultsFileRoundTripsAndIsWrittenWhole) {
   const std::string path = (std::filesystem::temp_directory_path() / "navchat_results_test.json").string();
   ASSERT_TRUE(WriteResults(path, results).ok());
   EXPECT_FALSE(std::filesystem::exists(path + ".tmp"));
+  for (const auto& entry : std::filesystem::directory_iterator(std::filesystem::temp_directory_path())) {
+    EXPECT_EQ(entry.path().filename().string().rfind("navchat_results_test.json.tmp", 0), std::string::npos)
+        << "temporary file left behind: " << entry.path();
+  }
   auto back = ReadResults(path);
   ASSERT_TRUE(back.ok()) << back.status();
   ASSERT_EQ(back->size(), 1u);

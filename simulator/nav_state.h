@@ -57,6 +57,7 @@ class NavState {
 };
 
 static_assert(std::is_trivially_copyable_v<NavState>);
+static_assert(sizeof(NavState) <= 24, "docs/data.md promises a state of at most 24 bytes");
 
 }  // namespace navchat::sim
 
