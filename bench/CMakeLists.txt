@@ -3,3 +3,13 @@ target_link_libraries(navchat_bench_startup PRIVATE navchat::simulator)
 
 add_executable(navchat_bench_simulator simulator_bench.cc)
 target_link_libraries(navchat_bench_simulator PRIVATE navchat::simulator benchmark::benchmark)
+
+add_library(navchat_bench_proto navchat/bench/echo.proto)
+target_link_libraries(navchat_bench_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
+target_include_directories(navchat_bench_proto PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
+protobuf_generate(TARGET navchat_bench_proto LANGUAGE cpp IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR})
+protobuf_generate(TARGET navchat_bench_proto LANGUAGE grpc GENERATE_EXTENSIONS .grpc.pb.h .grpc.pb.cc
+  PLUGIN "protoc-gen-grpc=${NAVCHAT_GRPC_PLUGIN}" IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR})
+
+add_executable(navchat_bench_server server_bench.cc)
+target_link_libraries(navchat_bench_server PRIVATE navchat::server navchat_bench_proto benchmark::benchmark)

@@ -1,6 +1,8 @@
 #include "clients/sim_client.h"
 
+#include "absl/strings/str_cat.h"
 #include "server/grpc_status.h"
+#include "simulator/json_util.h"
 
 namespace navchat::clients {
 
@@ -9,6 +11,59 @@ SimClient::SimClient(std::shared_ptr<grpc::Channel> channel, std::string token, 
 
 SimClient SimClient::Connect(const std::string& address, std::string token) {
   return SimClient(grpc::CreateChannel(address, grpc::InsecureChannelCredentials()), std::move(token));
+}
+
+absl::StatusOr<std::shared_ptr<grpc::Channel>> MakeChannel(const std::string& address,
+                                                           const ChannelOptions& options) {
+  grpc::ChannelArguments args;
+  args.SetMaxReceiveMessageSize(64 << 20);
+  if (options.tls_ca_file.empty() && options.tls_cert_file.empty()) {
+    return grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args);
+  }
+  grpc::SslCredentialsOptions ssl;
+  const std::pair<const std::string*, std::string*> files[] = {{&options.tls_ca_file, &ssl.pem_root_certs},
+                                                               {&options.tls_cert_file, &ssl.pem_cert_chain},
+                                                               {&options.tls_key_file, &ssl.pem_private_key}};
+  for (const auto& [path, out] : files) {
+    if (path->empty()) continue;
+    absl::StatusOr<std::string> pem = sim::json::ReadFile(*path);
+    if (!pem.ok()) return absl::InvalidArgumentError(absl::StrCat("TLS: ", pem.status().message()));
+    *out = *std::move(pem);
+  }
+  if (ssl.pem_cert_chain.empty() != ssl.pem_private_key.empty()) {
+    return absl::InvalidArgumentError("TLS: a client certificate needs its key, and a key its certificate");
+  }
+  return grpc::CreateCustomChannel(address, grpc::SslCredentials(ssl), args);
+}
+
+absl::StatusOr<v1::Observation> PlayStream::Step(const std::string& session_id, v1::Action action) {
+  if (finished_) return absl::FailedPreconditionError("Play: the stream is finished");
+  v1::PlayRequest request;
+  request.set_session_id(session_id);
+  request.set_action(action);
+  v1::PlayResponse response;
+  if (!stream_->Write(request) || !stream_->Read(&response)) {
+    finished_ = true;
+    return server::FromGrpc(stream_->Finish());
+  }
+  if (response.code() != 0) {
+    return absl::Status(static_cast<absl::StatusCode>(response.code()), response.error());
+  }
+  return std::move(*response.mutable_observation());
+}
+
+absl::Status PlayStream::Finish() {
+  if (finished_) return absl::OkStatus();
+  finished_ = true;
+  stream_->WritesDone();
+  return server::FromGrpc(stream_->Finish());
+}
+
+std::unique_ptr<PlayStream> SimClient::Play() {
+  auto play = std::make_unique<PlayStream>();
+  play->context_.AddMetadata("authorization", "Bearer " + token_);
+  play->stream_ = stub_->Play(&play->context_);
+  return play;
 }
 
 void SimClient::Prepare(grpc::ClientContext* context) const {
@@ -111,6 +166,33 @@ absl::StatusOr<v1::Score> SimClient::Score(const std::string& session_id) {
   NAVCHAT_RPC(Score, req, v1::ScoreResponse);
   if (!r.ok()) return r.status();
   return r->score();
+}
+
+
+absl::StatusOr<v1::ExportSessionResponse> SimClient::Export(const std::string& session_id, bool close) {
+  v1::ExportSessionRequest req;
+  req.set_session_id(session_id);
+  req.set_close(close);
+  NAVCHAT_RPC(ExportSession, req, v1::ExportSessionResponse);
+  return r;
+}
+
+absl::StatusOr<v1::Observation> SimClient::Resume(const std::string& token) {
+  v1::ResumeSessionRequest req;
+  req.set_token(token);
+  NAVCHAT_RPC(ResumeSession, req, v1::ResumeSessionResponse);
+  if (!r.ok()) return r.status();
+  return r->observation();
+}
+
+absl::StatusOr<int> SimClient::LoadEpisodes(const std::string& split, const std::string& json, bool hidden) {
+  v1::LoadEpisodesRequest req;
+  req.set_split(split);
+  req.set_json(json);
+  req.set_hidden(hidden);
+  NAVCHAT_RPC(LoadEpisodes, req, v1::LoadEpisodesResponse);
+  if (!r.ok()) return r.status();
+  return r->episodes();
 }
 
 #undef NAVCHAT_RPC

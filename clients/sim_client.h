@@ -14,6 +14,32 @@
 
 namespace navchat::clients {
 
+// How to reach a server: plaintext, or TLS with a CA to trust (and a client certificate when the
+// server asks for one). PEM files.
+struct ChannelOptions {
+  std::string tls_ca_file;
+  std::string tls_cert_file;
+  std::string tls_key_file;
+};
+// InvalidArgument naming the file when a PEM file cannot be read.
+absl::StatusOr<std::shared_ptr<grpc::Channel>> MakeChannel(const std::string& address, const ChannelOptions& options);
+
+// A Play stream: one response per request, in order; per-step errors come back as statuses and
+// leave the stream open. Not thread-safe.
+class PlayStream {
+ public:
+  // ACTION_UNSPECIFIED observes.
+  absl::StatusOr<v1::Observation> Step(const std::string& session_id, v1::Action action);
+  // Half-closes and returns the stream's final status.
+  absl::Status Finish();
+
+ private:
+  friend class SimClient;
+  grpc::ClientContext context_;
+  std::unique_ptr<grpc::ClientReaderWriter<v1::PlayRequest, v1::PlayResponse>> stream_;
+  bool finished_ = false;
+};
+
 class SimClient {
  public:
   SimClient(std::shared_ptr<grpc::Channel> channel, std::string token, absl::Duration deadline = absl::Seconds(30));
@@ -31,6 +57,11 @@ class SimClient {
   absl::StatusOr<int> Close(const std::vector<std::string>& session_ids);
   absl::StatusOr<v1::PlannerViewResponse> PlannerView(const std::string& session_id, int hops = 0);
   absl::StatusOr<v1::Score> Score(const std::string& session_id);
+  absl::StatusOr<v1::ExportSessionResponse> Export(const std::string& session_id, bool close = false);
+  absl::StatusOr<v1::Observation> Resume(const std::string& token);
+  absl::StatusOr<int> LoadEpisodes(const std::string& split, const std::string& json, bool hidden);
+  // The stream lives until Finish() or destruction; no per-call deadline.
+  std::unique_ptr<PlayStream> Play();
 
  private:
   void Prepare(grpc::ClientContext* context) const;

@@ -4,8 +4,12 @@
 #include <iostream>
 #include <thread>
 
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
 #include "CLI/CLI.hpp"
 #include "absl/strings/str_cat.h"
+#include "absl/synchronization/mutex.h"
 #include "absl/strings/str_split.h"
 #include "server/simulator_service.h"
 #include "simulator/json_util.h"
@@ -30,6 +34,9 @@ int main(int argc, char** argv) {
   std::string connectivity, annotations, credentials_file;
   std::vector<std::string> episode_specs, credential_specs, hidden;
   int idle_seconds = 1800;
+  int token_ttl_seconds = 86400;
+  double grace_seconds = 5;
+  std::string token_key_file, log_level = "info";
   app.add_option("--address", options.address, "host:port to listen on")->capture_default_str();
   app.add_option("--connectivity", connectivity, "Matterport connectivity directory; default: the built-in sample");
   app.add_option("--annotations", annotations, "CVDN annotation directory");
@@ -43,8 +50,30 @@ int main(int argc, char** argv) {
   app.add_option("--max-fork", core_options.max_fork)->capture_default_str();
   app.add_option("--idle-seconds", idle_seconds)->capture_default_str();
   app.add_option("--max-message-bytes", options.max_message_bytes)->capture_default_str();
+  app.add_option("--max-threads", options.max_threads, "bounds concurrent calls and open Play streams")
+      ->capture_default_str();
+  app.add_option("--token-key-file", token_key_file,
+                 "HMAC key (>= 32 bytes) for session tokens; replicas that share it resume each other's "
+                 "sessions. Default: a random key, tokens resume on this process only");
+  app.add_option("--token-ttl-seconds", token_ttl_seconds)->capture_default_str();
+  app.add_option("--shutdown-grace-seconds", grace_seconds,
+                 "on SIGTERM, how long in-flight calls (and idle client connections) get before they are cancelled")
+      ->capture_default_str();
+  app.add_option("--tls-cert", options.tls_cert_file, "PEM certificate chain: serve TLS only");
+  app.add_option("--tls-key", options.tls_key_file, "PEM private key of --tls-cert");
+  app.add_option("--tls-client-ca", options.tls_client_ca_file, "PEM CA: require client certificates it signed");
+  app.add_option("--metrics-address", options.metrics_address, "HOST:PORT serving Prometheus /metrics over HTTP");
+  app.add_option("--log-level", log_level, "trace|debug|info|warn|error|off (debug logs every refused call)")
+      ->capture_default_str();
+  app.set_config("--config", "", "a TOML/INI file of these flags (flag = value)");
   CLI11_PARSE(app, argc, argv);
+  // Debian's Abseil checks lock order on every Mutex operation unless told not to; the server's two
+  // mutexes have a documented order (ABSL_ACQUIRED_BEFORE) that the tests exercise.
+  absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
+  spdlog::set_default_logger(spdlog::stderr_color_mt("navchat-sim"));  // stdout is for the JSON line
+  spdlog::set_level(spdlog::level::from_str(log_level));
   core_options.idle_timeout = absl::Seconds(idle_seconds);
+  options.token_ttl = absl::Seconds(token_ttl_seconds);
   core_options.hidden_splits = hidden;
 
   absl::StatusOr<std::shared_ptr<const sim::World>> world =
@@ -75,6 +104,10 @@ int main(int argc, char** argv) {
     if (!auth.ok()) return Fail(auth.status());
   }
   if (auth->size() == 0) return Fail(absl::InvalidArgumentError("no credentials: give --credentials or --credential"));
+  absl::StatusOr<server::TokenSigner> signer =
+      token_key_file.empty() ? server::TokenSigner::Random() : server::TokenSigner::FromFile(token_key_file);
+  if (!signer.ok()) return Fail(signer.status());
+  if (token_key_file.empty()) spdlog::info("no --token-key-file: exported sessions resume on this process only");
 
   // Block the stop signals in every thread; one thread waits for them.
   sigset_t stop_signals;
@@ -85,15 +118,22 @@ int main(int argc, char** argv) {
 
   auto core = std::make_unique<server::SimulatorCore>(*world, std::move(splits), core_options);
   absl::StatusOr<std::unique_ptr<server::Server>> srv =
-      server::Server::BuildAndStart(options, std::move(core), *std::move(auth));
+      server::Server::BuildAndStart(options, std::move(core), *std::move(auth), *std::move(signer));
   if (!srv.ok()) return Fail(srv.status());
   const std::string host = options.address.substr(0, options.address.rfind(':'));
-  std::cout << "{\"listening\": \"" << host << ":" << (*srv)->port() << "\"}" << std::endl;
+  std::cout << "{\"listening\": \"" << host << ":" << (*srv)->port() << "\"";
+  if ((*srv)->metrics_port() > 0) {
+    const std::string& m = options.metrics_address;
+    std::cout << ", \"metrics\": \"http://" << m.substr(0, m.rfind(':')) << ":" << (*srv)->metrics_port() << "/metrics\"";
+  }
+  std::cout << "}" << std::endl;
+  spdlog::info("serving {} scenes on {}:{}{}", (*srv)->core().world().scenes().size(), host, (*srv)->port(),
+               options.tls_cert_file.empty() ? " (plaintext)" : " (TLS)");
   std::thread stopper([&] {
     int signal = 0;
     sigwait(&stop_signals, &signal);
-    std::cerr << "navchat-sim: signal " << signal << ", shutting down\n";
-    (*srv)->Shutdown();
+    spdlog::info("signal {}: shutting down (in-flight calls finish, new ones are refused)", signal);
+    (*srv)->Shutdown(absl::Seconds(grace_seconds));
   });
   (*srv)->Wait();
   stopper.join();

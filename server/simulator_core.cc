@@ -13,19 +13,49 @@ namespace navchat::server {
 
 SimulatorCore::SimulatorCore(std::shared_ptr<const sim::World> world, std::vector<SplitEpisodes> splits,
                              CoreOptions options)
-    : world_(std::move(world)), splits_(std::move(splits)), options_(std::move(options)) {
-  for (const SplitEpisodes& s : splits_) {
-    std::vector<std::string>& ids = episode_ids_.emplace_back();
+    : world_(std::move(world)), options_(std::move(options)) {
+  absl::MutexLock lock(&data_mu_);
+  for (SplitEpisodes& s : splits) {
     const bool hidden = std::find(options_.hidden_splits.begin(), options_.hidden_splits.end(), s.split) !=
                         options_.hidden_splits.end();
-    for (const sim::Episode& ep : s.episodes) {
-      // Ids are unique per server: a second split with the same id is reachable as "<split>/<id>".
-      std::string id = ep.view.id;
-      if (episodes_.contains(id)) id = absl::StrCat(s.split, "/", id);
-      episodes_.emplace(id, EpisodeRef{&ep, &s.split, hidden});
-      ids.push_back(std::move(id));
-    }
+    AddSplitLocked(std::move(s.split), std::move(s.episodes), hidden);
   }
+}
+
+void SimulatorCore::AddSplitLocked(std::string name, std::vector<sim::Episode> episodes, bool hidden) {
+  Split& split = splits_.emplace_back(Split{std::move(name), std::move(episodes), {}, hidden});
+  absl::flat_hash_set<std::string> taken;
+  for (const sim::Episode& ep : split.episodes) {
+    // Ids are unique per server: a second split with the same id is reachable as "<split>/<id>".
+    std::string id = ep.view.id;
+    if (episodes_.contains(id) || taken.contains(id)) id = absl::StrCat(split.name, "/", id);
+    taken.insert(id);
+    split.ids.push_back(std::move(id));
+  }
+  for (size_t k = 0; k < split.episodes.size(); ++k) {
+    episodes_.emplace(split.ids[k], EpisodeRef{&split.episodes[k], &split.name, &split.ids[k], hidden});
+  }
+}
+
+absl::StatusOr<SimulatorCore::EpisodeRef> SimulatorCore::FindEpisode(const std::string& id) const {
+  if (id.empty()) return absl::InvalidArgumentError("episode_id: empty");
+  absl::ReaderMutexLock lock(&data_mu_);
+  auto it = episodes_.find(id);
+  if (it == episodes_.end()) return absl::NotFoundError(absl::StrCat("episode '", id, "' not found"));
+  return it->second;
+}
+
+absl::StatusOr<int> SimulatorCore::LoadSplit(const Principal& who, const std::string& split,
+                                             std::vector<sim::Episode> episodes, bool hidden) {
+  if (absl::Status st = CheckRole(who, {}, "LoadEpisodes"); !st.ok()) return st;
+  if (split.empty()) return absl::InvalidArgumentError("split: empty");
+  absl::MutexLock lock(&data_mu_);
+  for (const Split& s : splits_) {
+    if (s.name == split) return absl::AlreadyExistsError(absl::StrCat("split '", split, "' is already loaded"));
+  }
+  const int n = static_cast<int>(episodes.size());
+  AddSplitLocked(split, std::move(episodes), hidden);
+  return n;
 }
 
 absl::Status SimulatorCore::CheckRole(const Principal& who, std::initializer_list<Role> roles,
@@ -36,6 +66,7 @@ absl::Status SimulatorCore::CheckRole(const Principal& who, std::initializer_lis
   }
   std::vector<std::string> names;
   for (Role r : roles) names.emplace_back(RoleName(r));
+  if (names.empty()) names.emplace_back(RoleName(Role::kAdmin));
   return absl::PermissionDeniedError(absl::StrCat(what, " needs the ", absl::StrJoin(names, " or "), " role; '",
                                                   who.name, "' is a ", RoleName(who.role)));
 }
@@ -47,9 +78,9 @@ absl::StatusOr<SimulatorCore::EpisodePage> SimulatorCore::ListEpisodes(const std
   bool found = split.empty();
   EpisodePage page;
   int index = 0;
-  for (size_t si = 0; si < splits_.size(); ++si) {
-    const SplitEpisodes& s = splits_[si];
-    if (!split.empty() && s.split != split) continue;
+  absl::ReaderMutexLock lock(&data_mu_);
+  for (const Split& s : splits_) {
+    if (!split.empty() && s.name != split) continue;
     found = true;
     for (size_t e = 0; e < s.episodes.size(); ++e) {
       if (index++ < offset) continue;
@@ -57,7 +88,7 @@ absl::StatusOr<SimulatorCore::EpisodePage> SimulatorCore::ListEpisodes(const std
         page.next_offset = index - 1;
         return page;
       }
-      page.episodes.push_back({&s.episodes[e].view, &s.split, &episode_ids_[si][e]});
+      page.episodes.push_back({&s.episodes[e].view, &s.name, &s.ids[e]});
     }
   }
   if (!found) return absl::NotFoundError(absl::StrCat("split '", split, "' is not loaded"));
@@ -80,6 +111,7 @@ absl::StatusOr<SimulatorCore::Session*> SimulatorCore::FindLocked(const std::str
   const absl::Time now = options_.clock();
   if (now - it->second.last_used > options_.idle_timeout) {
     EraseLocked(id);
+    ++counters_.expired;
     return absl::NotFoundError(absl::StrCat("session '", id, "' expired after ",
                                             absl::FormatDuration(options_.idle_timeout), " idle"));
   }
@@ -125,6 +157,7 @@ int SimulatorCore::ExpireIdleLocked() {
     if (now - s.last_used > options_.idle_timeout) stale.push_back(id);
   }
   for (const std::string& id : stale) EraseLocked(id);
+  counters_.expired += stale.size();
   return static_cast<int>(stale.size());
 }
 
@@ -141,17 +174,17 @@ int SimulatorCore::num_sessions() const {
 absl::StatusOr<SessionView> SimulatorCore::Start(const Principal& who, const std::string& episode_id,
                                                  const std::string& guide) {
   if (absl::Status st = CheckRole(who, {Role::kNavigator}, "StartSession"); !st.ok()) return st;
-  if (episode_id.empty()) return absl::InvalidArgumentError("episode_id: empty");
-  auto it = episodes_.find(episode_id);
-  if (it == episodes_.end()) return absl::NotFoundError(absl::StrCat("episode '", episode_id, "' not found"));
-  const sim::Episode& ep = *it->second.episode;
+  absl::StatusOr<EpisodeRef> ref = FindEpisode(episode_id);
+  if (!ref.ok()) return ref.status();
+  const sim::Episode& ep = *ref->episode;
   const sim::Scene* scene = world_->Find(ep.view.scan);
   absl::StatusOr<sim::NavState> state = sim::NavState::Start(scene, ep.view.start_viewpoint, ep.view.start_heading);
   if (!state.ok()) return state.status();
-  Session s{it->second, *state, {ep.view.start_viewpoint}, who.name, guide, options_.clock()};
+  Session s{*ref, *state, {ep.view.start_viewpoint}, who.name, guide, options_.clock()};
   absl::MutexLock lock(&mu_);
   absl::StatusOr<std::string> id = InsertLocked(std::move(s));
   if (!id.ok()) return id.status();
+  ++counters_.started;
   return SessionView{*id, *state};
 }
 
@@ -176,6 +209,7 @@ absl::StatusOr<SessionView> SimulatorCore::Act(const Principal& who, const std::
     return absl::Status(st.code(), absl::StrCat("session '", id, "': ", st.message()));
   }
   if (action != sim::Action::kStop) (*s)->trajectory.push_back((*s)->state.viewpoint());
+  ++counters_.actions;
   return SessionView{id, (*s)->state};
 }
 
@@ -201,6 +235,7 @@ absl::StatusOr<std::vector<SessionView>> SimulatorCore::Fork(const Principal& wh
     if (!copy.ok()) return copy.status();
     out.push_back({*copy, original.state});
   }
+  counters_.forked += count;
   return out;
 }
 
@@ -222,6 +257,7 @@ absl::StatusOr<int> SimulatorCore::Close(const Principal& who, const std::vector
       ++closed;
     }
   }
+  counters_.closed += closed;
   return closed;
 }
 
@@ -268,6 +304,79 @@ absl::StatusOr<sim::ItemScore> SimulatorCore::Score(const Principal& who, const 
   const Session& session = **s;
   return sim::ScoreTrajectory(session.state.scene(), *session.ref.episode, session.trajectory,
                               sim::GoalKind::kEndViewpoints);
+}
+
+absl::StatusOr<SessionSnapshot> SimulatorCore::Export(const Principal& who, const std::string& id, bool close) {
+  if (absl::Status st = CheckRole(who, {Role::kNavigator}, "ExportSession"); !st.ok()) return st;
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<Session*> found = FindLocked(id);
+  if (!found.ok()) return found.status();
+  const Session& s = **found;
+  if (absl::Status st = CheckOwner(who, s, id); !st.ok()) return st;
+  const sim::Scene& scene = s.state.scene();
+  SessionSnapshot snap;
+  snap.episode_id = *s.ref.id;
+  snap.scan = scene.scan();
+  snap.owner = s.owner;
+  snap.guide = s.guide;
+  for (int v : s.trajectory) snap.trajectory.push_back(scene.viewpoint(v).id);
+  snap.viewpoint = scene.viewpoint(s.state.viewpoint()).id;
+  snap.heading_step = s.state.heading_step();
+  snap.elevation_level = s.state.elevation_level();
+  snap.steps = s.state.steps();
+  snap.stopped = s.state.stopped();
+  if (close) {
+    EraseLocked(id);
+    ++counters_.closed;
+  }
+  return snap;
+}
+
+absl::StatusOr<SessionView> SimulatorCore::Resume(const Principal& who, const SessionSnapshot& snap) {
+  if (absl::Status st = CheckRole(who, {Role::kNavigator}, "ResumeSession"); !st.ok()) return st;
+  if (who.role != Role::kAdmin && snap.owner != who.name) {
+    return absl::PermissionDeniedError(
+        absl::StrCat("token: the session belongs to '", snap.owner, "', not to '", who.name, "'"));
+  }
+  absl::StatusOr<EpisodeRef> ref = FindEpisode(snap.episode_id);
+  if (!ref.ok()) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("token: this server cannot resume it: ", ref.status().message()));
+  }
+  const sim::Scene* scene = world_->Find(snap.scan);
+  if (scene == nullptr || ref->episode->view.scan != snap.scan) {
+    return absl::FailedPreconditionError(absl::StrCat("token: scan '", snap.scan, "' of episode '", snap.episode_id,
+                                                      "' is not the one this server has"));
+  }
+  auto index = [&](const std::string& vp) -> absl::StatusOr<int> {
+    const std::optional<int> v = scene->Find(vp);
+    if (!v.has_value() || !scene->viewpoint(*v).included) {
+      return absl::FailedPreconditionError(
+          absl::StrCat("token: viewpoint '", vp, "' is not in scan '", snap.scan, "' on this server"));
+    }
+    return *v;
+  };
+  Session s{*ref, sim::NavState::Start(scene, ref->episode->view.start_viewpoint, 0.0).value(), {}, snap.owner,
+            snap.guide, options_.clock()};
+  for (const std::string& vp : snap.trajectory) {
+    absl::StatusOr<int> v = index(vp);
+    if (!v.ok()) return v.status();
+    s.trajectory.push_back(*v);
+  }
+  absl::StatusOr<int> at = index(snap.viewpoint);
+  if (!at.ok()) return at.status();
+  if (s.trajectory.empty() || s.trajectory.back() != *at) {
+    return absl::InvalidArgumentError("token: the trajectory does not end at the session's viewpoint");
+  }
+  absl::StatusOr<sim::NavState> state =
+      sim::NavState::Restore(scene, *at, snap.heading_step, snap.elevation_level, snap.steps, snap.stopped);
+  if (!state.ok()) return absl::InvalidArgumentError(absl::StrCat("token: ", state.status().message()));
+  s.state = *state;
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<std::string> id = InsertLocked(std::move(s));
+  if (!id.ok()) return id.status();
+  ++counters_.resumed;
+  return SessionView{*id, *state};
 }
 
 }  // namespace navchat::server

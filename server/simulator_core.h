@@ -3,6 +3,8 @@
 #ifndef NAVCHAT_SERVER_SIMULATOR_CORE_H_
 #define NAVCHAT_SERVER_SIMULATOR_CORE_H_
 
+#include <atomic>
+#include <deque>
 #include <functional>
 #include <memory>
 #include <string>
@@ -44,6 +46,26 @@ struct SessionView {
   sim::NavState state;
 };
 
+// A session as it travels between replicas (ExportSession/ResumeSession): ids, never indices, and
+// never the goal.
+struct SessionSnapshot {
+  std::string episode_id;
+  std::string scan;
+  std::string owner;
+  std::string guide;
+  std::vector<std::string> trajectory;  // viewpoint ids, the start first
+  std::string viewpoint;
+  int heading_step = 0;
+  int elevation_level = 1;
+  int steps = 0;
+  bool stopped = false;
+};
+
+// Monotonic counters for /metrics.
+struct SessionCounters {
+  std::atomic<uint64_t> started{0}, forked{0}, resumed{0}, closed{0}, expired{0}, actions{0};
+};
+
 struct PlannerResult {
   std::vector<int> path;
   std::vector<sim::NavState> views;  // at each node, facing the next one
@@ -73,17 +95,33 @@ class SimulatorCore {
   absl::StatusOr<int> Close(const Principal& who, const std::vector<std::string>& ids);
   absl::StatusOr<PlannerResult> Planner(const Principal& who, const std::string& id, int hops);
   absl::StatusOr<sim::ItemScore> Score(const Principal& who, const std::string& id);
+  // The owner's session as a snapshot; `close` removes it.
+  absl::StatusOr<SessionSnapshot> Export(const Principal& who, const std::string& id, bool close);
+  // A new session from a snapshot whose owner is `who`; FailedPrecondition when this server lacks its
+  // episode or viewpoints.
+  absl::StatusOr<SessionView> Resume(const Principal& who, const SessionSnapshot& snapshot);
+  // Admin: a new split; AlreadyExists when the name is taken. Returns the number of episodes.
+  absl::StatusOr<int> LoadSplit(const Principal& who, const std::string& split, std::vector<sim::Episode> episodes,
+                                bool hidden);
 
   // Drops sessions idle longer than idle_timeout; returns how many.
   int ExpireIdle();
   int num_sessions() const;
   const CoreOptions& options() const { return options_; }
+  const SessionCounters& counters() const { return counters_; }
 
  private:
   struct EpisodeRef {
     const sim::Episode* episode;
     const std::string* split;
+    const std::string* id;  // the id StartSession takes
     bool hidden;
+  };
+  struct Split {
+    std::string name;
+    std::vector<sim::Episode> episodes;
+    std::vector<std::string> ids;  // the ids StartSession takes, aligned with episodes
+    bool hidden = false;
   };
   struct Session {
     EpisodeRef ref;
@@ -99,15 +137,21 @@ class SimulatorCore {
   absl::StatusOr<Session*> FindLocked(const std::string& id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::Status CheckOwner(const Principal& who, const Session& s, const std::string& id) const;
   absl::StatusOr<std::string> InsertLocked(Session session) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  void AddSplitLocked(std::string name, std::vector<sim::Episode> episodes, bool hidden)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(data_mu_);
+  absl::StatusOr<EpisodeRef> FindEpisode(const std::string& id) const;
   void EraseLocked(const std::string& id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   int ExpireIdleLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   std::string NewId() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 
   std::shared_ptr<const sim::World> world_;
-  std::vector<SplitEpisodes> splits_;
-  std::vector<std::vector<std::string>> episode_ids_;  // aligned with splits_
-  absl::flat_hash_map<std::string, EpisodeRef> episodes_;
   CoreOptions options_;
+  SessionCounters counters_;
+
+  // Splits only grow (LoadSplit); a deque keeps the episodes sessions point at in place.
+  mutable absl::Mutex data_mu_ ABSL_ACQUIRED_BEFORE(mu_);
+  std::deque<Split> splits_ ABSL_GUARDED_BY(data_mu_);
+  absl::flat_hash_map<std::string, EpisodeRef> episodes_ ABSL_GUARDED_BY(data_mu_);
 
   mutable absl::Mutex mu_;
   absl::flat_hash_map<std::string, Session> sessions_ ABSL_GUARDED_BY(mu_);

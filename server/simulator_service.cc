@@ -1,10 +1,16 @@
 #include "server/simulator_service.h"
 
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <chrono>
+
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/health_check_service_interface.h"
 #include "server/grpc_status.h"
+#include "simulator/json_util.h"
 
 namespace navchat::server {
 namespace {
@@ -40,7 +46,20 @@ absl::StatusOr<sim::Action> FromProto(v1::Action a) {
   }
 }
 
+grpc::Status Refused(const absl::Status& status) { return ToGrpc(status); }
+
 }  // namespace
+
+// The order of MethodNames().
+enum SimulatorService::Method : int {
+  kListScenes, kListEpisodes, kStartSession, kObserve, kAct, kActBatch, kFork, kClose, kPlannerView, kScore,
+  kPlay, kExportSession, kResumeSession, kLoadEpisodes,
+};
+
+std::vector<std::string> SimulatorService::MethodNames() {
+  return {"ListScenes", "ListEpisodes", "StartSession", "Observe", "Act", "ActBatch", "Fork", "Close",
+          "PlannerView", "Score", "Play", "ExportSession", "ResumeSession", "LoadEpisodes"};
+}
 
 absl::StatusOr<Principal> SimulatorService::Caller(const grpc::ServerContext* context) const {
   const auto& md = context->client_metadata();
@@ -49,181 +68,353 @@ absl::StatusOr<Principal> SimulatorService::Caller(const grpc::ServerContext* co
   return auth_->Authenticate(absl::string_view(it->second.data(), it->second.size()));
 }
 
-#define NAVCHAT_CALLER(var)                          \
-  absl::StatusOr<Principal> var = Caller(context);   \
-  if (!var.ok()) return ToGrpc(var.status())
+template <typename Body>
+grpc::Status SimulatorService::Handle(Method method, grpc::ServerContext* context, Body&& body) {
+  const absl::Time start = absl::Now();
+  grpc::Status status;
+  absl::StatusOr<Principal> who = Caller(context);
+  if (!who.ok()) {
+    status = ToGrpc(who.status());
+  } else if (context->deadline() <= std::chrono::system_clock::now()) {
+    status = grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED,
+                          absl::StrCat(MethodNames()[method], ": the call's deadline passed before it could start"));
+  } else {
+    status = body(*who);
+  }
+  const absl::Duration latency = absl::Now() - start;
+  metrics_->Record(method, status.error_code(), latency);
+  if (!status.ok()) {
+    spdlog::debug("{} by '{}' from {}: code {}: {}", MethodNames()[method], who.ok() ? who->name : "?",
+                  context->peer(), static_cast<int>(status.error_code()), status.error_message());
+  }
+  if (status.error_code() == grpc::StatusCode::INTERNAL) {
+    spdlog::error("{}: internal error: {}", MethodNames()[method], status.error_message());
+  }
+  return status;
+}
 
 grpc::Status SimulatorService::ListScenes(grpc::ServerContext* context, const v1::ListScenesRequest*,
                                           v1::ListScenesResponse* response) {
-  NAVCHAT_CALLER(who);
-  for (const auto& scene : core_->world().scenes()) {
-    v1::Scene* s = response->add_scenes();
-    s->set_scan(scene->scan());
-    s->set_viewpoints(scene->num_included());
-    s->set_edges(scene->num_edges());
-    s->set_floors(scene->num_floors());
-    s->set_rooms(static_cast<int>(scene->rooms().size()));
-  }
-  return grpc::Status::OK;
+  return Handle(kListScenes, context, [&](const Principal&) {
+    for (const auto& scene : core_->world().scenes()) {
+      v1::Scene* s = response->add_scenes();
+      s->set_scan(scene->scan());
+      s->set_viewpoints(scene->num_included());
+      s->set_edges(scene->num_edges());
+      s->set_floors(scene->num_floors());
+      s->set_rooms(static_cast<int>(scene->rooms().size()));
+    }
+    return grpc::Status::OK;
+  });
 }
 
 grpc::Status SimulatorService::ListEpisodes(grpc::ServerContext* context, const v1::ListEpisodesRequest* request,
                                             v1::ListEpisodesResponse* response) {
-  NAVCHAT_CALLER(who);
-  int offset = 0;
-  if (!request->page_token().empty() && !absl::SimpleAtoi(request->page_token(), &offset)) {
-    return ToGrpc(absl::InvalidArgumentError(absl::StrCat("page_token: '", request->page_token(), "' is not a token from this server")));
-  }
-  absl::StatusOr<SimulatorCore::EpisodePage> page = core_->ListEpisodes(request->split(), offset, request->page_size());
-  if (!page.ok()) return ToGrpc(page.status());
-  for (const auto& [view, split, episode_id] : page->episodes) {
-    const sim::Scene& scene = *core_->world().Find(view->scan);
-    v1::Episode* e = response->add_episodes();
-    e->set_episode_id(*episode_id);
-    e->set_split(*split);
-    e->set_scan(view->scan);
-    e->set_target(view->target);
-    e->set_start_viewpoint(scene.viewpoint(view->start_viewpoint).id);
-    e->set_start_heading(view->start_heading);
-    for (const sim::DialogTurn& t : view->history) {
-      v1::DialogTurn* d = e->add_history();
-      d->set_speaker(t.speaker == sim::Speaker::kNavigator ? "navigator" : "guide");
-      d->set_nav_idx(t.nav_idx);
-      d->set_message(t.message);
+  return Handle(kListEpisodes, context, [&](const Principal&) {
+    int offset = 0;
+    if (!request->page_token().empty() && !absl::SimpleAtoi(request->page_token(), &offset)) {
+      return Refused(absl::InvalidArgumentError(
+          absl::StrCat("page_token: '", request->page_token(), "' is not a token from this server")));
     }
-    for (int v : view->nav_history) e->add_nav_history(scene.viewpoint(v).id);
+    absl::StatusOr<SimulatorCore::EpisodePage> page =
+        core_->ListEpisodes(request->split(), offset, request->page_size());
+    if (!page.ok()) return Refused(page.status());
+    for (const auto& [view, split, episode_id] : page->episodes) {
+      const sim::Scene& scene = *core_->world().Find(view->scan);
+      v1::Episode* e = response->add_episodes();
+      e->set_episode_id(*episode_id);
+      e->set_split(*split);
+      e->set_scan(view->scan);
+      e->set_target(view->target);
+      e->set_start_viewpoint(scene.viewpoint(view->start_viewpoint).id);
+      e->set_start_heading(view->start_heading);
+      for (const sim::DialogTurn& t : view->history) {
+        v1::DialogTurn* d = e->add_history();
+        d->set_speaker(t.speaker == sim::Speaker::kNavigator ? "navigator" : "guide");
+        d->set_nav_idx(t.nav_idx);
+        d->set_message(t.message);
+      }
+      for (int v : view->nav_history) e->add_nav_history(scene.viewpoint(v).id);
+    }
+    if (page->next_offset >= 0) response->set_next_page_token(absl::StrCat(page->next_offset));
+    return grpc::Status::OK;
+  });
+}
+
+// A handler whose result is one session view.
+#define NAVCHAT_VIEW_RPC(method, Request, Response, call)                                                 \
+  grpc::Status SimulatorService::method(grpc::ServerContext* context, const v1::Request* request,       \
+                                        v1::Response* response) {                                       \
+    return Handle(k##method, context, [&](const Principal& who) {                                       \
+      absl::StatusOr<SessionView> v = call;                                                             \
+      if (!v.ok()) return Refused(v.status());                                                          \
+      ToProto(*v, response->mutable_observation());                                                     \
+      return grpc::Status::OK;                                                                          \
+    });                                                                                                 \
   }
-  if (page->next_offset >= 0) response->set_next_page_token(absl::StrCat(page->next_offset));
-  return grpc::Status::OK;
+
+NAVCHAT_VIEW_RPC(StartSession, StartSessionRequest, StartSessionResponse,
+                 core_->Start(who, request->episode_id(), request->guide()))
+NAVCHAT_VIEW_RPC(Observe, ObserveRequest, ObserveResponse, core_->Observe(who, request->session_id()))
+NAVCHAT_VIEW_RPC(Act, ActRequest, ActResponse, ActOn(who, request->session_id(), request->action()))
+NAVCHAT_VIEW_RPC(ResumeSession, ResumeSessionRequest, ResumeSessionResponse, Resume(who, request->token()))
+#undef NAVCHAT_VIEW_RPC
+
+absl::StatusOr<SessionView> SimulatorService::ActOn(const Principal& who, const std::string& session_id,
+                                                    v1::Action action) {
+  absl::StatusOr<sim::Action> a = FromProto(action);
+  if (!a.ok()) return a.status();
+  return core_->Act(who, session_id, *a);
 }
 
-grpc::Status SimulatorService::StartSession(grpc::ServerContext* context, const v1::StartSessionRequest* request,
-                                            v1::StartSessionResponse* response) {
-  NAVCHAT_CALLER(who);
-  absl::StatusOr<SessionView> v = core_->Start(*who, request->episode_id(), request->guide());
-  if (!v.ok()) return ToGrpc(v.status());
-  ToProto(*v, response->mutable_observation());
-  return grpc::Status::OK;
-}
-
-grpc::Status SimulatorService::Observe(grpc::ServerContext* context, const v1::ObserveRequest* request,
-                                       v1::ObserveResponse* response) {
-  NAVCHAT_CALLER(who);
-  absl::StatusOr<SessionView> v = core_->Observe(*who, request->session_id());
-  if (!v.ok()) return ToGrpc(v.status());
-  ToProto(*v, response->mutable_observation());
-  return grpc::Status::OK;
-}
-
-grpc::Status SimulatorService::Act(grpc::ServerContext* context, const v1::ActRequest* request,
-                                   v1::ActResponse* response) {
-  NAVCHAT_CALLER(who);
-  absl::StatusOr<sim::Action> action = FromProto(request->action());
-  if (!action.ok()) return ToGrpc(action.status());
-  absl::StatusOr<SessionView> v = core_->Act(*who, request->session_id(), *action);
-  if (!v.ok()) return ToGrpc(v.status());
-  ToProto(*v, response->mutable_observation());
-  return grpc::Status::OK;
+absl::StatusOr<SessionView> SimulatorService::Resume(const Principal& who, const std::string& token) {
+  absl::StatusOr<SessionSnapshot> snapshot = signer_->Verify(token, absl::Now());
+  if (!snapshot.ok()) return snapshot.status();
+  return core_->Resume(who, *snapshot);
 }
 
 grpc::Status SimulatorService::ActBatch(grpc::ServerContext* context, const v1::ActBatchRequest* request,
                                         v1::ActBatchResponse* response) {
-  NAVCHAT_CALLER(who);
-  if (request->acts_size() > core_->options().max_batch) {
-    return ToGrpc(absl::ResourceExhaustedError(
-        absl::StrCat("acts: ", request->acts_size(), " items, at most ", core_->options().max_batch, " per call")));
-  }
-  for (const v1::ActRequest& act : request->acts()) {
-    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "ActBatch cancelled by the client");
-    v1::ActResult* result = response->add_results();
-    absl::StatusOr<sim::Action> action = FromProto(act.action());
-    absl::StatusOr<SessionView> v = action.ok() ? core_->Act(*who, act.session_id(), *action)
-                                                : absl::StatusOr<SessionView>(action.status());
-    if (v.ok()) {
-      ToProto(*v, result->mutable_observation());
-    } else {
-      result->set_code(static_cast<int>(v.status().code()));
-      result->set_error(std::string(v.status().message()));
+  return Handle(kActBatch, context, [&](const Principal& who) {
+    if (request->acts_size() > core_->options().max_batch) {
+      return Refused(absl::ResourceExhaustedError(
+          absl::StrCat("acts: ", request->acts_size(), " items, at most ", core_->options().max_batch, " per call")));
     }
-  }
-  return grpc::Status::OK;
+    response->mutable_results()->Reserve(request->acts_size());
+    int k = 0;
+    for (const v1::ActRequest& act : request->acts()) {
+      // Checked every 256 items (the check is not free). The sessions keep the actions applied so far;
+      // Observe tells where each one is.
+      if (++k % 256 == 0 && context->IsCancelled()) {
+        return grpc::Status(grpc::StatusCode::CANCELLED, "ActBatch cancelled by the client");
+      }
+      v1::ActResult* result = response->add_results();
+      absl::StatusOr<SessionView> v = ActOn(who, act.session_id(), act.action());
+      if (v.ok()) {
+        ToProto(*v, result->mutable_observation());
+      } else {
+        result->set_code(static_cast<int>(v.status().code()));
+        result->set_error(std::string(v.status().message()));
+      }
+    }
+    return grpc::Status::OK;
+  });
+}
+
+grpc::Status SimulatorService::Play(grpc::ServerContext* context,
+                                    grpc::ServerReaderWriter<v1::PlayResponse, v1::PlayRequest>* stream) {
+  return Handle(kPlay, context, [&](const Principal& who) {
+    if (absl::Status st = who.role == Role::kNavigator || who.role == Role::kAdmin
+                              ? absl::OkStatus()
+                              : absl::PermissionDeniedError(absl::StrCat("Play needs the navigator role; '", who.name,
+                                                                         "' is a ", RoleName(who.role)));
+        !st.ok()) {
+      return Refused(st);
+    }
+    v1::PlayRequest request;
+    v1::PlayResponse response;
+    while (stream->Read(&request)) {
+      response.Clear();
+      absl::StatusOr<SessionView> v = request.action() == v1::ACTION_UNSPECIFIED
+                                          ? core_->Observe(who, request.session_id())
+                                          : ActOn(who, request.session_id(), request.action());
+      if (v.ok()) {
+        ToProto(*v, response.mutable_observation());
+      } else {
+        response.set_code(static_cast<int>(v.status().code()));
+        response.set_error(std::string(v.status().message()));
+      }
+      if (!stream->Write(response)) break;
+    }
+    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "Play cancelled by the client");
+    return grpc::Status::OK;
+  });
 }
 
 grpc::Status SimulatorService::Fork(grpc::ServerContext* context, const v1::ForkRequest* request,
                                     v1::ForkResponse* response) {
-  NAVCHAT_CALLER(who);
-  absl::StatusOr<std::vector<SessionView>> copies = core_->Fork(*who, request->session_id(), request->count());
-  if (!copies.ok()) return ToGrpc(copies.status());
-  for (const SessionView& v : *copies) ToProto(v, response->add_observations());
-  return grpc::Status::OK;
+  return Handle(kFork, context, [&](const Principal& who) {
+    absl::StatusOr<std::vector<SessionView>> copies = core_->Fork(who, request->session_id(), request->count());
+    if (!copies.ok()) return Refused(copies.status());
+    for (const SessionView& v : *copies) ToProto(v, response->add_observations());
+    return grpc::Status::OK;
+  });
 }
 
 grpc::Status SimulatorService::Close(grpc::ServerContext* context, const v1::CloseRequest* request,
                                      v1::CloseResponse* response) {
-  NAVCHAT_CALLER(who);
-  absl::StatusOr<int> closed =
-      core_->Close(*who, std::vector<std::string>(request->session_ids().begin(), request->session_ids().end()));
-  if (!closed.ok()) return ToGrpc(closed.status());
-  response->set_closed(*closed);
-  return grpc::Status::OK;
+  return Handle(kClose, context, [&](const Principal& who) {
+    absl::StatusOr<int> closed =
+        core_->Close(who, std::vector<std::string>(request->session_ids().begin(), request->session_ids().end()));
+    if (!closed.ok()) return Refused(closed.status());
+    response->set_closed(*closed);
+    return grpc::Status::OK;
+  });
 }
 
 grpc::Status SimulatorService::PlannerView(grpc::ServerContext* context, const v1::PlannerViewRequest* request,
                                            v1::PlannerViewResponse* response) {
-  NAVCHAT_CALLER(who);
-  absl::StatusOr<PlannerResult> r = core_->Planner(*who, request->session_id(), request->hops());
-  if (!r.ok()) return ToGrpc(r.status());
-  for (size_t k = 0; k < r->path.size(); ++k) {
-    response->add_path(r->views[k].scene().viewpoint(r->path[k]).id);
-    ToProto(SessionView{request->session_id(), r->views[k]}, response->add_steps());
-  }
-  return grpc::Status::OK;
+  return Handle(kPlannerView, context, [&](const Principal& who) {
+    absl::StatusOr<PlannerResult> r = core_->Planner(who, request->session_id(), request->hops());
+    if (!r.ok()) return Refused(r.status());
+    for (size_t k = 0; k < r->path.size(); ++k) {
+      response->add_path(r->views[k].scene().viewpoint(r->path[k]).id);
+      ToProto(SessionView{request->session_id(), r->views[k]}, response->add_steps());
+    }
+    return grpc::Status::OK;
+  });
 }
 
 grpc::Status SimulatorService::Score(grpc::ServerContext* context, const v1::ScoreRequest* request,
                                      v1::ScoreResponse* response) {
-  NAVCHAT_CALLER(who);
-  absl::StatusOr<sim::ItemScore> s = core_->Score(*who, request->session_id());
-  if (!s.ok()) return ToGrpc(s.status());
-  v1::Score* out = response->mutable_score();
-  out->set_goal_progress(s->goal_progress);
-  out->set_oracle_goal_progress(s->oracle_goal_progress);
-  out->set_ceiling(s->ceiling);
-  out->set_nav_error(s->nav_error);
-  out->set_oracle_nav_error(s->oracle_nav_error);
-  out->set_success(s->success);
-  out->set_oracle_success(s->oracle_success);
-  out->set_spl(s->spl);
-  out->set_path_length(s->path_length);
-  for (double g : s->gp_curve) out->add_gp_curve(g);
-  return grpc::Status::OK;
+  return Handle(kScore, context, [&](const Principal& who) {
+    absl::StatusOr<sim::ItemScore> s = core_->Score(who, request->session_id());
+    if (!s.ok()) return Refused(s.status());
+    v1::Score* out = response->mutable_score();
+    out->set_goal_progress(s->goal_progress);
+    out->set_oracle_goal_progress(s->oracle_goal_progress);
+    out->set_ceiling(s->ceiling);
+    out->set_nav_error(s->nav_error);
+    out->set_oracle_nav_error(s->oracle_nav_error);
+    out->set_success(s->success);
+    out->set_oracle_success(s->oracle_success);
+    out->set_spl(s->spl);
+    out->set_path_length(s->path_length);
+    for (double g : s->gp_curve) out->add_gp_curve(g);
+    return grpc::Status::OK;
+  });
 }
 
-#undef NAVCHAT_CALLER
+grpc::Status SimulatorService::ExportSession(grpc::ServerContext* context, const v1::ExportSessionRequest* request,
+                                             v1::ExportSessionResponse* response) {
+  return Handle(kExportSession, context, [&](const Principal& who) {
+    absl::StatusOr<SessionSnapshot> snapshot = core_->Export(who, request->session_id(), request->close());
+    if (!snapshot.ok()) return Refused(snapshot.status());
+    const absl::Time now = absl::Now();
+    response->set_token(signer_->Sign(*snapshot, now, now + token_ttl_));
+    response->set_expires_unix(absl::ToUnixSeconds(now + token_ttl_));
+    return grpc::Status::OK;
+  });
+}
+
+grpc::Status SimulatorService::LoadEpisodes(grpc::ServerContext* context, const v1::LoadEpisodesRequest* request,
+                                            v1::LoadEpisodesResponse* response) {
+  return Handle(kLoadEpisodes, context, [&](const Principal& who) {
+    if (who.role != Role::kAdmin) {
+      return Refused(absl::PermissionDeniedError(
+          absl::StrCat("LoadEpisodes needs the admin role; '", who.name, "' is a ", RoleName(who.role))));
+    }
+    absl::StatusOr<std::vector<sim::Episode>> episodes =
+        sim::ParseEpisodes(request->json(), absl::StrCat("LoadEpisodes(split '", request->split(), "').json"),
+                           core_->world());
+    if (!episodes.ok()) return Refused(episodes.status());
+    absl::StatusOr<int> n = core_->LoadSplit(who, request->split(), *std::move(episodes), request->hidden());
+    if (!n.ok()) return Refused(n.status());
+    spdlog::info("'{}' loaded {} episodes as split '{}'{}", who.name, *n, request->split(),
+                 request->hidden() ? " (hidden)" : "");
+    response->set_episodes(*n);
+    return grpc::Status::OK;
+  });
+}
+
+namespace {
+
+absl::StatusOr<std::string> ReadPem(const std::string& path, absl::string_view what) {
+  absl::StatusOr<std::string> text = sim::json::ReadFile(path);
+  if (!text.ok()) return absl::InvalidArgumentError(absl::StrCat(what, ": ", text.status().message()));
+  if (text->find("-----BEGIN") == std::string::npos) {
+    return absl::InvalidArgumentError(absl::StrCat(what, ": ", path, " is not a PEM file"));
+  }
+  return text;
+}
+
+absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> Credentials(const Server::Options& o) {
+  if (o.tls_cert_file.empty() && o.tls_key_file.empty()) {
+    if (!o.tls_client_ca_file.empty()) {
+      return absl::InvalidArgumentError("--tls-client-ca needs --tls-cert and --tls-key");
+    }
+    return grpc::InsecureServerCredentials();
+  }
+  if (o.tls_cert_file.empty() || o.tls_key_file.empty()) {
+    return absl::InvalidArgumentError("TLS needs both --tls-cert and --tls-key");
+  }
+  absl::StatusOr<std::string> cert = ReadPem(o.tls_cert_file, "--tls-cert");
+  if (!cert.ok()) return cert.status();
+  absl::StatusOr<std::string> key = ReadPem(o.tls_key_file, "--tls-key");
+  if (!key.ok()) return key.status();
+  grpc::SslServerCredentialsOptions ssl;
+  ssl.pem_key_cert_pairs.push_back({*key, *cert});
+  if (!o.tls_client_ca_file.empty()) {
+    absl::StatusOr<std::string> ca = ReadPem(o.tls_client_ca_file, "--tls-client-ca");
+    if (!ca.ok()) return ca.status();
+    ssl.pem_root_certs = *ca;
+    ssl.client_certificate_request = GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY;
+  }
+  return grpc::SslServerCredentials(ssl);
+}
+
+}  // namespace
 
 absl::StatusOr<std::unique_ptr<Server>> Server::BuildAndStart(const Options& options,
                                                               std::unique_ptr<SimulatorCore> core,
-                                                              Authenticator auth) {
+                                                              Authenticator auth, TokenSigner signer) {
+  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials = Credentials(options);
+  if (!credentials.ok()) return credentials.status();
   auto server = std::unique_ptr<Server>(new Server());
   server->core_ = std::move(core);
   server->auth_ = std::make_unique<Authenticator>(std::move(auth));
-  server->service_ = std::make_unique<SimulatorService>(server->core_.get(), server->auth_.get());
+  server->signer_ = std::make_unique<TokenSigner>(std::move(signer));
+  server->metrics_ = std::make_unique<RpcMetrics>(SimulatorService::MethodNames());
+  const SimulatorCore* c = server->core_.get();
+  server->metrics_->AddExtra({"navchat_sessions", "Sessions held now.", "gauge",
+                              [c] { return static_cast<double>(c->num_sessions()); }});
+  const std::pair<const char*, const std::atomic<uint64_t>*> counters[] = {
+      {"started", &c->counters().started}, {"forked", &c->counters().forked},   {"resumed", &c->counters().resumed},
+      {"closed", &c->counters().closed},   {"expired", &c->counters().expired}, {"actions", &c->counters().actions}};
+  for (const auto& [name, counter] : counters) {
+    server->metrics_->AddExtra({absl::StrCat("navchat_sessions_", name, "_total"),
+                                absl::StrCat("Sessions ", name, " (actions: actions applied)."), "counter",
+                                [counter] { return static_cast<double>(counter->load()); }});
+  }
+  server->service_ = std::make_unique<SimulatorService>(server->core_.get(), server->auth_.get(),
+                                                        server->signer_.get(), server->metrics_.get(),
+                                                        options.token_ttl);
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
-  builder.AddListeningPort(options.address, grpc::InsecureServerCredentials(), &server->port_);
+  builder.AddListeningPort(options.address, *credentials, &server->port_);
   builder.SetMaxReceiveMessageSize(options.max_message_bytes);
   builder.SetMaxSendMessageSize(options.max_message_bytes);
+  grpc::ResourceQuota quota("navchat-sim");
+  quota.SetMaxThreads(options.max_threads);
+  builder.SetResourceQuota(quota);
   builder.RegisterService(server->service_.get());
+  for (grpc::Service* extra : options.extra_services) builder.RegisterService(extra);
   server->server_ = builder.BuildAndStart();
   if (server->server_ == nullptr || server->port_ == 0) {
     return absl::UnavailableError(absl::StrCat("cannot listen on ", options.address));
   }
+  if (!options.metrics_address.empty()) {
+    RpcMetrics* metrics = server->metrics_.get();
+    absl::StatusOr<std::unique_ptr<MetricsHttpServer>> http =
+        MetricsHttpServer::Start(options.metrics_address, [metrics] { return metrics->Render(); });
+    if (!http.ok()) return http.status();
+    server->metrics_http_ = *std::move(http);
+  }
+  const absl::Duration sweep = std::clamp(server->core_->options().idle_timeout / 4, absl::Seconds(1), absl::Minutes(1));
+  server->sweeper_ = std::thread([s = server.get(), sweep] {
+    while (!s->stop_sweeper_.WaitForNotificationWithTimeout(sweep)) s->core_->ExpireIdle();
+  });
   return server;
 }
 
 void Server::Shutdown(absl::Duration deadline) {
   server_->Shutdown(std::chrono::system_clock::now() + absl::ToChronoSeconds(deadline));
+}
+
+Server::~Server() {
+  if (!stop_sweeper_.HasBeenNotified()) stop_sweeper_.Notify();
+  if (sweeper_.joinable()) sweeper_.join();
 }
 
 }  // namespace navchat::server

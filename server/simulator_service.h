@@ -4,17 +4,27 @@
 
 #include <memory>
 #include <string>
+#include <thread>
+
+#include "absl/synchronization/notification.h"
 
 #include "grpcpp/grpcpp.h"
 #include "navchat/v1/simulator.grpc.pb.h"
 #include "server/auth.h"
+#include "server/metrics.h"
+#include "server/session_token.h"
 #include "server/simulator_core.h"
 
 namespace navchat::server {
 
 class SimulatorService final : public navchat::v1::Simulator::Service {
  public:
-  SimulatorService(SimulatorCore* core, const Authenticator* auth) : core_(core), auth_(auth) {}
+  // The RPC names, in the order RpcMetrics counts them.
+  static std::vector<std::string> MethodNames();
+
+  SimulatorService(SimulatorCore* core, const Authenticator* auth, const TokenSigner* signer, RpcMetrics* metrics,
+                   absl::Duration token_ttl)
+      : core_(core), auth_(auth), signer_(signer), metrics_(metrics), token_ttl_(token_ttl) {}
 
   grpc::Status ListScenes(grpc::ServerContext*, const v1::ListScenesRequest*, v1::ListScenesResponse*) override;
   grpc::Status ListEpisodes(grpc::ServerContext*, const v1::ListEpisodesRequest*, v1::ListEpisodesResponse*) override;
@@ -26,11 +36,27 @@ class SimulatorService final : public navchat::v1::Simulator::Service {
   grpc::Status Close(grpc::ServerContext*, const v1::CloseRequest*, v1::CloseResponse*) override;
   grpc::Status PlannerView(grpc::ServerContext*, const v1::PlannerViewRequest*, v1::PlannerViewResponse*) override;
   grpc::Status Score(grpc::ServerContext*, const v1::ScoreRequest*, v1::ScoreResponse*) override;
+  grpc::Status Play(grpc::ServerContext*, grpc::ServerReaderWriter<v1::PlayResponse, v1::PlayRequest>*) override;
+  grpc::Status ExportSession(grpc::ServerContext*, const v1::ExportSessionRequest*,
+                             v1::ExportSessionResponse*) override;
+  grpc::Status ResumeSession(grpc::ServerContext*, const v1::ResumeSessionRequest*,
+                             v1::ResumeSessionResponse*) override;
+  grpc::Status LoadEpisodes(grpc::ServerContext*, const v1::LoadEpisodesRequest*, v1::LoadEpisodesResponse*) override;
 
  private:
+  enum Method : int;
   absl::StatusOr<Principal> Caller(const grpc::ServerContext* context) const;
+  absl::StatusOr<SessionView> ActOn(const Principal& who, const std::string& session_id, v1::Action action);
+  absl::StatusOr<SessionView> Resume(const Principal& who, const std::string& token);
+  // Authenticates, refuses a call whose deadline has passed, runs `body`, counts and logs the outcome.
+  template <typename Body>
+  grpc::Status Handle(Method method, grpc::ServerContext* context, Body&& body);
+
   SimulatorCore* core_;
   const Authenticator* auth_;
+  const TokenSigner* signer_;
+  RpcMetrics* metrics_;
+  absl::Duration token_ttl_;
 };
 
 // Owns the core, the service and the grpc::Server.
@@ -39,22 +65,37 @@ class Server {
   struct Options {
     std::string address = "127.0.0.1:0";
     int max_message_bytes = 4 << 20;
+    int max_threads = 64;  // bounds concurrent calls and open Play streams
+    // TLS: PEM files. With a certificate and key the port speaks TLS only; with a client CA too,
+    // every client must present a certificate that CA signed.
+    std::string tls_cert_file, tls_key_file, tls_client_ca_file;
+    std::string metrics_address;  // "host:port" for /metrics over HTTP; empty: none
+    absl::Duration token_ttl = absl::Hours(24);
+    std::vector<grpc::Service*> extra_services;  // served beside Simulator (benchmark baselines); not owned
   };
   // The core and authenticator are moved in; `bound_port` is set once started.
   static absl::StatusOr<std::unique_ptr<Server>> BuildAndStart(const Options& options,
                                                                std::unique_ptr<SimulatorCore> core,
-                                                               Authenticator auth);
+                                                               Authenticator auth, TokenSigner signer);
   int port() const { return port_; }
+  int metrics_port() const { return metrics_http_ ? metrics_http_->port() : 0; }
+  const RpcMetrics& metrics() const { return *metrics_; }
   SimulatorCore& core() { return *core_; }
   // Stops accepting calls; in-flight calls finish within `deadline`.
   void Shutdown(absl::Duration deadline = absl::Seconds(5));
   void Wait() { server_->Wait(); }
+  ~Server();
 
  private:
   std::unique_ptr<SimulatorCore> core_;
   std::unique_ptr<Authenticator> auth_;
+  std::unique_ptr<TokenSigner> signer_;
+  std::unique_ptr<RpcMetrics> metrics_;
   std::unique_ptr<SimulatorService> service_;
+  std::unique_ptr<MetricsHttpServer> metrics_http_;
   std::unique_ptr<grpc::Server> server_;
+  absl::Notification stop_sweeper_;
+  std::thread sweeper_;  // drops idle sessions now and then, so they do not wait for a limit
   int port_ = 0;
 };
 

@@ -34,6 +34,24 @@ absl::StatusOr<NavState> NavState::Start(const Scene* scene, int viewpoint, doub
   return NavState(scene, viewpoint, HeadingStep(heading), ElevationLevel(elevation));
 }
 
+absl::StatusOr<NavState> NavState::Restore(const Scene* scene, int viewpoint, int heading_step,
+                                           int elevation_level, int steps, bool stopped) {
+  absl::StatusOr<NavState> state = Start(scene, viewpoint, 0.0);
+  if (!state.ok()) return state.status();
+  if (heading_step < 0 || heading_step >= kHeadingSteps) {
+    return absl::InvalidArgumentError(absl::StrCat("heading_step ", heading_step, ", expected 0..", kHeadingSteps - 1));
+  }
+  if (elevation_level < 0 || elevation_level >= kElevationLevels) {
+    return absl::InvalidArgumentError(absl::StrCat("elevation_level ", elevation_level, ", expected 0..", kElevationLevels - 1));
+  }
+  if (steps < 0) return absl::InvalidArgumentError(absl::StrCat("steps ", steps, ", expected >= 0"));
+  state->heading_step_ = static_cast<int8_t>(heading_step);
+  state->elevation_level_ = static_cast<int8_t>(elevation_level);
+  state->steps_ = steps;
+  state->stopped_ = stopped;
+  return state;
+}
+
 absl::Status NavState::Apply(Action action) {
   if (stopped_) {
     return absl::FailedPreconditionError(

@@ -26,6 +26,9 @@ class NavState {
   // InvalidArgument when `viewpoint` is out of range or not included.
   static absl::StatusOr<NavState> Start(const Scene* scene, int viewpoint, double heading_radians,
                                         double elevation_radians = 0.0);
+  // A state exactly as saved (session export/resume): InvalidArgument naming the bad field.
+  static absl::StatusOr<NavState> Restore(const Scene* scene, int viewpoint, int heading_step, int elevation_level,
+                                          int steps, bool stopped);
 
   // left/right turn 30 degrees; up/down move between -30, 0, +30 degrees and saturate; forward moves
   // to Navigable()[0]; stop ends the episode.

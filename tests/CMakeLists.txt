@@ -13,7 +13,17 @@ add_executable(sim_server_test sim_server_test.cc)
 target_link_libraries(sim_server_test PRIVATE navchat::clients navchat::server GTest::gtest_main GTest::gmock)
 gtest_discover_tests(sim_server_test DISCOVERY_TIMEOUT 60)
 
+add_executable(sim_server_session_test sim_server_session_test.cc)
+target_link_libraries(sim_server_session_test PRIVATE navchat::clients navchat::server PkgConfig::httplib
+  GTest::gtest_main GTest::gmock)
+gtest_discover_tests(sim_server_session_test DISCOVERY_TIMEOUT 60)
+
 add_test(NAME python_interop_test
   COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/python_interop_test.py
           --sim $<TARGET_FILE:navchat-sim> --proto-dir ${PROJECT_SOURCE_DIR}/proto)
 set_tests_properties(python_interop_test PROPERTIES TIMEOUT 60)
+
+add_test(NAME two_replica_resume_test
+  COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/two_replica_resume_test.py
+          --sim $<TARGET_FILE:navchat-sim> --proto-dir ${PROJECT_SOURCE_DIR}/proto)
+set_tests_properties(two_replica_resume_test PROPERTIES TIMEOUT 60)

@@ -1,75 +1,12 @@
 // End-to-end tests of navchat-sim's service through a real gRPC server on loopback.
 #include <algorithm>
 
-#include "clients/sim_client.h"
-#include "gmock/gmock.h"
-#include "gtest/gtest.h"
-#include "server/simulator_service.h"
-#include "simulator/sample_world.h"
+#include "tests/sim_server_fixture.h"
 
 namespace navchat {
 namespace {
 
 using ::testing::HasSubstr;
-
-constexpr char kNav[] = "navigator-token-1";
-constexpr char kNav2[] = "navigator-token-2";
-constexpr char kGuide[] = "guide-token-1";
-constexpr char kTrustedGuide[] = "trusted-guide-token";
-constexpr char kEval[] = "evaluator-token-1";
-
-class SimServerTest : public ::testing::Test {
- protected:
-  void SetUp() override { Restart({}); }
-
-  void Restart(server::CoreOptions options) {
-    server_.reset();
-    auto world = sim::LoadWorldFromFiles(sim::SampleWorldFiles().world);
-    ASSERT_TRUE(world.ok());
-    auto eps = sim::ParseEpisodes(sim::SampleWorldFiles().episodes_json, "sample", **world);
-    ASSERT_TRUE(eps.ok());
-    std::vector<server::SplitEpisodes> splits = {{"sample", *eps}, {"test", *eps}};
-    options.hidden_splits = {"test"};
-    options.clock = [this] { return now_; };
-    goal_ids_.clear();
-    for (const sim::Episode& ep : *eps) {
-      for (int v : ep.goal.end_viewpoints) goal_ids_.push_back((*world)->Find(ep.view.scan)->viewpoint(v).id);
-    }
-    auto auth = server::Authenticator::FromSpecs({absl::StrCat("navigator:nav1:", kNav),
-                                                  absl::StrCat("navigator:nav2:", kNav2),
-                                                  absl::StrCat("guide:guide1:", kGuide),
-                                                  absl::StrCat("guide+trusted:house-guide:", kTrustedGuide),
-                                                  absl::StrCat("evaluator:eval:", kEval)});
-    ASSERT_TRUE(auth.ok()) << auth.status();
-    auto core = std::make_unique<server::SimulatorCore>(*world, std::move(splits), options);
-    auto srv = server::Server::BuildAndStart({}, std::move(core), *std::move(auth));
-    ASSERT_TRUE(srv.ok()) << srv.status();
-    server_ = *std::move(srv);
-    address_ = absl::StrCat("127.0.0.1:", server_->port());
-  }
-  clients::SimClient As(const char* token) { return clients::SimClient::Connect(address_, token); }
-
-  // One action towards `next` (a neighbour id): forward when it is first in view; else turn (or tilt)
-  // so that it becomes first.
-  static v1::Action Towards(const v1::Observation& o, const std::string& next) {
-    for (int k = 0; k < o.navigable_size(); ++k) {
-      const v1::NavigableViewpoint& n = o.navigable(k);
-      if (n.viewpoint() != next) continue;
-      if (k == 0) return v1::ACTION_FORWARD;
-      if (n.rel_heading() > 0.27) return v1::ACTION_RIGHT;
-      if (n.rel_heading() < -0.27) return v1::ACTION_LEFT;
-      if (n.rel_elevation() > 0.27) return v1::ACTION_UP;
-      if (n.rel_elevation() < -0.27) return v1::ACTION_DOWN;
-      return n.rel_heading() > 0 ? v1::ACTION_RIGHT : v1::ACTION_LEFT;
-    }
-    return v1::ACTION_RIGHT;
-  }
-
-  absl::Time now_ = absl::FromUnixSeconds(1000000);
-  std::unique_ptr<server::Server> server_;
-  std::string address_;
-  std::vector<std::string> goal_ids_;
-};
 
 TEST_F(SimServerTest, AFullEpisodeGuidedByThePlannerReachesTheGoal) {
   auto nav = As(kNav);

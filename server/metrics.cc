@@ -1,0 +1,95 @@
+#include "server/metrics.h"
+
+#include <httplib.h>
+
+#include "absl/status/status.h"
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+
+namespace navchat::server {
+namespace {
+
+constexpr const char* kCodeNames[RpcMetrics::kCodes] = {
+    "OK",        "CANCELLED",         "UNKNOWN",            "INVALID_ARGUMENT", "DEADLINE_EXCEEDED", "NOT_FOUND",
+    "ALREADY_EXISTS", "PERMISSION_DENIED", "RESOURCE_EXHAUSTED", "FAILED_PRECONDITION", "ABORTED",
+    "OUT_OF_RANGE", "UNIMPLEMENTED", "INTERNAL", "UNAVAILABLE", "DATA_LOSS", "UNAUTHENTICATED"};
+
+}  // namespace
+
+RpcMetrics::RpcMetrics(std::vector<std::string> methods) : methods_(methods.size()) {
+  for (size_t k = 0; k < methods.size(); ++k) methods_[k].name = std::move(methods[k]);
+}
+
+void RpcMetrics::Record(int method, int code, absl::Duration latency) {
+  Method& m = methods_[method];
+  if (code < 0 || code >= kCodes) code = 2;
+  m.codes[code].fetch_add(1, std::memory_order_relaxed);
+  const double seconds = absl::ToDoubleSeconds(latency);
+  size_t b = 0;
+  while (b < kBuckets.size() && seconds > kBuckets[b]) ++b;
+  m.buckets[b].fetch_add(1, std::memory_order_relaxed);
+  m.sum_ns.fetch_add(static_cast<uint64_t>(absl::ToInt64Nanoseconds(latency)), std::memory_order_relaxed);
+}
+
+std::string RpcMetrics::Render() const {
+  std::string out;
+  absl::StrAppend(&out, "# HELP navchat_rpcs_total RPCs handled, by method and status code.\n",
+                  "# TYPE navchat_rpcs_total counter\n");
+  for (const Method& m : methods_) {
+    for (int c = 0; c < kCodes; ++c) {
+      const uint64_t n = m.codes[c].load(std::memory_order_relaxed);
+      if (n == 0 && c != 0) continue;
+      absl::StrAppend(&out, "navchat_rpcs_total{method=\"", m.name, "\",code=\"", kCodeNames[c], "\"} ", n, "\n");
+    }
+  }
+  absl::StrAppend(&out, "# HELP navchat_rpc_latency_seconds Server-side RPC latency, by method.\n",
+                  "# TYPE navchat_rpc_latency_seconds histogram\n");
+  for (const Method& m : methods_) {
+    uint64_t cumulative = 0;
+    for (size_t b = 0; b <= kBuckets.size(); ++b) {
+      cumulative += m.buckets[b].load(std::memory_order_relaxed);
+      const std::string le = b < kBuckets.size() ? absl::StrFormat("%g", kBuckets[b]) : "+Inf";
+      absl::StrAppend(&out, "navchat_rpc_latency_seconds_bucket{method=\"", m.name, "\",le=\"", le, "\"} ",
+                      cumulative, "\n");
+    }
+    absl::StrAppend(&out, "navchat_rpc_latency_seconds_sum{method=\"", m.name, "\"} ",
+                    absl::StrFormat("%.9f", m.sum_ns.load(std::memory_order_relaxed) * 1e-9), "\n",
+                    "navchat_rpc_latency_seconds_count{method=\"", m.name, "\"} ", cumulative, "\n");
+  }
+  for (const Extra& e : extras_) {
+    absl::StrAppend(&out, "# HELP ", e.name, " ", e.help, "\n# TYPE ", e.name, " ", e.type, "\n", e.name, " ",
+                    absl::StrFormat("%.17g", e.value()), "\n");
+  }
+  return out;
+}
+
+absl::StatusOr<std::unique_ptr<MetricsHttpServer>> MetricsHttpServer::Start(const std::string& address,
+                                                                             std::function<std::string()> render) {
+  const size_t colon = address.rfind(':');
+  int port = 0;
+  if (colon == std::string::npos || !absl::SimpleAtoi(address.substr(colon + 1), &port) || port < 0 ||
+      port > 65535) {
+    return absl::InvalidArgumentError(absl::StrCat("metrics address '", address, "': expected HOST:PORT"));
+  }
+  const std::string host = address.substr(0, colon);
+  auto server = std::unique_ptr<MetricsHttpServer>(new MetricsHttpServer());
+  server->http_ = std::make_unique<httplib::Server>();
+  server->http_->Get("/metrics", [render](const httplib::Request&, httplib::Response& res) {
+    res.set_content(render(), "text/plain; version=0.0.4; charset=utf-8");
+  });
+  server->http_->Get("/healthz", [](const httplib::Request&, httplib::Response& res) {
+    res.set_content("ok\n", "text/plain");
+  });
+  server->port_ = port == 0 ? server->http_->bind_to_any_port(host) : (server->http_->bind_to_port(host, port) ? port : -1);
+  if (server->port_ <= 0) return absl::UnavailableError(absl::StrCat("metrics: cannot listen on ", address));
+  server->thread_ = std::thread([http = server->http_.get()] { http->listen_after_bind(); });
+  return server;
+}
+
+MetricsHttpServer::~MetricsHttpServer() {
+  http_->stop();
+  if (thread_.joinable()) thread_.join();
+}
+
+}  // namespace navchat::server

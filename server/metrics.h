@@ -1,0 +1,74 @@
+// RPC counters and latency histograms in the Prometheus text format, lock-free on the hot path, and
+// a small HTTP server (cpp-httplib) that serves them at /metrics.
+#ifndef NAVCHAT_SERVER_METRICS_H_
+#define NAVCHAT_SERVER_METRICS_H_
+
+#include <array>
+#include <atomic>
+#include <functional>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+
+namespace httplib {
+class Server;
+}
+
+namespace navchat::server {
+
+class RpcMetrics {
+ public:
+  static constexpr int kCodes = 17;  // grpc::StatusCode 0..16
+  // Upper bounds in seconds; +Inf is implicit.
+  static constexpr std::array<double, 14> kBuckets = {1e-5,   2.5e-5, 5e-5, 1e-4, 2.5e-4, 5e-4, 1e-3,
+                                                      2.5e-3, 5e-3,   1e-2, 2.5e-2, 0.1,  1.0,  10.0};
+
+  explicit RpcMetrics(std::vector<std::string> methods);
+  // `method` indexes the constructor's list; codes outside 0..16 count as 2 (UNKNOWN).
+  void Record(int method, int code, absl::Duration latency);
+  uint64_t Count(int method, int code) const { return methods_[method].codes[code].load(); }
+
+  // A gauge or counter computed at scrape time.
+  struct Extra {
+    std::string name;
+    std::string help;
+    std::string type;  // "gauge" or "counter"
+    std::function<double()> value;
+  };
+  void AddExtra(Extra extra) { extras_.push_back(std::move(extra)); }
+  std::string Render() const;
+
+ private:
+  struct Method {
+    std::string name;
+    std::array<std::atomic<uint64_t>, kCodes> codes{};
+    std::array<std::atomic<uint64_t>, kBuckets.size() + 1> buckets{};
+    std::atomic<uint64_t> sum_ns{0};
+  };
+  std::vector<Method> methods_;
+  std::vector<Extra> extras_;
+};
+
+// Serves GET /metrics (text/plain; version=0.0.4) and GET /healthz on its own thread.
+class MetricsHttpServer {
+ public:
+  // "host:port" (port 0 picks one); Unavailable when it cannot bind.
+  static absl::StatusOr<std::unique_ptr<MetricsHttpServer>> Start(const std::string& address,
+                                                                  std::function<std::string()> render);
+  ~MetricsHttpServer();
+  int port() const { return port_; }
+
+ private:
+  MetricsHttpServer() = default;
+  std::unique_ptr<httplib::Server> http_;
+  std::thread thread_;
+  int port_ = 0;
+};
+
+}  // namespace navchat::server
+
+#endif  // NAVCHAT_SERVER_METRICS_H_

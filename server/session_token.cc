@@ -1,0 +1,114 @@
+#include "server/session_token.h"
+
+#include <openssl/crypto.h>
+#include <openssl/evp.h>
+#include <openssl/hmac.h>
+#include <openssl/rand.h>
+
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/strings/escaping.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
+#include "navchat/v1/session_token.pb.h"
+#include "simulator/json_util.h"
+
+namespace navchat::server {
+namespace {
+
+constexpr char kPrefix[] = "v1";
+constexpr int kVersion = 1;
+
+absl::Status Malformed(absl::string_view why) {
+  return absl::InvalidArgumentError(absl::StrCat("token: ", why));
+}
+
+}  // namespace
+
+absl::StatusOr<TokenSigner> TokenSigner::FromKey(std::string key) {
+  if (key.size() < kMinKeyBytes) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("token signing key: ", key.size(), " bytes, at least ", kMinKeyBytes, " needed"));
+  }
+  return TokenSigner(std::move(key));
+}
+
+absl::StatusOr<TokenSigner> TokenSigner::FromFile(const std::string& path) {
+  absl::StatusOr<std::string> key = sim::json::ReadFile(path);
+  if (!key.ok()) return key.status();
+  while (!key->empty() && (key->back() == '\n' || key->back() == '\r')) key->pop_back();
+  absl::StatusOr<TokenSigner> signer = FromKey(*std::move(key));
+  if (!signer.ok()) return absl::InvalidArgumentError(absl::StrCat(path, ": ", signer.status().message()));
+  return signer;
+}
+
+TokenSigner TokenSigner::Random() {
+  std::string key(kMinKeyBytes, '\0');
+  RAND_bytes(reinterpret_cast<unsigned char*>(key.data()), static_cast<int>(key.size()));
+  return TokenSigner(std::move(key));
+}
+
+std::string TokenSigner::Mac(absl::string_view payload) const {
+  unsigned char out[EVP_MAX_MD_SIZE];
+  unsigned int len = 0;
+  HMAC(EVP_sha256(), key_.data(), static_cast<int>(key_.size()),
+       reinterpret_cast<const unsigned char*>(payload.data()), payload.size(), out, &len);
+  return std::string(reinterpret_cast<const char*>(out), len);
+}
+
+std::string TokenSigner::Sign(const SessionSnapshot& s, absl::Time issued, absl::Time expires) const {
+  v1::SessionToken t;
+  t.set_version(kVersion);
+  t.set_episode_id(s.episode_id);
+  t.set_scan(s.scan);
+  t.set_owner(s.owner);
+  t.set_guide(s.guide);
+  for (const std::string& v : s.trajectory) t.add_trajectory(v);
+  t.set_viewpoint(s.viewpoint);
+  t.set_heading_step(s.heading_step);
+  t.set_elevation_level(s.elevation_level);
+  t.set_steps(s.steps);
+  t.set_stopped(s.stopped);
+  t.set_issued_unix(absl::ToUnixSeconds(issued));
+  t.set_expires_unix(absl::ToUnixSeconds(expires));
+  const std::string payload = absl::StrCat(kPrefix, ".", absl::WebSafeBase64Escape(t.SerializeAsString()));
+  return absl::StrCat(payload, ".", absl::WebSafeBase64Escape(Mac(payload)));
+}
+
+absl::StatusOr<SessionSnapshot> TokenSigner::Verify(absl::string_view token, absl::Time now) const {
+  if (token.empty()) return Malformed("empty");
+  std::vector<absl::string_view> parts = absl::StrSplit(token, '.');
+  if (parts.size() != 3 || parts[0] != kPrefix) {
+    return Malformed("not a navchat session token (expected v1.<payload>.<signature>)");
+  }
+  const absl::string_view signed_part = token.substr(0, parts[0].size() + 1 + parts[1].size());
+  std::string mac, bytes;
+  if (!absl::WebSafeBase64Unescape(parts[2], &mac) || !absl::WebSafeBase64Unescape(parts[1], &bytes)) {
+    return Malformed("not base64url");
+  }
+  const std::string expected = Mac(signed_part);
+  if (mac.size() != expected.size() || CRYPTO_memcmp(mac.data(), expected.data(), mac.size()) != 0) {
+    return Malformed("signature does not match: the token was altered, or signed by a server with another key");
+  }
+  v1::SessionToken t;
+  if (!t.ParseFromString(bytes) || t.version() != kVersion) return Malformed("unreadable payload");
+  if (absl::FromUnixSeconds(t.expires_unix()) < now) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("token: expired at ", absl::FormatTime(absl::FromUnixSeconds(t.expires_unix()))));
+  }
+  SessionSnapshot s;
+  s.episode_id = t.episode_id();
+  s.scan = t.scan();
+  s.owner = t.owner();
+  s.guide = t.guide();
+  s.trajectory.assign(t.trajectory().begin(), t.trajectory().end());
+  s.viewpoint = t.viewpoint();
+  s.heading_step = t.heading_step();
+  s.elevation_level = t.elevation_level();
+  s.steps = t.steps();
+  s.stopped = t.stopped();
+  return s;
+}
+
+}  // namespace navchat::server

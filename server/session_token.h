@@ -1,0 +1,39 @@
+// Signed session tokens (ExportSession/ResumeSession): "v1.<payload>.<mac>", both base64url, the
+// payload a serialized navchat.v1.SessionToken and the mac its HMAC-SHA256 under a key that every
+// replica shares. The payload is signed, not encrypted: it holds only what its owner already knows.
+#ifndef NAVCHAT_SERVER_SESSION_TOKEN_H_
+#define NAVCHAT_SERVER_SESSION_TOKEN_H_
+
+#include <string>
+
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+#include "absl/time/time.h"
+#include "server/simulator_core.h"
+
+namespace navchat::server {
+
+class TokenSigner {
+ public:
+  static constexpr size_t kMinKeyBytes = 32;
+  // InvalidArgument when the key is shorter than kMinKeyBytes.
+  static absl::StatusOr<TokenSigner> FromKey(std::string key);
+  // The key is the file's bytes (trailing newline dropped); errors name the file.
+  static absl::StatusOr<TokenSigner> FromFile(const std::string& path);
+  // A random key: tokens resume only on this process.
+  static TokenSigner Random();
+
+  std::string Sign(const SessionSnapshot& snapshot, absl::Time issued, absl::Time expires) const;
+  // InvalidArgument for a malformed or tampered token (or one signed with another key);
+  // FailedPrecondition once expired.
+  absl::StatusOr<SessionSnapshot> Verify(absl::string_view token, absl::Time now) const;
+
+ private:
+  explicit TokenSigner(std::string key) : key_(std::move(key)) {}
+  std::string Mac(absl::string_view payload) const;
+  std::string key_;
+};
+
+}  // namespace navchat::server
+
+#endif  // NAVCHAT_SERVER_SESSION_TOKEN_H_

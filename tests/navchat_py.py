@@ -1,0 +1,63 @@
+"""Helpers for the Python end-to-end tests: stubs generated from the .proto files alone, and
+navchat-sim processes on loopback."""
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+
+
+def build_stubs(proto_dir):
+    """Generates navchat.v1 Python modules with protoc + grpc_python_plugin; returns (pb, rpc)."""
+    out = tempfile.mkdtemp(prefix="navchat_py_")
+    protos = [os.path.join(proto_dir, "navchat/v1", f) for f in ("simulator.proto", "session_token.proto")]
+    subprocess.run(["protoc", "-I", proto_dir, "--python_out", out, "--grpc_python_out", out,
+                    "--plugin=protoc-gen-grpc_python=/usr/bin/grpc_python_plugin"] + protos, check=True)
+    sys.path.insert(0, out)
+    from navchat.v1 import simulator_pb2, simulator_pb2_grpc
+    return simulator_pb2, simulator_pb2_grpc
+
+
+def setup():
+    """Parses --sim and --proto-dir; returns (args, simulator_pb2, simulator_pb2_grpc)."""
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sim", required=True, help="the navchat-sim binary")
+    ap.add_argument("--proto-dir", required=True, help="the repository's proto/ folder")
+    args = ap.parse_args()
+    return (args, *build_stubs(args.proto_dir))
+
+
+class Sim:
+    """A navchat-sim process; `info` is the JSON line it prints once serving."""
+
+    def __init__(self, binary, *args):
+        self.proc = subprocess.Popen([binary, "--address", "127.0.0.1:0", "--shutdown-grace-seconds", "1", *args], stdout=subprocess.PIPE, text=True)
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError("navchat-sim exited before serving (rc %s)" % self.proc.wait())
+        self.info = json.loads(line)
+        self.address = self.info["listening"]
+
+    def stop(self):
+        """SIGTERM; returns the exit code."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        return self.proc.wait(timeout=10)
+
+
+class Checks:
+    def __init__(self):
+        self.passed = self.failed = 0
+
+    def check(self, ok, what):
+        print(("ok   " if ok else "FAIL ") + what)
+        if ok:
+            self.passed += 1
+        else:
+            self.failed += 1
+
+    def finish(self):
+        print("%d passed, %d failed" % (self.passed, self.failed))
+        sys.exit(1 if self.failed else 0)
