@@ -1,6 +1,8 @@
-add_library(navchat_clients sim_client.cc)
+add_library(navchat_clients sim_client.cc map_render.cc)
 add_library(navchat::clients ALIAS navchat_clients)
-target_link_libraries(navchat_clients PUBLIC navchat::proto navchat::server absl::statusor absl::time)
+target_link_libraries(navchat_clients PUBLIC navchat::proto navchat::server absl::statusor absl::time
+  PRIVATE ${OpenCV_LIBS})
+target_include_directories(navchat_clients SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 
 add_executable(navchat navchat_main.cc)
-target_link_libraries(navchat PRIVATE navchat::simulator CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(navchat PRIVATE navchat::simulator navchat::clients CLI11::CLI11 nlohmann_json::nlohmann_json)

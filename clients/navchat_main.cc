@@ -13,7 +13,11 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
 #include "nlohmann/json.hpp"
+#include "clients/map_render.h"
 #include "simulator/bleu.h"
+#include "simulator/house_gen.h"
+#include "simulator/json_util.h"
+#include "simulator/world_stats.h"
 #include "simulator/episode.h"
 #include "simulator/metrics.h"
 #include "simulator/nav_state.h"
@@ -32,18 +36,29 @@ constexpr int kExitError = 1;
 constexpr int kExitPartial = 3;  // score: some items invalid or missing
 
 struct DataFlags {
+  std::string data;          // a data root: matterport/connectivity and cvdn/ (real or generated)
   std::string connectivity;  // empty: the built-in sample
   std::string annotations;
   std::vector<std::string> scans;
   void Add(CLI::App* cmd) {
+    cmd->add_option("--data", data,
+                    "data root holding matterport/connectivity/ and cvdn/ (../shared/data, or a generated world)");
     cmd->add_option("--connectivity", connectivity,
                     "Matterport connectivity directory (<scan>_connectivity.json); default: the built-in sample");
     cmd->add_option("--annotations", annotations,
                     "CVDN annotation directory (house_region_to_panorama.json, house_obj_regions.json, ...)");
     cmd->add_option("--scans", scans, "only these scans")->delimiter(',');
   }
-  bool builtin() const { return connectivity.empty(); }
+  bool builtin() const { return connectivity.empty() && data.empty(); }
   absl::StatusOr<std::shared_ptr<const sim::World>> Load() const {
+    if (!data.empty()) {
+      if (!connectivity.empty() || !annotations.empty()) {
+        return absl::InvalidArgumentError("--data replaces --connectivity and --annotations; give one or the other");
+      }
+      return sim::LoadWorld({.connectivity_dir = data + "/matterport/connectivity",
+                             .annotations_dir = data + "/cvdn",
+                             .scans = scans});
+    }
     if (builtin()) {
       if (!annotations.empty() || !scans.empty()) {
         return absl::InvalidArgumentError("--annotations and --scans need --connectivity");
@@ -221,6 +236,98 @@ int RunBleu(const std::string& hyp_path, const std::string& ref_path) {
   return 0;
 }
 
+int RunWorldGenerate(const sim::GenerateOptions& options, const std::string& out) {
+  absl::StatusOr<sim::GeneratedWorld> world = sim::GenerateWorld(options);
+  if (!world.ok()) return Fail(world.status());
+  if (absl::Status st = sim::WriteGeneratedWorld(*world, out); !st.ok()) return Fail(st);
+  json splits = json::object();
+  for (const auto& [split, text] : world->episode_files) splits[split] = json::parse(text).size();
+  Print({{"written", out}, {"houses", world->houses.size()}, {"seed", options.seed}, {"games", splits}});
+  return 0;
+}
+
+int RunWorldStats(const DataFlags& data) {
+  absl::StatusOr<std::shared_ptr<const sim::World>> world = data.Load();
+  if (!world.ok()) return Fail(world.status());
+  std::cout << sim::WorldStatsJson(sim::ComputeWorldStats(**world)) << std::endl;
+  return 0;
+}
+
+absl::StatusOr<std::vector<int>> TrajectoryFromFile(const std::string& path, const sim::Scene& scene,
+                                                    const std::string& episode_id) {
+  // A results file ([{inst_idx, trajectory: [[viewpoint, heading, elevation], ...]}]) or a JSON list of ids.
+  ASSIGN_OR_RETURN(std::string text, sim::json::ReadFile(path));
+  json doc = json::parse(text, nullptr, false);
+  if (doc.is_discarded()) return absl::InvalidArgumentError(absl::StrCat(path, ": not JSON"));
+  json points;
+  if (doc.is_array() && !doc.empty() && doc[0].is_string()) {
+    points = doc;
+  } else if (doc.is_array()) {
+    for (const json& item : doc) {
+      if (!item.is_object()) continue;
+      const json id = item.value("inst_idx", json());
+      const std::string id_text = id.is_string() ? id.get<std::string>() : id.dump();
+      if (episode_id.empty() || id_text == episode_id) {
+        points = item.value("trajectory", json::array());
+        break;
+      }
+    }
+  }
+  if (!points.is_array() || points.empty()) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": no trajectory", episode_id.empty() ? "" : " for episode ", episode_id));
+  }
+  std::vector<int> out;
+  for (size_t k = 0; k < points.size(); ++k) {
+    const json& p = points[k];
+    const std::string id = p.is_string() ? p.get<std::string>() : p.is_array() && !p.empty() && p[0].is_string() ? p[0].get<std::string>() : "";
+    const std::optional<int> v = scene.Find(id);
+    if (!v.has_value()) {
+      return absl::InvalidArgumentError(absl::StrCat(path, ": trajectory[", k, "]: unknown viewpoint '", id, "' in ", scene.scan()));
+    }
+    out.push_back(*v);
+  }
+  return out;
+}
+
+int RunWorldRender(const DataFlags& data, const std::string& scan, const std::string& episodes_path,
+                   const std::string& episode_id, const std::string& trajectory, int floor, const std::string& out) {
+  absl::StatusOr<std::shared_ptr<const sim::World>> world = data.Load();
+  if (!world.ok()) return Fail(world.status());
+  const sim::Scene* scene = (*world)->Find(scan);
+  if (scene == nullptr) return Fail(absl::NotFoundError(absl::StrCat("--scan ", scan, ": not loaded")));
+  clients::MapOptions options;
+  options.floor = floor;
+  if (!episode_id.empty()) {
+    std::string path = episodes_path;
+    absl::StatusOr<std::vector<sim::Episode>> eps = LoadEpisodesOrSample(path, data, **world);
+    if (!eps.ok()) return Fail(eps.status());
+    const sim::Episode* ep = nullptr;
+    for (const sim::Episode& e : *eps) {
+      if (e.view.id == episode_id) ep = &e;
+    }
+    if (ep == nullptr) return Fail(absl::NotFoundError(absl::StrCat("--episode ", episode_id, ": not in the episodes")));
+    if (ep->view.scan != scan) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat("--episode ", episode_id, " is in scan ", ep->view.scan, ", not ", scan)));
+    }
+    options.start = ep->view.start_viewpoint;
+    options.goal_viewpoints = ep->goal.end_viewpoints;
+  }
+  if (!trajectory.empty()) {
+    absl::StatusOr<std::vector<int>> t = TrajectoryFromFile(trajectory, *scene, episode_id);
+    if (!t.ok()) return Fail(t.status());
+    options.trajectory = *t;
+  }
+  if (!options.goal_viewpoints.empty()) {
+    const int at = options.trajectory.empty() ? options.start : options.trajectory.back();
+    options.planner_path = sim::PlannerPath(*scene, at, options.goal_viewpoints);
+  }
+  absl::StatusOr<std::string> png = clients::RenderMapPng(*scene, options);
+  if (!png.ok()) return Fail(png.status());
+  if (absl::Status st = sim::WriteFileAtomically(out, *png); !st.ok()) return Fail(st);
+  Print({{"written", out}, {"scan", scan}, {"bytes", png->size()}});
+  return 0;
+}
+
 }  // namespace
 
 int Main(int argc, char** argv) {
@@ -268,7 +375,37 @@ int Main(int argc, char** argv) {
   auto* sample = app.add_subcommand("sample", "Write the built-in sample world as data files");
   sample->add_option("--out", sample_out)->required();
 
+  auto* world_cmd = app.add_subcommand("world", "The built-in world: generate houses, their statistics, maps");
+  world_cmd->require_subcommand(1);
+  sim::GenerateOptions gen;
+  std::string gen_out;
+  auto* generate = world_cmd->add_subcommand("generate", "Generate houses, games and scripted dialogues as data files");
+  generate->add_option("--houses", gen.houses)->capture_default_str();
+  generate->add_option("--seed", gen.seed)->capture_default_str();
+  generate->add_option("--out", gen_out, "the data root to write (matterport/, cvdn/)")->required();
+  DataFlags stats_data;
+  auto* stats = world_cmd->add_subcommand("stats", "Statistics of a world's houses (JSON)");
+  stats_data.Add(stats);
+  stats->add_option("dir", stats_data.data, "a data root (same as --data)");
+  DataFlags render_data;
+  std::string render_scan, render_episodes, render_episode, render_trajectory, render_out;
+  int render_floor = -1;
+  auto* render = world_cmd->add_subcommand("render", "A top-down PNG map of a house floor");
+  render_data.Add(render);
+  render->add_option("--scan", render_scan)->required();
+  render->add_option("--episodes", render_episodes, "CVDN or NDH episode file (with --episode)");
+  render->add_option("--episode", render_episode, "show this episode's start, goal room and planner path");
+  render->add_option("--trajectory", render_trajectory, "a results file or a JSON list of viewpoint ids");
+  render->add_option("--floor", render_floor, "default: the start's floor");
+  render->add_option("--out", render_out)->required();
+
   CLI11_PARSE(app, argc, argv);
+  if (*generate) return RunWorldGenerate(gen, gen_out);
+  if (*stats) return RunWorldStats(stats_data);
+  if (*render) {
+    return RunWorldRender(render_data, render_scan, render_episodes, render_episode, render_trajectory, render_floor,
+                          render_out);
+  }
   if (*scenes) return RunScenes(scenes_data);
   if (*planner) return RunPlanner(planner_data, planner_episodes, hops);
   if (*walk) return RunWalk(walk_data, walk_scan, walk_viewpoint, walk_heading, walk_elevation, walk_actions);

@@ -1,6 +1,7 @@
 // navchat-sim: the simulator server. Prints {"listening": "HOST:PORT"} once serving; SIGTERM or
 // SIGINT stops it gracefully (in-flight calls finish, new ones are refused).
 #include <csignal>
+#include <filesystem>
 #include <iostream>
 #include <thread>
 
@@ -31,13 +32,16 @@ int main(int argc, char** argv) {
   server::Server::Options options;
   options.address = "127.0.0.1:50051";
   server::CoreOptions core_options;
-  std::string connectivity, annotations, credentials_file;
+  std::string data, connectivity, annotations, credentials_file;
   std::vector<std::string> episode_specs, credential_specs, hidden;
   int idle_seconds = 1800;
   int token_ttl_seconds = 86400;
   double grace_seconds = 5;
   std::string token_key_file, log_level = "info";
   app.add_option("--address", options.address, "host:port to listen on")->capture_default_str();
+  app.add_option("--data", data,
+                 "data root (matterport/connectivity, cvdn/): ../shared/data or a `navchat world generate` folder; its "
+                 "cvdn/{train,val_seen,val_unseen,test}.json become those splits");
   app.add_option("--connectivity", connectivity, "Matterport connectivity directory; default: the built-in sample");
   app.add_option("--annotations", annotations, "CVDN annotation directory");
   app.add_option("--episodes", episode_specs, "SPLIT=FILE (CVDN or NDH), repeatable");
@@ -76,6 +80,17 @@ int main(int argc, char** argv) {
   options.token_ttl = absl::Seconds(token_ttl_seconds);
   core_options.hidden_splits = hidden;
 
+  if (!data.empty()) {
+    if (!connectivity.empty() || !annotations.empty()) {
+      return Fail(absl::InvalidArgumentError("--data replaces --connectivity and --annotations; give one or the other"));
+    }
+    connectivity = data + "/matterport/connectivity";
+    annotations = data + "/cvdn";
+    for (const char* split : {"train", "val_seen", "val_unseen", "test"}) {
+      const std::string file = absl::StrCat(annotations, "/", split, ".json");
+      if (std::filesystem::exists(file)) episode_specs.push_back(absl::StrCat(split, "=", file));
+    }
+  }
   absl::StatusOr<std::shared_ptr<const sim::World>> world =
       connectivity.empty() ? sim::LoadWorldFromFiles(sim::SampleWorldFiles().world)
                            : sim::LoadWorld({.connectivity_dir = connectivity, .annotations_dir = annotations});

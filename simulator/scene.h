@@ -38,7 +38,8 @@ struct Viewpoint {
 // A region of the house (CVDN's region index), with its viewpoints.
 struct Room {
   std::string region;    // region id as the annotation files spell it
-  std::string category;  // e.g. "bedroom"; empty when the data has none
+  std::string category;  // a room type ("bedroom"); empty when unknown
+  bool category_inferred = false;  // guessed from the room's objects (real houses)
   std::vector<int> viewpoints;
 };
 

@@ -1,5 +1,7 @@
 #include "simulator/world.h"
 
+#include "simulator/catalogue.h"
+
 #include <algorithm>
 #include <atomic>
 #include <filesystem>
@@ -26,6 +28,7 @@ namespace {
 constexpr absl::string_view kConnectivitySuffix = "_connectivity.json";
 constexpr absl::string_view kRegionsFile = "house_region_to_panorama.json";
 constexpr absl::string_view kObjectsFile = "house_obj_regions.json";
+constexpr absl::string_view kCategoriesFile = "house_region_categories.json";
 constexpr absl::string_view kTuplesFile = "house_target_tuple.json";
 
 // Runs fn(0..n-1) on up to hardware_concurrency threads.
@@ -225,6 +228,46 @@ absl::StatusOr<SceneData> ParseConnectivity(std::string scan, absl::string_view 
   return data;
 }
 
+// {scan: {region: "bedroom"}}: every region must exist and every type be known.
+absl::Status AttachCategories(simdjson::dom::object scans, const std::string& source, std::vector<SceneData>& scenes) {
+  for (SceneData& data : scenes) {
+    simdjson::dom::element regions;
+    if (scans[json::Std(data.scan)].get(regions) != simdjson::SUCCESS) continue;
+    const std::string where = absl::StrCat(source, ": ", data.scan);
+    ASSIGN_OR_RETURN(simdjson::dom::object obj, json::Object(regions, where));
+    for (auto [region_std, type_el] : obj) {
+      const absl::string_view region = json::Absl(region_std);
+      const std::string at = absl::StrCat(where, ".", region);
+      ASSIGN_OR_RETURN(absl::string_view type, json::String(type_el, at));
+      if (RoomTypeIndex(type) < 0) return absl::InvalidArgumentError(absl::StrCat(at, ": unknown room type '", type, "'"));
+      auto room = std::find_if(data.rooms.begin(), data.rooms.end(), [&](const Room& r) { return r.region == region; });
+      if (room == data.rooms.end()) return absl::InvalidArgumentError(absl::StrCat(at, ": unknown region"));
+      room->category = std::string(type);
+    }
+  }
+  return absl::OkStatus();
+}
+
+// Rooms with no stated type get the one their objects suggest.
+void InferMissingCategories(std::vector<SceneData>& scenes) {
+  for (SceneData& data : scenes) {
+    std::vector<std::vector<int>> objects(data.rooms.size());
+    for (const ObjectPlacement& o : data.objects) {
+      const int k = ObjectIndex(o.category);
+      if (k < 0) continue;
+      for (int r : o.rooms) objects[r].push_back(k);
+    }
+    for (size_t r = 0; r < data.rooms.size(); ++r) {
+      if (!data.rooms[r].category.empty()) continue;
+      const int type = InferRoomType(objects[r]);
+      if (type >= 0) {
+        data.rooms[r].category = std::string(RoomTypeName(static_cast<RoomType>(type)));
+        data.rooms[r].category_inferred = true;
+      }
+    }
+  }
+}
+
 absl::StatusOr<std::shared_ptr<const World>> WorldBuilder::Build(std::vector<SceneData> scenes,
                                                                  const WorldFiles& files,
                                                                  const std::string& dir) {
@@ -243,6 +286,14 @@ absl::StatusOr<std::shared_ptr<const World>> WorldBuilder::Build(std::vector<Sce
       ASSIGN_OR_RETURN(simdjson::dom::object oscans, json::Object(odoc, absl::StrCat(osource, ": top level")));
       RETURN_IF_ERROR(AttachObjects(oscans, osource, scenes));
     }
+    if (!files.region_categories.empty()) {
+      simdjson::dom::parser cparser;
+      const std::string csource = name(kCategoriesFile);
+      ASSIGN_OR_RETURN(simdjson::dom::element cdoc, json::Parse(cparser, files.region_categories, csource));
+      ASSIGN_OR_RETURN(simdjson::dom::object cscans, json::Object(cdoc, absl::StrCat(csource, ": top level")));
+      RETURN_IF_ERROR(AttachCategories(cscans, csource, scenes));
+    }
+    InferMissingCategories(scenes);
   }
   auto world = std::make_shared<World>();
   world->has_annotations_ = annotated;
@@ -323,6 +374,10 @@ absl::StatusOr<std::shared_ptr<const World>> LoadWorld(const WorldOptions& optio
     const std::string tuples_path = absl::StrCat(dir, "/", kTuplesFile);
     if (std::filesystem::exists(tuples_path, ec)) {
       ASSIGN_OR_RETURN(files.target_tuples, json::ReadFile(tuples_path));
+    }
+    const std::string categories_path = absl::StrCat(dir, "/", kCategoriesFile);
+    if (std::filesystem::exists(categories_path, ec)) {
+      ASSIGN_OR_RETURN(files.region_categories, json::ReadFile(categories_path));
     }
   }
   return WorldBuilder::Build(std::move(scenes), files, options.annotations_dir);

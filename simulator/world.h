@@ -26,7 +26,8 @@ struct TargetTuple {
 struct WorldOptions {
   std::string connectivity_dir;  // holds <scan>_connectivity.json
   std::string annotations_dir;   // optional: house_region_to_panorama.json, house_obj_regions.json,
-                                 // house_target_tuple.json (the last is optional)
+                                 // house_target_tuple.json and house_region_categories.json (the last
+                                 // two optional)
   std::vector<std::string> scans;  // empty: every scan in connectivity_dir
 };
 
@@ -58,6 +59,9 @@ struct WorldFiles {
   std::string region_to_panorama;
   std::string obj_regions;
   std::string target_tuples;
+  // Optional {scan: {region: room type}} (the generator writes it; real houses have none, and their
+  // room types are inferred from their objects: InferRoomType).
+  std::string region_categories;
 };
 
 // NotFound for a missing directory or file; InvalidArgument naming file and element for bad data.

@@ -1,5 +1,6 @@
 add_executable(real_data_test real_data_test.cc)
-target_link_libraries(real_data_test PRIVATE navchat::simulator nlohmann_json::nlohmann_json GTest::gtest_main GTest::gmock)
+target_link_libraries(real_data_test PRIVATE navchat::simulator navchat::clients ${OpenCV_LIBS} nlohmann_json::nlohmann_json GTest::gtest_main GTest::gmock)
+target_include_directories(real_data_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 gtest_discover_tests(real_data_test
   DISCOVERY_TIMEOUT 60
   PROPERTIES ENVIRONMENT "NAVCHAT_DATA=${NAVCHAT_DATA_DIR}")

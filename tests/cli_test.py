@@ -21,6 +21,41 @@ def run(navchat, *args):
     return p.returncode, lines, p.stderr
 
 
+def world_checks(nc, tmp):
+    """navchat world generate | stats | render, and the other commands on a generated directory."""
+    gen = tmp + "/world"
+    rc, lines, err = run(nc, "world", "generate", "--houses", "6", "--seed", "3", "--out", gen)
+    check(rc == 0 and lines[-1]["houses"] == 6 and sum(lines[-1]["games"].values()) > 0, "world generate " + err)
+    rc2, lines2, _ = run(nc, "world", "generate", "--houses", "6", "--seed", "3", "--out", tmp + "/world2")
+    same = all(open(os.path.join(d, f), "rb").read() == open(os.path.join(d.replace(gen, tmp + "/world2"), f), "rb").read()
+               for d, _, files in os.walk(gen) for f in files)
+    check(rc2 == 0 and same, "world generate with one seed writes byte-identical files")
+    rc, lines, err = run(nc, "world", "stats", gen)
+    st = lines[-1] if lines else {}
+    check(rc == 0 and st.get("houses") == 6 and st["viewpoints_per_house"]["mean"] > 20 and st["degree"]["mean"] > 2,
+          "world stats " + err)
+    rc, lines, err = run(nc, "scenes", "--data", gen)
+    check(rc == 0 and lines[-1]["total"]["scans"] == 6, "scenes --data on a generated world " + err)
+    split = "train" if json.load(open(gen + "/cvdn/train.json")) else "test"
+    episodes = gen + "/cvdn/%s.json" % split
+    games = json.load(open(episodes))
+    rc, lines, err = run(nc, "planner", "--data", gen, "--episodes", episodes)
+    check(rc == 0 and len(lines) >= len(games), "planner on a generated world " + err)
+    results = [{"inst_idx": g["idx"], "trajectory": [[v, 0, 0] for v in g["nav_steps"]]} for g in games]
+    json.dump(results, open(tmp + "/gen_results.json", "w"))
+    rc, lines, err = run(nc, "score", "--data", gen, "--episodes", episodes, "--results", tmp + "/gen_results.json")
+    check(rc == 0 and lines[-1]["summary"]["success_rate"] == 1.0, "score: the scripted games' paths all succeed " + err)
+    g = games[0]
+    traj = tmp + "/traj.json"
+    json.dump(g["nav_steps"][:5], open(traj, "w"))
+    rc, lines, err = run(nc, "world", "render", "--data", gen, "--scan", g["scan"], "--episodes", episodes,
+                         "--episode", str(g["idx"]), "--trajectory", traj, "--out", tmp + "/map.png")
+    png = open(tmp + "/map.png", "rb").read() if rc == 0 else b""
+    check(rc == 0 and png.startswith(b"\x89PNG"), "world render writes a PNG " + err)
+    rc, _, err = run(nc, "world", "render", "--data", gen, "--scan", "nope", "--out", tmp + "/x.png")
+    check(rc == 1 and "--scan nope" in err and not os.path.exists(tmp + "/x.png"), "world render names an unknown scan")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--navchat", required=True)
@@ -36,6 +71,7 @@ def main():
     rc, lines, err = run(nc, "scenes", "--connectivity", tmp + "/sample/matterport/connectivity",
                          "--annotations", tmp + "/sample/cvdn")
     check(rc == 0 and lines[-1]["total"] == builtin_total, "the written sample loads like the built-in one " + err)
+    world_checks(nc, tmp)
     rc, lines, _ = run(nc, "planner")
     games = json.load(open(tmp + "/sample/cvdn/sample_games.json"))
     check(rc == 0 and [l["planner_path"] for l in lines] == [g["planner_nav_steps"] for g in games],

@@ -11,7 +11,12 @@
 #include "absl/container/flat_hash_set.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "clients/map_render.h"
 #include "nlohmann/json.hpp"
+#include "opencv2/core.hpp"
+#include "opencv2/imgcodecs.hpp"
+#include "simulator/house_gen.h"
+#include "simulator/scripted.h"
 #include "simulator/bleu.h"
 #include "simulator/episode.h"
 #include "simulator/json_util.h"
@@ -229,6 +234,87 @@ TEST_F(RealDataTest, RandomWalksNeverLeaveTheGraph) {
       if (s.stopped()) s = fresh();
     }
     EXPECT_GT(moves, 100) << scene->scan();
+  }
+}
+
+// The scripted guide on the real houses: room types inferred from the CVDN objects, the planner path
+// from each of the 382 NDH val_seen positions (after the episode's navigation history).
+TEST_F(RealDataTest, TheScriptedGuideAnswersAtEveryNdhPosition) {
+  REQUIRE_DATA();
+  ASSERT_EQ(episodes().size(), 382u);
+  const sim::ScriptedGuide guide(1);
+  const sim::ScriptedQuestioner questioner(1);
+  int answered = 0, mentions_room = 0;
+  for (const sim::Episode& ep : episodes()) {
+    const sim::Scene& scene = *world().Find(ep.view.scan);
+    const int at = ep.view.start_viewpoint;
+    const std::vector<int> path = sim::PlannerPath(scene, at, ep.goal.end_viewpoints);
+    ASSERT_FALSE(path.empty()) << ep.view.id;
+    const int view = sim::ViewIndex(sim::HeadingStep(ep.view.start_heading), 1);
+    const std::string question = questioner.Ask(scene, at, view, ep.view.target, 0);
+    const std::string answer =
+        guide.Answer(scene, at, ep.view.start_heading, path, ep.view.target, ep.goal.end_viewpoints, question);
+    ASSERT_FALSE(answer.empty()) << ep.view.id;
+    EXPECT_EQ(answer.back(), '.') << ep.view.id << ": " << answer;
+    EXPECT_EQ(question.back(), '?') << ep.view.id << ": " << question;
+    mentions_room += answer.find("room") != std::string::npos || answer.find("hallway") != std::string::npos ||
+                     answer.find("the stairs") != std::string::npos || answer.find("kitchen") != std::string::npos;
+    ++answered;
+  }
+  EXPECT_EQ(answered, 382);
+  EXPECT_GT(mentions_room, 100);
+}
+
+TEST_F(RealDataTest, RealRoomsGetTypesInferredFromTheirObjects) {
+  REQUIRE_DATA();
+  int rooms = 0, typed = 0, bathrooms_with_toilets = 0, toilets = 0;
+  for (const auto& scene : world().scenes()) {
+    for (const sim::Room& room : scene->rooms()) {
+      ++rooms;
+      typed += !room.category.empty();
+      if (!room.category.empty()) EXPECT_TRUE(room.category_inferred);
+    }
+    for (const sim::ObjectPlacement& o : scene->objects()) {
+      if (o.category != "toilet") continue;
+      for (int r : o.rooms) {
+        ++toilets;
+        bathrooms_with_toilets += scene->rooms()[r].category == "bathroom";
+      }
+    }
+  }
+  EXPECT_GT(rooms, 1500);
+  EXPECT_GT(typed, rooms / 3);  // rooms with no objects stay untyped
+  EXPECT_EQ(bathrooms_with_toilets, toilets);
+}
+
+TEST_F(RealDataTest, MapsOfARealAndAGeneratedHouseDecode) {
+  REQUIRE_DATA();
+  const sim::Episode& ep = episodes()[0];
+  const sim::Scene& real = *world().Find(ep.view.scan);
+  clients::MapOptions options;
+  options.start = ep.view.start_viewpoint;
+  options.goal_viewpoints = ep.goal.end_viewpoints;
+  options.trajectory = ep.goal.player_path;
+  options.planner_path = ep.goal.planner_path;
+  auto png = clients::RenderMapPng(real, options);
+  ASSERT_TRUE(png.ok()) << png.status();
+  cv::Mat img = cv::imdecode(std::vector<uchar>(png->begin(), png->end()), cv::IMREAD_COLOR);
+  ASSERT_FALSE(img.empty());
+  EXPECT_GT(img.cols, 200);
+  EXPECT_GT(img.rows, 200);
+  // Not blank: rooms are filled.
+  EXPECT_LT(cv::mean(img)[0], 250.0);
+
+  auto generated = sim::LoadWorldFromFiles(sim::GenerateWorld({.houses = 3, .seed = 5}).value().files);
+  ASSERT_TRUE(generated.ok());
+  for (const auto& scene : (*generated)->scenes()) {
+    for (int f = 0; f < scene->num_floors(); ++f) {
+      auto g = clients::RenderMapPng(*scene, {.floor = f});
+      ASSERT_TRUE(g.ok()) << g.status();
+      cv::Mat m = cv::imdecode(std::vector<uchar>(g->begin(), g->end()), cv::IMREAD_COLOR);
+      ASSERT_FALSE(m.empty());
+    }
+    EXPECT_EQ(clients::RenderMapPng(*scene, {.floor = 9}).status().code(), absl::StatusCode::kInvalidArgument);
   }
 }
 

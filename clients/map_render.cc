@@ -1,0 +1,133 @@
+#include "clients/map_render.h"
+
+#include <algorithm>
+#include <cmath>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "absl/strings/str_cat.h"
+#include "simulator/catalogue.h"
+
+namespace navchat::clients {
+namespace {
+
+// One pastel colour per room type (BGR); grey for unknown.
+cv::Scalar RoomColour(const std::string& category) {
+  static const cv::Scalar kColours[sim::kNumRoomTypes] = {
+      {200, 180, 240}, {240, 220, 170}, {170, 220, 250}, {180, 240, 200}, {160, 200, 230}, {225, 225, 225},
+      {230, 190, 200}, {240, 240, 180}, {200, 210, 190}, {190, 190, 210}, {210, 230, 240}, {180, 230, 230}};
+  const int k = sim::RoomTypeIndex(category);
+  return k < 0 ? cv::Scalar(215, 215, 215) : kColours[k];
+}
+
+}  // namespace
+
+absl::StatusOr<std::string> RenderMapPng(const sim::Scene& scene, const MapOptions& o) {
+  auto check = [&](int v, const char* what) -> absl::Status {
+    if (v < 0 || v >= scene.num_viewpoints() || !scene.viewpoint(v).included) {
+      return absl::InvalidArgumentError(absl::StrCat(what, ": viewpoint index ", v, " is not in scan ", scene.scan()));
+    }
+    return absl::OkStatus();
+  };
+  for (int v : o.trajectory) {
+    if (absl::Status st = check(v, "trajectory"); !st.ok()) return st;
+  }
+  for (int v : o.planner_path) {
+    if (absl::Status st = check(v, "planner path"); !st.ok()) return st;
+  }
+  if (o.start >= 0) {
+    if (absl::Status st = check(o.start, "start"); !st.ok()) return st;
+  }
+  int floor = o.floor;
+  if (floor < 0) floor = o.start >= 0 ? scene.viewpoint(o.start).floor : !o.trajectory.empty() ? scene.viewpoint(o.trajectory[0]).floor : 0;
+  if (floor >= scene.num_floors()) {
+    return absl::InvalidArgumentError(absl::StrCat("floor ", floor, ": scan ", scene.scan(), " has ", scene.num_floors()));
+  }
+  std::vector<int> on_floor;
+  for (int v = 0; v < scene.num_viewpoints(); ++v) {
+    if (scene.viewpoint(v).included && scene.viewpoint(v).floor == floor) on_floor.push_back(v);
+  }
+  if (on_floor.empty()) return absl::InvalidArgumentError(absl::StrCat("floor ", floor, " has no viewpoints"));
+  double x0 = 1e300, y0 = 1e300, x1 = -1e300, y1 = -1e300;
+  for (int v : on_floor) {
+    const auto& p = scene.viewpoint(v).position;
+    x0 = std::min(x0, p.x()), y0 = std::min(y0, p.y()), x1 = std::max(x1, p.x()), y1 = std::max(y1, p.y());
+  }
+  constexpr double kMargin = 2.0;
+  const double scale = std::min(o.pixels_per_metre, 2000.0 / std::max(x1 - x0 + 2 * kMargin, y1 - y0 + 2 * kMargin));
+  const int width = static_cast<int>((x1 - x0 + 2 * kMargin) * scale), height = static_cast<int>((y1 - y0 + 2 * kMargin) * scale) + 30;
+  cv::Mat img(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
+  auto px = [&](int v) {
+    const auto& p = scene.viewpoint(v).position;
+    return cv::Point(static_cast<int>((p.x() - x0 + kMargin) * scale), static_cast<int>((y1 - p.y() + kMargin) * scale) + 30);
+  };
+  const int pad = static_cast<int>(0.7 * scale);
+  auto hull_of = [&](const std::vector<int>& vps) {
+    std::vector<cv::Point> pts, hull;
+    for (int v : vps) {
+      if (scene.viewpoint(v).floor != floor) continue;
+      const cv::Point c = px(v);
+      for (int k = 0; k < 8; ++k) {  // a padded octagon around each viewpoint
+        pts.emplace_back(c.x + static_cast<int>(pad * std::cos(k * M_PI / 4)), c.y + static_cast<int>(pad * std::sin(k * M_PI / 4)));
+      }
+    }
+    if (!pts.empty()) cv::convexHull(pts, hull);
+    return hull;
+  };
+  // Rooms, then labels on top.
+  for (const sim::Room& room : scene.rooms()) {
+    const std::vector<cv::Point> hull = hull_of(room.viewpoints);
+    if (hull.empty()) continue;
+    cv::fillConvexPoly(img, hull, RoomColour(room.category), cv::LINE_AA);
+    cv::polylines(img, hull, true, cv::Scalar(120, 120, 120), 1, cv::LINE_AA);
+  }
+  if (!o.goal_viewpoints.empty()) {
+    const std::vector<cv::Point> hull = hull_of(o.goal_viewpoints);
+    if (!hull.empty()) cv::polylines(img, hull, true, cv::Scalar(40, 40, 220), 4, cv::LINE_AA);
+  }
+  for (int v : on_floor) {
+    for (int u : scene.Neighbors(v)) {
+      if (u > v && scene.viewpoint(u).floor == floor) cv::line(img, px(v), px(u), cv::Scalar(150, 150, 150), 1, cv::LINE_AA);
+      if (scene.viewpoint(u).floor != floor) {  // stairs
+        cv::drawMarker(img, px(v), cv::Scalar(0, 120, 200), cv::MARKER_TRIANGLE_UP, static_cast<int>(scale * 0.6), 2);
+      }
+    }
+  }
+  for (int v : on_floor) cv::circle(img, px(v), std::max(2, static_cast<int>(scale * 0.08)), cv::Scalar(90, 90, 90), cv::FILLED, cv::LINE_AA);
+  auto path_line = [&](const std::vector<int>& path, cv::Scalar colour, int thickness) {
+    for (size_t k = 1; k < path.size(); ++k) {
+      if (scene.viewpoint(path[k - 1]).floor == floor && scene.viewpoint(path[k]).floor == floor) {
+        cv::line(img, px(path[k - 1]), px(path[k]), colour, thickness, cv::LINE_AA);
+      }
+    }
+  };
+  path_line(o.trajectory, cv::Scalar(200, 90, 20), 3);
+  path_line(o.planner_path, cv::Scalar(0, 150, 255), 3);
+  if (!o.trajectory.empty() && scene.viewpoint(o.trajectory.back()).floor == floor) {
+    cv::circle(img, px(o.trajectory.back()), static_cast<int>(scale * 0.2), cv::Scalar(200, 90, 20), cv::FILLED, cv::LINE_AA);
+  }
+  if (o.start >= 0 && scene.viewpoint(o.start).floor == floor) {
+    cv::circle(img, px(o.start), static_cast<int>(scale * 0.25), cv::Scalar(40, 170, 40), cv::FILLED, cv::LINE_AA);
+  }
+  for (const sim::Room& room : scene.rooms()) {
+    std::vector<int> here;
+    for (int v : room.viewpoints) {
+      if (scene.viewpoint(v).floor == floor) here.push_back(v);
+    }
+    if (here.empty() || room.category.empty()) continue;
+    cv::Point c(0, 0);
+    for (int v : here) c += px(v);
+    c = cv::Point(c.x / static_cast<int>(here.size()), c.y / static_cast<int>(here.size()));
+    const double font = std::clamp(scale / 80.0, 0.35, 0.8);
+    const cv::Size size = cv::getTextSize(room.category, cv::FONT_HERSHEY_SIMPLEX, font, 1, nullptr);
+    cv::putText(img, room.category, cv::Point(c.x - size.width / 2, c.y - pad / 2), cv::FONT_HERSHEY_SIMPLEX, font,
+                cv::Scalar(40, 40, 40), 1, cv::LINE_AA);
+  }
+  cv::putText(img, absl::StrCat(scene.scan(), "  floor ", floor, "/", scene.num_floors()), cv::Point(8, 20),
+              cv::FONT_HERSHEY_SIMPLEX, 0.55, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+  std::vector<uchar> png;
+  if (!cv::imencode(".png", img, png)) return absl::InternalError("OpenCV could not encode the PNG");
+  return std::string(png.begin(), png.end());
+}
+
+}  // namespace navchat::clients
