@@ -13,3 +13,7 @@ protobuf_generate(TARGET navchat_bench_proto LANGUAGE grpc GENERATE_EXTENSIONS .
 
 add_executable(navchat_bench_server server_bench.cc)
 target_link_libraries(navchat_bench_server PRIVATE navchat::server navchat_bench_proto benchmark::benchmark)
+
+add_executable(navchat_bench_agents agents_bench.cc)
+target_link_libraries(navchat_bench_agents PRIVATE navchat::agents benchmark::benchmark)
+target_precompile_headers(navchat_bench_agents REUSE_FROM navchat_agents)

@@ -6,3 +6,5 @@ target_include_directories(navchat_clients SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS}
 
 add_executable(navchat navchat_main.cc)
 target_link_libraries(navchat PRIVATE navchat::simulator navchat::clients CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_compile_definitions(navchat PRIVATE NAVCHAT_TRAIN_BINARY="$<TARGET_FILE:navchat-train>")
+add_dependencies(navchat navchat-train)

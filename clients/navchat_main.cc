@@ -1,5 +1,8 @@
 // navchat: the command line. Every subcommand prints JSON, one object per line.
+#include <unistd.h>
+
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <memory>
@@ -375,6 +378,7 @@ int Main(int argc, char** argv) {
   auto* sample = app.add_subcommand("sample", "Write the built-in sample world as data files");
   sample->add_option("--out", sample_out)->required();
 
+  app.add_subcommand("train", "Pretrain the navigator or the speaker (runs navchat-train; see navchat train --help)");
   auto* world_cmd = app.add_subcommand("world", "The built-in world: generate houses, their statistics, maps");
   world_cmd->require_subcommand(1);
   sim::GenerateOptions gen;
@@ -422,4 +426,29 @@ int Main(int argc, char** argv) {
 
 }  // namespace navchat::cli
 
-int main(int argc, char** argv) { return navchat::cli::Main(argc, argv); }
+// `navchat train ...` runs navchat-train (which links LibTorch; the rest of navchat does not): the one
+// beside this binary when installed, else the build tree's.
+int RunTrain(int argc, char** argv) {
+  std::vector<std::string> candidates;
+  std::error_code ec;
+  const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (!ec) candidates.push_back((self.parent_path() / "navchat-train").string());
+#ifdef NAVCHAT_TRAIN_BINARY
+  candidates.push_back(NAVCHAT_TRAIN_BINARY);
+#endif
+  std::vector<char*> args;
+  for (int k = 1; k < argc; ++k) args.push_back(argv[k]);
+  args.push_back(nullptr);
+  for (const std::string& path : candidates) {
+    if (!std::filesystem::exists(path, ec)) continue;
+    args[0] = const_cast<char*>(path.c_str());
+    execv(path.c_str(), args.data());
+  }
+  std::cerr << "navchat: navchat-train not found (looked beside navchat and in the build tree)\n";
+  return 1;
+}
+
+int main(int argc, char** argv) {
+  if (argc > 1 && std::string(argv[1]) == "train") return RunTrain(argc, argv);
+  return navchat::cli::Main(argc, argv);
+}

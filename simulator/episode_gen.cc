@@ -85,6 +85,9 @@ absl::StatusOr<GeneratedGames> GenerateGames(const World& world, const std::vect
     const std::vector<TargetTuple> setups = RecipeTargetTuples(*scene, /*min_rooms=*/2, /*cvdn_targets_only=*/true);
     for (size_t k = 0; k < setups.size(); ++k) {
       const TargetTuple& t = setups[k];
+      // Only games an agent can finish with actions: some goal viewpoints may lie behind nearer ones
+      // in the same direction, which `forward` never reaches.
+      if (!std::isfinite(ForwardDistances(*scene, t.end_viewpoints)[t.start_viewpoint])) continue;
       rows.push_back({t.target, scene->viewpoint(t.start_viewpoint).id, t.end_region, Ids(*scene, t.end_viewpoints),
                       t.end_hops});
       // The game: the shortest-path navigator, a question at the start and then every 3-6 hops.

@@ -23,7 +23,8 @@ struct GeneratedGames {
   std::vector<std::pair<std::string, std::string>> split_files;  // split -> CVDN games JSON
 };
 
-// Set-ups (objects in at least two rooms) for every scan, each played by the shortest-path navigator
+// Set-ups (objects in at least two rooms) whose goal room actions can reach from the start
+// (ForwardDistances) for every scan, each played by the shortest-path navigator
 // with the scripted questioner and guide (a question at the start, then every 3-6 hops). `split_of`
 // gives each scan's split; a `val_seen_fraction` of the train scans' games go to val_seen.
 absl::StatusOr<GeneratedGames> GenerateGames(const World& world, const std::vector<std::string>& scans,

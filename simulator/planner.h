@@ -24,6 +24,11 @@ std::vector<int> PlannerPath(const Scene& scene, int from, std::span<const int> 
 // min over end viewpoints of the graph distance (metres); +inf when none is reachable.
 double DistanceToNearest(const Scene& scene, int from, std::span<const int> end_viewpoints);
 
+// Distances (metres) to the nearest end viewpoint over the graph `forward` can walk: x -> y when y is
+// first in some view of x (a neighbour always behind a nearer one in the same direction is not).
+// +inf where the end viewpoints cannot be reached by actions.
+std::vector<double> ForwardDistances(const Scene& scene, std::span<const int> end_viewpoints);
+
 }  // namespace navchat::sim
 
 #endif  // NAVCHAT_SIMULATOR_PLANNER_H_

@@ -88,6 +88,7 @@ TEST(WorldGenTest, EveryGameIsSolvableWithinTheRecipesBounds) {
         nearest = std::min(nearest, scene.PathNodes(ep.view.start_viewpoint, e));
         EXPECT_NE(e, ep.view.start_viewpoint);
       }
+      EXPECT_TRUE(std::isfinite(ForwardDistances(scene, ep.goal.end_viewpoints)[ep.view.start_viewpoint])) << ep.view.id;
       EXPECT_GE(nearest, 4) << ep.view.id;
       EXPECT_LE(nearest, 35) << ep.view.id;
       // The target is in the goal room and in at least one other.

@@ -1,0 +1,32 @@
+# navchat::agents — the learned agents (LibTorch, CPU) and what they need. Torch headers stay here.
+find_package(Torch REQUIRED GLOBAL)  # GLOBAL: bench/ links the agents too
+
+execute_process(COMMAND git rev-parse --short HEAD WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
+                OUTPUT_VARIABLE NAVCHAT_GIT_COMMIT OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+if(NOT NAVCHAT_GIT_COMMIT)
+  set(NAVCHAT_GIT_COMMIT unknown)
+endif()
+
+# Without torch: tokenizer and teacher.
+add_library(navchat_agents_core tokenizer.cc teacher.cc)
+add_library(navchat::agents_core ALIAS navchat_agents_core)
+target_link_libraries(navchat_agents_core PUBLIC navchat::simulator absl::synchronization)
+
+add_library(navchat_agents models.cc training.cc)
+add_library(navchat::agents ALIAS navchat_agents)
+target_link_libraries(navchat_agents PUBLIC navchat::agents_core ${TORCH_LIBRARIES} PRIVATE nlohmann_json::nlohmann_json)
+target_compile_definitions(navchat_agents PRIVATE NAVCHAT_GIT_COMMIT="${NAVCHAT_GIT_COMMIT}")
+target_precompile_headers(navchat_agents PRIVATE <torch/torch.h>)
+
+add_executable(navchat-train train_main.cc)
+target_link_libraries(navchat-train PRIVATE navchat::agents CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_precompile_headers(navchat-train REUSE_FROM navchat_agents)
+
+add_executable(agents_core_test tokenizer_test.cc teacher_test.cc)
+target_link_libraries(agents_core_test PRIVATE navchat::agents_core GTest::gtest_main GTest::gmock)
+gtest_discover_tests(agents_core_test DISCOVERY_TIMEOUT 60)
+
+add_executable(agents_test models_test.cc)
+target_link_libraries(agents_test PRIVATE navchat::agents GTest::gtest_main GTest::gmock)
+target_precompile_headers(agents_test REUSE_FROM navchat_agents)
+gtest_discover_tests(agents_test DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)

@@ -1,0 +1,98 @@
+// The learned agents in LibTorch (paper §4.1, reference brief §4): the navigator (history encoder,
+// attention decoder over actions, critic) and the speaker shared by questioner and guide. Sizes are
+// the reference's; the feature size comes from the feature store. Only agents/ includes torch.
+#ifndef NAVCHAT_AGENTS_MODELS_H_
+#define NAVCHAT_AGENTS_MODELS_H_
+
+#include <torch/torch.h>
+
+#include <tuple>
+
+namespace navchat::agents {
+
+struct ModelSizes {
+  int64_t vocab = 1127;
+  int64_t feature = 2048;  // per view
+  int64_t word_embedding = 256;
+  int64_t action_embedding = 32;
+  int64_t hidden = 512;
+  double dropout = 0.5;
+  double feature_dropout = 0.3;  // speaker
+};
+
+inline constexpr int64_t kNavActions = 6;    // left right up down forward stop
+inline constexpr int64_t kStartAction = 6;   // the previous action before the first step
+
+// SoftDotAttention(dim, ctx_dim): q = W_in h; a = softmax(ctx q) (masked); h~ = tanh(W_out [c; h]).
+struct SoftDotAttentionImpl : torch::nn::Module {
+  SoftDotAttentionImpl(int64_t dim, int64_t ctx_dim);
+  // h [B, dim], ctx [B, L, ctx_dim], mask [B, L] true where padded (may be undefined).
+  std::tuple<torch::Tensor, torch::Tensor> forward(const torch::Tensor& h, const torch::Tensor& ctx,
+                                                   const torch::Tensor& mask = {});
+  torch::nn::Linear linear_in{nullptr}, linear_out{nullptr};
+};
+TORCH_MODULE(SoftDotAttention);
+
+struct NavigatorState {
+  torch::Tensor h, c;           // [B, hidden]
+  torch::Tensor ctx, mask;      // [B, L, hidden], [B, L] (true = padding)
+};
+
+struct NavigatorImpl : torch::nn::Module {
+  explicit NavigatorImpl(const ModelSizes& sizes);
+  // history [B, 160] int64 (right-padded with 0). Each row needs at least one non-pad id.
+  NavigatorState Encode(const torch::Tensor& history);
+  // One decoder step: previous action [B] int64 (kStartAction first), current view feature [B, feature].
+  // Returns logits [B, 6]; `state.h`/`state.c` advance.
+  torch::Tensor Step(NavigatorState& state, const torch::Tensor& prev_action, const torch::Tensor& feature);
+  torch::Tensor Critic(const torch::Tensor& h);  // [B]
+
+  ModelSizes sizes;
+  // encoder
+  torch::nn::Embedding embedding{nullptr};
+  torch::nn::LSTM encoder{nullptr};
+  torch::nn::Linear encoder_to_decoder{nullptr};
+  // decoder
+  torch::nn::Embedding action_embedding{nullptr};
+  torch::nn::LSTMCell decoder{nullptr};
+  SoftDotAttention attention{nullptr};
+  torch::nn::Linear decoder_out{nullptr};
+  // critic
+  torch::nn::Sequential critic{nullptr};
+  torch::nn::Dropout dropout{nullptr};
+};
+TORCH_MODULE(Navigator);
+
+// Speaker: a bi-LSTM over a sequence of (current view, next view) feature pairs — the questioner's
+// current views, the guide's views along the planner path — and an attention LSTM decoder over words.
+// Text it is conditioned on (target, the question) is fed as a decoder prefix that is not scored.
+struct SpeakerImpl : torch::nn::Module {
+  explicit SpeakerImpl(const ModelSizes& sizes);
+  // img, can: [B, T, feature]; lengths: [B] int64 (>= 1). Returns ctx [B, T, hidden] and its mask.
+  std::tuple<torch::Tensor, torch::Tensor> Encode(const torch::Tensor& img, const torch::Tensor& can,
+                                                  const torch::Tensor& lengths);
+  // Teacher-forced: words [B, W] int64; logits [B, W, vocab] for the next word at every position.
+  torch::Tensor Decode(const torch::Tensor& words, const torch::Tensor& ctx, const torch::Tensor& mask);
+  // One free-running step: word [B]; hidden state (h, c) [1, B, hidden] each (undefined: zeros).
+  torch::Tensor DecodeStep(const torch::Tensor& word, std::tuple<torch::Tensor, torch::Tensor>& hc,
+                           const torch::Tensor& ctx, const torch::Tensor& mask);
+
+  ModelSizes sizes;
+  // encoder
+  torch::nn::LSTM lstm{nullptr};
+  SoftDotAttention attention_layer{nullptr};
+  torch::nn::LSTM post_lstm{nullptr};
+  // decoder
+  torch::nn::Embedding embedding{nullptr};
+  torch::nn::LSTM decoder{nullptr};
+  SoftDotAttention decoder_attention{nullptr};
+  torch::nn::Linear projection{nullptr};
+  torch::nn::Dropout dropout{nullptr}, feature_dropout{nullptr};
+};
+TORCH_MODULE(Speaker);
+
+int64_t ParameterCount(const torch::nn::Module& module);
+
+}  // namespace navchat::agents
+
+#endif  // NAVCHAT_AGENTS_MODELS_H_

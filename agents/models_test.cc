@@ -1,0 +1,167 @@
+// The learned agents: parameter counts against the reference's, a training run that overfits 20
+// examples, save -> load giving identical outputs, and speaker decoding.
+#include <filesystem>
+
+#include <unistd.h>
+
+#include "absl/strings/str_cat.h"
+#include "agents/models.h"
+#include "agents/training.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "simulator/house_gen.h"
+
+namespace navchat::agents {
+namespace {
+
+int64_t Count(std::initializer_list<const torch::nn::Module*> modules) {
+  int64_t n = 0;
+  for (const torch::nn::Module* m : modules) n += ParameterCount(*m);
+  return n;
+}
+
+// The reference's checksums (brief §4) at its sizes: vocabulary 1127, ResNet features 2048.
+TEST(ModelsTest, ParameterCountsAreTheReferences) {
+  ModelSizes sizes;
+  Navigator nav(sizes);
+  EXPECT_EQ(Count({nav->embedding.get(), nav->encoder.get(), nav->encoder_to_decoder.get()}), 2128128);
+  EXPECT_EQ(Count({nav->action_embedding.get(), nav->decoder.get(), nav->attention.get(), nav->decoder_out.get()}), 6102278);
+  EXPECT_EQ(ParameterCount(*nav->critic), 263169);
+  EXPECT_EQ(ParameterCount(*nav), 2128128 + 6102278 + 263169);
+  Speaker speaker(sizes);
+  EXPECT_EQ(Count({speaker->lstm.get(), speaker->attention_layer.get(), speaker->post_lstm.get()}), 8658944);
+  // The reference's decoder has 3,295,848 with an unused 65,793-parameter baseline head left out here.
+  EXPECT_EQ(Count({speaker->embedding.get(), speaker->decoder.get(), speaker->decoder_attention.get(),
+                   speaker->projection.get()}),
+            3295848 - 65793);
+}
+
+struct Fixture {
+  sim::GeneratedWorld gen = sim::GenerateWorld({.houses = 6, .seed = 11}).value();
+  std::shared_ptr<const sim::World> world = sim::LoadWorldFromFiles(gen.files).value();
+  std::vector<sim::Episode> episodes;
+  std::unique_ptr<sim::FeatureStore> features = sim::FeatureStore::Semantic(world);
+  Vocab vocab = Vocab::Build({}, {}, 1);
+  Fixture() {
+    for (const auto& [split, text] : gen.episode_files) {
+      auto eps = sim::ParseEpisodes(text, split, *world).value();
+      episodes.insert(episodes.end(), eps.begin(), eps.end());
+    }
+    vocab = BuildVocab(episodes, 1);
+  }
+  ModelSizes Sizes() const {
+    ModelSizes s;
+    s.vocab = vocab.size();
+    s.feature = features->dim();
+    return s;
+  }
+};
+
+Fixture& F() {
+  static Fixture* f = new Fixture();
+  return *f;
+}
+
+// 20 episodes, full-size model (dropout 0.1: this is about fitting), teacher forcing, lr 2e-3: the
+// summed per-episode loss must fall from about 30 (ln 6 per step over ~17 steps) to below 3.
+TEST(ModelsTest, TheNavigatorOverfitsTwentyEpisodes) {
+  std::vector<NavExample> all = NavigatorExamples(F().episodes, *F().world, F().vocab, History::kAllQa);
+  ASSERT_GE(all.size(), 20u);
+  all.resize(20);
+  ModelSizes sizes = F().Sizes();
+  sizes.dropout = 0.1;
+  torch::manual_seed(1);
+  Navigator model(sizes);
+  TrainOptions o;
+  o.iterations = 100;
+  o.batch = 20;
+  o.learning_rate = 2e-3;
+  o.weight_decay = 0;
+  o.feedback = Feedback::kTeacher;
+  o.log_every = 25;
+  std::vector<double> losses;
+  auto final_loss = TrainNavigator(model, F().vocab, *F().features, all, o, History::kAllQa,
+                                   [&](const TrainLog& l) { losses.push_back(l.loss); });
+  ASSERT_TRUE(final_loss.ok()) << final_loss.status();
+  ASSERT_FALSE(losses.empty());
+  EXPECT_GT(losses.front(), 10.0);
+  EXPECT_LT(*final_loss, 3.0) << "losses: " << ::testing::PrintToString(losses);
+  // Greedy, without dropout, it now walks most of them to the goal room (14-16 in runs here; BLAS
+  // threads make the last digits of a run vary).
+  model->eval();
+  torch::NoGradGuard no_grad;
+  std::vector<const NavExample*> batch;
+  for (const NavExample& e : all) batch.push_back(&e);
+  RolloutResult r = Rollout(model, *F().features, batch, Feedback::kArgmax, 80, false);
+  int reached = 0;
+  for (size_t b = 0; b < batch.size(); ++b) {
+    reached += std::find(batch[b]->goal.begin(), batch[b]->goal.end(), r.trajectories[b].back()) != batch[b]->goal.end();
+  }
+  EXPECT_GE(reached, 12);
+}
+
+TEST(ModelsTest, SaveThenLoadGivesIdenticalOutputs) {
+  const std::string dir = std::filesystem::temp_directory_path() / absl::StrCat("navchat-ckpt-", ::getpid());
+  std::vector<NavExample> all = NavigatorExamples(F().episodes, *F().world, F().vocab, History::kTarget);
+  all.resize(4);
+  torch::manual_seed(3);
+  Navigator a(F().Sizes());
+  Manifest m{"navigator", F().Sizes(), F().features->kind(), "target", "test", 3, 0, ""};
+  ASSERT_TRUE(SaveCheckpoint(dir, *a, nullptr, F().vocab, m).ok());
+  auto manifest = ReadManifest(dir);
+  ASSERT_TRUE(manifest.ok()) << manifest.status();
+  EXPECT_EQ(manifest->sizes.feature, F().features->dim());
+  EXPECT_EQ(manifest->feature_kind, "semantic");
+  torch::manual_seed(99);
+  Navigator b(manifest->sizes);
+  ASSERT_TRUE(LoadWeights(dir, *b).ok());
+  auto loaded_vocab = Vocab::Load(dir + "/vocab.txt");
+  ASSERT_TRUE(loaded_vocab.ok());
+  EXPECT_EQ(loaded_vocab->tokens(), F().vocab.tokens());
+  a->eval();
+  b->eval();
+  torch::NoGradGuard no_grad;
+  std::vector<const NavExample*> batch;
+  for (const NavExample& e : all) batch.push_back(&e);
+  RolloutResult ra = Rollout(a, *F().features, batch, Feedback::kArgmax, 20, true);
+  RolloutResult rb = Rollout(b, *F().features, batch, Feedback::kArgmax, 20, true);
+  EXPECT_EQ(ra.trajectories, rb.trajectories);
+  EXPECT_EQ(ra.loss.item<double>(), rb.loss.item<double>());
+  // A different initialisation would differ.
+  Navigator c(manifest->sizes);
+  c->eval();
+  RolloutResult rc = Rollout(c, *F().features, batch, Feedback::kArgmax, 20, true);
+  EXPECT_NE(ra.loss.item<double>(), rc.loss.item<double>());
+  EXPECT_EQ(LoadWeights(dir + "-missing", *b).code(), absl::StatusCode::kInvalidArgument);
+  std::filesystem::remove_all(dir);
+}
+
+TEST(ModelsTest, TheSpeakerLearnsAnswersAndDecodesGreedilyAndBySampling) {
+  auto examples = SpeakerExamples(F().episodes, *F().world, *F().features, F().vocab);
+  ASSERT_TRUE(examples.ok()) << examples.status();
+  std::vector<SpeakerExample> few(examples->begin(), examples->begin() + 16);
+  Speaker model(F().Sizes());
+  TrainOptions o;
+  o.iterations = 120;
+  o.batch = 16;
+  o.learning_rate = 1e-3;
+  o.log_every = 20;
+  std::vector<double> losses;
+  auto final_loss = TrainSpeaker(model, F().vocab, few, o, "semantic", [&](const TrainLog& l) { losses.push_back(l.loss); });
+  ASSERT_TRUE(final_loss.ok()) << final_loss.status();
+  EXPECT_LT(*final_loss, 0.5 * losses.front()) << ::testing::PrintToString(losses);
+  model->eval();
+  const SpeakerExample& e = few[1];  // an answer
+  ASSERT_FALSE(e.question);
+  const std::vector<int64_t> prefix(e.words.begin(), e.words.begin() + e.scored_from);
+  auto greedy = SpeakerGenerate(model, e.img, e.can, prefix, 1, 0.0, 40);
+  ASSERT_EQ(greedy.size(), 1u);
+  EXPECT_FALSE(greedy[0].words.empty());
+  EXPECT_LT(greedy[0].log_prob, 0.0);
+  torch::Generator rng = at::detail::createCPUGenerator(5);
+  auto sampled = SpeakerGenerate(model, e.img, e.can, prefix, 9, 0.6, 40, &rng);
+  EXPECT_EQ(sampled.size(), 9u);
+}
+
+}  // namespace
+}  // namespace navchat::agents

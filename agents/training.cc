@@ -1,0 +1,490 @@
+#include "agents/training.h"
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <numeric>
+#include <random>
+
+#include "absl/strings/str_cat.h"
+#include "agents/teacher.h"
+#include "nlohmann/json.hpp"
+#include "simulator/json_util.h"
+#include "simulator/metrics.h"
+#include "simulator/planner.h"
+
+#ifndef NAVCHAT_GIT_COMMIT
+#define NAVCHAT_GIT_COMMIT "unknown"
+#endif
+
+namespace navchat::agents {
+namespace {
+
+namespace F = torch::nn::functional;
+constexpr int64_t kIgnore = -100;
+
+double HeadingTo(const sim::Scene& s, int from, int to) {
+  const Eigen::Vector3d d = s.viewpoint(to).position - s.viewpoint(from).position;
+  return std::atan2(d.x(), d.y());
+}
+
+// The 36 x D row of a viewpoint, or an error naming it.
+absl::StatusOr<std::span<const float>> Row(const sim::FeatureStore& features, const sim::Scene& scene, int v) {
+  return features.Get(scene.scan(), scene.viewpoint(v).id);
+}
+
+std::vector<float> View(std::span<const float> row, int view, int dim) {
+  return std::vector<float>(row.begin() + static_cast<size_t>(view) * dim, row.begin() + static_cast<size_t>(view + 1) * dim);
+}
+
+}  // namespace
+
+std::vector<Turn> EpisodeDialogue(const sim::Episode& episode) {
+  const std::vector<sim::DialogTurn>& turns =
+      episode.view.history.empty() ? episode.goal.reference_dialog : episode.view.history;
+  std::vector<Turn> out;
+  for (const sim::DialogTurn& t : turns) out.push_back({t.speaker == sim::Speaker::kNavigator, t.message});
+  return out;
+}
+
+Vocab BuildVocab(const std::vector<sim::Episode>& episodes, int min_count) {
+  std::vector<std::string> messages, targets;
+  for (const sim::Episode& ep : episodes) {
+    for (const Turn& t : EpisodeDialogue(ep)) messages.push_back(t.text);
+    targets.push_back(ep.view.target);
+  }
+  return Vocab::Build(messages, targets, min_count);
+}
+
+std::vector<NavExample> NavigatorExamples(const std::vector<sim::Episode>& episodes, const sim::World& world,
+                                          const Vocab& vocab, History history) {
+  std::vector<NavExample> out;
+  for (const sim::Episode& ep : episodes) {
+    const sim::Scene* scene = world.Find(ep.view.scan);
+    if (scene == nullptr || ep.goal.end_viewpoints.empty()) continue;
+    const std::vector<int> ids = vocab.EncodeHistory(EpisodeDialogue(ep), ep.view.target, history);
+    out.push_back({ep.view.id, scene, ep.view.start_viewpoint, ep.view.start_heading, ep.goal.end_viewpoints,
+                   std::vector<int64_t>(ids.begin(), ids.end())});
+  }
+  return out;
+}
+
+absl::StatusOr<Feedback> ParseFeedback(absl::string_view name) {
+  if (name == "teacher") return Feedback::kTeacher;
+  if (name == "sample") return Feedback::kSample;
+  if (name == "argmax") return Feedback::kArgmax;
+  return absl::InvalidArgumentError(absl::StrCat("feedback '", name, "': expected teacher, sample or argmax"));
+}
+
+RolloutResult Rollout(Navigator& model, const sim::FeatureStore& features, const std::vector<const NavExample*>& batch,
+                      Feedback feedback, int max_steps, bool with_loss, torch::Generator* rng) {
+  const int64_t B = static_cast<int64_t>(batch.size());
+  const int64_t D = features.dim();
+  RolloutResult r;
+  std::vector<sim::NavState> states;
+  torch::Tensor history = torch::empty({B, kHistoryLength}, torch::kInt64);
+  for (int64_t b = 0; b < B; ++b) {
+    states.push_back(sim::NavState::Start(batch[b]->scene, batch[b]->start, batch[b]->heading).value());
+    std::memcpy(history[b].data_ptr<int64_t>(), batch[b]->history.data(), kHistoryLength * sizeof(int64_t));
+    r.trajectories.push_back({batch[b]->start});
+    r.actions.emplace_back();
+  }
+  NavigatorState st = model->Encode(history);
+  torch::Tensor prev = torch::full({B}, kStartAction, torch::kInt64);
+  std::vector<bool> ended(B, false);
+  const bool need_teacher = with_loss || feedback == Feedback::kTeacher;
+  std::vector<std::vector<double>> to_goal(B);
+  if (need_teacher) {
+    for (int64_t b = 0; b < B; ++b) to_goal[b] = sim::ForwardDistances(*batch[b]->scene, batch[b]->goal);
+  }
+  r.loss = torch::zeros({});
+  std::vector<int64_t> teacher(B);
+  for (int t = 0; t < max_steps; ++t) {
+    if (std::all_of(ended.begin(), ended.end(), [](bool e) { return e; })) break;
+    // Fresh tensors each step: autograd keeps the earlier ones.
+    torch::Tensor feature = torch::zeros({B, D});
+    torch::Tensor forward_mask = torch::zeros({B, kNavActions}, torch::kBool);
+    for (int64_t b = 0; b < B; ++b) {
+      teacher[b] = kIgnore;
+      if (ended[b]) continue;
+      const sim::NavState& s = states[b];
+      absl::StatusOr<std::span<const float>> row = Row(features, s.scene(), s.viewpoint());
+      if (row.ok()) std::memcpy(feature[b].data_ptr<float>(), row->data() + static_cast<size_t>(s.view_index()) * D, D * sizeof(float));
+      if (s.Navigable().empty()) forward_mask[b][static_cast<int>(sim::Action::kForward)] = true;
+      if (need_teacher) teacher[b] = static_cast<int64_t>(TeacherAction(s, batch[b]->goal, to_goal[b]));
+    }
+    torch::Tensor logits = model->Step(st, prev, feature).masked_fill(forward_mask, -1e9f);
+    const torch::Tensor target = torch::tensor(teacher, torch::kInt64);
+    if (with_loss) {
+      r.loss = r.loss + F::cross_entropy(logits, target, F::CrossEntropyFuncOptions().ignore_index(kIgnore).reduction(torch::kSum)) / B;
+    }
+    torch::Tensor chosen;
+    switch (feedback) {
+      case Feedback::kTeacher: chosen = target.clamp_min(0); break;
+      case Feedback::kArgmax: chosen = logits.argmax(1); break;
+      case Feedback::kSample: {
+        const torch::Tensor p = torch::softmax(logits.detach(), 1);
+        chosen = rng != nullptr ? torch::multinomial(p, 1, false, *rng).squeeze(1) : torch::multinomial(p, 1).squeeze(1);
+        break;
+      }
+    }
+    const auto* a = chosen.data_ptr<int64_t>();
+    for (int64_t b = 0; b < B; ++b) {
+      if (ended[b]) continue;
+      const sim::Action action = static_cast<sim::Action>(a[b]);
+      if (!states[b].Apply(action).ok()) continue;  // forward with nothing in view is masked; never here
+      r.actions[b].push_back(action);
+      if (action == sim::Action::kStop) {
+        ended[b] = true;
+      } else {
+        r.trajectories[b].push_back(states[b].viewpoint());
+      }
+    }
+    prev = chosen.clone();
+    r.steps = t + 1;
+  }
+  return r;
+}
+
+std::vector<int64_t> SpeakerPrefix(const Vocab& vocab, absl::string_view target, absl::string_view question, bool guide) {
+  std::vector<int64_t> ids = {vocab.bos(), kTar};
+  for (int w : vocab.Words(target)) ids.push_back(w);
+  if (guide) {
+    ids.push_back(kNav);
+    for (int w : vocab.Words(question)) ids.push_back(w);
+  }
+  ids.push_back(guide ? kOra : kNav);
+  return ids;
+}
+
+void SpeakerViews(const sim::FeatureStore& features, const sim::Scene& scene, std::span<const int> path, double heading,
+                  std::vector<std::vector<float>>* img, std::vector<std::vector<float>>* can) {
+  const int D = features.dim();
+  img->clear();
+  can->clear();
+  for (size_t k = 0; k < path.size(); ++k) {
+    const double h = k + 1 < path.size() ? HeadingTo(scene, path[k], path[k + 1]) : heading;
+    const int view = sim::ViewIndex(sim::HeadingStep(h), 1);
+    absl::StatusOr<std::span<const float>> row = Row(features, scene, path[k]);
+    img->push_back(row.ok() ? View(*row, view, D) : std::vector<float>(D, 0.0f));
+    if (k + 1 < path.size()) {
+      const double h2 = k + 2 < path.size() ? HeadingTo(scene, path[k + 1], path[k + 2]) : h;
+      absl::StatusOr<std::span<const float>> next = Row(features, scene, path[k + 1]);
+      can->push_back(next.ok() ? View(*next, sim::ViewIndex(sim::HeadingStep(h2), 1), D) : std::vector<float>(D, 0.0f));
+    } else {
+      can->push_back(std::vector<float>(D, 0.0f));
+    }
+  }
+}
+
+absl::StatusOr<std::vector<SpeakerExample>> SpeakerExamples(const std::vector<sim::Episode>& episodes,
+                                                            const sim::World& world, const sim::FeatureStore& features,
+                                                            const Vocab& vocab) {
+  std::vector<SpeakerExample> out;
+  for (const sim::Episode& ep : episodes) {
+    const sim::Scene* scene = world.Find(ep.view.scan);
+    if (scene == nullptr) continue;
+    const bool ndh = !ep.view.history.empty();
+    const std::vector<sim::DialogTurn>& turns = ndh ? ep.view.history : ep.goal.reference_dialog;
+    // Where each turn was said: NDH's nav_history, a game's recorded path.
+    std::vector<int> path = ndh ? ep.view.nav_history : ep.goal.player_path;
+    if (path.empty()) path = {ep.view.start_viewpoint};
+    for (size_t k = 0; k + 1 < turns.size(); ++k) {
+      if (turns[k].speaker != sim::Speaker::kNavigator || turns[k + 1].speaker != sim::Speaker::kGuide) continue;
+      const int at_index = std::clamp(turns[k].nav_idx, 0, static_cast<int>(path.size()) - 1);
+      const int at = path[at_index];
+      const double heading = at_index == 0 ? ep.view.start_heading : HeadingTo(*scene, path[at_index - 1], at);
+      SpeakerExample q;
+      q.question = true;
+      SpeakerViews(features, *scene, std::vector<int>{at}, heading, &q.img, &q.can);
+      q.words = SpeakerPrefix(vocab, ep.view.target, "", false);
+      q.scored_from = static_cast<int>(q.words.size());
+      for (int w : vocab.Words(turns[k].message)) q.words.push_back(w);
+      q.words.push_back(kEos);
+      SpeakerExample a;
+      SpeakerViews(features, *scene, sim::PlannerPath(*scene, at, ep.goal.end_viewpoints), heading, &a.img, &a.can);
+      a.words = SpeakerPrefix(vocab, ep.view.target, turns[k].message, true);
+      a.scored_from = static_cast<int>(a.words.size());
+      for (int w : vocab.Words(turns[k + 1].message)) a.words.push_back(w);
+      a.words.push_back(kEos);
+      out.push_back(std::move(q));
+      out.push_back(std::move(a));
+    }
+  }
+  if (out.empty()) return absl::InvalidArgumentError("speaker data: no question-answer pairs in the episodes");
+  return out;
+}
+
+namespace {
+
+struct SpeakerBatch {
+  torch::Tensor img, can, lengths, words, scored;
+};
+
+SpeakerBatch Pack(const std::vector<const SpeakerExample*>& batch, int64_t D) {
+  const int64_t B = static_cast<int64_t>(batch.size());
+  int64_t T = 1, W = 2;
+  for (const SpeakerExample* e : batch) {
+    T = std::max<int64_t>(T, static_cast<int64_t>(e->img.size()));
+    W = std::max<int64_t>(W, static_cast<int64_t>(e->words.size()));
+  }
+  SpeakerBatch p{torch::zeros({B, T, D}), torch::zeros({B, T, D}), torch::zeros({B}, torch::kInt64),
+                 torch::zeros({B, W}, torch::kInt64), torch::zeros({B, W - 1}, torch::kBool)};
+  for (int64_t b = 0; b < B; ++b) {
+    const SpeakerExample& e = *batch[b];
+    for (size_t t = 0; t < e.img.size(); ++t) {
+      std::memcpy(p.img[b][t].data_ptr<float>(), e.img[t].data(), D * sizeof(float));
+      std::memcpy(p.can[b][t].data_ptr<float>(), e.can[t].data(), D * sizeof(float));
+    }
+    p.lengths[b] = static_cast<int64_t>(e.img.size());
+    for (size_t w = 0; w < e.words.size(); ++w) {
+      p.words[b][w] = e.words[w];
+      if (w >= static_cast<size_t>(e.scored_from)) p.scored[b][w - 1] = true;  // predicting word w from w-1
+    }
+  }
+  return p;
+}
+
+}  // namespace
+
+torch::Tensor SpeakerLoss(Speaker& model, const std::vector<const SpeakerExample*>& batch) {
+  SpeakerBatch p = Pack(batch, model->sizes.feature);
+  auto [ctx, mask] = model->Encode(p.img, p.can, p.lengths);
+  const torch::Tensor logits = model->Decode(p.words, ctx, mask);  // [B, W, V]
+  const int64_t W = p.words.size(1);
+  const torch::Tensor pred = logits.slice(1, 0, W - 1).reshape({-1, model->sizes.vocab});
+  const torch::Tensor gold = p.words.slice(1, 1, W).reshape({-1});
+  const torch::Tensor ce = F::cross_entropy(pred, gold, F::CrossEntropyFuncOptions().reduction(torch::kNone));
+  const torch::Tensor m = p.scored.reshape({-1}).to(torch::kFloat);
+  return (ce * m).sum() / m.sum().clamp_min(1);
+}
+
+std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vector<float>>& img,
+                                     const std::vector<std::vector<float>>& can, const std::vector<int64_t>& prefix,
+                                     int n, double temperature, int max_words, torch::Generator* rng) {
+  torch::NoGradGuard no_grad;
+  SpeakerExample e{img, can, {}, 0, false};
+  const std::vector<const SpeakerExample*> one(static_cast<size_t>(n), &e);
+  SpeakerBatch p = Pack(one, model->sizes.feature);
+  auto [ctx, mask] = model->Encode(p.img, p.can, p.lengths);
+  std::tuple<torch::Tensor, torch::Tensor> hc;
+  torch::Tensor logits;
+  for (int64_t w : prefix) logits = model->DecodeStep(torch::full({n}, w, torch::kInt64), hc, ctx, mask);
+  std::vector<Decoded> out(n);
+  std::vector<bool> done(n, false);
+  for (int step = 0; step < max_words; ++step) {
+    logits.index_put_({torch::indexing::Slice(), kPad}, -1e9f);
+    logits.index_put_({torch::indexing::Slice(), kUnk}, -1e9f);
+    const torch::Tensor log_p = torch::log_softmax(logits, 1);
+    torch::Tensor word;
+    if (temperature <= 0) {
+      word = logits.argmax(1);
+    } else {
+      const torch::Tensor probs = torch::softmax(logits / temperature, 1);
+      word = rng != nullptr ? torch::multinomial(probs, 1, false, *rng).squeeze(1) : torch::multinomial(probs, 1).squeeze(1);
+    }
+    const auto* w = word.data_ptr<int64_t>();
+    bool all = true;
+    for (int k = 0; k < n; ++k) {
+      if (done[k]) continue;
+      out[k].log_prob += log_p[k][w[k]].item<double>();
+      if (w[k] == kEos) {
+        done[k] = true;
+      } else {
+        out[k].words.push_back(w[k]);
+        all = false;
+      }
+    }
+    if (all) break;
+    logits = model->DecodeStep(word, hc, ctx, mask);
+  }
+  return out;
+}
+
+absl::Status SaveCheckpoint(const std::string& dir, torch::nn::Module& model, torch::optim::Optimizer* optimizer,
+                            const Vocab& vocab, const Manifest& m) {
+  namespace fs = std::filesystem;
+  const fs::path final_dir(dir);
+  const fs::path tmp = final_dir.string() + absl::StrCat(".tmp-", ::getpid());
+  std::error_code ec;
+  fs::remove_all(tmp, ec);
+  fs::create_directories(tmp, ec);
+  if (ec) return absl::PermissionDeniedError(absl::StrCat(tmp.string(), ": ", ec.message()));
+  try {
+    torch::serialize::OutputArchive archive;
+    model.save(archive);
+    archive.save_to((tmp / "model.pt").string());
+    if (optimizer != nullptr) torch::save(*optimizer, (tmp / "optimizer.pt").string());
+  } catch (const std::exception& e) {
+    return absl::InternalError(absl::StrCat(dir, ": cannot save weights: ", e.what()));
+  }
+  if (absl::Status st = vocab.Save((tmp / "vocab.txt").string()); !st.ok()) return st;
+  const nlohmann::json j = {{"kind", m.kind},
+                            {"sizes", {{"vocab", m.sizes.vocab}, {"feature", m.sizes.feature},
+                                       {"word_embedding", m.sizes.word_embedding},
+                                       {"action_embedding", m.sizes.action_embedding}, {"hidden", m.sizes.hidden},
+                                       {"dropout", m.sizes.dropout}, {"feature_dropout", m.sizes.feature_dropout}}},
+                            {"feature_kind", m.feature_kind},
+                            {"history", m.history},
+                            {"data", m.data},
+                            {"seed", m.seed},
+                            {"iterations", m.iterations},
+                            {"commit", m.commit.empty() ? NAVCHAT_GIT_COMMIT : m.commit}};
+  if (absl::Status st = sim::WriteFileAtomically((tmp / "manifest.json").string(), j.dump(1)); !st.ok()) return st;
+  const fs::path old = final_dir.string() + absl::StrCat(".old-", ::getpid());
+  if (fs::exists(final_dir)) fs::rename(final_dir, old, ec);
+  if (!ec) fs::rename(tmp, final_dir, ec);
+  if (ec) return absl::PermissionDeniedError(absl::StrCat(dir, ": cannot move the checkpoint in place: ", ec.message()));
+  fs::remove_all(old, ec);
+  return absl::OkStatus();
+}
+
+absl::StatusOr<Manifest> ReadManifest(const std::string& dir) {
+  const std::string path = dir + "/manifest.json";
+  absl::StatusOr<std::string> text = sim::json::ReadFile(path);
+  if (!text.ok()) return text.status();
+  const nlohmann::json j = nlohmann::json::parse(*text, nullptr, false);
+  if (j.is_discarded() || !j.is_object()) return absl::InvalidArgumentError(absl::StrCat(path, ": not a JSON object"));
+  Manifest m;
+  try {
+    m.kind = j.at("kind").get<std::string>();
+    const nlohmann::json& s = j.at("sizes");
+    m.sizes.vocab = s.at("vocab").get<int64_t>();
+    m.sizes.feature = s.at("feature").get<int64_t>();
+    m.sizes.word_embedding = s.at("word_embedding").get<int64_t>();
+    m.sizes.action_embedding = s.at("action_embedding").get<int64_t>();
+    m.sizes.hidden = s.at("hidden").get<int64_t>();
+    m.sizes.dropout = s.at("dropout").get<double>();
+    m.sizes.feature_dropout = s.at("feature_dropout").get<double>();
+    m.feature_kind = j.at("feature_kind").get<std::string>();
+    m.history = j.value("history", "");
+    m.data = j.value("data", "");
+    m.seed = j.value("seed", uint64_t{0});
+    m.iterations = j.value("iterations", 0);
+    m.commit = j.value("commit", "");
+  } catch (const std::exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": ", e.what()));
+  }
+  return m;
+}
+
+absl::Status LoadWeights(const std::string& dir, torch::nn::Module& model, torch::optim::Optimizer* optimizer) {
+  try {
+    torch::serialize::InputArchive archive;
+    archive.load_from(dir + "/model.pt");
+    model.load(archive);
+    if (optimizer != nullptr) torch::load(*optimizer, dir + "/optimizer.pt");
+  } catch (const std::exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat(dir, ": cannot load weights: ", std::string(e.what()).substr(0, 300)));
+  }
+  return absl::OkStatus();
+}
+
+namespace {
+
+// Shuffled order with wrap-around reshuffles, as the reference's minibatches.
+class Batcher {
+ public:
+  Batcher(size_t n, uint64_t seed) : order_(n), rng_(seed) {
+    std::iota(order_.begin(), order_.end(), 0);
+    std::shuffle(order_.begin(), order_.end(), rng_);
+  }
+  std::vector<size_t> Next(size_t b) {
+    std::vector<size_t> out;
+    while (out.size() < b) {
+      if (at_ == order_.size()) {
+        std::shuffle(order_.begin(), order_.end(), rng_);
+        at_ = 0;
+      }
+      out.push_back(order_[at_++]);
+    }
+    return out;
+  }
+  void Skip(size_t batches, size_t b) {
+    for (size_t k = 0; k < batches; ++k) Next(b);
+  }
+
+ private:
+  std::vector<size_t> order_;
+  std::mt19937_64 rng_;
+  size_t at_ = 0;
+};
+
+template <typename Example, typename Step>
+absl::StatusOr<double> Loop(torch::nn::Module& model, torch::optim::Optimizer& optimizer, const Vocab& vocab,
+                            const std::vector<Example>& examples, const TrainOptions& o, Manifest manifest,
+                            const std::function<void(const TrainLog&)>& log, Step step,
+                            const std::function<void()>& after_backward = nullptr) {
+  if (examples.empty()) return absl::InvalidArgumentError("training data: no examples");
+  if (o.batch < 1 || o.iterations < 0 || o.log_every < 1) {
+    return absl::InvalidArgumentError("batch and log_every must be >= 1, iterations >= 0");
+  }
+  int start = 0;
+  if (o.resume && !o.out.empty() && std::filesystem::exists(o.out + "/manifest.json")) {
+    absl::StatusOr<Manifest> old = ReadManifest(o.out);
+    if (!old.ok()) return old.status();
+    if (old->kind != manifest.kind) {
+      return absl::FailedPreconditionError(absl::StrCat(o.out, ": a ", old->kind, " checkpoint, not a ", manifest.kind));
+    }
+    if (absl::Status st = LoadWeights(o.out, model, &optimizer); !st.ok()) return st;
+    start = old->iterations;
+  }
+  Batcher batcher(examples.size(), o.seed);
+  batcher.Skip(static_cast<size_t>(start), static_cast<size_t>(o.batch));
+  double window = 0, last = 0;
+  int in_window = 0;
+  auto t0 = std::chrono::steady_clock::now();
+  for (int it = start + 1; it <= o.iterations; ++it) {
+    model.train();
+    std::vector<const Example*> batch;
+    for (size_t k : batcher.Next(static_cast<size_t>(o.batch))) batch.push_back(&examples[k]);
+    optimizer.zero_grad();
+    torch::Tensor loss = step(batch);
+    loss.backward();
+    if (after_backward) after_backward();
+    optimizer.step();
+    window += loss.item<double>();
+    ++in_window;
+    if (it % o.log_every == 0 || it == o.iterations) {
+      const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      last = window / in_window;
+      log({it, last, in_window * o.batch / std::max(secs, 1e-9)});
+      window = 0;
+      in_window = 0;
+      if (!o.out.empty()) {
+        manifest.iterations = it;
+        if (absl::Status st = SaveCheckpoint(o.out, model, &optimizer, vocab, manifest); !st.ok()) return st;
+      }
+      t0 = std::chrono::steady_clock::now();
+    }
+  }
+  return last;
+}
+
+}  // namespace
+
+absl::StatusOr<double> TrainNavigator(Navigator& model, const Vocab& vocab, const sim::FeatureStore& features,
+                                      const std::vector<NavExample>& examples, const TrainOptions& o, History history,
+                                      const std::function<void(const TrainLog&)>& log) {
+  torch::manual_seed(o.seed);
+  torch::Generator rng = at::detail::createCPUGenerator(o.seed);
+  torch::optim::Adam optimizer(model->parameters(), torch::optim::AdamOptions(o.learning_rate).weight_decay(o.weight_decay));
+  Manifest m{"navigator", model->sizes, features.kind(), std::string(HistoryName(history)), o.data_description, o.seed, 0, ""};
+  return Loop(*model, optimizer, vocab, examples, o, m, log, [&](const std::vector<const NavExample*>& batch) {
+    return Rollout(model, features, batch, o.feedback, o.max_steps, /*with_loss=*/true, &rng).loss;
+  });
+}
+
+absl::StatusOr<double> TrainSpeaker(Speaker& model, const Vocab& vocab, const std::vector<SpeakerExample>& examples,
+                                    const TrainOptions& o, const std::string& feature_kind,
+                                    const std::function<void(const TrainLog&)>& log) {
+  torch::manual_seed(o.seed);
+  torch::optim::RMSprop optimizer(model->parameters(), torch::optim::RMSpropOptions(o.learning_rate));
+  Manifest m{"speaker", model->sizes, feature_kind, "", o.data_description, o.seed, 0, ""};
+  return Loop(
+      *model, optimizer, vocab, examples, o, m, log,
+      [&](const std::vector<const SpeakerExample*>& batch) { return SpeakerLoss(model, batch); },
+      [&] { torch::nn::utils::clip_grad_norm_(model->parameters(), 40.0); });
+}
+
+}  // namespace navchat::agents

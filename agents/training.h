@@ -1,0 +1,131 @@
+// Pretraining data, rollouts and training loops for the navigator and the speaker; checkpoints with a
+// manifest. Seeded: the same data, options and seed give the same weights.
+#ifndef NAVCHAT_AGENTS_TRAINING_H_
+#define NAVCHAT_AGENTS_TRAINING_H_
+
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "agents/models.h"
+#include "agents/tokenizer.h"
+#include "simulator/episode.h"
+#include "simulator/features.h"
+#include "simulator/nav_state.h"
+
+namespace navchat::agents {
+
+// One navigation example: a start, the goal room, and the navigator's encoded history.
+struct NavExample {
+  std::string id;
+  const sim::Scene* scene = nullptr;
+  int start = -1;
+  double heading = 0;
+  std::vector<int> goal;
+  std::vector<int64_t> history;  // kHistoryLength ids
+};
+
+// The dialogue an episode carries: NDH's history before the start, a CVDN game's whole dialogue.
+std::vector<Turn> EpisodeDialogue(const sim::Episode& episode);
+
+// A vocabulary from the episodes' dialogues and target names.
+Vocab BuildVocab(const std::vector<sim::Episode>& episodes, int min_count);
+
+std::vector<NavExample> NavigatorExamples(const std::vector<sim::Episode>& episodes, const sim::World& world,
+                                          const Vocab& vocab, History history);
+
+enum class Feedback { kTeacher, kSample, kArgmax };  // teacher forcing, student forcing, greedy
+absl::StatusOr<Feedback> ParseFeedback(absl::string_view name);
+
+struct RolloutResult {
+  std::vector<std::vector<int>> trajectories;  // viewpoints, the start first, one per action
+  std::vector<std::vector<sim::Action>> actions;
+  torch::Tensor loss;                          // sum over steps of CE against the teacher, mean over the batch
+  int steps = 0;                               // decoder steps taken (the longest episode)
+};
+
+// Runs a batch of episodes to stop or `max_steps` actions. `rng` drives sampling.
+RolloutResult Rollout(Navigator& model, const sim::FeatureStore& features, const std::vector<const NavExample*>& batch,
+                      Feedback feedback, int max_steps, bool with_loss, torch::Generator* rng = nullptr);
+
+// One speaker example: visual context and the words, with a prefix that is not scored.
+struct SpeakerExample {
+  std::vector<std::vector<float>> img, can;  // T x feature
+  std::vector<int64_t> words;                // <BOS> <TAR> target [<NAV> question] <ROLE> words... <EOS>
+  int scored_from = 0;                       // index of the first word the loss counts (after <ROLE>)
+  bool question = false;                     // navigator's question or guide's answer
+};
+
+// Questions (the view at the asking point) and answers (the views along the guide's planner path)
+// of the episodes' dialogues, positions from the dialogue's nav_idx along the recorded path.
+absl::StatusOr<std::vector<SpeakerExample>> SpeakerExamples(const std::vector<sim::Episode>& episodes,
+                                                            const sim::World& world, const sim::FeatureStore& features,
+                                                            const Vocab& vocab);
+// Prefix ids for a call: questioner (`question` empty) or guide.
+std::vector<int64_t> SpeakerPrefix(const Vocab& vocab, absl::string_view target, absl::string_view question, bool guide);
+// The speaker's visual context at a place: one view (questioner) or the planner path's views (guide).
+void SpeakerViews(const sim::FeatureStore& features, const sim::Scene& scene, std::span<const int> path,
+                  double heading, std::vector<std::vector<float>>* img, std::vector<std::vector<float>>* can);
+
+// Mean over the batch of the CE of the scored words; `batch` indexes into `examples`.
+torch::Tensor SpeakerLoss(Speaker& model, const std::vector<const SpeakerExample*>& batch);
+
+struct Decoded {
+  std::vector<int64_t> words;  // without the prefix, up to and without <EOS>
+  double log_prob = 0;
+};
+// n decodes of one context: greedy when temperature <= 0, else sampled at that temperature.
+std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vector<float>>& img,
+                                     const std::vector<std::vector<float>>& can, const std::vector<int64_t>& prefix,
+                                     int n, double temperature, int max_words, torch::Generator* rng = nullptr);
+
+struct TrainOptions {
+  int iterations = 2000;
+  int batch = 10;
+  double learning_rate = 1e-4;
+  double weight_decay = 5e-4;  // navigator (Adam); the speaker uses RMSprop without decay, clip 40
+  uint64_t seed = 1;
+  Feedback feedback = Feedback::kSample;
+  int max_steps = 80;
+  int log_every = 100;
+  std::string out;              // checkpoint folder
+  bool resume = false;
+  std::string data_description;  // written to the manifest
+};
+
+struct TrainLog {
+  int iteration;
+  double loss;
+  double examples_per_second;
+};
+
+// Trains, logging every log_every iterations, checkpointing to options.out at each log and at the end
+// (model, optimizer, vocabulary, manifest; through a temporary folder and a rename).
+absl::StatusOr<double> TrainNavigator(Navigator& model, const Vocab& vocab, const sim::FeatureStore& features,
+                                      const std::vector<NavExample>& examples, const TrainOptions& options,
+                                      History history, const std::function<void(const TrainLog&)>& log);
+absl::StatusOr<double> TrainSpeaker(Speaker& model, const Vocab& vocab, const std::vector<SpeakerExample>& examples,
+                                    const TrainOptions& options, const std::string& feature_kind,
+                                    const std::function<void(const TrainLog&)>& log);
+
+struct Manifest {
+  std::string kind;  // "navigator" or "speaker"
+  ModelSizes sizes;
+  std::string feature_kind;
+  std::string history;
+  std::string data;
+  uint64_t seed = 0;
+  int iterations = 0;
+  std::string commit;
+};
+absl::Status SaveCheckpoint(const std::string& dir, torch::nn::Module& model, torch::optim::Optimizer* optimizer,
+                            const Vocab& vocab, const Manifest& manifest);
+absl::StatusOr<Manifest> ReadManifest(const std::string& dir);
+// Loads weights into `model` (built from the manifest's sizes), and the optimizer when given.
+absl::Status LoadWeights(const std::string& dir, torch::nn::Module& model, torch::optim::Optimizer* optimizer = nullptr);
+
+}  // namespace navchat::agents
+
+#endif  // NAVCHAT_AGENTS_TRAINING_H_

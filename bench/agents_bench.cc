@@ -1,0 +1,132 @@
+// The learned agents' speed on this CPU (LibTorch 1.13): a navigator decoder step at batch 1 and 32,
+// the speaker generating 20 tokens at batch 1 and 9, and pretraining examples per second, each beside
+// a baseline from the same run (one Linear(512, 512) forward at the same batch).
+#include "agents/models.h"
+#include "agents/training.h"
+#include "benchmark/benchmark.h"
+#include "simulator/house_gen.h"
+
+namespace navchat::agents {
+namespace {
+
+constexpr int64_t kFeature = 127;  // the semantic features' size
+
+void BM_BaselineLinear512(benchmark::State& state) {
+  torch::NoGradGuard no_grad;
+  torch::nn::Linear linear(512, 512);
+  const torch::Tensor x = torch::randn({state.range(0), 512});
+  for (auto _ : state) benchmark::DoNotOptimize(linear(x));
+}
+BENCHMARK(BM_BaselineLinear512)->Arg(1)->Arg(32);
+
+void BM_NavigatorStep(benchmark::State& state) {
+  torch::NoGradGuard no_grad;
+  ModelSizes sizes;
+  sizes.feature = kFeature;
+  Navigator model(sizes);
+  model->eval();
+  const int64_t B = state.range(0);
+  NavigatorState st = model->Encode(torch::randint(1, 1000, {B, kHistoryLength}, torch::kInt64));
+  const torch::Tensor prev = torch::full({B}, kStartAction, torch::kInt64);
+  const torch::Tensor feature = torch::rand({B, kFeature});
+  for (auto _ : state) benchmark::DoNotOptimize(model->Step(st, prev, feature));
+}
+BENCHMARK(BM_NavigatorStep)->Arg(1)->Arg(32)->Unit(benchmark::kMicrosecond);
+
+void BM_SpeakerTwentyTokens(benchmark::State& state) {
+  torch::NoGradGuard no_grad;
+  ModelSizes sizes;
+  sizes.feature = kFeature;
+  Speaker model(sizes);
+  model->eval();
+  const int64_t B = state.range(0);
+  auto [ctx, mask] = model->Encode(torch::rand({B, 6, kFeature}), torch::rand({B, 6, kFeature}), torch::full({B}, 6, torch::kInt64));
+  for (auto _ : state) {
+    std::tuple<torch::Tensor, torch::Tensor> hc;
+    torch::Tensor word = torch::full({B}, 3, torch::kInt64);
+    for (int k = 0; k < 20; ++k) word = model->DecodeStep(word, hc, ctx, mask).argmax(1);
+    benchmark::DoNotOptimize(word);
+  }
+}
+BENCHMARK(BM_SpeakerTwentyTokens)->Arg(1)->Arg(9)->Unit(benchmark::kMillisecond);
+
+struct Data {
+  sim::GeneratedWorld gen = sim::GenerateWorld({.houses = 6, .seed = 11}).value();
+  std::shared_ptr<const sim::World> world = sim::LoadWorldFromFiles(gen.files).value();
+  std::unique_ptr<sim::FeatureStore> features = sim::FeatureStore::Semantic(world);
+  std::vector<sim::Episode> episodes;
+  Vocab vocab = Vocab::Build({}, {}, 1);
+  Data() {
+    for (const auto& [split, text] : gen.episode_files) {
+      auto eps = sim::ParseEpisodes(text, split, *world).value();
+      episodes.insert(episodes.end(), eps.begin(), eps.end());
+    }
+    vocab = BuildVocab(episodes, 1);
+  }
+};
+Data& D() {
+  static Data* d = new Data();
+  return *d;
+}
+
+// A rollout of 10 episodes (student forcing), without and with the autograd graph.
+void BM_NavigatorRollout(benchmark::State& state) {
+  ModelSizes sizes;
+  sizes.vocab = D().vocab.size();
+  sizes.feature = D().features->dim();
+  Navigator model(sizes);
+  const std::vector<NavExample> examples = NavigatorExamples(D().episodes, *D().world, D().vocab, History::kAllQa);
+  std::vector<const NavExample*> batch;
+  for (int k = 0; k < 10; ++k) batch.push_back(&examples[k]);
+  const bool grad = state.range(0) != 0;
+  for (auto _ : state) {
+    std::unique_ptr<torch::NoGradGuard> guard = grad ? nullptr : std::make_unique<torch::NoGradGuard>();
+    RolloutResult r = Rollout(model, *D().features, batch, Feedback::kSample, 80, grad);
+    state.counters["steps"] = r.steps;
+  }
+}
+BENCHMARK(BM_NavigatorRollout)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
+
+// One training iteration (batch 10, student forcing, backward, Adam); items = examples.
+void BM_NavigatorPretrainingIteration(benchmark::State& state) {
+  ModelSizes sizes;
+  sizes.vocab = D().vocab.size();
+  sizes.feature = D().features->dim();
+  Navigator model(sizes);
+  torch::optim::Adam adam(model->parameters(), torch::optim::AdamOptions(1e-4));
+  const std::vector<NavExample> examples = NavigatorExamples(D().episodes, *D().world, D().vocab, History::kAllQa);
+  std::vector<const NavExample*> batch;
+  for (int k = 0; k < 10; ++k) batch.push_back(&examples[k]);
+  for (auto _ : state) {
+    adam.zero_grad();
+    RolloutResult r = Rollout(model, *D().features, batch, Feedback::kSample, 80, true);
+    r.loss.backward();
+    adam.step();
+  }
+  state.SetItemsProcessed(state.iterations() * 10);
+}
+BENCHMARK(BM_NavigatorPretrainingIteration)->Unit(benchmark::kMillisecond)->MinTime(3);
+
+void BM_SpeakerPretrainingIteration(benchmark::State& state) {
+  ModelSizes sizes;
+  sizes.vocab = D().vocab.size();
+  sizes.feature = D().features->dim();
+  Speaker model(sizes);
+  torch::optim::RMSprop rms(model->parameters(), torch::optim::RMSpropOptions(1e-4));
+  const std::vector<SpeakerExample> examples = SpeakerExamples(D().episodes, *D().world, *D().features, D().vocab).value();
+  std::vector<const SpeakerExample*> batch;
+  for (int k = 0; k < 10; ++k) batch.push_back(&examples[k]);
+  for (auto _ : state) {
+    rms.zero_grad();
+    torch::Tensor loss = SpeakerLoss(model, batch);
+    loss.backward();
+    rms.step();
+  }
+  state.SetItemsProcessed(state.iterations() * 10);
+}
+BENCHMARK(BM_SpeakerPretrainingIteration)->Unit(benchmark::kMillisecond)->MinTime(3);
+
+}  // namespace
+}  // namespace navchat::agents
+
+BENCHMARK_MAIN();
