@@ -13,11 +13,9 @@
 #include "simulator/metrics.h"
 #include "simulator/planner.h"
 
-#ifndef NAVCHAT_GIT_COMMIT
-#define NAVCHAT_GIT_COMMIT "unknown"
-#endif
-
 namespace navchat::agents {
+
+const char* BuildCommit();  // build_info.cc
 namespace {
 
 namespace F = torch::nn::functional;
@@ -329,7 +327,7 @@ absl::Status SaveCheckpoint(const std::string& dir, torch::nn::Module& model, to
                             {"data", m.data},
                             {"seed", m.seed},
                             {"iterations", m.iterations},
-                            {"commit", m.commit.empty() ? NAVCHAT_GIT_COMMIT : m.commit}};
+                            {"commit", m.commit.empty() ? BuildCommit() : m.commit}};
   if (absl::Status st = sim::WriteFileAtomically((tmp / "manifest.json").string(), j.dump(1)); !st.ok()) return st;
   const fs::path old = final_dir.string() + absl::StrCat(".old-", ::getpid());
   if (fs::exists(final_dir)) fs::rename(final_dir, old, ec);

@@ -179,7 +179,7 @@ TEST_F(SimServerTest, DeadlinesAndMessageSizeAreLimits) {
   EXPECT_EQ(st.code(), absl::StatusCode::kResourceExhausted) << st;
   EXPECT_FALSE(st.message().empty());
   clients::SimClient hurried(grpc::CreateChannel(address_, grpc::InsecureChannelCredentials()), kNav,
-                             absl::Microseconds(1));
+                             absl::Milliseconds(-1));  // already past when the call starts
   st = hurried.ListEpisodes("").status();
   EXPECT_EQ(st.code(), absl::StatusCode::kDeadlineExceeded) << st;
   EXPECT_FALSE(st.message().empty());
