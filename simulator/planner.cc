@@ -66,4 +66,21 @@ std::vector<double> ForwardDistances(const Scene& scene, std::span<const int> en
   return dist;
 }
 
+WalkableEdges CountWalkableEdges(const Scene& scene) {
+  WalkableEdges out;
+  for (int v = 0; v < scene.num_viewpoints(); ++v) {
+    if (!scene.viewpoint(v).included) continue;
+    for (int u : scene.Neighbors(v)) {
+      ++out.edges;
+      bool first = false;
+      for (int view = 0; view < kNumViews && !first; ++view) {
+        const std::span<const NavigableEntry> nav = scene.Navigable(v, view);
+        first = !nav.empty() && nav[0].viewpoint == u;
+      }
+      out.walkable += first;
+    }
+  }
+  return out;
+}
+
 }  // namespace navchat::sim

@@ -29,6 +29,14 @@ double DistanceToNearest(const Scene& scene, int from, std::span<const int> end_
 // +inf where the end viewpoints cannot be reached by actions.
 std::vector<double> ForwardDistances(const Scene& scene, std::span<const int> end_viewpoints);
 
+// Directed edges v -> u of the navigation graph, and how many of them `forward` can take (u is first
+// in some view of v).
+struct WalkableEdges {
+  int edges = 0;
+  int walkable = 0;
+};
+WalkableEdges CountWalkableEdges(const Scene& scene);
+
 }  // namespace navchat::sim
 
 #endif  // NAVCHAT_SIMULATOR_PLANNER_H_

@@ -108,6 +108,19 @@ TEST(WorldGenTest, EveryGameIsSolvableWithinTheRecipesBounds) {
   EXPECT_GT(games, 300);
 }
 
+// As on the real houses (RealDataTest.GoalsAreReachableByActionsFromEveryNdhStart: 97.0 %), most edges
+// are one `forward` can take; ctest -R ForwardCanTake -V prints the share.
+TEST(WorldGenTest, MostEdgesAreOnesForwardCanTake) {
+  int edges = 0, walkable = 0;
+  for (const auto& scene : Loaded()->scenes()) {
+    const WalkableEdges w = CountWalkableEdges(*scene);
+    edges += w.edges;
+    walkable += w.walkable;
+  }
+  std::printf("directed edges forward can take: %d of %d (%.1f%%)\n", walkable, edges, 100.0 * walkable / edges);
+  EXPECT_GT(walkable, edges * 9 / 10);
+}
+
 TEST(WorldGenTest, SplitsAreByHouse) {
   const nlohmann::json doc = nlohmann::json::parse(Default().splits);
   std::map<std::string, std::string> split_of_scan;

@@ -287,6 +287,27 @@ TEST_F(RealDataTest, RealRoomsGetTypesInferredFromTheirObjects) {
   EXPECT_EQ(bathrooms_with_toilets, toilets);
 }
 
+// `forward` goes to the neighbour nearest the view centre, so a neighbour always behind a nearer one
+// cannot be walked to. How often that keeps the goal room out of reach of actions on the real data:
+// ctest --test-dir build -R ReachableByActions -V prints the counts.
+TEST_F(RealDataTest, GoalsAreReachableByActionsFromEveryNdhStart) {
+  REQUIRE_DATA();
+  int reachable = 0, edges = 0, walkable = 0;
+  for (const sim::Episode& ep : episodes()) {
+    const sim::Scene& scene = *world().Find(ep.view.scan);
+    reachable += std::isfinite(sim::ForwardDistances(scene, ep.goal.end_viewpoints)[ep.view.start_viewpoint]);
+  }
+  for (const auto& scene : world().scenes()) {
+    const sim::WalkableEdges w = sim::CountWalkableEdges(*scene);
+    edges += w.edges;
+    walkable += w.walkable;
+  }
+  std::printf("NDH val_seen starts whose goal room actions can reach: %d of %zu\n", reachable, episodes().size());
+  std::printf("directed edges forward can take: %d of %d (%.1f%%)\n", walkable, edges, 100.0 * walkable / edges);
+  EXPECT_EQ(reachable, static_cast<int>(episodes().size()));
+  EXPECT_GT(walkable, edges / 2);
+}
+
 TEST_F(RealDataTest, MapsOfARealAndAGeneratedHouseDecode) {
   REQUIRE_DATA();
   const sim::Episode& ep = episodes()[0];
