@@ -10,7 +10,7 @@ endif()
 # Without torch: tokenizer and teacher.
 add_library(navchat_agents_core tokenizer.cc teacher.cc)
 add_library(navchat::agents_core ALIAS navchat_agents_core)
-target_link_libraries(navchat_agents_core PUBLIC navchat::simulator absl::synchronization)
+target_link_libraries(navchat_agents_core PUBLIC navchat::simulator)
 
 # The commit goes into its own generated file so that every torch target shares one precompiled header.
 configure_file(build_info.cc.in ${CMAKE_CURRENT_BINARY_DIR}/build_info.cc @ONLY)

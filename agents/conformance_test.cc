@@ -25,10 +25,7 @@ struct Suite {
   std::vector<sim::Episode> episodes;
   std::string dir = std::filesystem::temp_directory_path() / absl::StrCat("navchat-conformance-", ::getpid());
   Suite() {
-    for (const auto& [split, text] : gen.episode_files) {
-      auto eps = sim::ParseEpisodes(text, split, *world).value();
-      episodes.insert(episodes.end(), eps.begin(), eps.end());
-    }
+    episodes = sim::GeneratedEpisodes(gen, *world).value();
     episodes.resize(std::min<size_t>(episodes.size(), 8));
     const Vocab vocab = BuildVocab(episodes, 1);
     ModelSizes sizes;

@@ -43,10 +43,7 @@ struct Fixture {
   std::unique_ptr<sim::FeatureStore> features = sim::FeatureStore::Semantic(world);
   Vocab vocab = Vocab::Build({}, {}, 1);
   Fixture() {
-    for (const auto& [split, text] : gen.episode_files) {
-      auto eps = sim::ParseEpisodes(text, split, *world).value();
-      episodes.insert(episodes.end(), eps.begin(), eps.end());
-    }
+    episodes = sim::GeneratedEpisodes(gen, *world).value();
     vocab = BuildVocab(episodes, 1);
   }
   ModelSizes Sizes() const {

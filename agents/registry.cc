@@ -164,7 +164,14 @@ class LearnedSpeaker final : public SpeakerAgent {
 };
 
 template <typename Model>
-absl::StatusOr<std::pair<Model, Vocab>> LoadLearned(const std::string& dir, const std::string& kind,
+struct Learned {
+  Model model;
+  Vocab vocab;
+  Manifest manifest;
+};
+
+template <typename Model>
+absl::StatusOr<Learned<Model>> LoadLearned(const std::string& dir, const std::string& kind,
                                                     const sim::FeatureStore* features) {
   absl::StatusOr<Manifest> m = ReadManifest(dir);
   if (!m.ok()) return m.status();
@@ -177,7 +184,7 @@ absl::StatusOr<std::pair<Model, Vocab>> LoadLearned(const std::string& dir, cons
   if (!vocab.ok()) return vocab.status();
   Model model(m->sizes);
   if (absl::Status st = LoadWeights(dir, *model); !st.ok()) return st;
-  return std::make_pair(std::move(model), *std::move(vocab));
+  return Learned<Model>{std::move(model), *std::move(vocab), *std::move(m)};
 }
 
 }  // namespace
@@ -189,13 +196,11 @@ absl::StatusOr<std::unique_ptr<NavigatorAgent>> MakeNavigator(const std::string&
   if (spec == "random") return std::make_unique<RandomNavigator>(seed);
   if (spec == "forward") return std::make_unique<ForwardNavigator>();
   if (absl::StartsWith(spec, "learned:")) {
-    const std::string dir = spec.substr(8);
-    auto loaded = LoadLearned<Navigator>(dir, "navigator", features.get());
+    auto loaded = LoadLearned<Navigator>(spec.substr(8), "navigator", features.get());
     if (!loaded.ok()) return loaded.status();
-    absl::StatusOr<Manifest> m = ReadManifest(dir);
-    absl::StatusOr<History> history = ParseHistory(m->history);
+    absl::StatusOr<History> history = ParseHistory(loaded->manifest.history);
     if (!history.ok()) return history.status();
-    return std::make_unique<LearnedNavigator>(std::move(loaded->first), std::move(loaded->second), *history, features);
+    return std::make_unique<LearnedNavigator>(std::move(loaded->model), std::move(loaded->vocab), *history, features);
   }
   return absl::InvalidArgumentError(absl::StrCat("navigator '", spec, "': expected teacher, random, forward or learned:DIR"));
 }
@@ -207,12 +212,10 @@ absl::StatusOr<std::unique_ptr<SpeakerAgent>> MakeSpeaker(const std::string& spe
   if (absl::StartsWith(spec, "learned:")) {
     auto loaded = LoadLearned<Speaker>(spec.substr(8), "speaker", features.get());
     if (!loaded.ok()) return loaded.status();
-    return std::make_unique<LearnedSpeaker>(std::move(loaded->first), std::move(loaded->second), features);
+    return std::make_unique<LearnedSpeaker>(std::move(loaded->model), std::move(loaded->vocab), features);
   }
   return absl::InvalidArgumentError(absl::StrCat("speaker '", spec, "': expected scripted or learned:DIR"));
 }
 
-std::vector<std::string> NavigatorKinds() { return {"teacher", "random", "forward", "learned:DIR"}; }
-std::vector<std::string> SpeakerKinds() { return {"scripted", "learned:DIR"}; }
 
 }  // namespace navchat::agents

@@ -54,8 +54,6 @@ absl::StatusOr<std::unique_ptr<NavigatorAgent>> MakeNavigator(const std::string&
 absl::StatusOr<std::unique_ptr<SpeakerAgent>> MakeSpeaker(const std::string& spec,
                                                           std::shared_ptr<const sim::FeatureStore> features,
                                                           uint64_t seed = 1);
-std::vector<std::string> NavigatorKinds();  // {"teacher", "random", "forward", "learned:…"}
-std::vector<std::string> SpeakerKinds();
 
 }  // namespace navchat::agents
 

@@ -20,11 +20,8 @@ namespace {
 
 namespace F = torch::nn::functional;
 constexpr int64_t kIgnore = -100;
+using sim::HeadingTo;
 
-double HeadingTo(const sim::Scene& s, int from, int to) {
-  const Eigen::Vector3d d = s.viewpoint(to).position - s.viewpoint(from).position;
-  return std::atan2(d.x(), d.y());
-}
 
 // The 36 x D row of a viewpoint, or an error naming it.
 absl::StatusOr<std::span<const float>> Row(const sim::FeatureStore& features, const sim::Scene& scene, int v) {

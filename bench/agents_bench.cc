@@ -57,10 +57,7 @@ struct Data {
   std::vector<sim::Episode> episodes;
   Vocab vocab = Vocab::Build({}, {}, 1);
   Data() {
-    for (const auto& [split, text] : gen.episode_files) {
-      auto eps = sim::ParseEpisodes(text, split, *world).value();
-      episodes.insert(episodes.end(), eps.begin(), eps.end());
-    }
+    episodes = sim::GeneratedEpisodes(gen, *world).value();
     vocab = BuildVocab(episodes, 1);
   }
 };

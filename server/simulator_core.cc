@@ -285,10 +285,7 @@ absl::StatusOr<PlannerResult> SimulatorCore::Planner(const Principal& who, const
   r.path = sim::PlannerPath(scene, session.state.viewpoint(), session.ref.episode->goal.end_viewpoints, hops);
   for (size_t k = 0; k < r.path.size(); ++k) {
     double heading = session.state.heading();
-    if (k + 1 < r.path.size()) {
-      const Eigen::Vector3d d = scene.viewpoint(r.path[k + 1]).position - scene.viewpoint(r.path[k]).position;
-      heading = std::atan2(d.x(), d.y());  // heading 0 = +y, clockwise
-    }
+    if (k + 1 < r.path.size()) heading = sim::HeadingTo(scene, r.path[k], r.path[k + 1]);
     absl::StatusOr<sim::NavState> view = sim::NavState::Start(&scene, r.path[k], heading);
     if (!view.ok()) return view.status();
     r.views.push_back(*view);

@@ -61,10 +61,6 @@ nlohmann::json Ids(const Scene& scene, const std::vector<int>& path) {
   return out;
 }
 
-double HeadingTo(const Scene& s, int from, int to) {
-  const Eigen::Vector3d d = s.viewpoint(to).position - s.viewpoint(from).position;
-  return std::atan2(d.x(), d.y());
-}
 
 }  // namespace
 

@@ -360,6 +360,15 @@ absl::StatusOr<GeneratedWorld> GenerateWorld(const GenerateOptions& options) {
   return world;
 }
 
+absl::StatusOr<std::vector<Episode>> GeneratedEpisodes(const GeneratedWorld& world, const World& loaded) {
+  std::vector<Episode> out;
+  for (const auto& [split, text] : world.episode_files) {
+    ASSIGN_OR_RETURN(std::vector<Episode> eps, ParseEpisodes(text, absl::StrCat(split, ".json"), loaded));
+    out.insert(out.end(), std::make_move_iterator(eps.begin()), std::make_move_iterator(eps.end()));
+  }
+  return out;
+}
+
 absl::Status WriteGeneratedWorld(const GeneratedWorld& world, const std::string& dir) {
   namespace fs = std::filesystem;
   std::error_code ec;

@@ -11,6 +11,7 @@
 
 #include "absl/status/status.h"
 #include "simulator/catalogue.h"
+#include "simulator/episode.h"
 #include "simulator/world.h"
 
 namespace navchat::sim {
@@ -81,6 +82,9 @@ struct GenerateOptions {
 
 // Houses, game set-ups by CVDN's recipe, and scripted dialogues for every game.
 absl::StatusOr<GeneratedWorld> GenerateWorld(const GenerateOptions& options);
+
+// Every split's games, parsed against `loaded` (the world's files, loaded), train first.
+absl::StatusOr<std::vector<Episode>> GeneratedEpisodes(const GeneratedWorld& world, const World& loaded);
 
 // Writes `world` as the real data lays it out: DIR/matterport/connectivity/<scan>_connectivity.json,
 // DIR/matterport/splits.json, DIR/cvdn/house_{region_to_panorama,obj_regions,target_tuple,

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <memory>
 #include <numbers>
+#include <cmath>
 #include <optional>
 #include <span>
 #include <string>
@@ -144,6 +145,12 @@ class Scene {
 int HeadingStep(double heading_radians);
 // Elevation in radians -> level 0 (-30), 1 (0), 2 (+30), snapping at +-15 degrees.
 int ElevationLevel(double elevation_radians);
+// The simulator's heading (radians, 0 = +y, clockwise) of the direction from one viewpoint to another.
+inline double HeadingTo(const Scene& scene, int from, int to) {
+  const Eigen::Vector3d d = scene.viewpoint(to).position - scene.viewpoint(from).position;
+  return std::atan2(d.x(), d.y());
+}
+
 inline int ViewIndex(int heading_step, int elevation_level) {
   return heading_step + kHeadingSteps * elevation_level;
 }

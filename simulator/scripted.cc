@@ -28,10 +28,6 @@ const char* Pick(uint64_t& h, const char* const (&options)[N]) {
   return options[h % N];
 }
 
-double HeadingTo(const Scene& s, int from, int to) {
-  const Eigen::Vector3d d = s.viewpoint(to).position - s.viewpoint(from).position;
-  return std::atan2(d.x(), d.y());  // 0 = +y, clockwise, as the simulator
-}
 
 // Relative angle in (-pi, pi], positive to the right.
 double Wrap(double a) {

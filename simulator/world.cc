@@ -228,6 +228,8 @@ absl::StatusOr<SceneData> ParseConnectivity(std::string scan, absl::string_view 
   return data;
 }
 
+namespace {
+
 // {scan: {region: "bedroom"}}: every region must exist and every type be known.
 absl::Status AttachCategories(simdjson::dom::object scans, const std::string& source, std::vector<SceneData>& scenes) {
   for (SceneData& data : scenes) {
@@ -267,6 +269,8 @@ void InferMissingCategories(std::vector<SceneData>& scenes) {
     }
   }
 }
+
+}  // namespace
 
 absl::StatusOr<std::shared_ptr<const World>> WorldBuilder::Build(std::vector<SceneData> scenes,
                                                                  const WorldFiles& files,
