@@ -64,7 +64,7 @@ std::vector<int> Play(NavigatorAgent& agent, const sim::Episode& ep, bool* ended
                                                       ep.view.target, ep.goal.end_viewpoints, "where now?")});
       agent.Update(context);
     }
-    const sim::Action a = agent.Act(s);
+    const sim::Action a = agent.Act(s).action;
     const absl::Status st = s.Apply(a);
     EXPECT_TRUE(st.ok()) << agent.name() << ": " << st;
     if (!st.ok()) break;

@@ -1,10 +1,13 @@
 #include "agents/registry.h"
 
+#include <cstring>
 #include <random>
+#include <sstream>
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "agents/models.h"
+#include "agents/step_batcher.h"
 #include "agents/teacher.h"
 #include "agents/training.h"
 #include "simulator/planner.h"
@@ -20,19 +23,25 @@ sim::Action NoBlindForward(const sim::NavState& state, sim::Action a) {
 class TeacherNavigator final : public NavigatorAgent {
  public:
   std::string name() const override { return "teacher"; }
-  void Reset(const EpisodeContext& c) override {
+  void Reset(const EpisodeContext& c) override { Update(c); }
+  void Update(const EpisodeContext& c) override {
+    if (c.goal != goal_) scene_ = nullptr;
     goal_ = c.goal;
-    scene_ = nullptr;
   }
-  void Update(const EpisodeContext&) override {}
-  sim::Action Act(const sim::NavState& s) override {
-    if (goal_.empty()) return sim::Action::kStop;  // no oracle information: nothing to follow
+  NavStep Act(const sim::NavState& s) override {
+    if (goal_.empty()) return {sim::Action::kStop};  // no oracle information: nothing to follow
     if (scene_ != &s.scene()) {
       scene_ = &s.scene();
       dist_ = sim::ForwardDistances(s.scene(), goal_);
     }
-    return TeacherAction(s, goal_, dist_);
+    return {TeacherAction(s, goal_, dist_)};
   }
+  std::unique_ptr<NavigatorAgent> Clone() const override { return std::make_unique<TeacherNavigator>(); }
+  std::string SaveState() const override { return "teacher"; }
+  absl::Status LoadState(absl::string_view state) override {
+    return state == "teacher" ? absl::OkStatus() : absl::InvalidArgumentError("state: not a teacher navigator's state");
+  }
+  bool oracle() const override { return true; }
 
  private:
   std::vector<int> goal_;
@@ -47,9 +56,23 @@ class RandomNavigator final : public NavigatorAgent {
   std::string name() const override { return "random"; }
   void Reset(const EpisodeContext&) override { rng_.seed(seed_); }
   void Update(const EpisodeContext&) override {}
-  sim::Action Act(const sim::NavState& s) override {
-    if (rng_() % 20 == 0) return sim::Action::kStop;
-    return NoBlindForward(s, static_cast<sim::Action>(rng_() % 5));
+  NavStep Act(const sim::NavState& s) override {
+    if (rng_() % 20 == 0) return {sim::Action::kStop, std::log(1.0 / 20)};
+    return {NoBlindForward(s, static_cast<sim::Action>(rng_() % 5)), std::log(19.0 / 100)};
+  }
+  std::unique_ptr<NavigatorAgent> Clone() const override { return std::make_unique<RandomNavigator>(seed_); }
+  std::string SaveState() const override {
+    std::ostringstream out;
+    out << "random " << rng_;
+    return out.str();
+  }
+  absl::Status LoadState(absl::string_view state) override {
+    if (!absl::StartsWith(state, "random ")) return absl::InvalidArgumentError("state: not a random navigator's state");
+    std::istringstream in(std::string(state.substr(7)));
+    std::mt19937_64 rng;
+    if (!(in >> rng)) return absl::InvalidArgumentError("state: a random navigator's state, but unreadable");
+    rng_ = rng;
+    return absl::OkStatus();
   }
 
  private:
@@ -63,16 +86,23 @@ class ForwardNavigator final : public NavigatorAgent {
   std::string name() const override { return "forward"; }
   void Reset(const EpisodeContext&) override {}
   void Update(const EpisodeContext&) override {}
-  sim::Action Act(const sim::NavState& s) override {
-    if (s.steps() >= 40) return sim::Action::kStop;
-    return s.Navigable().empty() ? sim::Action::kRight : sim::Action::kForward;
+  NavStep Act(const sim::NavState& s) override {
+    if (s.steps() >= 40) return {sim::Action::kStop};
+    return {s.Navigable().empty() ? sim::Action::kRight : sim::Action::kForward};
+  }
+  std::unique_ptr<NavigatorAgent> Clone() const override { return std::make_unique<ForwardNavigator>(); }
+  std::string SaveState() const override { return "forward"; }
+  absl::Status LoadState(absl::string_view state) override {
+    return state == "forward" ? absl::OkStatus() : absl::InvalidArgumentError("state: not a forward navigator's state");
   }
 };
 
 class LearnedNavigator final : public NavigatorAgent {
  public:
-  LearnedNavigator(Navigator model, Vocab vocab, History history, std::shared_ptr<const sim::FeatureStore> features)
-      : model_(std::move(model)), vocab_(std::move(vocab)), history_(history), features_(std::move(features)) {
+  LearnedNavigator(Navigator model, std::shared_ptr<const Vocab> vocab, History history,
+                   std::shared_ptr<const sim::FeatureStore> features, std::shared_ptr<StepBatcher> batcher)
+      : model_(std::move(model)), vocab_(std::move(vocab)), history_(history), features_(std::move(features)),
+        batcher_(std::move(batcher)) {
     model_->eval();
   }
   std::string name() const override { return "learned"; }
@@ -89,48 +119,98 @@ class LearnedNavigator final : public NavigatorAgent {
     state_.h = h;
     state_.c = c_state;
   }
-  sim::Action Act(const sim::NavState& s) override {
+  NavStep Act(const sim::NavState& s) override {
     torch::NoGradGuard no_grad;
     const int64_t D = features_->dim();
     torch::Tensor feature = torch::zeros({1, D});
     absl::StatusOr<std::span<const float>> row = features_->Get(s.scene().scan(), s.scene().viewpoint(s.viewpoint()).id);
     if (row.ok()) std::memcpy(feature.data_ptr<float>(), row->data() + static_cast<size_t>(s.view_index()) * D, D * sizeof(float));
-    torch::Tensor logits = model_->Step(state_, torch::full({1}, prev_, torch::kInt64), feature);
+    const torch::Tensor prev = torch::full({1}, prev_, torch::kInt64);
+    torch::Tensor logits = batcher_ ? batcher_->Step(state_, prev_, feature) : model_->Step(state_, prev, feature);
     if (s.Navigable().empty()) logits[0][static_cast<int>(sim::Action::kForward)] = -1e9f;
+    const torch::Tensor log_probs = torch::log_softmax(logits, 1);
     prev_ = logits.argmax(1).item<int64_t>();
-    return static_cast<sim::Action>(prev_);
+    return {static_cast<sim::Action>(prev_), log_probs[0][prev_].item<double>()};
+  }
+  std::unique_ptr<NavigatorAgent> Clone() const override {
+    return std::make_unique<LearnedNavigator>(model_, vocab_, history_, features_, batcher_);
+  }
+  // "NVS1", hidden size, the previous action, then h and c as float32.
+  std::string SaveState() const override {
+    const int64_t H = model_->sizes.hidden;
+    std::string out = "NVS1";
+    const int64_t header[2] = {H, prev_};
+    out.append(reinterpret_cast<const char*>(header), sizeof(header));
+    for (const torch::Tensor& t : {state_.h, state_.c}) {
+      const torch::Tensor x = t.contiguous();
+      out.append(reinterpret_cast<const char*>(x.data_ptr<float>()), H * sizeof(float));
+    }
+    return out;
+  }
+  absl::Status LoadState(absl::string_view state) override {
+    const int64_t H = model_->sizes.hidden;
+    const size_t want = 4 + 2 * sizeof(int64_t) + 2 * H * sizeof(float);
+    if (state.size() != want || !absl::StartsWith(state, "NVS1")) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("state: ", state.size(), " bytes, not a learned navigator's state (", want, " bytes)"));
+    }
+    int64_t header[2];
+    std::memcpy(header, state.data() + 4, sizeof(header));
+    if (header[0] != H || header[1] < 0 || header[1] > kStartAction) {
+      return absl::InvalidArgumentError("state: made by a navigator of another size");
+    }
+    prev_ = header[1];
+    const char* p = state.data() + 4 + sizeof(header);
+    for (torch::Tensor* t : {&state_.h, &state_.c}) {
+      *t = torch::empty({1, H});
+      std::memcpy(t->data_ptr<float>(), p, H * sizeof(float));
+      p += H * sizeof(float);
+    }
+    return absl::OkStatus();
   }
 
  private:
   void Encode(const EpisodeContext& c) {
     torch::NoGradGuard no_grad;
-    const std::vector<int> ids = vocab_.EncodeHistory(c.dialogue, c.target, history_);
+    const std::vector<int> ids = vocab_->EncodeHistory(c.dialogue, c.target, c.history.value_or(history_));
     torch::Tensor history = torch::tensor(std::vector<int64_t>(ids.begin(), ids.end()), torch::kInt64).unsqueeze(0);
     state_ = model_->Encode(history);
   }
   Navigator model_;
-  Vocab vocab_;
+  std::shared_ptr<const Vocab> vocab_;
   History history_;
   std::shared_ptr<const sim::FeatureStore> features_;
+  std::shared_ptr<StepBatcher> batcher_;
   NavigatorState state_;
   int64_t prev_ = kStartAction;
 };
 
 class ScriptedSpeaker final : public SpeakerAgent {
  public:
-  explicit ScriptedSpeaker(uint64_t seed) : guide_(seed), questioner_(seed) {}
+  explicit ScriptedSpeaker(uint64_t seed) : seed_(seed) {}
   std::string name() const override { return "scripted"; }
-  std::string Ask(const sim::Scene& scene, int viewpoint, int view, absl::string_view target, int turn) override {
-    return questioner_.Ask(scene, viewpoint, view, target, turn);
+  std::vector<Utterance> Ask(const sim::Scene& scene, int viewpoint, int view, absl::string_view target, int turn,
+                             const SpeakOptions& o) override {
+    std::vector<Utterance> out;
+    for (int i = 0; i < std::max(1, o.n); ++i) {
+      out.push_back({sim::ScriptedQuestioner(Seed(o, i)).Ask(scene, viewpoint, view, target, turn)});
+    }
+    return out;
   }
-  std::string Answer(const sim::Scene& scene, int viewpoint, double heading, std::span<const int> path,
-                     absl::string_view target, std::span<const int> ends, absl::string_view question) override {
-    return guide_.Answer(scene, viewpoint, heading, path, target, ends, question);
+  std::vector<Utterance> Answer(const sim::Scene& scene, int viewpoint, double heading, std::span<const int> path,
+                                absl::string_view target, std::span<const int> ends, absl::string_view question,
+                                const SpeakOptions& o) override {
+    std::vector<Utterance> out;
+    for (int i = 0; i < std::max(1, o.n); ++i) {
+      out.push_back({sim::ScriptedGuide(Seed(o, i)).Answer(scene, viewpoint, heading, path, target, ends, question)});
+    }
+    return out;
   }
 
  private:
-  sim::ScriptedGuide guide_;
-  sim::ScriptedQuestioner questioner_;
+  // The first utterance is the agent's own phrasing; the others vary it.
+  uint64_t Seed(const SpeakOptions& o, int i) const { return i == 0 ? seed_ : seed_ ^ (o.seed * 0x9e3779b97f4a7c15ULL + i); }
+  uint64_t seed_;
 };
 
 class LearnedSpeaker final : public SpeakerAgent {
@@ -140,23 +220,34 @@ class LearnedSpeaker final : public SpeakerAgent {
     model_->eval();
   }
   std::string name() const override { return "learned"; }
-  std::string Ask(const sim::Scene& scene, int viewpoint, int view, absl::string_view target, int) override {
+  std::vector<Utterance> Ask(const sim::Scene& scene, int viewpoint, int view, absl::string_view target, int,
+                             const SpeakOptions& o) override {
     std::vector<std::vector<float>> img, can;
     SpeakerViews(*features_, scene, std::vector<int>{viewpoint}, (view % sim::kHeadingSteps) * sim::kAngleStep, &img, &can);
-    return Decode(img, can, SpeakerPrefix(vocab_, target, "", false));
+    return Decode(img, can, SpeakerPrefix(vocab_, target, "", false), o);
   }
-  std::string Answer(const sim::Scene& scene, int, double heading, std::span<const int> path, absl::string_view target,
-                     std::span<const int>, absl::string_view question) override {
+  std::vector<Utterance> Answer(const sim::Scene& scene, int, double heading, std::span<const int> path,
+                                absl::string_view target, std::span<const int>, absl::string_view question,
+                                const SpeakOptions& o) override {
     std::vector<std::vector<float>> img, can;
     SpeakerViews(*features_, scene, path, heading, &img, &can);
-    return Decode(img, can, SpeakerPrefix(vocab_, target, question, true));
+    return Decode(img, can, SpeakerPrefix(vocab_, target, question, true), o);
   }
 
  private:
-  std::string Decode(const std::vector<std::vector<float>>& img, const std::vector<std::vector<float>>& can,
-                     const std::vector<int64_t>& prefix) {
-    const std::vector<Decoded> out = SpeakerGenerate(model_, img, can, prefix, 1, 0.0, 40);
-    return vocab_.DecodeWords(std::vector<int>(out[0].words.begin(), out[0].words.end()));
+  std::vector<Utterance> Decode(const std::vector<std::vector<float>>& img, const std::vector<std::vector<float>>& can,
+                                const std::vector<int64_t>& prefix, const SpeakOptions& o) {
+    std::vector<Decoded> out = SpeakerGenerate(model_, img, can, prefix, 1, 0.0, 40);
+    if (o.n > 1) {
+      torch::Generator rng = at::detail::createCPUGenerator(o.seed);
+      std::vector<Decoded> sampled = SpeakerGenerate(model_, img, can, prefix, o.n - 1, o.temperature, 40, &rng);
+      out.insert(out.end(), sampled.begin(), sampled.end());
+    }
+    std::vector<Utterance> result;
+    for (const Decoded& d : out) {
+      result.push_back({vocab_.DecodeWords(std::vector<int>(d.words.begin(), d.words.end())), d.log_prob});
+    }
+    return result;
   }
   Speaker model_;
   Vocab vocab_;
@@ -191,7 +282,7 @@ absl::StatusOr<Learned<Model>> LoadLearned(const std::string& dir, const std::st
 
 absl::StatusOr<std::unique_ptr<NavigatorAgent>> MakeNavigator(const std::string& spec,
                                                               std::shared_ptr<const sim::FeatureStore> features,
-                                                              uint64_t seed) {
+                                                              uint64_t seed, int max_batch) {
   if (spec == "teacher") return std::make_unique<TeacherNavigator>();
   if (spec == "random") return std::make_unique<RandomNavigator>(seed);
   if (spec == "forward") return std::make_unique<ForwardNavigator>();
@@ -200,7 +291,13 @@ absl::StatusOr<std::unique_ptr<NavigatorAgent>> MakeNavigator(const std::string&
     if (!loaded.ok()) return loaded.status();
     absl::StatusOr<History> history = ParseHistory(loaded->manifest.history);
     if (!history.ok()) return history.status();
-    return std::make_unique<LearnedNavigator>(std::move(loaded->model), std::move(loaded->vocab), *history, features);
+    std::shared_ptr<StepBatcher> batcher;
+    if (max_batch > 1) {
+      loaded->model->eval();
+      batcher = std::make_shared<StepBatcher>(loaded->model, max_batch);
+    }
+    return std::make_unique<LearnedNavigator>(std::move(loaded->model), std::make_shared<const Vocab>(std::move(loaded->vocab)),
+                                              *history, features, std::move(batcher));
   }
   return absl::InvalidArgumentError(absl::StrCat("navigator '", spec, "': expected teacher, random, forward or learned:DIR"));
 }
@@ -217,5 +314,12 @@ absl::StatusOr<std::unique_ptr<SpeakerAgent>> MakeSpeaker(const std::string& spe
   return absl::InvalidArgumentError(absl::StrCat("speaker '", spec, "': expected scripted or learned:DIR"));
 }
 
+std::string ModelVersion(const std::string& spec) {
+  if (!absl::StartsWith(spec, "learned:")) return "";
+  absl::StatusOr<Manifest> m = ReadManifest(spec.substr(8));
+  if (!m.ok()) return "";
+  return absl::StrCat(m->kind, " trained on ", m->data, ", ", m->iterations, " iterations, seed ", m->seed,
+                      m->history.empty() ? "" : absl::StrCat(", history ", m->history), ", commit ", m->commit);
+}
 
 }  // namespace navchat::agents

@@ -5,6 +5,7 @@
 #define NAVCHAT_AGENTS_REGISTRY_H_
 
 #include <memory>
+#include <optional>
 #include <span>
 #include <string>
 #include <vector>
@@ -21,6 +22,12 @@ struct EpisodeContext {
   std::string target;
   std::vector<Turn> dialogue;  // the turns so far
   std::vector<int> goal;       // oracle information: empty for everyone but the teacher
+  std::optional<History> history;  // how a learned navigator reads `dialogue`; unset: as it was trained
+};
+
+struct NavStep {
+  sim::Action action = sim::Action::kStop;
+  double log_prob = 0;  // of `action` under the policy; 0 for deterministic rules
 };
 
 class NavigatorAgent {
@@ -31,25 +38,64 @@ class NavigatorAgent {
   virtual void Reset(const EpisodeContext& context) = 0;
   virtual void Update(const EpisodeContext& context) = 0;
   // The next action at `state`; never forward when nothing is navigable in view.
-  virtual sim::Action Act(const sim::NavState& state) = 0;
+  virtual NavStep Act(const sim::NavState& state) = 0;
+  // A fresh agent sharing this one's model (cheap; for concurrent callers).
+  virtual std::unique_ptr<NavigatorAgent> Clone() const = 0;
+  // The recurrent state after Reset/Act, as bytes, and back (the agent servers' opaque blob; set it
+  // after Reset). InvalidArgument when the bytes are not this kind of agent's state.
+  virtual std::string SaveState() const = 0;
+  virtual absl::Status LoadState(absl::string_view state) = 0;
+  // Needs EpisodeContext::goal (the teacher).
+  virtual bool oracle() const { return false; }
+};
+
+struct Utterance {
+  std::string text;
+  double log_prob = 0;  // the sequence's log-probability; 0 for scripted speakers
+};
+// n utterances: the first greedy (or the scripted phrasing of `seed`), the rest sampled at
+// `temperature` (scripted: the phrasings of seed+1, seed+2, ...).
+struct SpeakOptions {
+  int n = 1;
+  double temperature = 0.6;
+  uint64_t seed = 1;
 };
 
 class SpeakerAgent {
  public:
   virtual ~SpeakerAgent() = default;
   virtual std::string name() const = 0;
-  // The questioner's question at a view.
-  virtual std::string Ask(const sim::Scene& scene, int viewpoint, int view_index, absl::string_view target, int turn) = 0;
-  // The guide's answer from the planner path (its first node the viewpoint).
-  virtual std::string Answer(const sim::Scene& scene, int viewpoint, double heading, std::span<const int> path,
-                             absl::string_view target, std::span<const int> end_viewpoints, absl::string_view question) = 0;
+  // The questioner's questions at a view.
+  virtual std::vector<Utterance> Ask(const sim::Scene& scene, int viewpoint, int view_index, absl::string_view target,
+                                     int turn, const SpeakOptions& options) = 0;
+  // The guide's answers from the planner path (its first node the viewpoint); `end_viewpoints` those of
+  // the goal the guide knows of (the path's end when the goal is within it), possibly none.
+  virtual std::vector<Utterance> Answer(const sim::Scene& scene, int viewpoint, double heading,
+                                        std::span<const int> path, absl::string_view target,
+                                        std::span<const int> end_viewpoints, absl::string_view question,
+                                        const SpeakOptions& options) = 0;
+  // One greedy utterance.
+  std::string Ask(const sim::Scene& scene, int viewpoint, int view_index, absl::string_view target, int turn) {
+    return Ask(scene, viewpoint, view_index, target, turn, {})[0].text;
+  }
+  std::string Answer(const sim::Scene& scene, int viewpoint, double heading, std::span<const int> path,
+                     absl::string_view target, std::span<const int> end_viewpoints, absl::string_view question) {
+    return Answer(scene, viewpoint, heading, path, target, end_viewpoints, question, {})[0].text;
+  }
 };
+
 
 // "teacher", "random", "forward", or "learned:<checkpoint folder>" (with `features`); `seed` drives
 // randomness. InvalidArgument naming the spec when unknown; the checkpoint's errors otherwise.
+// With `max_batch` > 1 a learned navigator and its clones run their decoder steps through one batcher:
+// steps that concurrent callers take at the same time go through the model as one batch.
 absl::StatusOr<std::unique_ptr<NavigatorAgent>> MakeNavigator(const std::string& spec,
                                                               std::shared_ptr<const sim::FeatureStore> features,
-                                                              uint64_t seed = 1);
+                                                              uint64_t seed = 1, int max_batch = 0);
+// A learned checkpoint's manifest in one line (kind, data, iterations, commit); empty for rules.
+std::string ModelVersion(const std::string& spec);
+// The commit this build came from.
+const char* BuildCommit();
 // "scripted" or "learned:<checkpoint folder>" (greedy decoding).
 absl::StatusOr<std::unique_ptr<SpeakerAgent>> MakeSpeaker(const std::string& spec,
                                                           std::shared_ptr<const sim::FeatureStore> features,

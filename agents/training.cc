@@ -7,6 +7,7 @@
 #include <random>
 
 #include "absl/strings/str_cat.h"
+#include "agents/registry.h"
 #include "agents/teacher.h"
 #include "nlohmann/json.hpp"
 #include "simulator/json_util.h"
@@ -15,7 +16,7 @@
 
 namespace navchat::agents {
 
-const char* BuildCommit();  // build_info.cc
+// BuildCommit(): registry.h (build_info.cc)
 namespace {
 
 namespace F = torch::nn::functional;

@@ -3,6 +3,7 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <iostream>
 #include <memory>
@@ -17,6 +18,7 @@
 #include "absl/strings/str_split.h"
 #include "nlohmann/json.hpp"
 #include "clients/map_render.h"
+#include "clients/play_commands.h"
 #include "simulator/bleu.h"
 #include "simulator/house_gen.h"
 #include "simulator/json_util.h"
@@ -403,7 +405,11 @@ int Main(int argc, char** argv) {
   render->add_option("--floor", render_floor, "default: the start's floor");
   render->add_option("--out", render_out)->required();
 
+  std::function<int()> play_command;
+  clients::AddPlayCommands(app, &play_command);
+
   CLI11_PARSE(app, argc, argv);
+  if (play_command) return play_command();
   if (*generate) return RunWorldGenerate(gen, gen_out);
   if (*stats) return RunWorldStats(stats_data);
   if (*render) {

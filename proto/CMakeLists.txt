@@ -1,5 +1,5 @@
 # navchat::proto: generated C++ for proto/navchat/v1/*.proto.
-add_library(navchat_proto navchat/v1/simulator.proto navchat/v1/session_token.proto)
+add_library(navchat_proto navchat/v1/simulator.proto navchat/v1/session_token.proto navchat/v1/agents.proto)
 add_library(navchat::proto ALIAS navchat_proto)
 target_link_libraries(navchat_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
 target_include_directories(navchat_proto PUBLIC ${CMAKE_CURRENT_BINARY_DIR})

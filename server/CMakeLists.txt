@@ -2,6 +2,7 @@ add_library(navchat_server
   auth.cc
   grpc_status.cc
   metrics.cc
+  serve.cc
   session_token.cc
   simulator_core.cc
   simulator_service.cc)

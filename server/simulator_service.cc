@@ -10,6 +10,7 @@
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/health_check_service_interface.h"
 #include "server/grpc_status.h"
+#include "server/serve.h"
 #include "simulator/json_util.h"
 
 namespace navchat::server {
@@ -317,48 +318,12 @@ grpc::Status SimulatorService::LoadEpisodes(grpc::ServerContext* context, const 
   });
 }
 
-namespace {
-
-absl::StatusOr<std::string> ReadPem(const std::string& path, absl::string_view what) {
-  absl::StatusOr<std::string> text = sim::json::ReadFile(path);
-  if (!text.ok()) return absl::InvalidArgumentError(absl::StrCat(what, ": ", text.status().message()));
-  if (text->find("-----BEGIN") == std::string::npos) {
-    return absl::InvalidArgumentError(absl::StrCat(what, ": ", path, " is not a PEM file"));
-  }
-  return text;
-}
-
-absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> Credentials(const Server::Options& o) {
-  if (o.tls_cert_file.empty() && o.tls_key_file.empty()) {
-    if (!o.tls_client_ca_file.empty()) {
-      return absl::InvalidArgumentError("--tls-client-ca needs --tls-cert and --tls-key");
-    }
-    return grpc::InsecureServerCredentials();
-  }
-  if (o.tls_cert_file.empty() || o.tls_key_file.empty()) {
-    return absl::InvalidArgumentError("TLS needs both --tls-cert and --tls-key");
-  }
-  absl::StatusOr<std::string> cert = ReadPem(o.tls_cert_file, "--tls-cert");
-  if (!cert.ok()) return cert.status();
-  absl::StatusOr<std::string> key = ReadPem(o.tls_key_file, "--tls-key");
-  if (!key.ok()) return key.status();
-  grpc::SslServerCredentialsOptions ssl;
-  ssl.pem_key_cert_pairs.push_back({*key, *cert});
-  if (!o.tls_client_ca_file.empty()) {
-    absl::StatusOr<std::string> ca = ReadPem(o.tls_client_ca_file, "--tls-client-ca");
-    if (!ca.ok()) return ca.status();
-    ssl.pem_root_certs = *ca;
-    ssl.client_certificate_request = GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY;
-  }
-  return grpc::SslServerCredentials(ssl);
-}
-
-}  // namespace
-
 absl::StatusOr<std::unique_ptr<Server>> Server::BuildAndStart(const Options& options,
                                                               std::unique_ptr<SimulatorCore> core,
                                                               Authenticator auth, TokenSigner signer) {
-  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials = Credentials(options);
+  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials = ServerCredentials(
+      {.tls_cert_file = options.tls_cert_file, .tls_key_file = options.tls_key_file,
+       .tls_client_ca_file = options.tls_client_ca_file});
   if (!credentials.ok()) return credentials.status();
   auto server = std::unique_ptr<Server>(new Server());
   server->core_ = std::move(core);

@@ -1,0 +1,123 @@
+// navchat-navigator and navchat-guide: the agent servers (one source, the role chosen at build time by
+// NAVCHAT_AGENT_ROLE). Print {"listening": "HOST:PORT"} once serving; SIGTERM/SIGINT stop gracefully.
+#include <iostream>
+
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include "CLI/CLI.hpp"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/strip.h"
+#include "agents/agent_service.h"
+#include "clients/sim_client.h"
+#include "server/serve.h"
+#include "simulator/json_util.h"
+#include "simulator/sample_world.h"
+
+namespace {
+
+namespace sim = navchat::sim;
+namespace agents = navchat::agents;
+
+constexpr bool kNavigator = std::string_view(NAVCHAT_AGENT_ROLE) == "navigator";
+
+int Fail(const absl::Status& status) {
+  std::cerr << "navchat-" << NAVCHAT_AGENT_ROLE << ": " << status.message() << '\n';
+  return 1;
+}
+
+// A token from the flag, or the first line of the file.
+absl::StatusOr<std::string> Token(const std::string& flag, const std::string& value, const std::string& file) {
+  if (!file.empty()) {
+    absl::StatusOr<std::string> text = sim::json::ReadFile(file);
+    if (!text.ok()) return absl::InvalidArgumentError(absl::StrCat(flag, "-file: ", text.status().message()));
+    return std::string(absl::StripAsciiWhitespace(*text));
+  }
+  return value;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{absl::StrCat("navchat-", NAVCHAT_AGENT_ROLE, ": the ", NAVCHAT_AGENT_ROLE, " agent server (gRPC)")};
+  navchat::server::ListenOptions listen;
+  listen.address = kNavigator ? "127.0.0.1:50052" : "127.0.0.1:50053";
+  std::string sim_address = "127.0.0.1:50051", data, features_tsv, policy = kNavigator ? "learned:ckpt/nav" : "scripted";
+  std::string questioner = "scripted", token, token_file, log_level = "info";
+  navchat::clients::ChannelOptions sim_tls;
+  uint64_t seed = 1;
+  int max_batch = 32;
+  double grace_seconds = 5;
+  agents::AgentLimits limits;
+  app.add_option("--address", listen.address, "host:port to listen on")->capture_default_str();
+  app.add_option("--sim", sim_address, "the simulator's host:port")->capture_default_str();
+  app.add_option("--sim-tls-ca", sim_tls.tls_ca_file, "PEM CA of a TLS simulator");
+  app.add_option("--data", data, "the simulator's data root (its houses; never its goals); default: the built-in sample");
+  app.add_option("--features", features_tsv, "precomputed-feature TSV; default: semantic features of --data");
+  app.add_option("--seed", seed)->capture_default_str();
+  if (kNavigator) {
+    app.add_option("--policy", policy, "teacher | random | forward | learned:CKPT")->capture_default_str();
+    app.add_option("--questioner", questioner, "scripted | learned:CKPT")->capture_default_str();
+    app.add_option("--max-batch", max_batch, "decoder steps of concurrent rollouts batched together")->capture_default_str();
+    app.add_option("--oracle-token", token, "teacher only: a guide or admin credential to read the planner view");
+    app.add_option("--oracle-token-file", token_file, "the same, from a file");
+  } else {
+    app.add_option("--policy", policy, "scripted | learned:CKPT")->capture_default_str();
+    app.add_option("--token", token, "this guide's simulator credential");
+    app.add_option("--token-file", token_file, "the same, from a file");
+  }
+  app.add_option("--max-actions", limits.max_actions, "per Rollout")->capture_default_str();
+  app.add_option("--max-utterances", limits.max_utterances, "n per Ask/Answer")->capture_default_str();
+  app.add_option("--max-message-bytes", listen.max_message_bytes)->capture_default_str();
+  app.add_option("--max-threads", listen.max_threads)->capture_default_str();
+  app.add_option("--tls-cert", listen.tls_cert_file, "PEM certificate chain: serve TLS only");
+  app.add_option("--tls-key", listen.tls_key_file, "PEM private key of --tls-cert");
+  app.add_option("--tls-client-ca", listen.tls_client_ca_file, "PEM CA: require client certificates it signed");
+  app.add_option("--shutdown-grace-seconds", grace_seconds)->capture_default_str();
+  app.add_option("--log-level", log_level)->capture_default_str();
+  app.set_config("--config", "", "a TOML/INI file of these flags (flag = value)");
+  CLI11_PARSE(app, argc, argv);
+  navchat::server::BlockStopSignals();
+  spdlog::set_default_logger(spdlog::stderr_color_mt(absl::StrCat("navchat-", NAVCHAT_AGENT_ROLE)));
+  spdlog::set_level(spdlog::level::from_str(log_level));
+
+  absl::StatusOr<std::string> credential = Token(kNavigator ? "--oracle-token" : "--token", token, token_file);
+  if (!credential.ok()) return Fail(credential.status());
+  if (!kNavigator && credential->empty()) return Fail(absl::InvalidArgumentError("--token or --token-file: the guide's credential"));
+  absl::StatusOr<std::shared_ptr<const sim::World>> world =
+      data.empty() ? sim::LoadWorldFromFiles(sim::SampleWorldFiles().world)
+                   : sim::LoadWorld({.connectivity_dir = data + "/matterport/connectivity", .annotations_dir = data + "/cvdn"});
+  if (!world.ok()) return Fail(world.status());
+  std::shared_ptr<const sim::FeatureStore> features;
+  if (features_tsv.empty()) {
+    features = sim::FeatureStore::Semantic(*world);
+  } else {
+    auto tsv = sim::FeatureStore::ReadTsv(features_tsv);
+    if (!tsv.ok()) return Fail(tsv.status());
+    features = *std::move(tsv);
+  }
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> channel = navchat::clients::MakeChannel(sim_address, sim_tls);
+  if (!channel.ok()) return Fail(channel.status());
+
+  std::unique_ptr<grpc::Service> service;
+  if (kNavigator) {
+    auto navigator = agents::MakeNavigator(policy, features, seed, max_batch);
+    if (!navigator.ok()) return Fail(navigator.status());
+    auto asker = agents::MakeSpeaker(questioner, features, seed);
+    if (!asker.ok()) return Fail(asker.status());
+    service = std::make_unique<agents::NavigatorService>(
+        *world, *std::move(navigator), *std::move(asker), *channel,
+        agents::NavigatorService::Options{policy, questioner, *credential, limits});
+  } else {
+    auto guide = agents::MakeSpeaker(policy, features, seed);
+    if (!guide.ok()) return Fail(guide.status());
+    service = std::make_unique<agents::GuideService>(*world, *std::move(guide), *channel,
+                                                     agents::GuideService::Options{policy, *credential, limits});
+  }
+  int port = 0;
+  auto server = navchat::server::StartGrpcServer(listen, {service.get()}, &port);
+  if (!server.ok()) return Fail(server.status());
+  spdlog::info("{} '{}' on port {}, simulator {}", NAVCHAT_AGENT_ROLE, policy, port, sim_address);
+  navchat::server::ServeUntilSignalled(server->get(), listen.address, port, absl::Seconds(grace_seconds));
+  return 0;
+}

@@ -1,0 +1,74 @@
+// The agent servers: Navigator (ask, roll out) and Guide (answer) over the registry's agents. They keep
+// no per-game state: the navigator's recurrent state goes back to the caller as a blob. The navigator
+// reaches the simulator with its caller's credential; the guide reads the planner view with its own,
+// after checking that its caller may observe the session.
+#ifndef NAVCHAT_AGENTS_AGENT_SERVICE_H_
+#define NAVCHAT_AGENTS_AGENT_SERVICE_H_
+
+#include <memory>
+#include <string>
+
+#include "agents/registry.h"
+#include "grpcpp/grpcpp.h"
+#include "navchat/v1/agents.grpc.pb.h"
+#include "simulator/world.h"
+
+namespace navchat::agents {
+
+// Bounds on what one call may ask for; over them is INVALID_ARGUMENT (or RESOURCE_EXHAUSTED for sizes).
+struct AgentLimits {
+  int max_actions = 80;        // per Rollout
+  int max_utterances = 16;     // n per Ask/Answer
+  int max_turns = 64;          // dialogue turns per Rollout
+  int max_text_bytes = 2000;   // per question, turn and target
+  absl::Duration sim_deadline = absl::Seconds(20);
+};
+
+class NavigatorService final : public v1::Navigator::Service {
+ public:
+  struct Options {
+    std::string policy;        // registry spec, for Describe
+    std::string questioner;    // registry spec, for Describe
+    // The teacher needs the goal: it follows the planner view read with this credential (a guide the
+    // session names, or an admin). Empty: the teacher is refused.
+    std::string oracle_token;
+    AgentLimits limits;
+  };
+  NavigatorService(std::shared_ptr<const sim::World> world, std::unique_ptr<NavigatorAgent> navigator,
+                   std::unique_ptr<SpeakerAgent> questioner, std::shared_ptr<grpc::Channel> simulator, Options options);
+
+  grpc::Status Describe(grpc::ServerContext*, const v1::DescribeRequest*, v1::AgentInfo*) override;
+  grpc::Status Ask(grpc::ServerContext*, const v1::AskRequest*, v1::AskResponse*) override;
+  grpc::Status Rollout(grpc::ServerContext*, const v1::RolloutRequest*, v1::RolloutResponse*) override;
+
+ private:
+  std::shared_ptr<const sim::World> world_;
+  std::unique_ptr<NavigatorAgent> navigator_;  // cloned per call
+  std::unique_ptr<SpeakerAgent> questioner_;
+  std::shared_ptr<grpc::Channel> simulator_;
+  Options options_;
+};
+
+class GuideService final : public v1::Guide::Service {
+ public:
+  struct Options {
+    std::string policy;
+    std::string token;  // the guide's own simulator credential
+    AgentLimits limits;
+  };
+  GuideService(std::shared_ptr<const sim::World> world, std::unique_ptr<SpeakerAgent> guide,
+               std::shared_ptr<grpc::Channel> simulator, Options options);
+
+  grpc::Status Describe(grpc::ServerContext*, const v1::DescribeRequest*, v1::AgentInfo*) override;
+  grpc::Status Answer(grpc::ServerContext*, const v1::AnswerRequest*, v1::AnswerResponse*) override;
+
+ private:
+  std::shared_ptr<const sim::World> world_;
+  std::unique_ptr<SpeakerAgent> guide_;
+  std::shared_ptr<grpc::Channel> simulator_;
+  Options options_;
+};
+
+}  // namespace navchat::agents
+
+#endif  // NAVCHAT_AGENTS_AGENT_SERVICE_H_

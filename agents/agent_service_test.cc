@@ -1,0 +1,287 @@
+// Both agent servers on loopback against a real simulator server: ask, answer, roll out (the state blob
+// continues a rollout exactly, and forks), and bad input refused with clear codes.
+#include <filesystem>
+#include <future>
+
+#include <unistd.h>
+
+#include "absl/strings/str_cat.h"
+#include "agents/agent_service.h"
+#include "agents/step_batcher.h"
+#include "agents/training.h"
+#include "clients/sim_client.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "server/serve.h"
+#include "server/simulator_service.h"
+#include "simulator/house_gen.h"
+
+namespace navchat::agents {
+namespace {
+
+using ::testing::HasSubstr;
+
+constexpr char kNav[] = "nav-token", kNav2[] = "nav2-token", kGuide[] = "guide-token", kAdmin[] = "admin-token";
+
+class AgentServersTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    gen_ = new sim::GeneratedWorld(sim::GenerateWorld({.houses = 3, .seed = 5}).value());
+    world_ = new std::shared_ptr<const sim::World>(sim::LoadWorldFromFiles(gen_->files).value());
+    episodes_ = new std::vector<sim::Episode>(sim::GeneratedEpisodes(*gen_, **world_).value());
+    features_ = new std::shared_ptr<const sim::FeatureStore>(sim::FeatureStore::Semantic(*world_));
+    dir_ = new std::string(std::filesystem::temp_directory_path() / absl::StrCat("navchat-agent-servers-", ::getpid()));
+    const Vocab vocab = BuildVocab(*episodes_, 1);
+    ModelSizes sizes;
+    sizes.vocab = vocab.size();
+    sizes.feature = (*features_)->dim();
+    torch::manual_seed(3);
+    Navigator nav(sizes);
+    ASSERT_TRUE(SaveCheckpoint(*dir_ + "/nav", *nav, nullptr, vocab, {"navigator", sizes, "semantic", "all", "", 3, 0, ""}).ok());
+  }
+  static void TearDownTestSuite() { std::filesystem::remove_all(*dir_); }
+
+  void SetUp() override {
+    auto auth = server::Authenticator::FromSpecs({absl::StrCat("navigator:nav1:", kNav), absl::StrCat("navigator:nav2:", kNav2),
+                                                  absl::StrCat("guide:guide1:", kGuide), absl::StrCat("admin:root:", kAdmin)});
+    ASSERT_TRUE(auth.ok());
+    auto core = std::make_unique<server::SimulatorCore>(*world_, std::vector<server::SplitEpisodes>{{"all", *episodes_}},
+                                                        server::CoreOptions{});
+    auto sim = server::Server::BuildAndStart({}, std::move(core), *std::move(auth), server::TokenSigner::Random());
+    ASSERT_TRUE(sim.ok()) << sim.status();
+    sim_ = *std::move(sim);
+    sim_address_ = absl::StrCat("127.0.0.1:", sim_->port());
+    channel_ = grpc::CreateChannel(sim_address_, grpc::InsecureChannelCredentials());
+  }
+
+  // A navigator server with `policy` (learned: the untrained checkpoint), and a scripted guide server.
+  void Serve(const std::string& policy, int max_batch = 0) {
+    const std::string spec = policy == "learned" ? "learned:" + *dir_ + "/nav" : policy;
+    auto nav = MakeNavigator(spec, *features_, 1, max_batch);
+    ASSERT_TRUE(nav.ok()) << nav.status();
+    navigator_ = std::make_unique<NavigatorService>(*world_, *std::move(nav), MakeSpeaker("scripted", *features_).value(),
+                                                    channel_, NavigatorService::Options{spec, "scripted", kAdmin, {}});
+    guide_ = std::make_unique<GuideService>(*world_, MakeSpeaker("scripted", *features_).value(), channel_,
+                                            GuideService::Options{"scripted", kGuide, {}});
+    server::ListenOptions listen;
+    listen.max_message_bytes = 64 << 10;
+    auto server = server::StartGrpcServer(listen, {navigator_.get(), guide_.get()}, &port_);
+    ASSERT_TRUE(server.ok()) << server.status();
+    agents_ = *std::move(server);
+    auto ch = grpc::CreateChannel(absl::StrCat("127.0.0.1:", port_), grpc::InsecureChannelCredentials());
+    nav_stub_ = v1::Navigator::NewStub(ch);
+    guide_stub_ = v1::Guide::NewStub(ch);
+  }
+  void TearDown() override {
+    if (agents_) agents_->Shutdown();
+  }
+
+  std::string Start(int episode = 0, const char* token = kNav) {
+    auto obs = clients::SimClient::Connect(sim_address_, token).Start((*episodes_)[episode].view.id, "guide1");
+    EXPECT_TRUE(obs.ok()) << obs.status();
+    return obs.ok() ? obs->session_id() : "";
+  }
+  static std::unique_ptr<grpc::ClientContext> As(const char* token) {
+    auto c = std::make_unique<grpc::ClientContext>();
+    if (token != nullptr) c->AddMetadata("authorization", absl::StrCat("Bearer ", token));
+    return c;
+  }
+  grpc::Status Rollout(const std::string& session, int k, const std::string& state, v1::RolloutResponse* out,
+                       const char* token = kNav) {
+    v1::RolloutRequest req;
+    req.set_session_id(session);
+    req.set_target((*episodes_)[0].view.target);
+    req.set_max_actions(k);
+    req.set_state(state);
+    return nav_stub_->Rollout(As(token).get(), req, out);
+  }
+  grpc::Status Answer(const std::string& session, const std::string& question, v1::AnswerResponse* out,
+                      const char* token = kNav, int n = 1) {
+    v1::AnswerRequest req;
+    req.set_session_id(session);
+    req.set_target("plant");
+    req.set_question(question);
+    req.set_n(n);
+    return guide_stub_->Answer(As(token).get(), req, out);
+  }
+
+  static sim::GeneratedWorld* gen_;
+  static std::shared_ptr<const sim::World>* world_;
+  static std::vector<sim::Episode>* episodes_;
+  static std::shared_ptr<const sim::FeatureStore>* features_;
+  static std::string* dir_;
+  std::unique_ptr<server::Server> sim_;
+  std::string sim_address_;
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<NavigatorService> navigator_;
+  std::unique_ptr<GuideService> guide_;
+  std::unique_ptr<grpc::Server> agents_;
+  int port_ = 0;
+  std::unique_ptr<v1::Navigator::Stub> nav_stub_;
+  std::unique_ptr<v1::Guide::Stub> guide_stub_;
+};
+sim::GeneratedWorld* AgentServersTest::gen_;
+std::shared_ptr<const sim::World>* AgentServersTest::world_;
+std::vector<sim::Episode>* AgentServersTest::episodes_;
+std::shared_ptr<const sim::FeatureStore>* AgentServersTest::features_;
+std::string* AgentServersTest::dir_;
+
+TEST_F(AgentServersTest, TheTeacherRollsOutToTheGoalRoomInPieces) {
+  Serve("teacher");
+  const std::string session = Start();
+  std::string state;
+  v1::RolloutResponse out;
+  int actions = 0;
+  for (int call = 0; call < 40 && !out.stopped(); ++call) {
+    out.Clear();
+    ASSERT_TRUE(Rollout(session, 4, state, &out).ok());
+    EXPECT_EQ(out.actions_size(), out.log_probs_size());
+    EXPECT_EQ(out.actions_size(), out.observations_size());
+    actions += out.actions_size();
+    state = out.state();
+  }
+  ASSERT_TRUE(out.stopped());
+  auto score = clients::SimClient::Connect(sim_address_, kAdmin).Score(session);
+  ASSERT_TRUE(score.ok());
+  EXPECT_TRUE(score->success()) << "nav error " << score->nav_error() << " after " << actions << " actions";
+}
+
+TEST_F(AgentServersTest, TheStateBlobContinuesARolloutExactlyAndForks) {
+  Serve("learned");
+  const std::string whole = Start(), pieces = Start();
+  v1::RolloutResponse all, first, second;
+  ASSERT_TRUE(Rollout(whole, 8, "", &all).ok());
+  ASSERT_TRUE(Rollout(pieces, 3, "", &first).ok());
+  ASSERT_TRUE(Rollout(pieces, 5, first.state(), &second).ok());
+  std::vector<int> split_actions(first.actions().begin(), first.actions().end());
+  split_actions.insert(split_actions.end(), second.actions().begin(), second.actions().end());
+  const std::vector<int> whole_actions(all.actions().begin(), all.actions().end());
+  EXPECT_EQ(std::vector<int>(split_actions.begin(), split_actions.begin() + whole_actions.size()), whole_actions);
+  for (int k = 0; k < std::min(first.log_probs_size(), all.log_probs_size()); ++k) {
+    EXPECT_NEAR(first.log_probs(k), all.log_probs(k), 1e-5);
+    EXPECT_LE(all.log_probs(k), 0);
+  }
+  // A branch: fork the session, copy the blob; both continue the same way.
+  auto forks = clients::SimClient::Connect(sim_address_, kNav).Fork(pieces, 2);
+  ASSERT_TRUE(forks.ok());
+  v1::RolloutResponse a, b;
+  ASSERT_TRUE(Rollout((*forks)[0].session_id(), 4, first.state(), &a).ok());
+  ASSERT_TRUE(Rollout((*forks)[1].session_id(), 4, first.state(), &b).ok());
+  EXPECT_EQ(std::vector<int>(a.actions().begin(), a.actions().end()), std::vector<int>(b.actions().begin(), b.actions().end()));
+}
+
+TEST_F(AgentServersTest, ConcurrentRolloutsShareBatchesAndMatchUnbatchedOnes) {
+  Serve("learned", 32);
+  std::vector<std::string> sessions;
+  for (int i = 0; i < 8; ++i) sessions.push_back(Start(i % static_cast<int>(episodes_->size())));
+  std::vector<std::future<v1::RolloutResponse>> calls;
+  for (const std::string& s : sessions) {
+    calls.push_back(std::async(std::launch::async, [&, s] {
+      v1::RolloutResponse out;
+      EXPECT_TRUE(Rollout(s, 10, "", &out).ok());
+      return out;
+    }));
+  }
+  std::vector<v1::RolloutResponse> batched;
+  for (auto& c : calls) batched.push_back(c.get());
+  // The same sessions' episodes again, one at a time on an unbatched server.
+  agents_->Shutdown();
+  Serve("learned", 0);
+  for (size_t i = 0; i < sessions.size(); ++i) {
+    v1::RolloutResponse one;
+    ASSERT_TRUE(Rollout(Start(static_cast<int>(i) % static_cast<int>(episodes_->size())), 10, "", &one).ok());
+    EXPECT_EQ(std::vector<int>(one.actions().begin(), one.actions().end()),
+              std::vector<int>(batched[i].actions().begin(), batched[i].actions().end()));
+  }
+}
+
+TEST_F(AgentServersTest, AskAndAnswerGiveNUtterances) {
+  Serve("teacher");
+  const std::string session = Start();
+  v1::AskRequest ask;
+  ask.set_session_id(session);
+  ask.set_target("plant");
+  ask.set_n(3);
+  v1::AskResponse questions;
+  ASSERT_TRUE(nav_stub_->Ask(As(kNav).get(), ask, &questions).ok());
+  ASSERT_EQ(questions.questions_size(), 3);
+  for (const v1::Utterance& q : questions.questions()) EXPECT_FALSE(q.text().empty());
+  v1::AnswerResponse answers;
+  ASSERT_TRUE(Answer(session, questions.questions(0).text(), &answers, kNav, 3).ok());
+  ASSERT_EQ(answers.answers_size(), 3);
+  EXPECT_FALSE(answers.answers(0).text().empty());
+  v1::AgentInfo info;
+  ASSERT_TRUE(nav_stub_->Describe(As(nullptr).get(), v1::DescribeRequest(), &info).ok());
+  EXPECT_EQ(info.policy(), "teacher");
+}
+
+TEST_F(AgentServersTest, BadInputIsRefusedWithClearCodes) {
+  Serve("learned");
+  const std::string session = Start();
+  v1::RolloutResponse out;
+  grpc::Status st = Rollout("no-such-session", 3, "", &out);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::NOT_FOUND) << st.error_message();
+  EXPECT_THAT(st.error_message(), HasSubstr("Rollout: simulator:"));
+  st = Rollout(session, 0, "", &out);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(st.error_message(), HasSubstr("max_actions"));
+  st = Rollout(session, 3, "not a state", &out);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(st.error_message(), HasSubstr("state:"));
+  st = Rollout(session, 3, "", &out, nullptr);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::UNAUTHENTICATED);
+  st = Rollout(session, 3, "", &out, kNav2);  // another navigator's session
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::PERMISSION_DENIED) << st.error_message();
+
+  v1::AnswerResponse answers;
+  st = Answer(session, "", &answers);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(st.error_message(), HasSubstr("question: empty"));
+  st = Answer("no-such-session", "where?", &answers);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::NOT_FOUND);
+  st = Answer(session, std::string(5000, 'a'), &answers);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  st = Answer(session, std::string(100 << 10, 'a'), &answers);  // over the server's message limit
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  st = Answer(session, "where?", &answers, kNav2);  // nobody but the session's owner hears its guide
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::PERMISSION_DENIED) << st.error_message();
+  st = Answer(session, "where?", &answers, kNav, 99);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(st.error_message(), HasSubstr("n = 99"));
+}
+
+TEST(StepBatcherTest, ConcurrentStepsRunTogetherAndEqualSingleSteps) {
+  ModelSizes sizes;
+  sizes.vocab = 50;
+  sizes.feature = 16;
+  torch::manual_seed(4);
+  Navigator model(sizes);
+  model->eval();
+  torch::NoGradGuard no_grad;
+  StepBatcher batcher(model, 16, std::chrono::milliseconds(20));
+  constexpr int kRows = 8;
+  std::vector<NavigatorState> states, expected;
+  std::vector<torch::Tensor> features, want;
+  for (int i = 0; i < kRows; ++i) {
+    torch::Tensor history = torch::randint(1, sizes.vocab, {1, kHistoryLength}, torch::kInt64);
+    states.push_back(model->Encode(history));
+    expected.push_back(states.back());
+    features.push_back(torch::randn({1, sizes.feature}));
+    want.push_back(model->Step(expected.back(), torch::full({1}, int64_t{kStartAction}), features.back()));
+  }
+  std::vector<std::thread> threads;
+  std::vector<torch::Tensor> got(kRows);
+  for (int i = 0; i < kRows; ++i) {
+    threads.emplace_back([&, i] { got[i] = batcher.Step(states[i], kStartAction, features[i]); });
+  }
+  for (std::thread& t : threads) t.join();
+  EXPECT_EQ(batcher.rows(), kRows);
+  EXPECT_LT(batcher.batches(), kRows) << "no two steps shared a batch";
+  for (int i = 0; i < kRows; ++i) {
+    EXPECT_TRUE(torch::allclose(got[i], want[i], 1e-4, 1e-5)) << i;
+    EXPECT_TRUE(torch::allclose(states[i].h, expected[i].h, 1e-4, 1e-5)) << i;
+  }
+}
+
+}  // namespace
+}  // namespace navchat::agents

@@ -1,0 +1,51 @@
+// Batches the navigator's decoder steps of concurrent callers: each caller submits one row and waits;
+// a worker runs the rows that arrived together (up to max_batch, waiting at most max_wait for more)
+// through Navigator::Step as one batch. Rows are independent, so results equal unbatched steps.
+#ifndef NAVCHAT_AGENTS_STEP_BATCHER_H_
+#define NAVCHAT_AGENTS_STEP_BATCHER_H_
+
+#include <condition_variable>
+#include <deque>
+#include <mutex>
+#include <thread>
+
+#include "agents/models.h"
+
+namespace navchat::agents {
+
+class StepBatcher {
+ public:
+  StepBatcher(Navigator model, int max_batch, std::chrono::microseconds max_wait = std::chrono::microseconds(300));
+  ~StepBatcher();
+  StepBatcher(const StepBatcher&) = delete;
+  StepBatcher& operator=(const StepBatcher&) = delete;
+
+  // One row: `state` holds [1, ...] tensors and advances; feature [1, D]. Returns logits [1, 6].
+  torch::Tensor Step(NavigatorState& state, int64_t prev_action, const torch::Tensor& feature);
+  // Batches run so far and rows in them (for tests and benchmarks).
+  int64_t batches() const;
+  int64_t rows() const;
+
+ private:
+  struct Row {
+    NavigatorState* state;
+    int64_t prev;
+    torch::Tensor feature, logits;
+    bool done = false;
+  };
+  void Run();
+
+  Navigator model_;
+  const int max_batch_;
+  const std::chrono::microseconds max_wait_;
+  mutable std::mutex mu_;
+  std::condition_variable arrived_, finished_;
+  std::deque<Row*> queue_;
+  bool stop_ = false;
+  int64_t batches_ = 0, rows_ = 0;
+  std::thread worker_;
+};
+
+}  // namespace navchat::agents
+
+#endif  // NAVCHAT_AGENTS_STEP_BATCHER_H_

@@ -1,0 +1,369 @@
+#include "clients/evaluation.h"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <mutex>
+#include <ostream>
+#include <sstream>
+#include <thread>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "absl/container/flat_hash_map.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "google/protobuf/util/json_util.h"
+#include "nlohmann/json.hpp"
+#include "simulator/bleu.h"
+#include "simulator/metrics.h"
+
+namespace navchat::clients {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+std::string Key(v1::HistoryCondition h, const std::string& episode) { return absl::StrCat(HistoryConditionName(h), "/", episode); }
+
+// Reads the games a run wrote so far. A last line cut short by a kill is dropped and cut off the file,
+// so appending goes on from a whole line.
+absl::Status ReadGames(const std::string& path, absl::flat_hash_map<std::string, v1::GameRecord>* done) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::OkStatus();
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const size_t whole = text.rfind('\n') == std::string::npos ? 0 : text.rfind('\n') + 1;
+  if (whole < text.size()) {
+    std::error_code ec;
+    fs::resize_file(path, whole, ec);
+    if (ec) return absl::DataLossError(absl::StrCat(path, ": cannot cut the partial last line: ", ec.message()));
+  }
+  std::istringstream lines(text.substr(0, whole));
+  std::string line;
+  int n = 0;
+  while (std::getline(lines, line)) {
+    ++n;
+    json j = json::parse(line, nullptr, false);
+    if (j.is_discarded() || !j.is_object()) return absl::DataLossError(absl::StrCat(path, ":", n, ": not a JSON object"));
+    if (!j.value("ok", false)) continue;  // a failed game is played again
+    v1::GameRecord record;
+    const std::string body = j["record"].dump();
+    if (!google::protobuf::util::JsonStringToMessage(body, &record).ok()) {
+      return absl::DataLossError(absl::StrCat(path, ":", n, ": record: not a GameRecord"));
+    }
+    absl::StatusOr<v1::HistoryCondition> h = ParseHistoryCondition(j.value("history", ""));
+    if (!h.ok()) return absl::DataLossError(absl::StrCat(path, ":", n, ": history: ", h.status().message()));
+    (*done)[Key(*h, record.episode_id())] = std::move(record);
+  }
+  return absl::OkStatus();
+}
+
+class GameLog {
+ public:
+  absl::Status Open(const std::string& path) {
+    fd_ = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+    if (fd_ < 0) return absl::PermissionDeniedError(absl::StrCat(path, ": cannot open for appending"));
+    path_ = path;
+    return absl::OkStatus();
+  }
+  ~GameLog() {
+    if (fd_ >= 0) ::close(fd_);
+  }
+  // One whole line per write, synced, so a kill loses at most the game in flight.
+  absl::Status Append(const json& line) {
+    const std::string text = line.dump() + "\n";
+    std::lock_guard<std::mutex> lock(mu_);
+    if (::write(fd_, text.data(), text.size()) != static_cast<ssize_t>(text.size()) || ::fdatasync(fd_) != 0) {
+      return absl::DataLossError(absl::StrCat(path_, ": write failed"));
+    }
+    return absl::OkStatus();
+  }
+
+ private:
+  std::mutex mu_;
+  int fd_ = -1;
+  std::string path_;
+};
+
+std::string Joined(const v1::GameRecord& r, bool questions) {
+  std::vector<std::string> parts;
+  for (const v1::Exchange& e : r.exchanges()) parts.push_back(questions ? e.question() : e.answer());
+  return absl::StrJoin(parts, " ");
+}
+
+std::string HumanJoined(const v1::Episode& ep, bool questions) {
+  std::vector<std::string> parts;
+  for (const v1::DialogTurn& t : ep.history()) {
+    if ((t.speaker() == "navigator") == questions) parts.push_back(t.message());
+  }
+  return absl::StrJoin(parts, " ");
+}
+
+std::string Fixed(double x, int digits = 2) { return absl::StrFormat("%.*f", digits, x); }
+
+absl::Status WritePlot(const std::string& path, const EvalSummary& summary) {
+  const int W = 720, H = 440, left = 70, right = 170, top = 30, bottom = 60;
+  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
+  size_t k_max = 1;
+  double lo = 0, hi = 1;
+  for (const ConditionSummary& c : summary.conditions) {
+    k_max = std::max(k_max, c.gp_per_question.size());
+    for (double g : c.gp_per_question) {
+      lo = std::min(lo, g);
+      hi = std::max(hi, g);
+    }
+  }
+  auto X = [&](double k) { return left + static_cast<int>((W - left - right) * (k_max <= 1 ? 0 : (k - 1) / (k_max - 1.0))); };
+  auto Y = [&](double g) { return top + static_cast<int>((H - top - bottom) * (hi - g) / (hi - lo)); };
+  cv::line(img, {left, Y(lo)}, {left, Y(hi)}, cv::Scalar(0, 0, 0));
+  cv::line(img, {left, Y(0)}, {W - right, Y(0)}, cv::Scalar(0, 0, 0));
+  for (size_t k = 1; k <= k_max; k += std::max<size_t>(1, k_max / 10)) {
+    cv::putText(img, std::to_string(k), {X(static_cast<double>(k)) - 5, H - bottom + 20}, cv::FONT_HERSHEY_SIMPLEX, 0.4,
+                cv::Scalar(0, 0, 0));
+  }
+  for (int i = 0; i <= 4; ++i) {
+    const double g = lo + (hi - lo) * i / 4;
+    cv::putText(img, Fixed(g, 1), {10, Y(g) + 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0));
+  }
+  cv::putText(img, "question", {W / 2 - 60, H - 15}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0));
+  cv::putText(img, absl::StrCat("goal progress (m), ", summary.split, ", N=", summary.branches), {left, 20},
+              cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0));
+  const cv::Scalar colours[] = {{200, 80, 30}, {40, 160, 40}, {30, 30, 200}, {140, 0, 140}};
+  int legend = 0;
+  for (const ConditionSummary& c : summary.conditions) {
+    const cv::Scalar colour = colours[legend % 4];
+    for (size_t k = 1; k < c.gp_per_question.size(); ++k) {
+      cv::line(img, {X(static_cast<double>(k)), Y(c.gp_per_question[k - 1])},
+               {X(static_cast<double>(k + 1)), Y(c.gp_per_question[k])}, colour, 2, cv::LINE_AA);
+    }
+    for (size_t k = 0; k < c.gp_per_question.size(); ++k) {
+      cv::circle(img, {X(static_cast<double>(k + 1)), Y(c.gp_per_question[k])}, 3, colour, cv::FILLED, cv::LINE_AA);
+    }
+    cv::putText(img, HistoryConditionName(c.history), {W - right + 20, top + 20 + 20 * legend}, cv::FONT_HERSHEY_SIMPLEX,
+                0.5, colour, 1, cv::LINE_AA);
+    ++legend;
+  }
+  std::vector<uchar> png;
+  if (!cv::imencode(".png", img, png)) return absl::InternalError(absl::StrCat(path, ": PNG encoding failed"));
+  return sim::WriteFileAtomically(path, absl::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+}
+
+json SummaryJson(const EvalSummary& s) {
+  json conditions = json::array();
+  for (const ConditionSummary& c : s.conditions) {
+    conditions.push_back({{"history", HistoryConditionName(c.history)}, {"games", c.games}, {"failed", c.failed},
+                          {"scored", c.scored}, {"goal_progress", c.goal_progress},
+                          {"oracle_goal_progress", c.oracle_goal_progress}, {"success_rate", c.success}, {"spl", c.spl},
+                          {"bleu_questions", c.bleu_questions < 0 ? json() : json(c.bleu_questions)},
+                          {"bleu_answers", c.bleu_answers < 0 ? json() : json(c.bleu_answers)},
+                          {"gp_per_question", c.gp_per_question}});
+  }
+  return {{"split", s.split}, {"branches", s.branches}, {"navigator", s.navigator}, {"guide", s.guide},
+          {"conditions", conditions}};
+}
+
+}  // namespace
+
+absl::StatusOr<v1::HistoryCondition> ParseHistoryCondition(absl::string_view name) {
+  if (name == "target") return v1::HISTORY_TARGET;
+  if (name == "last-qa") return v1::HISTORY_LAST_QA;
+  if (name == "all") return v1::HISTORY_ALL;
+  return absl::InvalidArgumentError(absl::StrCat("history '", name, "': expected target, last-qa or all"));
+}
+
+std::string HistoryConditionName(v1::HistoryCondition h) {
+  switch (h) {
+    case v1::HISTORY_TARGET: return "target";
+    case v1::HISTORY_LAST_QA: return "last-qa";
+    case v1::HISTORY_ALL: return "all";
+    default: return "model";
+  }
+}
+
+absl::StatusOr<EvalSummary> Evaluate(const std::vector<v1::Episode>& all_episodes, const EvalConfig& config,
+                                     const PlayGameFn& play, std::ostream& progress) {
+  const absl::Time t0 = absl::Now();
+  std::vector<v1::Episode> episodes = all_episodes;
+  if (config.limit > 0 && static_cast<int>(episodes.size()) > config.limit) episodes.resize(config.limit);
+  if (episodes.empty()) return absl::NotFoundError(absl::StrCat("split '", config.split, "': no episodes"));
+  std::error_code ec;
+  fs::create_directories(config.out_dir, ec);
+  if (ec) return absl::PermissionDeniedError(absl::StrCat(config.out_dir, ": cannot create: ", ec.message()));
+  const std::string games_path = config.out_dir + "/games.jsonl";
+  absl::flat_hash_map<std::string, v1::GameRecord> done;
+  if (config.resume) {
+    if (absl::Status st = ReadGames(games_path, &done); !st.ok()) return st;
+  } else if (fs::exists(games_path) && fs::file_size(games_path) > 0) {
+    return absl::FailedPreconditionError(absl::StrCat(games_path, " holds an earlier run: --resume continues it, or give another --out"));
+  }
+  GameLog log;
+  if (absl::Status st = log.Open(games_path); !st.ok()) return st;
+
+  EvalSummary summary;
+  summary.split = config.split;
+  summary.branches = std::max(1, config.game.branches());
+  absl::flat_hash_map<std::string, std::string> failures;
+  for (v1::HistoryCondition h : config.histories) {
+    std::vector<const v1::Episode*> todo;
+    for (const v1::Episode& ep : episodes) {
+      if (!done.contains(Key(h, ep.episode_id()))) todo.push_back(&ep);
+    }
+    const size_t total = episodes.size(), already = total - todo.size();
+    std::atomic<size_t> next{0}, finished{already}, failed{0};
+    std::mutex mu;
+    absl::Status write_error;
+    auto show = [&] {
+      if (!config.progress_bar) return;
+      const size_t f = finished.load();
+      const int width = 30, filled = static_cast<int>(width * f / total);
+      progress << "\r" << HistoryConditionName(h) << " [" << std::string(filled, '#') << std::string(width - filled, ' ')
+               << "] " << f << "/" << total << (failed ? absl::StrCat("  failed ", failed.load()) : "") << std::flush;
+    };
+    show();
+    auto worker = [&] {
+      for (size_t i; (i = next++) < todo.size();) {
+        v1::GameOptions options = config.game;
+        options.set_history(h);
+        absl::StatusOr<v1::GameRecord> record = play(*todo[i], options);
+        json line = {{"history", HistoryConditionName(h)}, {"episode_id", todo[i]->episode_id()}, {"ok", record.ok()}};
+        std::lock_guard<std::mutex> lock(mu);
+        if (record.ok()) {
+          std::string body;
+          google::protobuf::util::JsonPrintOptions o;
+          o.preserve_proto_field_names = true;
+          (void)google::protobuf::util::MessageToJsonString(*record, &body, o);
+          line["record"] = json::parse(body);
+          done[Key(h, todo[i]->episode_id())] = *std::move(record);
+        } else {
+          line["error"] = std::string(record.status().message());
+          failures[Key(h, todo[i]->episode_id())] = std::string(record.status().message());
+          ++failed;
+        }
+        if (absl::Status st = log.Append(line); !st.ok()) write_error = st;
+        ++finished;
+        show();
+      }
+    };
+    std::vector<std::thread> workers;
+    for (int w = 0; w < std::max(1, config.parallel); ++w) workers.emplace_back(worker);
+    for (std::thread& t : workers) t.join();
+    if (config.progress_bar) progress << "\n";
+    if (!write_error.ok()) return write_error;
+
+    // The condition's figures, over the episodes in split order.
+    ConditionSummary c;
+    c.history = h;
+    std::vector<sim::ResultEntry> results;
+    std::vector<std::vector<std::string>> hyp_q, hyp_a;
+    std::vector<std::vector<std::vector<std::string>>> ref_q, ref_a;
+    std::vector<double> gp_sum;
+    std::vector<int> gp_count;
+    std::ostringstream csv;
+    for (const v1::Episode& ep : episodes) {
+      ++c.games;
+      auto it = done.find(Key(h, ep.episode_id()));
+      if (it == done.end()) {
+        ++c.failed;
+        continue;
+      }
+      const v1::GameRecord& r = it->second;
+      if (summary.navigator.empty()) {
+        summary.navigator = r.agents().navigator().policy();
+        summary.guide = r.agents().guide().policy();
+      }
+      sim::ResultEntry entry{ep.episode_id(), {}};
+      for (const v1::Observation& o : r.trajectory()) entry.trajectory.push_back({o.viewpoint(), o.heading(), o.elevation()});
+      results.push_back(std::move(entry));
+      if (r.has_score()) {
+        const v1::Score& s = r.score();
+        ++c.scored;
+        c.goal_progress += s.goal_progress();
+        c.oracle_goal_progress += s.oracle_goal_progress();
+        c.success += s.success() ? 1 : 0;
+        c.spl += s.spl();
+        csv << ep.episode_id();
+        for (int k = 0; k < s.gp_curve_size(); ++k) {
+          csv << "," << Fixed(s.gp_curve(k), 4);
+          if (k + 1 < s.gp_curve_size()) {
+            if (gp_sum.size() <= static_cast<size_t>(k)) gp_sum.resize(k + 1), gp_count.resize(k + 1);
+            gp_sum[k] += s.gp_curve(k);
+            ++gp_count[k];
+          }
+        }
+        csv << "\n";
+      }
+      const std::string hq = HumanJoined(ep, true), ha = HumanJoined(ep, false);
+      if (!hq.empty()) {
+        hyp_q.push_back(sim::SplitSentence(Joined(r, true)));
+        ref_q.push_back({sim::SplitSentence(hq)});
+      }
+      if (!ha.empty()) {
+        hyp_a.push_back(sim::SplitSentence(Joined(r, false)));
+        ref_a.push_back({sim::SplitSentence(ha)});
+      }
+    }
+    if (c.scored > 0) {
+      c.goal_progress /= c.scored;
+      c.oracle_goal_progress /= c.scored;
+      c.success /= c.scored;
+      c.spl /= c.scored;
+    }
+    if (!hyp_q.empty()) c.bleu_questions = sim::CorpusBleu(hyp_q, ref_q).bleu;
+    if (!hyp_a.empty()) c.bleu_answers = sim::CorpusBleu(hyp_a, ref_a).bleu;
+    for (size_t k = 0; k < gp_sum.size(); ++k) c.gp_per_question.push_back(gp_sum[k] / gp_count[k]);
+    const std::string name = HistoryConditionName(h);
+    if (absl::Status st = sim::WriteResults(absl::StrCat(config.out_dir, "/results_", name, ".json"), results); !st.ok()) {
+      return st;
+    }
+    if (absl::Status st = sim::WriteFileAtomically(absl::StrCat(config.out_dir, "/gps_", name, ".csv"),
+                                                   absl::StrCat("inst_idx,gp_after_each_question...,final_gp\n", csv.str()));
+        !st.ok()) {
+      return st;
+    }
+    summary.conditions.push_back(std::move(c));
+  }
+  if (absl::Status st = WritePlot(config.out_dir + "/gp_per_question.png", summary); !st.ok()) return st;
+  json s = SummaryJson(summary);
+  json failed = json::object();
+  for (const auto& [key, why] : failures) failed[key] = why;
+  s["failed_games"] = failed;
+  if (absl::Status st = sim::WriteFileAtomically(config.out_dir + "/summary.json", s.dump(2) + "\n"); !st.ok()) return st;
+  summary.seconds = absl::ToDoubleSeconds(absl::Now() - t0);
+  return summary;
+}
+
+std::string FormatTable(const EvalSummary& s) {
+  auto cell = [](double x, bool have) { return have ? Fixed(x) : std::string("-"); };
+  const ConditionSummary* by[4] = {nullptr, nullptr, nullptr, nullptr};
+  for (const ConditionSummary& c : s.conditions) by[c.history] = &c;
+  const ConditionSummary& last = s.conditions.back();
+  std::ostringstream out;
+  out << "split " << s.split << " · N=" << s.branches << " · navigator " << s.navigator << " · guide " << s.guide << "\n";
+  out << absl::StrFormat("%-22s %-28s %-9s %-15s %-8s %-6s\n", "", "Goal Progress (m)", "oracle", "BLEU", "", "");
+  out << absl::StrFormat("%-22s %-8s %-9s %-10s %-9s %-7s %-7s %-8s %-6s\n", "", "t_O", "QA_{i-1}", "QA_{1:i-1}", "GP", "Q",
+                         "A", "success", "SPL");
+  auto gp = [&](int h) { return by[h] ? cell(by[h]->goal_progress, by[h]->scored > 0) : std::string("-"); };
+  out << absl::StrFormat("%-22s %-8s %-9s %-10s %-9s %-7s %-7s %-8s %-6s\n", absl::StrCat(s.split, " N=", s.branches),
+                         gp(v1::HISTORY_TARGET), gp(v1::HISTORY_LAST_QA), gp(v1::HISTORY_ALL),
+                         cell(last.oracle_goal_progress, last.scored > 0), cell(100 * last.bleu_questions, last.bleu_questions >= 0),
+                         cell(100 * last.bleu_answers, last.bleu_answers >= 0), cell(100 * last.success, last.scored > 0),
+                         cell(100 * last.spl, last.scored > 0));
+  for (const ConditionSummary& c : s.conditions) {
+    out << absl::StrFormat("  %-8s games %d, scored %d, failed %d; oracle GP %s, BLEU Q %s A %s, success %s%%, SPL %s%%\n",
+                           HistoryConditionName(c.history), c.games, c.scored, c.failed,
+                           cell(c.oracle_goal_progress, c.scored > 0), cell(100 * c.bleu_questions, c.bleu_questions >= 0),
+                           cell(100 * c.bleu_answers, c.bleu_answers >= 0), cell(100 * c.success, c.scored > 0),
+                           cell(100 * c.spl, c.scored > 0));
+  }
+  out << "(oracle GP, BLEU, success and SPL of the row: condition " << HistoryConditionName(last.history) << ")\n";
+  return out.str();
+}
+
+}  // namespace navchat::clients

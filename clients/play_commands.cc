@@ -1,0 +1,465 @@
+#include "clients/play_commands.h"
+
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <memory>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_split.h"
+#include "absl/strings/strip.h"
+#include "clients/coordinator_service.h"
+#include "clients/evaluation.h"
+#include "clients/game.h"
+#include "clients/launcher.h"
+#include "clients/map_render.h"
+#include "clients/sim_client.h"
+#include "google/protobuf/util/json_util.h"
+#include "google/protobuf/util/message_differencer.h"
+#include "nlohmann/json.hpp"
+#include "simulator/json_util.h"
+#include "simulator/metrics.h"
+#include "simulator/world.h"
+
+namespace navchat::clients {
+namespace {
+
+using nlohmann::json;
+
+int Fail(const absl::Status& status) {
+  std::cerr << "navchat: " << status.message() << '\n';
+  return 1;
+}
+
+// A token from --token, or from --token-file: the token itself, or `navchat up`'s tokens.json (its
+// `role` entry).
+absl::StatusOr<std::string> ReadToken(const std::string& token, const std::string& file, const std::string& role) {
+  if (file.empty()) return token;
+  absl::StatusOr<std::string> text = sim::json::ReadFile(file);
+  if (!text.ok()) return text.status();
+  json j = json::parse(*text, nullptr, false);
+  if (j.is_object()) {
+    if (!j.contains(role)) return absl::InvalidArgumentError(absl::StrCat(file, ": no \"", role, "\" token"));
+    return j[role].get<std::string>();
+  }
+  return std::string(absl::StripAsciiWhitespace(*text));
+}
+
+// How games are played: through a coordinator, or directly against the three services.
+struct Target {
+  std::string coordinator, sim, navigator, guide, navigator_token, navigator_token_file, guide_name = "guide";
+  std::string token, token_file;  // the caller's (an evaluator's, for scores)
+  double retry_seconds = 30;
+  ChannelOptions tls;
+  void Add(CLI::App* cmd) {
+    cmd->add_option("--coordinator", coordinator, "a navchat-coordinator");
+    cmd->add_option("--sim", sim, "or: the simulator ...");
+    cmd->add_option("--navigator", navigator, "... the navigator agent ...");
+    cmd->add_option("--guide", guide, "... and the guide agent");
+    cmd->add_option("--navigator-token", navigator_token, "with --sim: the navigator credential that owns the sessions");
+    cmd->add_option("--navigator-token-file", navigator_token_file, "the same, from a file (or navchat up's tokens.json)");
+    cmd->add_option("--guide-name", guide_name, "with --sim: the guide credential's name")->capture_default_str();
+    cmd->add_option("--token", token, "your credential: an evaluator's gets scores");
+    cmd->add_option("--token-file", token_file, "the same, from a file (or navchat up's tokens.json)");
+    cmd->add_option("--retry-seconds", retry_seconds, "how long a call is retried while a service is down")->capture_default_str();
+    cmd->add_option("--tls-ca", tls.tls_ca_file, "PEM CA of TLS servers");
+  }
+};
+
+struct Player {
+  std::function<absl::StatusOr<v1::GameRecord>(const v1::Episode&, const v1::GameOptions&)> play;
+  std::function<absl::StatusOr<std::vector<v1::Episode>>(const std::string&)> episodes;
+  std::shared_ptr<void> keep;
+};
+
+absl::StatusOr<Player> Connect(const Target& t) {
+  absl::StatusOr<std::string> token = ReadToken(t.token, t.token_file, "evaluator");
+  if (!token.ok()) return token.status();
+  if (token->empty()) return absl::InvalidArgumentError("--token or --token-file: your credential");
+  Player p;
+  if (!t.coordinator.empty()) {
+    if (!t.sim.empty()) return absl::InvalidArgumentError("--coordinator or --sim/--navigator/--guide, not both");
+    absl::StatusOr<std::shared_ptr<grpc::Channel>> channel = MakeChannel(t.coordinator, t.tls);
+    if (!channel.ok()) return channel.status();
+    std::shared_ptr<v1::Coordinator::Stub> stub = v1::Coordinator::NewStub(*channel);
+    const std::string tok = *token;
+    const double retry = t.retry_seconds;
+    p.play = [stub, tok, retry](const v1::Episode& ep, const v1::GameOptions& o) -> absl::StatusOr<v1::GameRecord> {
+      v1::PlayGameRequest req;
+      req.set_episode_id(ep.episode_id());
+      *req.mutable_options() = o;
+      const absl::Time give_up = absl::Now() + absl::Seconds(retry);
+      absl::Duration backoff = absl::Milliseconds(100);
+      while (true) {
+        grpc::ClientContext context;
+        context.AddMetadata("authorization", "Bearer " + tok);
+        v1::GameRecord record;
+        grpc::Status st = stub->PlayGame(&context, req, &record);
+        if (st.ok()) return record;
+        if (st.error_code() != grpc::StatusCode::UNAVAILABLE || absl::Now() + backoff > give_up) {
+          return absl::Status(static_cast<absl::StatusCode>(st.error_code()), absl::StrCat("coordinator: ", st.error_message()));
+        }
+        absl::SleepFor(backoff);
+        backoff = std::min(backoff * 2, absl::Seconds(2));
+      }
+    };
+    p.episodes = [stub, tok](const std::string& split) -> absl::StatusOr<std::vector<v1::Episode>> {
+      std::vector<v1::Episode> out;
+      v1::ListEpisodesRequest req;
+      req.set_split(split);
+      req.set_page_size(1000);
+      while (true) {
+        grpc::ClientContext context;
+        context.AddMetadata("authorization", "Bearer " + tok);
+        v1::ListEpisodesResponse page;
+        grpc::Status st = stub->ListEpisodes(&context, req, &page);
+        if (!st.ok()) return absl::Status(static_cast<absl::StatusCode>(st.error_code()), absl::StrCat("coordinator: ", st.error_message()));
+        out.insert(out.end(), page.episodes().begin(), page.episodes().end());
+        if (page.next_page_token().empty()) return out;
+        req.set_page_token(page.next_page_token());
+      }
+    };
+    p.keep = stub;
+    return p;
+  }
+  if (t.sim.empty() || t.navigator.empty() || t.guide.empty()) {
+    return absl::InvalidArgumentError("give --coordinator, or all of --sim, --navigator and --guide");
+  }
+  absl::StatusOr<std::string> nav_token = ReadToken(t.navigator_token, t.navigator_token_file, "navigator");
+  if (!nav_token.ok()) return nav_token.status();
+  if (nav_token->empty()) return absl::InvalidArgumentError("--navigator-token: needed with --sim");
+  GameEndpoints e;
+  for (auto [address, channel] : {std::pair{&t.sim, &e.simulator}, std::pair{&t.navigator, &e.navigator},
+                                  std::pair{&t.guide, &e.guide}}) {
+    auto c = MakeChannel(*address, t.tls);
+    if (!c.ok()) return c.status();
+    *channel = *c;
+  }
+  e.navigator_token = *nav_token;
+  e.guide_name = t.guide_name;
+  RetryPolicy retry;
+  retry.give_up_after = absl::Seconds(t.retry_seconds);
+  auto runner = std::make_shared<GameRunner>(e, retry);
+  auto sim = std::shared_ptr<v1::Simulator::Stub>(v1::Simulator::NewStub(e.simulator));
+  const std::string tok = *token;
+  p.play = [runner, tok](const v1::Episode& ep, const v1::GameOptions& o) { return runner->Play(ep, o, tok); };
+  p.episodes = [sim, tok](const std::string& split) { return ListAllEpisodes(sim.get(), tok, split); };
+  p.keep = runner;
+  return p;
+}
+
+struct GameFlags {
+  int branches = 1, budget = 0, horizon_actions = 5;
+  std::string rule = "confidence", horizon = "fixed";
+  double temperature = 0.6;
+  uint64_t seed = 1;
+  void Add(CLI::App* cmd) {
+    cmd->add_option("--branches", branches, "N: 1 is the plain game, 3 the paper's RMM")->capture_default_str();
+    cmd->add_option("--rule", rule, "confidence (inference) | progress (training; needs an evaluator)")->capture_default_str();
+    cmd->add_option("--horizon", horizon, "fixed | next-question | end")->capture_default_str();
+    cmd->add_option("--horizon-actions", horizon_actions, "with --horizon fixed")->capture_default_str();
+    cmd->add_option("--temperature", temperature, "sampled questions and answers")->capture_default_str();
+    cmd->add_option("--budget", budget, "most calls per game; 0: no bound")->capture_default_str();
+    cmd->add_option("--seed", seed)->capture_default_str();
+  }
+  absl::StatusOr<v1::GameOptions> Options() const {
+    v1::GameOptions o;
+    o.set_branches(branches);
+    o.set_budget(budget);
+    o.set_horizon_actions(horizon_actions);
+    o.set_temperature(temperature);
+    o.set_seed(seed);
+    if (rule == "confidence") o.set_rule(v1::BRANCH_RULE_CONFIDENCE);
+    else if (rule == "progress") o.set_rule(v1::BRANCH_RULE_PROGRESS);
+    else return absl::InvalidArgumentError(absl::StrCat("--rule '", rule, "': expected confidence or progress"));
+    if (horizon == "fixed") o.set_horizon(v1::HORIZON_UNSPECIFIED);
+    else if (horizon == "next-question") o.set_horizon(v1::HORIZON_NEXT_QUESTION);
+    else if (horizon == "end") o.set_horizon(v1::HORIZON_END);
+    else return absl::InvalidArgumentError(absl::StrCat("--horizon '", horizon, "': expected fixed, next-question or end"));
+    return NormalizeGameOptions(o);
+  }
+};
+
+struct EvalFlags {
+  Target target;
+  GameFlags game;
+  std::string split = "val_unseen", out = "navchat-eval", data;
+  std::vector<std::string> histories = {"all"}, maps;
+  bool resume = false, quiet = false;
+  int limit = 0, parallel = 1;
+  void Add(CLI::App* cmd, bool with_target) {
+    if (with_target) target.Add(cmd);
+    game.Add(cmd);
+    cmd->add_option("--split", split)->capture_default_str();
+    cmd->add_option("--history", histories, "target | last-qa | all (several: one column each)")->delimiter(',')->capture_default_str();
+    cmd->add_option("--out", out, "folder for games.jsonl, results_*.json, gps_*.csv, gp_per_question.png")->capture_default_str();
+    cmd->add_flag("--resume", resume, "continue the run in --out: finished games are kept, the rest played");
+    cmd->add_option("--limit", limit, "the first N episodes")->capture_default_str();
+    cmd->add_option("--parallel", parallel, "games at once")->capture_default_str();
+    cmd->add_option("--map", maps, "write map_<episode>_<history>.png of these games (needs --data)");
+    cmd->add_option("--data", data, "the data root, for --map");
+    cmd->add_flag("--quiet", quiet, "no progress bar");
+  }
+};
+
+absl::Status WriteMaps(const EvalFlags& f) {
+  if (f.maps.empty()) return absl::OkStatus();
+  absl::StatusOr<std::shared_ptr<const sim::World>> world =
+      f.data.empty() ? absl::InvalidArgumentError("--map needs --data (the houses to draw)")
+                     : sim::LoadWorld({.connectivity_dir = f.data + "/matterport/connectivity", .annotations_dir = f.data + "/cvdn"});
+  if (!world.ok()) return world.status();
+  std::ifstream in(f.out + "/games.jsonl");
+  std::string line;
+  int written = 0;
+  while (std::getline(in, line)) {
+    json j = json::parse(line, nullptr, false);
+    if (j.is_discarded() || !j.value("ok", false)) continue;
+    const std::string id = j.value("episode_id", "");
+    if (std::find(f.maps.begin(), f.maps.end(), id) == f.maps.end()) continue;
+    const json& r = j["record"];
+    const sim::Scene* scene = (*world)->Find(r.value("scan", ""));
+    if (scene == nullptr) return absl::NotFoundError(absl::StrCat("--map ", id, ": scan ", r.value("scan", ""), " not in --data"));
+    MapOptions m;
+    for (const json& o : r.value("trajectory", json::array())) {
+      if (auto v = scene->Find(o.value("viewpoint", ""))) m.trajectory.push_back(*v);
+    }
+    if (!m.trajectory.empty()) m.start = m.trajectory.front();
+    absl::StatusOr<std::string> png = RenderMapPng(*scene, m);
+    if (!png.ok()) return png.status();
+    const std::string path = absl::StrCat(f.out, "/map_", id, "_", j.value("history", ""), ".png");
+    if (absl::Status st = sim::WriteFileAtomically(path, *png); !st.ok()) return st;
+    ++written;
+  }
+  if (written == 0) return absl::NotFoundError("--map: none of those episodes was played");
+  return absl::OkStatus();
+}
+
+int RunEval(const EvalFlags& f, Player* given = nullptr) {
+  absl::StatusOr<Player> connected = given ? absl::StatusOr<Player>(*given) : Connect(f.target);
+  if (!connected.ok()) return Fail(connected.status());
+  absl::StatusOr<v1::GameOptions> game = f.game.Options();
+  if (!game.ok()) return Fail(game.status());
+  EvalConfig config;
+  config.split = f.split;
+  config.game = *game;
+  config.out_dir = f.out;
+  config.resume = f.resume;
+  config.limit = f.limit;
+  config.parallel = f.parallel;
+  config.progress_bar = !f.quiet;
+  config.histories.clear();
+  for (const std::string& h : f.histories) {
+    absl::StatusOr<v1::HistoryCondition> c = ParseHistoryCondition(h);
+    if (!c.ok()) return Fail(c.status());
+    config.histories.push_back(*c);
+  }
+  absl::StatusOr<std::vector<v1::Episode>> episodes = connected->episodes(f.split);
+  if (!episodes.ok()) return Fail(episodes.status());
+  absl::StatusOr<EvalSummary> summary = Evaluate(*episodes, config, connected->play, std::cerr);
+  if (!summary.ok()) return Fail(summary.status());
+  if (absl::Status st = WriteMaps(f); !st.ok()) return Fail(st);
+  std::cout << FormatTable(*summary);
+  int games = 0;
+  for (const ConditionSummary& c : summary->conditions) games += c.games - c.failed;
+  std::cout << absl::StrFormat("%d games in %.1f s (%.1f games/min); files in %s\n", games, summary->seconds,
+                               summary->seconds > 0 ? 60 * games / summary->seconds : 0.0, f.out);
+  for (const ConditionSummary& c : summary->conditions) {
+    if (c.failed > 0) return 3;  // some episodes failed: the table is partial
+  }
+  return 0;
+}
+
+int RunReplay(const Target& target, const std::string& log, const std::string& episode, const std::string& history) {
+  absl::StatusOr<Player> p = Connect(target);
+  if (!p.ok()) return Fail(p.status());
+  std::ifstream in(log);
+  if (!in) return Fail(absl::NotFoundError(absl::StrCat(log, ": cannot read")));
+  std::string line;
+  std::optional<v1::GameRecord> logged;
+  while (std::getline(in, line)) {
+    json j = json::parse(line, nullptr, false);
+    if (j.is_discarded() || !j.value("ok", false) || j.value("episode_id", "") != episode) continue;
+    if (!history.empty() && j.value("history", "") != history) continue;
+    v1::GameRecord r;
+    if (!google::protobuf::util::JsonStringToMessage(j["record"].dump(), &r).ok()) {
+      return Fail(absl::DataLossError(absl::StrCat(log, ": episode ", episode, ": not a GameRecord")));
+    }
+    logged = r;
+  }
+  if (!logged) return Fail(absl::NotFoundError(absl::StrCat(log, ": no finished game of episode ", episode)));
+  absl::StatusOr<std::vector<v1::Episode>> episodes = p->episodes("");
+  if (!episodes.ok()) return Fail(episodes.status());
+  auto ep = std::find_if(episodes->begin(), episodes->end(), [&](const v1::Episode& e) { return e.episode_id() == episode; });
+  if (ep == episodes->end()) return Fail(absl::NotFoundError(absl::StrCat("episode ", episode, ": not on the simulator")));
+  absl::StatusOr<v1::GameRecord> again = p->play(*ep, logged->options());
+  if (!again.ok()) return Fail(again.status());
+  // Everything the game decided; session ids and call counts differ between runs by nature.
+  google::protobuf::util::MessageDifferencer diff;
+  diff.IgnoreField(v1::Observation::descriptor()->FindFieldByName("session_id"));
+  diff.IgnoreField(v1::GameRecord::descriptor()->FindFieldByName("calls"));
+  std::string report;
+  diff.ReportDifferencesToString(&report);
+  const bool same = diff.Compare(*logged, *again);
+  std::cout << json{{"episode_id", episode}, {"identical", same}, {"actions", again->actions_size()},
+                    {"exchanges", again->exchanges_size()}, {"differences", report}}.dump()
+            << std::endl;
+  if (!same && logged->agents().navigator().model_version() != again->agents().navigator().model_version()) {
+    std::cerr << "navchat: the navigator's model differs from the logged game's\n";
+  }
+  return same ? 0 : 4;
+}
+
+struct UpFlags {
+  StackOptions stack;
+  void Add(CLI::App* cmd) {
+    cmd->add_option("--data", stack.data, "data root (../shared/data or a generated world); default: the built-in sample");
+    cmd->add_option("--navigator-policy", stack.navigator_policy, "teacher | random | forward | learned:CKPT")->capture_default_str();
+    cmd->add_option("--questioner", stack.questioner, "scripted | learned:CKPT")->capture_default_str();
+    cmd->add_option("--guide-policy", stack.guide_policy, "scripted | learned:CKPT")->capture_default_str();
+    cmd->add_option("--log-dir", stack.log_dir, "logs, credentials and tokens.json")->capture_default_str();
+    cmd->add_option("--hidden-splits", stack.hidden_splits, "splits whose goals never leave the simulator")->delimiter(',');
+  }
+};
+
+sigset_t BlockStop() {
+  sigset_t s;
+  sigemptyset(&s);
+  sigaddset(&s, SIGINT);
+  sigaddset(&s, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &s, nullptr);
+  return s;
+}
+
+json Addresses(const Stack& s) {
+  return {{"simulator", s.simulator().address()}, {"navigator", s.navigator().address()},
+          {"guide", s.guide().address()},         {"coordinator", s.coordinator().address()},
+          {"tokens", s.tokens_file()}};
+}
+
+int RunUp(const UpFlags& f) {
+  const sigset_t stop = BlockStop();
+  absl::StatusOr<std::unique_ptr<Stack>> stack = Stack::Launch(f.stack);
+  if (!stack.ok()) return Fail(stack.status());
+  json out = Addresses(**stack);
+  out["logs"] = f.stack.log_dir;
+  std::cout << out.dump() << std::endl;
+  std::cerr << "navchat up: serving; Ctrl-C stops everything\n";
+  int signal = 0;
+  sigwait(&stop, &signal);
+  std::cerr << "navchat up: stopping (coordinator, agents, simulator)\n";
+  (*stack)->Stop();
+  return 0;
+}
+
+// Runs a navchat binary to completion (training), its output shown.
+int RunChild(const std::string& binary, std::vector<std::string> args) {
+  args.insert(args.begin(), binary);
+  std::vector<char*> argv;
+  for (std::string& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  const pid_t pid = fork();
+  if (pid == 0) {
+    execv(binary.c_str(), argv.data());
+    _exit(127);
+  }
+  int status = 0;
+  waitpid(pid, &status, 0);
+  return WIFEXITED(status) ? WEXITSTATUS(status) : 1;
+}
+
+struct DemoFlags {
+  std::string dir = "navchat-demo";
+  int train_iterations = 300, limit = 0;
+  std::string navigator, guide = "scripted";
+  void Add(CLI::App* cmd) {
+    cmd->add_option("--dir", dir, "world, checkpoint, logs and results go here")->capture_default_str();
+    cmd->add_option("--navigator", navigator, "a navigator spec; default: learned, trained here first if needed");
+    cmd->add_option("--train-iterations", train_iterations, "of that first training")->capture_default_str();
+    cmd->add_option("--guide", guide, "scripted | learned:CKPT")->capture_default_str();
+    cmd->add_option("--limit", limit, "the first N episodes")->capture_default_str();
+  }
+};
+
+int RunDemo(const DemoFlags& f) {
+  const sigset_t stop = BlockStop();
+  (void)stop;
+  namespace fs = std::filesystem;
+  const std::string world = f.dir + "/world";
+  if (!fs::exists(world + "/cvdn/val_unseen.json")) {
+    std::cerr << "navchat demo: generating the built-in world in " << world << "\n";
+    if (RunChild(FindBinary("navchat"), {"world", "generate", "--out", world}) != 0) return 1;
+  }
+  std::string navigator = f.navigator;
+  if (navigator.empty()) {
+    const std::string ckpt = f.dir + "/nav";
+    if (!fs::exists(ckpt + "/manifest.json")) {
+      std::cerr << "navchat demo: training a navigator for " << f.train_iterations << " iterations into " << ckpt << "\n";
+      if (RunChild(FindBinary("navchat-train"), {"navigator", "--data", world, "--iterations", std::to_string(f.train_iterations),
+                                                  "--log-every", "50", "--out", ckpt}) != 0) {
+        return 1;
+      }
+    }
+    navigator = "learned:" + ckpt;
+  }
+  UpFlags up;
+  up.stack.data = world;
+  up.stack.navigator_policy = navigator;
+  up.stack.guide_policy = f.guide;
+  up.stack.log_dir = f.dir + "/logs";
+  up.stack.hidden_splits = {"val_unseen", "test"};
+  absl::StatusOr<std::unique_ptr<Stack>> stack = Stack::Launch(up.stack);
+  if (!stack.ok()) return Fail(stack.status());
+  std::cerr << "navchat demo: " << Addresses(**stack).dump() << "\n";
+  int rc = 0;
+  for (int n : {1, 3}) {
+    EvalFlags e;
+    e.target.coordinator = (*stack)->coordinator().address();
+    e.target.token = (*stack)->tokens().evaluator;
+    e.game.branches = n;
+    e.split = "val_unseen";
+    e.histories = {"target", "last-qa", "all"};
+    e.out = absl::StrCat(f.dir, "/eval-N", n);
+    e.resume = true;
+    e.limit = f.limit;
+    e.parallel = 2;
+    rc = std::max(rc, RunEval(e));
+  }
+  (*stack)->Stop();
+  return rc;
+}
+
+}  // namespace
+
+void AddPlayCommands(CLI::App& app, std::function<int()>* run) {
+  auto eval = std::make_shared<EvalFlags>();
+  auto* eval_cmd = app.add_subcommand("eval", "Evaluate agents remotely over a split: the paper's Table 2 and result files");
+  eval->Add(eval_cmd, true);
+  eval_cmd->callback([eval, run] { *run = [eval] { return RunEval(*eval); }; });
+
+  auto replay = std::make_shared<std::tuple<Target, std::string, std::string, std::string>>();
+  auto* replay_cmd = app.add_subcommand("replay", "Play a logged game again and check every decision is the same");
+  std::get<0>(*replay).Add(replay_cmd);
+  replay_cmd->add_option("--log", std::get<1>(*replay), "an eval's games.jsonl")->required();
+  replay_cmd->add_option("--episode", std::get<2>(*replay), "the game's episode id")->required();
+  replay_cmd->add_option("--history", std::get<3>(*replay), "the game's condition (when the log has several)");
+  replay_cmd->callback([replay, run] {
+    *run = [replay] { return RunReplay(std::get<0>(*replay), std::get<1>(*replay), std::get<2>(*replay), std::get<3>(*replay)); };
+  });
+
+  auto up = std::make_shared<UpFlags>();
+  auto* up_cmd = app.add_subcommand("up", "Start simulator, navigator, guide and coordinator; Ctrl-C stops them");
+  up->Add(up_cmd);
+  up_cmd->callback([up, run] { *run = [up] { return RunUp(*up); }; });
+
+  auto demo = std::make_shared<DemoFlags>();
+  auto* demo_cmd = app.add_subcommand("demo", "The built-in world end to end: generate, train, launch, evaluate (N=1, N=3)");
+  demo->Add(demo_cmd);
+  demo_cmd->callback([demo, run] { *run = [demo] { return RunDemo(*demo); }; });
+}
+
+}  // namespace navchat::clients

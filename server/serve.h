@@ -1,0 +1,40 @@
+// What every navchat gRPC server process shares: listening (plaintext or TLS), limits, health checking
+// and reflection, the {"listening": ...} line on stdout, and a graceful stop on SIGTERM/SIGINT.
+#ifndef NAVCHAT_SERVER_SERVE_H_
+#define NAVCHAT_SERVER_SERVE_H_
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+#include "grpcpp/grpcpp.h"
+
+namespace navchat::server {
+
+struct ListenOptions {
+  std::string address = "127.0.0.1:0";
+  int max_message_bytes = 4 << 20;
+  int max_threads = 64;
+  std::string tls_cert_file, tls_key_file, tls_client_ca_file;  // PEM; see docs/protocol.md
+};
+
+// Plaintext, TLS, or mutual TLS from the options; InvalidArgument naming the flag for a bad file.
+absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> ServerCredentials(const ListenOptions& options);
+
+// Builds and starts a server with `services` (not owned), health checking and reflection on.
+absl::StatusOr<std::unique_ptr<grpc::Server>> StartGrpcServer(const ListenOptions& options,
+                                                              const std::vector<grpc::Service*>& services, int* port);
+
+// Call first in main(), before any thread starts: SIGTERM and SIGINT are then delivered to
+// WaitThenShutdown only.
+void BlockStopSignals();
+// Prints {"listening": "HOST:PORT"} (with `extra` JSON members), waits for a stop signal, shuts `server`
+// down giving in-flight calls `grace`, and returns once it has stopped.
+void ServeUntilSignalled(grpc::Server* server, const std::string& address, int port, absl::Duration grace,
+                         const std::string& extra_json = "");
+
+}  // namespace navchat::server
+
+#endif  // NAVCHAT_SERVER_SERVE_H_
