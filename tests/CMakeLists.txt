@@ -28,3 +28,7 @@ add_test(NAME two_replica_resume_test
   COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/two_replica_resume_test.py
           --sim $<TARGET_FILE:navchat-sim> --proto-dir ${PROJECT_SOURCE_DIR}/proto)
 set_tests_properties(two_replica_resume_test PROPERTIES TIMEOUT 60)
+
+add_test(NAME e2e_test
+  COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/e2e_test.py --bin ${PROJECT_BINARY_DIR} --proto-dir ${PROJECT_SOURCE_DIR}/proto)
+set_tests_properties(e2e_test PROPERTIES TIMEOUT 300)

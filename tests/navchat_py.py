@@ -9,14 +9,18 @@ import sys
 import tempfile
 
 
-def build_stubs(proto_dir):
-    """Generates navchat.v1 Python modules with protoc + grpc_python_plugin; returns (pb, rpc)."""
+def build_stubs(proto_dir, agents=False):
+    """Generates navchat.v1 Python modules with protoc + grpc_python_plugin; returns (pb, rpc), and
+    with `agents` also the agents.proto modules (pb, rpc)."""
     out = tempfile.mkdtemp(prefix="navchat_py_")
-    protos = [os.path.join(proto_dir, "navchat/v1", f) for f in ("simulator.proto", "session_token.proto")]
+    protos = [os.path.join(proto_dir, "navchat/v1", f) for f in ("simulator.proto", "session_token.proto", "agents.proto")]
     subprocess.run(["protoc", "-I", proto_dir, "--python_out", out, "--grpc_python_out", out,
                     "--plugin=protoc-gen-grpc_python=/usr/bin/grpc_python_plugin"] + protos, check=True)
     sys.path.insert(0, out)
     from navchat.v1 import simulator_pb2, simulator_pb2_grpc
+    if agents:
+        from navchat.v1 import agents_pb2, agents_pb2_grpc
+        return simulator_pb2, simulator_pb2_grpc, agents_pb2, agents_pb2_grpc
     return simulator_pb2, simulator_pb2_grpc
 
 
