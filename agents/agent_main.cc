@@ -1,9 +1,12 @@
 // navchat-navigator and navchat-guide: the agent servers (one source, the role chosen at build time by
 // NAVCHAT_AGENT_ROLE). Print {"listening": "HOST:PORT"} once serving; SIGTERM/SIGINT stop gracefully.
+#include <dlfcn.h>
+
 #include <iostream>
 
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
+#include <torch/torch.h>
 
 #include "CLI/CLI.hpp"
 #include "absl/strings/str_cat.h"
@@ -46,7 +49,7 @@ int main(int argc, char** argv) {
   std::string questioner = "scripted", token, token_file, log_level = "info";
   navchat::clients::ChannelOptions sim_tls;
   uint64_t seed = 1;
-  int max_batch = 32;
+  int max_batch = 32, torch_threads = 1;
   double grace_seconds = 5;
   agents::AgentLimits limits;
   app.add_option("--address", listen.address, "host:port to listen on")->capture_default_str();
@@ -66,6 +69,9 @@ int main(int argc, char** argv) {
     app.add_option("--token", token, "this guide's simulator credential");
     app.add_option("--token-file", token_file, "the same, from a file");
   }
+  app.add_option("--torch-threads", torch_threads,
+                 "LibTorch threads per operation; concurrent calls and batching give the parallelism")
+      ->capture_default_str();
   app.add_option("--max-actions", limits.max_actions, "per Rollout")->capture_default_str();
   app.add_option("--max-utterances", limits.max_utterances, "n per Ask/Answer")->capture_default_str();
   app.add_option("--max-message-bytes", listen.max_message_bytes)->capture_default_str();
@@ -78,6 +84,10 @@ int main(int argc, char** argv) {
   app.set_config("--config", "", "a TOML/INI file of these flags (flag = value)");
   CLI11_PARSE(app, argc, argv);
   navchat::server::BlockStopSignals();
+  torch::set_num_threads(std::max(1, torch_threads));
+  // OpenBLAS (Debian's pthread build) keeps a thread pool of its own for every GEMM; a server's many
+  // small concurrent GEMMs run several times faster without it.
+  if (auto set = reinterpret_cast<void (*)(int)>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads"))) set(std::max(1, torch_threads));
   spdlog::set_default_logger(spdlog::stderr_color_mt(absl::StrCat("navchat-", NAVCHAT_AGENT_ROLE)));
   spdlog::set_level(spdlog::level::from_str(log_level));
 

@@ -1,5 +1,6 @@
 #include "agents/registry.h"
 
+#include <algorithm>
 #include <cstring>
 #include <random>
 #include <sstream>
@@ -173,8 +174,16 @@ class LearnedNavigator final : public NavigatorAgent {
   void Encode(const EpisodeContext& c) {
     torch::NoGradGuard no_grad;
     const std::vector<int> ids = vocab_->EncodeHistory(c.dialogue, c.target, c.history.value_or(history_));
-    torch::Tensor history = torch::tensor(std::vector<int64_t>(ids.begin(), ids.end()), torch::kInt64).unsqueeze(0);
+    // Only the real tokens go through the LSTM (the padding would only hold its state); the context
+    // is padded back to kHistoryLength, masked, so every state has the shape the batcher stacks.
+    const int64_t real = std::max<int64_t>(1, std::count_if(ids.begin(), ids.end(), [](int id) { return id != kPad; }));
+    torch::Tensor history = torch::tensor(std::vector<int64_t>(ids.begin(), ids.begin() + real), torch::kInt64).unsqueeze(0);
     state_ = model_->Encode(history);
+    const int64_t L = static_cast<int64_t>(ids.size());
+    if (real < L) {
+      state_.ctx = torch::cat({state_.ctx, torch::zeros({1, L - real, state_.ctx.size(2)})}, 1);
+      state_.mask = torch::cat({state_.mask, torch::ones({1, L - real}, torch::kBool)}, 1);
+    }
   }
   Navigator model_;
   std::shared_ptr<const Vocab> vocab_;

@@ -171,6 +171,7 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
   std::vector<std::string> data = o.data.empty() ? std::vector<std::string>{} : std::vector<std::string>{"--data", o.data};
   std::vector<std::string> sim_args = {"--address", any, "--credentials", creds};
   sim_args.insert(sim_args.end(), data.begin(), data.end());
+  for (const std::string& e : o.episodes) sim_args.insert(sim_args.end(), {"--episodes", e});
   if (!o.hidden_splits.empty()) sim_args.insert(sim_args.end(), {"--hidden-splits", absl::StrJoin(o.hidden_splits, ",")});
   auto spawn = [&](const std::string& name, std::vector<std::string> args) -> absl::Status {
     absl::StatusOr<std::unique_ptr<Child>> child =

@@ -41,6 +41,7 @@ struct StackOptions {
   std::string log_dir = "navchat-logs";
   std::string host = "127.0.0.1";
   std::vector<std::string> hidden_splits;
+  std::vector<std::string> episodes;  // SPLIT=FILE, more splits for the simulator
 };
 
 struct Tokens {

@@ -13,6 +13,7 @@
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
 #include "absl/strings/strip.h"
+#include "absl/container/flat_hash_map.h"
 #include "clients/coordinator_service.h"
 #include "clients/evaluation.h"
 #include "clients/game.h"
@@ -75,6 +76,7 @@ struct Player {
   std::function<absl::StatusOr<v1::GameRecord>(const v1::Episode&, const v1::GameOptions&)> play;
   std::function<absl::StatusOr<std::vector<v1::Episode>>(const std::string&)> episodes;
   std::shared_ptr<void> keep;
+  std::function<json()> usage;  // direct play only: calls and time per service
 };
 
 absl::StatusOr<Player> Connect(const Target& t) {
@@ -150,6 +152,12 @@ absl::StatusOr<Player> Connect(const Target& t) {
   p.play = [runner, tok](const v1::Episode& ep, const v1::GameOptions& o) { return runner->Play(ep, o, tok); };
   p.episodes = [sim, tok](const std::string& split) { return ListAllEpisodes(sim.get(), tok, split); };
   p.keep = runner;
+  p.usage = [runner] {
+    const GameRunner::Usage& u = runner->usage();
+    return json{{"simulator", {{"calls", u.simulator_calls.load()}, {"seconds", u.simulator_us.load() / 1e6}}},
+                {"navigator", {{"calls", u.navigator_calls.load()}, {"seconds", u.navigator_us.load() / 1e6}}},
+                {"guide", {{"calls", u.guide_calls.load()}, {"seconds", u.guide_us.load() / 1e6}}}};
+  };
   return p;
 }
 
@@ -188,7 +196,7 @@ struct GameFlags {
 struct EvalFlags {
   Target target;
   GameFlags game;
-  std::string split = "val_unseen", out = "navchat-eval", data;
+  std::string split = "val_unseen", out = "navchat-eval", data, references;
   std::vector<std::string> histories = {"all"}, maps;
   bool resume = false, quiet = false;
   int limit = 0, parallel = 1;
@@ -203,6 +211,8 @@ struct EvalFlags {
     cmd->add_option("--parallel", parallel, "games at once")->capture_default_str();
     cmd->add_option("--map", maps, "write map_<episode>_<history>.png of these games (needs --data)");
     cmd->add_option("--data", data, "the data root, for --map");
+    cmd->add_option("--references", references,
+                    "a CVDN/NDH file with the split's dialogues, for BLEU where the server keeps them (CVDN games)");
     cmd->add_flag("--quiet", quiet, "no progress bar");
   }
 };
@@ -239,6 +249,39 @@ absl::Status WriteMaps(const EvalFlags& f) {
   return absl::OkStatus();
 }
 
+// The human (or scripted) dialogues of a CVDN/NDH file as the episodes' BLEU references.
+absl::Status AddReferences(const std::string& path, std::vector<v1::Episode>* episodes) {
+  absl::StatusOr<std::string> text = sim::json::ReadFile(path);
+  if (!text.ok()) return text.status();
+  json j = json::parse(*text, nullptr, false);
+  if (!j.is_array()) return absl::InvalidArgumentError(absl::StrCat("--references ", path, ": expected a JSON list"));
+  absl::flat_hash_map<std::string, std::vector<v1::DialogTurn>> dialogues;
+  for (size_t i = 0; i < j.size(); ++i) {
+    const json& e = j[i];
+    std::string id = e.contains("inst_idx") ? e["inst_idx"].dump() : e.contains("idx") ? e["idx"].dump() : "";
+    if (id.size() >= 2 && id.front() == '"') id = id.substr(1, id.size() - 2);
+    if (id.empty() || !e.contains("dialog_history") || !e["dialog_history"].is_array()) {
+      return absl::InvalidArgumentError(absl::StrCat("--references ", path, ": [", i, "]: needs idx/inst_idx and dialog_history"));
+    }
+    for (const json& t : e["dialog_history"]) {
+      v1::DialogTurn turn;
+      turn.set_speaker(t.value("role", "") == "navigator" ? "navigator" : "guide");
+      turn.set_message(t.value("message", ""));
+      dialogues[id].push_back(turn);
+    }
+  }
+  int matched = 0;
+  for (v1::Episode& ep : *episodes) {
+    auto it = dialogues.find(ep.episode_id());
+    if (it == dialogues.end()) continue;
+    ep.clear_history();
+    for (const v1::DialogTurn& t : it->second) *ep.add_history() = t;
+    ++matched;
+  }
+  if (matched == 0) return absl::InvalidArgumentError(absl::StrCat("--references ", path, ": no episode of the split is in it"));
+  return absl::OkStatus();
+}
+
 int RunEval(const EvalFlags& f, Player* given = nullptr) {
   absl::StatusOr<Player> connected = given ? absl::StatusOr<Player>(*given) : Connect(f.target);
   if (!connected.ok()) return Fail(connected.status());
@@ -260,6 +303,9 @@ int RunEval(const EvalFlags& f, Player* given = nullptr) {
   }
   absl::StatusOr<std::vector<v1::Episode>> episodes = connected->episodes(f.split);
   if (!episodes.ok()) return Fail(episodes.status());
+  if (!f.references.empty()) {
+    if (absl::Status st = AddReferences(f.references, &*episodes); !st.ok()) return Fail(st);
+  }
   absl::StatusOr<EvalSummary> summary = Evaluate(*episodes, config, connected->play, std::cerr);
   if (!summary.ok()) return Fail(summary.status());
   if (absl::Status st = WriteMaps(f); !st.ok()) return Fail(st);
@@ -268,6 +314,9 @@ int RunEval(const EvalFlags& f, Player* given = nullptr) {
   for (const ConditionSummary& c : summary->conditions) games += c.games - c.failed;
   std::cout << absl::StrFormat("%d games in %.1f s (%.1f games/min); files in %s\n", games, summary->seconds,
                                summary->seconds > 0 ? 60 * games / summary->seconds : 0.0, f.out);
+  if (connected->usage) {
+    std::cout << "time waiting on each service (summed over concurrent calls): " << connected->usage().dump() << "\n";
+  }
   for (const ConditionSummary& c : summary->conditions) {
     if (c.failed > 0) return 3;  // some episodes failed: the table is partial
   }
@@ -323,6 +372,7 @@ struct UpFlags {
     cmd->add_option("--guide-policy", stack.guide_policy, "scripted | learned:CKPT")->capture_default_str();
     cmd->add_option("--log-dir", stack.log_dir, "logs, credentials and tokens.json")->capture_default_str();
     cmd->add_option("--hidden-splits", stack.hidden_splits, "splits whose goals never leave the simulator")->delimiter(',');
+    cmd->add_option("--episodes", stack.episodes, "SPLIT=FILE: another split for the simulator (CVDN or NDH), repeatable");
   }
 };
 
