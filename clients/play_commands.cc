@@ -424,14 +424,14 @@ int RunChild(const std::string& binary, std::vector<std::string> args) {
 
 struct DemoFlags {
   std::string dir = "navchat-demo";
-  int train_iterations = 300, limit = 0;
+  int train_iterations = 300, limit = 20;
   std::string navigator, guide = "scripted";
   void Add(CLI::App* cmd) {
     cmd->add_option("--dir", dir, "world, checkpoint, logs and results go here")->capture_default_str();
     cmd->add_option("--navigator", navigator, "a navigator spec; default: learned, trained here first if needed");
     cmd->add_option("--train-iterations", train_iterations, "of that first training")->capture_default_str();
     cmd->add_option("--guide", guide, "scripted | learned:CKPT")->capture_default_str();
-    cmd->add_option("--limit", limit, "the first N episodes")->capture_default_str();
+    cmd->add_option("--limit", limit, "the first N episodes of val_unseen; 0: all")->capture_default_str();
   }
 };
 
@@ -472,7 +472,8 @@ int RunDemo(const DemoFlags& f) {
     e.target.token = (*stack)->tokens().evaluator;
     e.game.branches = n;
     e.split = "val_unseen";
-    e.histories = {"target", "last-qa", "all"};
+    // N=1 under the three conditions of Table 2; N=3 (nine branches a question) under QA_{1:i-1}.
+    e.histories = n == 1 ? std::vector<std::string>{"target", "last-qa", "all"} : std::vector<std::string>{"all"};
     e.out = absl::StrCat(f.dir, "/eval-N", n);
     e.resume = true;
     e.limit = f.limit;

@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# The four navchat processes by hand: what `navchat up` does, to edit for your own set-up (ports, a real
+# data root, checkpoints, TLS, a human guide in place of navchat-guide). Ctrl-C stops them all.
+#   deploy/up.sh [DATA_ROOT] [NAVIGATOR_POLICY] [GUIDE_POLICY]
+#   e.g. deploy/up.sh world learned:ckpt/nav learned:ckpt/speaker
+set -euo pipefail
+BUILD=${BUILD:-build}
+DATA=${1:-world}                 # a generated world (navchat world generate --out world) or ../shared/data
+NAV_POLICY=${2:-teacher}         # teacher | random | forward | learned:CKPT
+GUIDE_POLICY=${3:-scripted}      # scripted | learned:CKPT
+LOGS=${LOGS:-navchat-logs}
+SIM_PORT=${SIM_PORT:-50051} NAV_PORT=${NAV_PORT:-50052} GUIDE_PORT=${GUIDE_PORT:-50053} COORD_PORT=${COORD_PORT:-50054}
+mkdir -p "$LOGS" && chmod 700 "$LOGS"
+token() { head -c 32 /dev/urandom | od -An -tx1 | tr -d ' \n'; }
+NAV=$(token) GUIDE=$(token) EVAL=$(token) ADMIN=$(token)
+printf '%s\n' "$NAV" > "$LOGS/navigator.token"; printf '%s\n' "$GUIDE" > "$LOGS/guide.token"
+printf '%s\n' "$ADMIN" > "$LOGS/admin.token"
+printf '{"navigator": "%s", "guide": "%s", "evaluator": "%s", "admin": "%s"}\n' "$NAV" "$GUIDE" "$EVAL" "$ADMIN" > "$LOGS/tokens.json"
+cat > "$LOGS/credentials.json" <<JSON
+{"credentials": [
+  {"name": "coordinator", "role": "navigator", "token": "$NAV"},
+  {"name": "guide", "role": "guide", "token": "$GUIDE", "trusted": true},
+  {"name": "eval", "role": "evaluator", "token": "$EVAL"},
+  {"name": "admin", "role": "admin", "token": "$ADMIN"}]}
+JSON
+chmod 600 "$LOGS"/*.json "$LOGS"/*.token
+
+pids=()
+stop() { trap - EXIT INT TERM; for ((i=${#pids[@]}-1; i>=0; i--)); do kill -TERM "${pids[i]}" 2>/dev/null || true; wait "${pids[i]}" 2>/dev/null || true; done; exit 0; }
+trap stop EXIT INT TERM
+# start NAME CMD...: runs it in the background, stderr to NAME.log, and waits for its {"listening": ...} line.
+start() {
+  local name=$1; shift
+  : > "$LOGS/$name.out"
+  "$@" > "$LOGS/$name.out" 2>> "$LOGS/$name.log" &
+  pids+=("$!")
+  for _ in $(seq 1200); do
+    [[ -s "$LOGS/$name.out" ]] && { echo "$name $(head -1 "$LOGS/$name.out")"; return; }
+    kill -0 "$!" 2>/dev/null || { echo "$name exited; see $LOGS/$name.log" >&2; exit 1; }
+    sleep 0.1
+  done
+  echo "$name did not start in 2 minutes; see $LOGS/$name.log" >&2; exit 1
+}
+start sim "$BUILD/server/navchat-sim" --address 127.0.0.1:$SIM_PORT --data "$DATA" \
+  --credentials "$LOGS/credentials.json" --hidden-splits val_unseen,test
+start navigator "$BUILD/agents/navchat-navigator" --address 127.0.0.1:$NAV_PORT --sim 127.0.0.1:$SIM_PORT \
+  --data "$DATA" --policy "$NAV_POLICY" --questioner scripted --oracle-token-file "$LOGS/admin.token"
+start guide "$BUILD/agents/navchat-guide" --address 127.0.0.1:$GUIDE_PORT --sim 127.0.0.1:$SIM_PORT \
+  --data "$DATA" --policy "$GUIDE_POLICY" --token-file "$LOGS/guide.token"
+start coordinator "$BUILD/clients/navchat-coordinator" --address 127.0.0.1:$COORD_PORT --sim 127.0.0.1:$SIM_PORT \
+  --navigator 127.0.0.1:$NAV_PORT --guide 127.0.0.1:$GUIDE_PORT --navigator-token-file "$LOGS/navigator.token" \
+  --guide-name guide
+echo "evaluate with: $BUILD/clients/navchat eval --coordinator 127.0.0.1:$COORD_PORT --token-file $LOGS/tokens.json"
+wait -n  # until one stops (or Ctrl-C)
