@@ -219,9 +219,20 @@ absl::StatusOr<EvalSummary> Evaluate(const std::vector<v1::Episode>& all_episode
     std::atomic<size_t> next{0}, finished{already}, failed{0};
     std::mutex mu;
     absl::Status write_error;
+    // A bar redrawn in place on a terminal; elsewhere (logs, CI) one line per condition and tenth.
+    const bool tty = ::isatty(2) == 1;
+    size_t shown_tenth = 0;
     auto show = [&] {
       if (!config.progress_bar) return;
       const size_t f = finished.load();
+      if (!tty) {
+        const size_t tenth = 10 * f / total;
+        if (f != 0 && tenth == shown_tenth && f != total) return;
+        shown_tenth = tenth;
+        progress << HistoryConditionName(h) << ": " << f << "/" << total << " games"
+                 << (failed ? absl::StrCat(", ", failed.load(), " failed") : "") << "\n" << std::flush;
+        return;
+      }
       const int width = 30, filled = static_cast<int>(width * f / total);
       progress << "\r" << HistoryConditionName(h) << " [" << std::string(filled, '#') << std::string(width - filled, ' ')
                << "] " << f << "/" << total << (failed ? absl::StrCat("  failed ", failed.load()) : "") << std::flush;
@@ -248,13 +259,14 @@ absl::StatusOr<EvalSummary> Evaluate(const std::vector<v1::Episode>& all_episode
         }
         if (absl::Status st = log.Append(line); !st.ok()) write_error = st;
         ++finished;
+        ++summary.played;
         show();
       }
     };
     std::vector<std::thread> workers;
     for (int w = 0; w < std::max(1, config.parallel); ++w) workers.emplace_back(worker);
     for (std::thread& t : workers) t.join();
-    if (config.progress_bar) progress << "\n";
+    if (config.progress_bar && tty) progress << "\n";
     if (!write_error.ok()) return write_error;
 
     // The condition's figures, over the episodes in split order.

@@ -40,6 +40,7 @@ struct EvalSummary {
   int branches = 1;
   std::string navigator, guide;  // policies
   std::vector<ConditionSummary> conditions;
+  int played = 0;       // games played by this run (not kept from an earlier one)
   double seconds = 0;
 };
 

@@ -310,10 +310,8 @@ int RunEval(const EvalFlags& f, Player* given = nullptr) {
   if (!summary.ok()) return Fail(summary.status());
   if (absl::Status st = WriteMaps(f); !st.ok()) return Fail(st);
   std::cout << FormatTable(*summary);
-  int games = 0;
-  for (const ConditionSummary& c : summary->conditions) games += c.games - c.failed;
-  std::cout << absl::StrFormat("%d games in %.1f s (%.1f games/min); files in %s\n", games, summary->seconds,
-                               summary->seconds > 0 ? 60 * games / summary->seconds : 0.0, f.out);
+  std::cout << absl::StrFormat("%d games played in %.1f s (%.1f games/min); files in %s\n", summary->played,
+                               summary->seconds, summary->seconds > 0 ? 60 * summary->played / summary->seconds : 0.0, f.out);
   if (connected->usage) {
     std::cout << "time waiting on each service (summed over concurrent calls): " << connected->usage().dump() << "\n";
   }
@@ -478,6 +476,7 @@ int RunDemo(const DemoFlags& f) {
     e.resume = true;
     e.limit = f.limit;
     e.parallel = 2;
+    e.references = world + "/cvdn/val_unseen.json";  // the generated dialogues, for BLEU
     rc = std::max(rc, RunEval(e));
   }
   (*stack)->Stop();
