@@ -209,6 +209,12 @@ try:
                  "--episode", json.loads(read_file(os.path.join(n3, "games.jsonl")).splitlines()[0])["episode_id"], check=True)
     checks.check(r.returncode == 0 and r2.returncode == 0 and json.loads(r2.stdout)["identical"],
                  "replay reproduces an N=3 game of the learned navigator, branch choices included")
+    rec = coord2.PlayGame(apb.PlayGameRequest(episode_id=episode, options=apb.GameOptions(branches=3, budget=30, seed=5)),
+                          metadata=[("authorization", "Bearer " + T["eval"])])
+    # Start + one N=3 question (15 calls) fit; a second would not, so it is a plain exchange; the game ends at
+    # the budget (or its stop). Score and Close at the end come on top.
+    checks.check(rec.calls <= 30 + 2 and rec.end_reason in ("budget", "stopped") and len(rec.branch_choices) == 1,
+                 "a budget of 30 calls affords one N=3 question and bounds the game (%d calls, %s)" % (rec.calls, rec.end_reason))
     try:
         coord2.PlayGame(apb.PlayGameRequest(episode_id="no-such-episode"), metadata=[("authorization", "Bearer " + T["eval"])])
         checks.check(False, "an unknown episode is refused")
