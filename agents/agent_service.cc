@@ -6,6 +6,7 @@
 #include "absl/strings/str_cat.h"
 #include "clients/sim_client.h"
 #include "server/grpc_status.h"
+#include "server/serve.h"
 #include "simulator/nav_state.h"
 #include "simulator/planner.h"
 
@@ -14,16 +15,9 @@ namespace {
 
 grpc::Status Invalid(const std::string& message) { return {grpc::StatusCode::INVALID_ARGUMENT, message}; }
 
-// The caller's bearer token, which the navigator presents to the simulator as its own.
+// The caller's bearer token, which the agent presents to the simulator.
 absl::StatusOr<std::string> CallerToken(const grpc::ServerContext* context, absl::string_view rpc) {
-  const auto& md = context->client_metadata();
-  auto it = md.find("authorization");
-  const absl::string_view header = it == md.end() ? "" : absl::string_view(it->second.data(), it->second.size());
-  if (!absl::StartsWith(header, "Bearer ") || header.size() == 7) {
-    return absl::UnauthenticatedError(absl::StrCat(
-        rpc, ": no \"authorization: Bearer <token>\": the agent reaches the simulator with its caller's credential"));
-  }
-  return std::string(header.substr(7));
+  return server::BearerToken(context, rpc, "the agent reaches the simulator with its caller's credential");
 }
 
 // A simulator error as this call's, saying where it came from.

@@ -14,11 +14,12 @@ run() {  # run DATA_NAME GUIDE N LIMIT
   else data=$REAL split=val_seen episodes=(--episodes "val_seen=$REAL/ndh/val_seen.json"); fi
   local dir="$OUT/$name-${guide%%:*}-N$n-$COND"
   mkdir -p "$dir"
+  rm -f "$dir/up.json"
   "$NAVCHAT" up --data "$data" "${episodes[@]}" --hidden-splits "$split" --navigator-policy "learned:$NAV" \
     --questioner "learned:$SPEAKER" \
     --guide-policy "$guide" --log-dir "$dir/logs" > "$dir/up.json" &
   local up=$!
-  while [[ ! -s "$dir/up.json" ]]; do kill -0 $up || exit 1; sleep 0.2; done
+  until grep -q coordinator "$dir/up.json" 2>/dev/null; do kill -0 $up || exit 1; sleep 0.2; done
   local coord; coord=$(sed 's/.*"coordinator":"\([^"]*\)".*/\1/' "$dir/up.json")
   "$NAVCHAT" eval --coordinator "$coord" --token-file "$dir/logs/tokens.json" --split "$split" --history "$COND" \
     --branches "$n" --limit "$limit" --out "$dir" --resume --parallel 2 --quiet "${refs[@]}" | tee "$dir/table.txt"

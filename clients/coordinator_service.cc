@@ -3,18 +3,13 @@
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "server/grpc_status.h"
+#include "server/serve.h"
 
 namespace navchat::clients {
 namespace {
 
 absl::StatusOr<std::string> CallerToken(const grpc::ServerContext* context) {
-  const auto& md = context->client_metadata();
-  auto it = md.find("authorization");
-  const absl::string_view header = it == md.end() ? "" : absl::string_view(it->second.data(), it->second.size());
-  if (!absl::StartsWith(header, "Bearer ") || header.size() == 7) {
-    return absl::UnauthenticatedError("no \"authorization: Bearer <token>\": the coordinator asks the simulator with it");
-  }
-  return std::string(header.substr(7));
+  return server::BearerToken(context, "Coordinator", "the coordinator asks the simulator with it");
 }
 
 }  // namespace

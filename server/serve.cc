@@ -6,6 +6,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/health_check_service_interface.h"
@@ -75,6 +76,16 @@ absl::StatusOr<std::unique_ptr<grpc::Server>> StartGrpcServer(const ListenOption
   std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
   if (server == nullptr || *port == 0) return absl::UnavailableError(absl::StrCat("cannot listen on ", options.address));
   return server;
+}
+
+absl::StatusOr<std::string> BearerToken(const grpc::ServerContext* context, absl::string_view rpc, absl::string_view why) {
+  const auto& md = context->client_metadata();
+  auto it = md.find("authorization");
+  const absl::string_view header = it == md.end() ? "" : absl::string_view(it->second.data(), it->second.size());
+  if (!absl::StartsWith(header, "Bearer ") || header.size() == 7) {
+    return absl::UnauthenticatedError(absl::StrCat(rpc, ": no \"authorization: Bearer <token>\": ", why));
+  }
+  return std::string(header.substr(7));
 }
 
 void BlockStopSignals() {

@@ -27,6 +27,10 @@ absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> ServerCredentials(const
 absl::StatusOr<std::unique_ptr<grpc::Server>> StartGrpcServer(const ListenOptions& options,
                                                               const std::vector<grpc::Service*>& services, int* port);
 
+// The token of the call's "authorization: Bearer <token>"; Unauthenticated naming `rpc` and saying why the
+// server needs it (`why`) when there is none.
+absl::StatusOr<std::string> BearerToken(const grpc::ServerContext* context, absl::string_view rpc, absl::string_view why);
+
 // Call first in main(), before any thread starts: SIGTERM and SIGINT are then delivered to
 // WaitThenShutdown only.
 void BlockStopSignals();
