@@ -84,6 +84,8 @@ absl::StatusOr<Response> Call(const RetryPolicy& retry, GameRunner::Usage& usage
   }
 }
 
+constexpr double kTie = 1e-5;
+
 double Mean(const google::protobuf::RepeatedField<double>& xs) {
   if (xs.empty()) return -std::numeric_limits<double>::infinity();
   double s = 0;
@@ -262,7 +264,9 @@ class GameRunner::Game {
       branch->mutable_actions()->CopyFrom(result->first.actions());
       branch->mutable_log_probs()->CopyFrom(result->first.log_probs());
       branch->set_value(result->second);
-      if (best < 0 || result->second > choice->branches(best).value()) best = static_cast<int>(b);
+      // Values within kTie of each other are a tie, which the lowest index wins: batched decoder steps
+      // round in the last float bits, and a replay must pick the same branch.
+      if (best < 0 || result->second > choice->branches(best).value() + kTie) best = static_cast<int>(b);
       outs.push_back(std::move(result->first));
     }
     choice->set_concurrent(most);

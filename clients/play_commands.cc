@@ -9,6 +9,7 @@
 #include <iostream>
 #include <memory>
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
@@ -21,6 +22,7 @@
 #include "clients/map_render.h"
 #include "clients/sim_client.h"
 #include "google/protobuf/util/json_util.h"
+#include "google/protobuf/util/field_comparator.h"
 #include "google/protobuf/util/message_differencer.h"
 #include "nlohmann/json.hpp"
 #include "simulator/json_util.h"
@@ -346,12 +348,22 @@ int RunReplay(const Target& target, const std::string& log, const std::string& e
   absl::StatusOr<v1::GameRecord> again = p->play(*ep, logged->options());
   if (!again.ok()) return Fail(again.status());
   // Everything the game decided; session ids and call counts differ between runs by nature.
+  // Log-probabilities may differ in the last float bits: a learned navigator's steps are batched with
+  // whichever other branches are in flight, and a batch's GEMM rounds differently. Decisions compare exactly.
   google::protobuf::util::MessageDifferencer diff;
+  google::protobuf::util::DefaultFieldComparator numbers;
+  numbers.set_float_comparison(google::protobuf::util::DefaultFieldComparator::APPROXIMATE);
+  numbers.SetDefaultFractionAndMargin(1e-5, 1e-5);
+  diff.set_field_comparator(&numbers);
   diff.IgnoreField(v1::Observation::descriptor()->FindFieldByName("session_id"));
   diff.IgnoreField(v1::GameRecord::descriptor()->FindFieldByName("calls"));
-  std::string report;
-  diff.ReportDifferencesToString(&report);
+  std::string full;
+  diff.ReportDifferencesToString(&full);
   const bool same = diff.Compare(*logged, *again);
+  std::string report;
+  for (absl::string_view l : absl::StrSplit(full, '\n')) {
+    if (!l.empty() && !absl::StartsWith(l, "ignored:")) absl::StrAppend(&report, l, "\n");
+  }
   std::cout << json{{"episode_id", episode}, {"identical", same}, {"actions", again->actions_size()},
                     {"exchanges", again->exchanges_size()}, {"differences", report}}.dump()
             << std::endl;

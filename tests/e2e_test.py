@@ -197,7 +197,9 @@ try:
     checks.check(len(choice.branches) == 9, "N=3 rolls out 9 branches")
     checks.check(choice.concurrent > 1, "the branches ran concurrently (at most %d in flight at once)" % choice.concurrent)
     checks.check(all(abs(v - m) < 1e-9 for v, m in zip(values, means)), "each branch's value is its mean action log-probability")
-    checks.check(choice.chosen == max(range(9), key=lambda i: (values[i], -i)), "the chosen branch has the highest confidence")
+    top = max(values)
+    checks.check(choice.chosen == min(i for i in range(9) if values[i] >= top - 1e-5),
+                 "the chosen branch has the highest confidence (ties within 1e-5: the first)")
     kept = list(rec.actions[:len(choice.branches[choice.chosen].actions)])
     checks.check(kept == list(choice.branches[choice.chosen].actions) and rec.exchanges[0].answer == choice.branches[choice.chosen].answer,
                  "the game goes on with the chosen branch's dialogue and actions")
