@@ -40,6 +40,17 @@ NavigatorState NavigatorImpl::Encode(const torch::Tensor& history) {
   const int64_t B = history.size(0), L = history.size(1), H = sizes.hidden;
   const torch::Tensor mask = history.eq(0);
   const torch::Tensor x = dropout(embedding(history));  // [B, L, E]
+  if (!torch::GradMode::is_enabled() && B == 1 && !mask.any().item<bool>()) {
+    // Inference on one history without padding (the agent servers'): the fused LSTM gives the same
+    // states as the loop below, many times faster.
+    auto [out, hc] = encoder->forward(x);
+    NavigatorState state;
+    state.ctx = dropout(out);
+    state.mask = mask;
+    state.h = torch::tanh(encoder_to_decoder(std::get<0>(hc)[0]));
+    state.c = std::get<1>(hc)[0];
+    return state;
+  }
   const torch::Tensor w_ih = encoder->named_parameters()["weight_ih_l0"], w_hh = encoder->named_parameters()["weight_hh_l0"];
   const torch::Tensor b = encoder->named_parameters()["bias_ih_l0"] + encoder->named_parameters()["bias_hh_l0"];
   const std::vector<torch::Tensor> gates_x =

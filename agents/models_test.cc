@@ -162,3 +162,26 @@ TEST(ModelsTest, TheSpeakerLearnsAnswersAndDecodesGreedilyAndBySampling) {
 
 }  // namespace
 }  // namespace navchat::agents
+
+namespace navchat::agents {
+namespace {
+
+TEST(ModelsTest, TheFusedInferenceEncoderEqualsTheTrainingLoop) {
+  ModelSizes sizes;
+  sizes.vocab = 60;
+  sizes.feature = 8;
+  torch::manual_seed(9);
+  Navigator model(sizes);
+  model->eval();
+  const torch::Tensor history = torch::randint(1, sizes.vocab, {1, 37}, torch::kInt64);
+  const NavigatorState loop = model->Encode(history);  // grad mode on: the step-by-step loop
+  torch::NoGradGuard no_grad;
+  const NavigatorState fused = model->Encode(history);
+  EXPECT_TRUE(torch::allclose(loop.ctx, fused.ctx, 1e-5, 1e-6));
+  EXPECT_TRUE(torch::allclose(loop.h, fused.h, 1e-5, 1e-6));
+  EXPECT_TRUE(torch::allclose(loop.c, fused.c, 1e-5, 1e-6));
+  EXPECT_TRUE(torch::equal(loop.mask, fused.mask));
+}
+
+}  // namespace
+}  // namespace navchat::agents

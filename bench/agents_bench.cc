@@ -33,6 +33,19 @@ void BM_NavigatorStep(benchmark::State& state) {
 }
 BENCHMARK(BM_NavigatorStep)->Arg(1)->Arg(32)->Unit(benchmark::kMicrosecond);
 
+// Encoding one dialogue history of N tokens for inference (what every Rollout call of the agent server
+// does first): the fused LSTM over the real tokens.
+void BM_NavigatorEncodeHistory(benchmark::State& state) {
+  torch::NoGradGuard no_grad;
+  ModelSizes sizes;
+  sizes.feature = kFeature;
+  Navigator model(sizes);
+  model->eval();
+  const torch::Tensor history = torch::randint(1, 1000, {1, state.range(0)}, torch::kInt64);
+  for (auto _ : state) benchmark::DoNotOptimize(model->Encode(history));
+}
+BENCHMARK(BM_NavigatorEncodeHistory)->Arg(20)->Arg(80)->Arg(160)->Unit(benchmark::kMillisecond);
+
 void BM_SpeakerTwentyTokens(benchmark::State& state) {
   torch::NoGradGuard no_grad;
   ModelSizes sizes;

@@ -6,6 +6,7 @@
 #include <mutex>
 #include <thread>
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "server/grpc_status.h"
 
@@ -71,7 +72,11 @@ absl::StatusOr<Response> Call(const RetryPolicy& retry, GameRunner::Usage& usage
     const int64_t us = absl::ToInt64Microseconds(absl::Now() - start);
     switch (service) {
       case Service::kSimulator: usage.simulator_calls++; usage.simulator_us += us; break;
-      case Service::kNavigator: usage.navigator_calls++; usage.navigator_us += us; break;
+      case Service::kNavigator:
+        usage.navigator_calls++;
+        usage.navigator_us += us;
+        if (absl::EndsWith(what, " Ask")) usage.ask_calls++, usage.ask_us += us;
+        break;
       case Service::kGuide: usage.guide_calls++; usage.guide_us += us; break;
     }
     if (status.ok()) return response;

@@ -54,6 +54,7 @@ class GameRunner {
   struct Usage {
     std::atomic<int64_t> simulator_calls{0}, navigator_calls{0}, guide_calls{0};
     std::atomic<int64_t> simulator_us{0}, navigator_us{0}, guide_us{0};
+    std::atomic<int64_t> ask_calls{0}, ask_us{0};  // the navigator's Ask calls, part of navigator_*
   };
   const Usage& usage() const { return usage_; }
 

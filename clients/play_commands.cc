@@ -157,7 +157,8 @@ absl::StatusOr<Player> Connect(const Target& t) {
   p.usage = [runner] {
     const GameRunner::Usage& u = runner->usage();
     return json{{"simulator", {{"calls", u.simulator_calls.load()}, {"seconds", u.simulator_us.load() / 1e6}}},
-                {"navigator", {{"calls", u.navigator_calls.load()}, {"seconds", u.navigator_us.load() / 1e6}}},
+                {"navigator", {{"calls", u.navigator_calls.load()}, {"seconds", u.navigator_us.load() / 1e6},
+                               {"of which Ask", {{"calls", u.ask_calls.load()}, {"seconds", u.ask_us.load() / 1e6}}}}},
                 {"guide", {{"calls", u.guide_calls.load()}, {"seconds", u.guide_us.load() / 1e6}}}};
   };
   return p;
