@@ -17,6 +17,9 @@ configure_file(build_info.cc.in ${CMAKE_CURRENT_BINARY_DIR}/build_info.cc @ONLY)
 add_library(navchat_agents models.cc registry.cc step_batcher.cc training.cc ${CMAKE_CURRENT_BINARY_DIR}/build_info.cc)
 add_library(navchat::agents ALIAS navchat_agents)
 target_link_libraries(navchat_agents PUBLIC navchat::agents_core ${TORCH_LIBRARIES} PRIVATE nlohmann_json::nlohmann_json)
+# -pthread (so _REENTRANT) on every torch target, so that those that also link gRPC or spdlog, which add
+# it, can use the one precompiled torch header.
+target_compile_options(navchat_agents PUBLIC -pthread)
 target_precompile_headers(navchat_agents PRIVATE <torch/torch.h>)
 set_source_files_properties(${CMAKE_CURRENT_BINARY_DIR}/build_info.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 
