@@ -10,11 +10,9 @@
 
 #include "CLI/CLI.hpp"
 #include "absl/strings/str_cat.h"
-#include "absl/strings/strip.h"
 #include "agents/agent_service.h"
 #include "clients/sim_client.h"
 #include "server/serve.h"
-#include "simulator/json_util.h"
 #include "simulator/sample_world.h"
 
 namespace {
@@ -27,16 +25,6 @@ constexpr bool kNavigator = std::string_view(NAVCHAT_AGENT_ROLE) == "navigator";
 int Fail(const absl::Status& status) {
   std::cerr << "navchat-" << NAVCHAT_AGENT_ROLE << ": " << status.message() << '\n';
   return 1;
-}
-
-// A token from the flag, or the first line of the file.
-absl::StatusOr<std::string> Token(const std::string& flag, const std::string& value, const std::string& file) {
-  if (!file.empty()) {
-    absl::StatusOr<std::string> text = sim::json::ReadFile(file);
-    if (!text.ok()) return absl::InvalidArgumentError(absl::StrCat(flag, "-file: ", text.status().message()));
-    return std::string(absl::StripAsciiWhitespace(*text));
-  }
-  return value;
 }
 
 }  // namespace
@@ -91,7 +79,8 @@ int main(int argc, char** argv) {
   spdlog::set_default_logger(spdlog::stderr_color_mt(absl::StrCat("navchat-", NAVCHAT_AGENT_ROLE)));
   spdlog::set_level(spdlog::level::from_str(log_level));
 
-  absl::StatusOr<std::string> credential = Token(kNavigator ? "--oracle-token" : "--token", token, token_file);
+  absl::StatusOr<std::string> credential =
+      navchat::clients::ReadCredential(token, token_file, kNavigator ? "admin" : "guide");
   if (!credential.ok()) return Fail(credential.status());
   if (!kNavigator && credential->empty()) return Fail(absl::InvalidArgumentError("--token or --token-file: the guide's credential"));
   absl::StatusOr<std::shared_ptr<const sim::World>> world =

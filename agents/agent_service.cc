@@ -53,12 +53,14 @@ absl::StatusOr<sim::NavState> StateOf(const sim::World& world, const v1::Observa
                                 o.steps(), o.stopped());
 }
 
-void FillInfo(v1::AgentInfo* info, absl::string_view kind, const std::string& policy, const std::string& questioner) {
-  info->set_kind(std::string(kind));
-  info->set_policy(policy);
-  info->set_questioner(questioner);
-  info->set_model_version(ModelVersion(policy));
-  info->set_build(BuildCommit());
+v1::AgentInfo Info(absl::string_view kind, const std::string& policy, const std::string& questioner) {
+  v1::AgentInfo info;
+  info.set_kind(std::string(kind));
+  info.set_policy(policy);
+  info.set_questioner(questioner);
+  info.set_model_version(ModelVersion(policy));
+  info.set_build(BuildCommit());
+  return info;
 }
 
 SpeakOptions Speak(int n, double temperature, uint64_t seed) {
@@ -79,10 +81,11 @@ NavigatorService::NavigatorService(std::shared_ptr<const sim::World> world, std:
                                    std::unique_ptr<SpeakerAgent> questioner, std::shared_ptr<grpc::Channel> simulator,
                                    Options options)
     : world_(std::move(world)), navigator_(std::move(navigator)), questioner_(std::move(questioner)),
-      simulator_(std::move(simulator)), options_(std::move(options)) {}
+      simulator_(std::move(simulator)), options_(std::move(options)),
+      info_(Info("navigator", options_.policy, options_.questioner)) {}
 
 grpc::Status NavigatorService::Describe(grpc::ServerContext*, const v1::DescribeRequest*, v1::AgentInfo* info) {
-  FillInfo(info, "navigator", options_.policy, options_.questioner);
+  *info = info_;
   return grpc::Status::OK;
 }
 
@@ -197,10 +200,10 @@ grpc::Status NavigatorService::Rollout(grpc::ServerContext* context, const v1::R
 GuideService::GuideService(std::shared_ptr<const sim::World> world, std::unique_ptr<SpeakerAgent> guide,
                            std::shared_ptr<grpc::Channel> simulator, Options options)
     : world_(std::move(world)), guide_(std::move(guide)), simulator_(std::move(simulator)),
-      options_(std::move(options)) {}
+      options_(std::move(options)), info_(Info("guide", options_.policy, "")) {}
 
 grpc::Status GuideService::Describe(grpc::ServerContext*, const v1::DescribeRequest*, v1::AgentInfo* info) {
-  FillInfo(info, "guide", options_.policy, "");
+  *info = info_;
   return grpc::Status::OK;
 }
 

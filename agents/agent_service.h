@@ -47,6 +47,7 @@ class NavigatorService final : public v1::Navigator::Service {
   std::unique_ptr<SpeakerAgent> questioner_;
   std::shared_ptr<grpc::Channel> simulator_;
   Options options_;
+  v1::AgentInfo info_;  // Describe's answer, made once
 };
 
 class GuideService final : public v1::Guide::Service {
@@ -67,6 +68,7 @@ class GuideService final : public v1::Guide::Service {
   std::unique_ptr<SpeakerAgent> guide_;
   std::shared_ptr<grpc::Channel> simulator_;
   Options options_;
+  v1::AgentInfo info_;
 };
 
 }  // namespace navchat::agents

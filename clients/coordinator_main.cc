@@ -6,11 +6,9 @@
 #include <spdlog/spdlog.h>
 
 #include "CLI/CLI.hpp"
-#include "absl/strings/strip.h"
 #include "clients/coordinator_service.h"
 #include "clients/sim_client.h"
 #include "server/serve.h"
-#include "simulator/json_util.h"
 
 namespace {
 
@@ -50,11 +48,9 @@ int main(int argc, char** argv) {
   navchat::server::BlockStopSignals();
   spdlog::set_default_logger(spdlog::stderr_color_mt("navchat-coordinator"));
   spdlog::set_level(spdlog::level::from_str(log_level));
-  if (!token_file.empty()) {
-    auto text = navchat::sim::json::ReadFile(token_file);
-    if (!text.ok()) return Fail(text.status());
-    token = std::string(absl::StripAsciiWhitespace(*text));
-  }
+  absl::StatusOr<std::string> credential = clients::ReadCredential(token, token_file, "navigator");
+  if (!credential.ok()) return Fail(credential.status());
+  token = *credential;
   if (token.empty()) return Fail(absl::InvalidArgumentError("--navigator-token or --navigator-token-file: required"));
   clients::GameEndpoints endpoints;
   for (auto [address, channel] : {std::pair{&sim, &endpoints.simulator}, std::pair{&navigator, &endpoints.navigator},

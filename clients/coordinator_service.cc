@@ -14,26 +14,6 @@ absl::StatusOr<std::string> CallerToken(const grpc::ServerContext* context) {
 
 }  // namespace
 
-absl::StatusOr<std::vector<v1::Episode>> ListAllEpisodes(v1::Simulator::Stub* sim, const std::string& token,
-                                                         const std::string& split) {
-  std::vector<v1::Episode> out;
-  v1::ListEpisodesRequest req;
-  req.set_split(split);
-  req.set_page_size(1000);
-  for (int pages = 0; pages < 10000; ++pages) {
-    grpc::ClientContext context;
-    context.AddMetadata("authorization", "Bearer " + token);
-    context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
-    v1::ListEpisodesResponse page;
-    grpc::Status st = sim->ListEpisodes(&context, req, &page);
-    if (!st.ok()) return absl::Status(static_cast<absl::StatusCode>(st.error_code()), absl::StrCat("simulator ListEpisodes: ", st.error_message()));
-    out.insert(out.end(), page.episodes().begin(), page.episodes().end());
-    if (page.next_page_token().empty()) break;
-    req.set_page_token(page.next_page_token());
-  }
-  return out;
-}
-
 CoordinatorService::CoordinatorService(GameEndpoints endpoints, RetryPolicy retry)
     : endpoints_(endpoints), runner_(std::move(endpoints), retry), sim_(v1::Simulator::NewStub(endpoints_.simulator)) {}
 

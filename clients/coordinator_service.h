@@ -8,14 +8,34 @@
 #include <string>
 
 #include "absl/container/flat_hash_map.h"
+#include "absl/strings/str_cat.h"
 #include "absl/synchronization/mutex.h"
 #include "clients/game.h"
 
 namespace navchat::clients {
 
-// Every episode of every split the credential may list (paging through ListEpisodes), by id.
-absl::StatusOr<std::vector<v1::Episode>> ListAllEpisodes(v1::Simulator::Stub* sim, const std::string& token,
-                                                         const std::string& split);
+// Every episode of `split` (empty: all) the credential may list, paging through ListEpisodes of a
+// Simulator or a Coordinator stub.
+template <typename Stub>
+absl::StatusOr<std::vector<v1::Episode>> ListAllEpisodes(Stub* stub, const std::string& token, const std::string& split) {
+  std::vector<v1::Episode> out;
+  v1::ListEpisodesRequest req;
+  req.set_split(split);
+  req.set_page_size(1000);
+  while (true) {
+    grpc::ClientContext context;
+    context.AddMetadata("authorization", "Bearer " + token);
+    context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
+    v1::ListEpisodesResponse page;
+    const grpc::Status st = stub->ListEpisodes(&context, req, &page);
+    if (!st.ok()) {
+      return absl::Status(static_cast<absl::StatusCode>(st.error_code()), absl::StrCat("ListEpisodes: ", st.error_message()));
+    }
+    out.insert(out.end(), page.episodes().begin(), page.episodes().end());
+    if (page.next_page_token().empty()) return out;
+    req.set_page_token(page.next_page_token());
+  }
+}
 
 class CoordinatorService final : public v1::Coordinator::Service {
  public:

@@ -382,7 +382,6 @@ class GameRunner::Game {
     v1::CloseRequest req;
     for (const std::string& id : ids) req.add_session_ids(id);
     (void)Sim<v1::CloseResponse>("Close", [&](auto* c, auto* o) { return r_->sim_->Close(c, req, o); });
-    if (std::find(ids.begin(), ids.end(), session_) != ids.end() && stopped_) session_.clear();
   }
 
   GameRunner* r_;

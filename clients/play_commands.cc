@@ -39,20 +39,6 @@ int Fail(const absl::Status& status) {
   return 1;
 }
 
-// A token from --token, or from --token-file: the token itself, or `navchat up`'s tokens.json (its
-// `role` entry).
-absl::StatusOr<std::string> ReadToken(const std::string& token, const std::string& file, const std::string& role) {
-  if (file.empty()) return token;
-  absl::StatusOr<std::string> text = sim::json::ReadFile(file);
-  if (!text.ok()) return text.status();
-  json j = json::parse(*text, nullptr, false);
-  if (j.is_object()) {
-    if (!j.contains(role)) return absl::InvalidArgumentError(absl::StrCat(file, ": no \"", role, "\" token"));
-    return j[role].get<std::string>();
-  }
-  return std::string(absl::StripAsciiWhitespace(*text));
-}
-
 // How games are played: through a coordinator, or directly against the three services.
 struct Target {
   std::string coordinator, sim, navigator, guide, navigator_token, navigator_token_file, guide_name = "guide";
@@ -82,7 +68,7 @@ struct Player {
 };
 
 absl::StatusOr<Player> Connect(const Target& t) {
-  absl::StatusOr<std::string> token = ReadToken(t.token, t.token_file, "evaluator");
+  absl::StatusOr<std::string> token = ReadCredential(t.token, t.token_file, "evaluator");
   if (!token.ok()) return token.status();
   if (token->empty()) return absl::InvalidArgumentError("--token or --token-file: your credential");
   Player p;
@@ -112,29 +98,14 @@ absl::StatusOr<Player> Connect(const Target& t) {
         backoff = std::min(backoff * 2, absl::Seconds(2));
       }
     };
-    p.episodes = [stub, tok](const std::string& split) -> absl::StatusOr<std::vector<v1::Episode>> {
-      std::vector<v1::Episode> out;
-      v1::ListEpisodesRequest req;
-      req.set_split(split);
-      req.set_page_size(1000);
-      while (true) {
-        grpc::ClientContext context;
-        context.AddMetadata("authorization", "Bearer " + tok);
-        v1::ListEpisodesResponse page;
-        grpc::Status st = stub->ListEpisodes(&context, req, &page);
-        if (!st.ok()) return absl::Status(static_cast<absl::StatusCode>(st.error_code()), absl::StrCat("coordinator: ", st.error_message()));
-        out.insert(out.end(), page.episodes().begin(), page.episodes().end());
-        if (page.next_page_token().empty()) return out;
-        req.set_page_token(page.next_page_token());
-      }
-    };
+    p.episodes = [stub, tok](const std::string& split) { return ListAllEpisodes(stub.get(), tok, split); };
     p.keep = stub;
     return p;
   }
   if (t.sim.empty() || t.navigator.empty() || t.guide.empty()) {
     return absl::InvalidArgumentError("give --coordinator, or all of --sim, --navigator and --guide");
   }
-  absl::StatusOr<std::string> nav_token = ReadToken(t.navigator_token, t.navigator_token_file, "navigator");
+  absl::StatusOr<std::string> nav_token = ReadCredential(t.navigator_token, t.navigator_token_file, "navigator");
   if (!nav_token.ok()) return nav_token.status();
   if (nav_token->empty()) return absl::InvalidArgumentError("--navigator-token: needed with --sim");
   GameEndpoints e;
@@ -447,8 +418,6 @@ struct DemoFlags {
 };
 
 int RunDemo(const DemoFlags& f) {
-  const sigset_t stop = BlockStop();
-  (void)stop;
   namespace fs = std::filesystem;
   const std::string world = f.dir + "/world";
   if (!fs::exists(world + "/cvdn/val_unseen.json")) {

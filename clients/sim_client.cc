@@ -1,6 +1,8 @@
 #include "clients/sim_client.h"
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/strip.h"
+#include "nlohmann/json.hpp"
 #include "server/grpc_status.h"
 #include "simulator/json_util.h"
 
@@ -64,6 +66,20 @@ std::unique_ptr<PlayStream> SimClient::Play() {
   play->context_.AddMetadata("authorization", "Bearer " + token_);
   play->stream_ = stub_->Play(&play->context_);
   return play;
+}
+
+absl::StatusOr<std::string> ReadCredential(const std::string& token, const std::string& file, const std::string& role) {
+  if (file.empty()) return token;
+  absl::StatusOr<std::string> text = sim::json::ReadFile(file);
+  if (!text.ok()) return text.status();
+  nlohmann::json j = nlohmann::json::parse(*text, nullptr, false);
+  if (j.is_object()) {
+    if (!j.contains(role) || !j[role].is_string()) {
+      return absl::InvalidArgumentError(absl::StrCat(file, ": no \"", role, "\" token"));
+    }
+    return j[role].get<std::string>();
+  }
+  return std::string(absl::StripAsciiWhitespace(*text));
 }
 
 void SimClient::Prepare(grpc::ClientContext* context) const {

@@ -40,6 +40,10 @@ class PlayStream {
   bool finished_ = false;
 };
 
+// A credential: `token` itself, or read from `file` — a file holding the token alone, or `navchat up`'s
+// tokens.json (its `role` entry). Errors name the file.
+absl::StatusOr<std::string> ReadCredential(const std::string& token, const std::string& file, const std::string& role);
+
 class SimClient {
  public:
   SimClient(std::shared_ptr<grpc::Channel> channel, std::string token, absl::Duration deadline = absl::Seconds(30));
