@@ -14,14 +14,15 @@ target_link_libraries(navchat_agents_core PUBLIC navchat::simulator)
 
 # The commit goes into its own generated file so that every torch target shares one precompiled header.
 configure_file(build_info.cc.in ${CMAKE_CURRENT_BINARY_DIR}/build_info.cc @ONLY)
-add_library(navchat_agents models.cc registry.cc step_batcher.cc training.cc ${CMAKE_CURRENT_BINARY_DIR}/build_info.cc)
+add_library(navchat_agents models.cc registry.cc step_batcher.cc training.cc local_agents.cc rollout.cc
+  ${CMAKE_CURRENT_BINARY_DIR}/build_info.cc)
 add_library(navchat::agents ALIAS navchat_agents)
-target_link_libraries(navchat_agents PUBLIC navchat::agents_core ${TORCH_LIBRARIES} PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(navchat_agents PUBLIC navchat::agents_core navchat::engine ${TORCH_LIBRARIES} PRIVATE nlohmann_json::nlohmann_json)
 # -pthread (so _REENTRANT) on every torch target, so that those that also link gRPC or spdlog, which add
 # it, can use the one precompiled torch header.
 target_compile_options(navchat_agents PUBLIC -pthread)
 target_precompile_headers(navchat_agents PRIVATE <torch/torch.h>)
-set_source_files_properties(${CMAKE_CURRENT_BINARY_DIR}/build_info.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+set_source_files_properties(${CMAKE_CURRENT_BINARY_DIR}/build_info.cc rollout.cc local_agents.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 
 add_executable(navchat-train train_main.cc)
 target_link_libraries(navchat-train PRIVATE navchat::agents CLI11::CLI11 nlohmann_json::nlohmann_json)
@@ -36,18 +37,18 @@ target_link_libraries(agents_test PRIVATE navchat::agents GTest::gtest_main GTes
 target_precompile_headers(agents_test REUSE_FROM navchat_agents)
 gtest_discover_tests(agents_test DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)
 
-# The agent servers.
-add_library(navchat_agent_service agent_service.cc)
-target_link_libraries(navchat_agent_service PUBLIC navchat::agents navchat::clients spdlog::spdlog)
+add_executable(agents_local_test local_agents_test.cc)
+target_link_libraries(agents_local_test PRIVATE navchat::agents GTest::gtest_main GTest::gmock)
+target_precompile_headers(agents_local_test REUSE_FROM navchat_agents)
+gtest_discover_tests(agents_local_test DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 300)
+
+# The agent servers (agents/service/): the agents, rpc and sim_client only.
+add_library(navchat_agent_service service/agent_service.cc)
+target_link_libraries(navchat_agent_service PUBLIC navchat::agents navchat::rpc navchat::sim_client)
 target_precompile_headers(navchat_agent_service REUSE_FROM navchat_agents)
 foreach(role navigator guide)
-  add_executable(navchat-${role} agent_main.cc)
-  target_link_libraries(navchat-${role} PRIVATE navchat_agent_service CLI11::CLI11)
+  add_executable(navchat-${role} service/agent_main.cc)
+  target_link_libraries(navchat-${role} PRIVATE navchat_agent_service CLI11::CLI11 spdlog::spdlog)
   target_compile_definitions(navchat-${role} PRIVATE NAVCHAT_AGENT_ROLE="${role}")
   target_precompile_headers(navchat-${role} REUSE_FROM navchat_agents)
 endforeach()
-
-add_executable(agent_service_test agent_service_test.cc)
-target_link_libraries(agent_service_test PRIVATE navchat_agent_service navchat::server GTest::gtest_main GTest::gmock)
-target_precompile_headers(agent_service_test REUSE_FROM navchat_agents)
-gtest_discover_tests(agent_service_test DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 300)

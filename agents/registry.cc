@@ -62,6 +62,9 @@ class RandomNavigator final : public NavigatorAgent {
     return {NoBlindForward(s, static_cast<sim::Action>(rng_() % 5)), std::log(19.0 / 100)};
   }
   std::unique_ptr<NavigatorAgent> Clone() const override { return std::make_unique<RandomNavigator>(seed_); }
+  void SetSampling(std::optional<uint64_t> seed) override {
+    if (seed) rng_.seed(*seed);
+  }
   std::string SaveState() const override {
     std::ostringstream out;
     out << "random " << rng_;
@@ -129,9 +132,33 @@ class LearnedNavigator final : public NavigatorAgent {
     const torch::Tensor prev = torch::full({1}, prev_, torch::kInt64);
     torch::Tensor logits = batcher_ ? batcher_->Step(state_, prev_, feature) : model_->Step(state_, prev, feature);
     if (s.Navigable().empty()) logits[0][static_cast<int>(sim::Action::kForward)] = -1e9f;
-    const torch::Tensor log_probs = torch::log_softmax(logits, 1);
-    prev_ = logits.argmax(1).item<int64_t>();
+    const torch::Tensor log_probs = torch::log_softmax(logits, 1).contiguous();
+    if (rng_) {
+      // Inverse CDF with one uniform draw, so a batched step that rounds differently in the last bits
+      // still picks the same action (barring a draw within 1e-7 of a boundary).
+      const float* lp = log_probs.data_ptr<float>();
+      const double u = static_cast<double>((*rng_)() >> 11) * 0x1.0p-53;
+      double cumulative = 0;
+      prev_ = sim::kNumActions - 1;
+      for (int a = 0; a < sim::kNumActions; ++a) {
+        cumulative += std::exp(static_cast<double>(lp[a]));
+        if (u < cumulative) {
+          prev_ = a;
+          break;
+        }
+      }
+      if (std::exp(lp[prev_]) == 0) prev_ = logits.argmax(1).item<int64_t>();  // never an impossible move
+    } else {
+      prev_ = logits.argmax(1).item<int64_t>();
+    }
     return {static_cast<sim::Action>(prev_), log_probs[0][prev_].item<double>()};
+  }
+  void SetSampling(std::optional<uint64_t> seed) override {
+    if (seed) {
+      rng_.emplace(*seed);
+    } else {
+      rng_.reset();
+    }
   }
   std::unique_ptr<NavigatorAgent> Clone() const override {
     return std::make_unique<LearnedNavigator>(model_, vocab_, history_, features_, batcher_);
@@ -192,6 +219,7 @@ class LearnedNavigator final : public NavigatorAgent {
   std::shared_ptr<StepBatcher> batcher_;
   NavigatorState state_;
   int64_t prev_ = kStartAction;
+  std::optional<std::mt19937_64> rng_;  // set: sample actions
 };
 
 class ScriptedSpeaker final : public SpeakerAgent {

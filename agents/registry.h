@@ -47,6 +47,9 @@ class NavigatorAgent {
   virtual absl::Status LoadState(absl::string_view state) = 0;
   // Needs EpisodeContext::goal (the teacher).
   virtual bool oracle() const { return false; }
+  // From the next Act on, each action is sampled from the policy (no temperature) with random numbers
+  // from `seed`; nullopt: the argmax again. Deterministic rules ignore it.
+  virtual void SetSampling(std::optional<uint64_t> seed) { (void)seed; }
 };
 
 struct Utterance {

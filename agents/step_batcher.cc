@@ -1,5 +1,7 @@
 #include "agents/step_batcher.h"
 
+#include <stdexcept>
+#include <string>
 #include <vector>
 
 namespace navchat::agents {
@@ -24,6 +26,8 @@ torch::Tensor StepBatcher::Step(NavigatorState& state, int64_t prev_action, cons
   queue_.push_back(&row);
   arrived_.notify_one();
   finished_.wait(lock, [&] { return row.done; });
+  // LibTorch errors of the worker thread are the caller's (a throw there would end the process).
+  if (!row.error.empty()) throw std::runtime_error("step batcher: " + row.error);
   return row.logits;
 }
 
@@ -61,10 +65,22 @@ void StepBatcher::Run() {
       feature.push_back(r->feature);
       prev.push_back(r->prev);
     }
-    NavigatorState s{torch::cat(h), torch::cat(c), torch::cat(ctx), torch::cat(mask)};
-    const torch::Tensor logits = model_->Step(s, torch::tensor(prev, torch::kInt64), torch::cat(feature));
+    std::string error;
+    NavigatorState s;
+    torch::Tensor logits;
+    try {
+      s = NavigatorState{torch::cat(h), torch::cat(c), torch::cat(ctx), torch::cat(mask)};
+      logits = model_->Step(s, torch::tensor(prev, torch::kInt64), torch::cat(feature));
+    } catch (const std::exception& e) {
+      error = e.what();
+      if (error.empty()) error = "LibTorch error";
+    }
     lock.lock();
-    for (size_t i = 0; i < batch.size(); ++i) {
+    for (size_t i = 0; i < batch.size() && !error.empty(); ++i) {
+      batch[i]->error = error;
+      batch[i]->done = true;
+    }
+    for (size_t i = 0; i < batch.size() && error.empty(); ++i) {
       const int64_t k = static_cast<int64_t>(i);
       batch[i]->state->h = s.h.slice(0, k, k + 1).clone();
       batch[i]->state->c = s.c.slice(0, k, k + 1).clone();

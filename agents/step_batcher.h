@@ -7,6 +7,7 @@
 #include <condition_variable>
 #include <deque>
 #include <mutex>
+#include <string>
 #include <thread>
 
 #include "agents/models.h"
@@ -21,6 +22,8 @@ class StepBatcher {
   StepBatcher& operator=(const StepBatcher&) = delete;
 
   // One row: `state` holds [1, ...] tensors and advances; feature [1, D]. Returns logits [1, 6].
+  // Throws std::runtime_error with LibTorch's message when the batch fails (callers catch it at the
+  // agent boundary); the worker goes on with the next batch.
   torch::Tensor Step(NavigatorState& state, int64_t prev_action, const torch::Tensor& feature);
   // Batches run so far and rows in them (for tests and benchmarks).
   int64_t batches() const;
@@ -31,6 +34,7 @@ class StepBatcher {
     NavigatorState* state;
     int64_t prev;
     torch::Tensor feature, logits;
+    std::string error;  // the batch's LibTorch error, if it failed
     bool done = false;
   };
   void Run();

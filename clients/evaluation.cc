@@ -22,11 +22,14 @@
 #include "absl/strings/str_join.h"
 #include "google/protobuf/util/json_util.h"
 #include "nlohmann/json.hpp"
-#include "simulator/bleu.h"
+#include "engine/options.h"
 #include "simulator/metrics.h"
 
 namespace navchat::clients {
 namespace {
+
+using engine::HistoryConditionName;
+using engine::ParseHistoryCondition;
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
@@ -92,20 +95,6 @@ class GameLog {
   std::string path_;
 };
 
-std::string Joined(const v1::GameRecord& r, bool questions) {
-  std::vector<std::string> parts;
-  for (const v1::Exchange& e : r.exchanges()) parts.push_back(questions ? e.question() : e.answer());
-  return absl::StrJoin(parts, " ");
-}
-
-std::string HumanJoined(const v1::Episode& ep, bool questions) {
-  std::vector<std::string> parts;
-  for (const v1::DialogTurn& t : ep.history()) {
-    if ((t.speaker() == "navigator") == questions) parts.push_back(t.message());
-  }
-  return absl::StrJoin(parts, " ");
-}
-
 std::string Fixed(double x, int digits = 2) { return absl::StrFormat("%.*f", digits, x); }
 
 absl::Status WritePlot(const std::string& path, const EvalSummary& summary) {
@@ -155,6 +144,13 @@ absl::Status WritePlot(const std::string& path, const EvalSummary& summary) {
   return sim::WriteFileAtomically(path, absl::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
 }
 
+json OptionsJson(const v1::GameOptions& o) {
+  return {{"branches", o.branches()},   {"rollouts", o.rollouts()},        {"rule", engine::BranchRuleName(o.rule())},
+          {"horizon", engine::HorizonName(o.horizon())}, {"horizon_actions", o.horizon_actions()},
+          {"temperature", o.temperature()}, {"seed", o.seed()},            {"ask_every", o.ask_every()},
+          {"max_exchanges", o.max_exchanges()}, {"max_actions", o.max_actions()}, {"budget", o.budget()}};
+}
+
 json SummaryJson(const EvalSummary& s) {
   json conditions = json::array();
   for (const ConditionSummary& c : s.conditions) {
@@ -165,27 +161,11 @@ json SummaryJson(const EvalSummary& s) {
                           {"bleu_answers", c.bleu_answers < 0 ? json() : json(c.bleu_answers)},
                           {"gp_per_question", c.gp_per_question}});
   }
-  return {{"split", s.split}, {"branches", s.branches}, {"navigator", s.navigator}, {"guide", s.guide},
-          {"conditions", conditions}};
+  return {{"split", s.split},        {"branches", s.branches}, {"game_options", OptionsJson(s.game)},
+          {"navigator", s.navigator}, {"guide", s.guide},       {"conditions", conditions}};
 }
 
 }  // namespace
-
-absl::StatusOr<v1::HistoryCondition> ParseHistoryCondition(absl::string_view name) {
-  if (name == "target") return v1::HISTORY_TARGET;
-  if (name == "last-qa") return v1::HISTORY_LAST_QA;
-  if (name == "all") return v1::HISTORY_ALL;
-  return absl::InvalidArgumentError(absl::StrCat("history '", name, "': expected target, last-qa or all"));
-}
-
-std::string HistoryConditionName(v1::HistoryCondition h) {
-  switch (h) {
-    case v1::HISTORY_TARGET: return "target";
-    case v1::HISTORY_LAST_QA: return "last-qa";
-    case v1::HISTORY_ALL: return "all";
-    default: return "model";
-  }
-}
 
 absl::StatusOr<EvalSummary> Evaluate(const std::vector<v1::Episode>& all_episodes, const EvalConfig& config,
                                      const PlayGameFn& play, std::ostream& progress) {
@@ -208,7 +188,10 @@ absl::StatusOr<EvalSummary> Evaluate(const std::vector<v1::Episode>& all_episode
 
   EvalSummary summary;
   summary.split = config.split;
-  summary.branches = std::max(1, config.game.branches());
+  absl::StatusOr<v1::GameOptions> normalized = engine::NormalizeGameOptions(config.game);
+  if (!normalized.ok()) return normalized.status();
+  summary.game = *normalized;
+  summary.branches = normalized->branches();
   absl::flat_hash_map<std::string, std::string> failures;
   for (v1::HistoryCondition h : config.histories) {
     std::vector<const v1::Episode*> todo;
@@ -269,22 +252,16 @@ absl::StatusOr<EvalSummary> Evaluate(const std::vector<v1::Episode>& all_episode
     if (config.progress_bar && tty) progress << "\n";
     if (!write_error.ok()) return write_error;
 
-    // The condition's figures, over the episodes in split order.
-    ConditionSummary c;
-    c.history = h;
+    // The condition's figures (the engine's aggregator) and its files, over the episodes in split order.
+    ConditionSummary c = engine::Aggregate(h, episodes, [&](const v1::Episode& ep) -> const v1::GameRecord* {
+      auto it = done.find(Key(h, ep.episode_id()));
+      return it == done.end() ? nullptr : &it->second;
+    });
     std::vector<sim::ResultEntry> results;
-    std::vector<std::vector<std::string>> hyp_q, hyp_a;
-    std::vector<std::vector<std::vector<std::string>>> ref_q, ref_a;
-    std::vector<double> gp_sum;
-    std::vector<int> gp_count;
     std::ostringstream csv;
     for (const v1::Episode& ep : episodes) {
-      ++c.games;
       auto it = done.find(Key(h, ep.episode_id()));
-      if (it == done.end()) {
-        ++c.failed;
-        continue;
-      }
+      if (it == done.end()) continue;
       const v1::GameRecord& r = it->second;
       if (summary.navigator.empty()) {
         summary.navigator = r.agents().navigator().policy();
@@ -294,48 +271,17 @@ absl::StatusOr<EvalSummary> Evaluate(const std::vector<v1::Episode>& all_episode
       for (const v1::Observation& o : r.trajectory()) entry.trajectory.push_back({o.viewpoint(), o.heading(), o.elevation()});
       results.push_back(std::move(entry));
       if (r.has_score()) {
-        const v1::Score& s = r.score();
-        ++c.scored;
-        c.goal_progress += s.goal_progress();
-        c.oracle_goal_progress += s.oracle_goal_progress();
-        c.success += s.success() ? 1 : 0;
-        c.spl += s.spl();
         csv << ep.episode_id();
-        for (int k = 0; k < s.gp_curve_size(); ++k) {
-          csv << "," << Fixed(s.gp_curve(k), 4);
-          if (k + 1 < s.gp_curve_size()) {
-            if (gp_sum.size() <= static_cast<size_t>(k)) gp_sum.resize(k + 1), gp_count.resize(k + 1);
-            gp_sum[k] += s.gp_curve(k);
-            ++gp_count[k];
-          }
-        }
+        for (double g : engine::GpAfterEachQuestion(r)) csv << "," << Fixed(g, 4);
         csv << "\n";
       }
-      const std::string hq = HumanJoined(ep, true), ha = HumanJoined(ep, false);
-      if (!hq.empty()) {
-        hyp_q.push_back(sim::SplitSentence(Joined(r, true)));
-        ref_q.push_back({sim::SplitSentence(hq)});
-      }
-      if (!ha.empty()) {
-        hyp_a.push_back(sim::SplitSentence(Joined(r, false)));
-        ref_a.push_back({sim::SplitSentence(ha)});
-      }
     }
-    if (c.scored > 0) {
-      c.goal_progress /= c.scored;
-      c.oracle_goal_progress /= c.scored;
-      c.success /= c.scored;
-      c.spl /= c.scored;
-    }
-    if (!hyp_q.empty()) c.bleu_questions = sim::CorpusBleu(hyp_q, ref_q).bleu;
-    if (!hyp_a.empty()) c.bleu_answers = sim::CorpusBleu(hyp_a, ref_a).bleu;
-    for (size_t k = 0; k < gp_sum.size(); ++k) c.gp_per_question.push_back(gp_sum[k] / gp_count[k]);
     const std::string name = HistoryConditionName(h);
     if (absl::Status st = sim::WriteResults(absl::StrCat(config.out_dir, "/results_", name, ".json"), results); !st.ok()) {
       return st;
     }
     if (absl::Status st = sim::WriteFileAtomically(absl::StrCat(config.out_dir, "/gps_", name, ".csv"),
-                                                   absl::StrCat("inst_idx,gp_after_each_question...,final_gp\n", csv.str()));
+                                                   absl::StrCat("inst_idx,gp_after_question_1,...,gp_after_the_last (the final GP)\n", csv.str()));
         !st.ok()) {
       return st;
     }
@@ -357,7 +303,13 @@ std::string FormatTable(const EvalSummary& s) {
   for (const ConditionSummary& c : s.conditions) by[c.history] = &c;
   const ConditionSummary& last = s.conditions.back();
   std::ostringstream out;
-  out << "split " << s.split << " · N=" << s.branches << " · navigator " << s.navigator << " · guide " << s.guide << "\n";
+  out << "split " << s.split << " · N=" << s.branches;
+  if (s.branches > 1 || s.game.rollouts() > 1) {
+    out << " (" << s.game.rollouts() << " rollouts a pair, rule " << engine::BranchRuleName(s.game.rule()) << ", horizon "
+        << (s.game.horizon() == v1::HORIZON_UNSPECIFIED ? std::to_string(s.game.horizon_actions()) : engine::HorizonName(s.game.horizon()))
+        << ")";
+  }
+  out << " · navigator " << s.navigator << " · guide " << s.guide << "\n";
   out << absl::StrFormat("%-22s %-28s %-9s %-15s %-8s %-6s\n", "", "Goal Progress (m)", "oracle", "BLEU", "", "");
   out << absl::StrFormat("%-22s %-8s %-9s %-10s %-9s %-7s %-7s %-8s %-6s\n", "", "t_O", "QA_{i-1}", "QA_{1:i-1}", "GP", "Q",
                          "A", "success", "SPL");

@@ -17,6 +17,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
 #include "nlohmann/json.hpp"
+#include "clients/launcher.h"
 #include "clients/map_render.h"
 #include "clients/play_commands.h"
 #include "simulator/bleu.h"
@@ -433,24 +434,15 @@ int Main(int argc, char** argv) {
 }  // namespace navchat::cli
 
 // `navchat train ...` runs navchat-train (which links LibTorch; the rest of navchat does not): the one
-// beside this binary when installed, else the build tree's.
+// beside this binary when installed, else the build tree's, else PATH's.
 int RunTrain(int argc, char** argv) {
-  std::vector<std::string> candidates;
-  std::error_code ec;
-  const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", ec);
-  if (!ec) candidates.push_back((self.parent_path() / "navchat-train").string());
-#ifdef NAVCHAT_TRAIN_BINARY
-  candidates.push_back(NAVCHAT_TRAIN_BINARY);
-#endif
+  const std::string path = navchat::clients::FindBinary("navchat-train");
   std::vector<char*> args;
   for (int k = 1; k < argc; ++k) args.push_back(argv[k]);
   args.push_back(nullptr);
-  for (const std::string& path : candidates) {
-    if (!std::filesystem::exists(path, ec)) continue;
-    args[0] = const_cast<char*>(path.c_str());
-    execv(path.c_str(), args.data());
-  }
-  std::cerr << "navchat: navchat-train not found (looked beside navchat and in the build tree)\n";
+  args[0] = const_cast<char*>(path.c_str());
+  execvp(path.c_str(), args.data());
+  std::cerr << "navchat: cannot run navchat-train (looked beside navchat, in the build tree and on PATH)\n";
   return 1;
 }
 

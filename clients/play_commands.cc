@@ -15,12 +15,15 @@
 #include "absl/strings/str_split.h"
 #include "absl/strings/strip.h"
 #include "absl/container/flat_hash_map.h"
-#include "clients/coordinator_service.h"
 #include "clients/evaluation.h"
-#include "clients/game.h"
 #include "clients/launcher.h"
 #include "clients/map_render.h"
-#include "clients/sim_client.h"
+#include "engine/executor.h"
+#include "engine/game.h"
+#include "engine/grpc_ports.h"
+#include "engine/options.h"
+#include "rpc/channel.h"
+#include "rpc/status.h"
 #include "google/protobuf/util/json_util.h"
 #include "google/protobuf/util/field_comparator.h"
 #include "google/protobuf/util/message_differencer.h"
@@ -43,8 +46,9 @@ int Fail(const absl::Status& status) {
 struct Target {
   std::string coordinator, sim, navigator, guide, navigator_token, navigator_token_file, guide_name = "guide";
   std::string token, token_file;  // the caller's (an evaluator's, for scores)
-  double retry_seconds = 30;
-  ChannelOptions tls;
+  double call_deadline_seconds = 60, game_deadline_seconds = 1800;
+  int max_concurrency = 32;
+  rpc::ChannelOptions tls;
   void Add(CLI::App* cmd) {
     cmd->add_option("--coordinator", coordinator, "a navchat-coordinator");
     cmd->add_option("--sim", sim, "or: the simulator ...");
@@ -55,8 +59,16 @@ struct Target {
     cmd->add_option("--guide-name", guide_name, "with --sim: the guide credential's name")->capture_default_str();
     cmd->add_option("--token", token, "your credential: an evaluator's gets scores");
     cmd->add_option("--token-file", token_file, "the same, from a file (or navchat up's tokens.json)");
-    cmd->add_option("--retry-seconds", retry_seconds, "how long a call is retried while a service is down")->capture_default_str();
+    cmd->add_option("--call-deadline-seconds", call_deadline_seconds,
+                    "with --sim: each call's deadline; a call waits this long for a service that is restarting")
+        ->capture_default_str();
+    cmd->add_option("--game-deadline-seconds", game_deadline_seconds, "with --coordinator: each game's deadline")
+        ->capture_default_str();
+    cmd->add_option("--max-concurrency", max_concurrency, "with --sim: branch rollouts and answers in flight")
+        ->capture_default_str();
     cmd->add_option("--tls-ca", tls.tls_ca_file, "PEM CA of TLS servers");
+    cmd->add_option("--tls-client-cert", tls.tls_cert_file, "PEM client certificate, for servers that ask for one");
+    cmd->add_option("--tls-client-key", tls.tls_key_file, "PEM key of --tls-client-cert");
   }
 };
 
@@ -67,66 +79,71 @@ struct Player {
   std::function<json()> usage;  // direct play only: calls and time per service
 };
 
+// The direct connection's parts, kept alive by the Player.
+struct DirectPlay {
+  std::unique_ptr<engine::GrpcSimulator> simulator, scorer;
+  std::unique_ptr<engine::GrpcNavigator> navigator;
+  std::unique_ptr<engine::GrpcGuide> guide;
+  std::unique_ptr<engine::Executor> executor;
+  std::unique_ptr<engine::GameEngine> engine;
+};
+
 absl::StatusOr<Player> Connect(const Target& t) {
-  absl::StatusOr<std::string> token = ReadCredential(t.token, t.token_file, "evaluator");
+  absl::StatusOr<std::string> token = rpc::ReadCredential(t.token, t.token_file, "evaluator");
   if (!token.ok()) return token.status();
   if (token->empty()) return absl::InvalidArgumentError("--token or --token-file: your credential");
   Player p;
   if (!t.coordinator.empty()) {
     if (!t.sim.empty()) return absl::InvalidArgumentError("--coordinator or --sim/--navigator/--guide, not both");
-    absl::StatusOr<std::shared_ptr<grpc::Channel>> channel = MakeChannel(t.coordinator, t.tls);
+    absl::StatusOr<std::shared_ptr<grpc::Channel>> channel = rpc::MakeChannel(t.coordinator, t.tls);
     if (!channel.ok()) return channel.status();
     std::shared_ptr<v1::Coordinator::Stub> stub = v1::Coordinator::NewStub(*channel);
     const std::string tok = *token;
-    const double retry = t.retry_seconds;
-    p.play = [stub, tok, retry](const v1::Episode& ep, const v1::GameOptions& o) -> absl::StatusOr<v1::GameRecord> {
+    const absl::Duration deadline = absl::Seconds(t.game_deadline_seconds);
+    // A coordinator that is down or restarting is waited for and retried by the channel (rpc::MakeChannel).
+    p.play = [stub, tok, deadline](const v1::Episode& ep, const v1::GameOptions& o) -> absl::StatusOr<v1::GameRecord> {
       v1::PlayGameRequest req;
       req.set_episode_id(ep.episode_id());
       *req.mutable_options() = o;
-      const absl::Time give_up = absl::Now() + absl::Seconds(retry);
-      absl::Duration backoff = absl::Milliseconds(100);
-      while (true) {
-        grpc::ClientContext context;
-        context.AddMetadata("authorization", "Bearer " + tok);
-        v1::GameRecord record;
-        grpc::Status st = stub->PlayGame(&context, req, &record);
-        if (st.ok()) return record;
-        if (st.error_code() != grpc::StatusCode::UNAVAILABLE || absl::Now() + backoff > give_up) {
-          return absl::Status(static_cast<absl::StatusCode>(st.error_code()), absl::StrCat("coordinator: ", st.error_message()));
-        }
-        absl::SleepFor(backoff);
-        backoff = std::min(backoff * 2, absl::Seconds(2));
-      }
+      grpc::ClientContext context;
+      rpc::PrepareCall(&context, tok, deadline);
+      v1::GameRecord record;
+      grpc::Status st = stub->PlayGame(&context, req, &record);
+      if (!st.ok()) return rpc::FromGrpc(st, "coordinator");
+      return record;
     };
-    p.episodes = [stub, tok](const std::string& split) { return ListAllEpisodes(stub.get(), tok, split); };
+    p.episodes = [stub, tok](const std::string& split) { return engine::ListAllEpisodes(stub.get(), tok, split); };
     p.keep = stub;
     return p;
   }
   if (t.sim.empty() || t.navigator.empty() || t.guide.empty()) {
     return absl::InvalidArgumentError("give --coordinator, or all of --sim, --navigator and --guide");
   }
-  absl::StatusOr<std::string> nav_token = ReadCredential(t.navigator_token, t.navigator_token_file, "navigator");
+  absl::StatusOr<std::string> nav_token = rpc::ReadCredential(t.navigator_token, t.navigator_token_file, "navigator");
   if (!nav_token.ok()) return nav_token.status();
   if (nav_token->empty()) return absl::InvalidArgumentError("--navigator-token: needed with --sim");
-  GameEndpoints e;
-  for (auto [address, channel] : {std::pair{&t.sim, &e.simulator}, std::pair{&t.navigator, &e.navigator},
-                                  std::pair{&t.guide, &e.guide}}) {
-    auto c = MakeChannel(*address, t.tls);
+  std::shared_ptr<grpc::Channel> sim, navigator, guide;
+  for (auto [address, channel] : {std::pair{&t.sim, &sim}, std::pair{&t.navigator, &navigator}, std::pair{&t.guide, &guide}}) {
+    auto c = rpc::MakeChannel(*address, t.tls);
     if (!c.ok()) return c.status();
     *channel = *c;
   }
-  e.navigator_token = *nav_token;
-  e.guide_name = t.guide_name;
-  RetryPolicy retry;
-  retry.give_up_after = absl::Seconds(t.retry_seconds);
-  auto runner = std::make_shared<GameRunner>(e, retry);
-  auto sim = std::shared_ptr<v1::Simulator::Stub>(v1::Simulator::NewStub(e.simulator));
+  const absl::Duration deadline = absl::Seconds(t.call_deadline_seconds);
+  auto d = std::make_shared<DirectPlay>();
+  d->simulator = std::make_unique<engine::GrpcSimulator>(sim, *nav_token, deadline);
+  d->scorer = std::make_unique<engine::GrpcSimulator>(sim, *token, deadline);
+  d->navigator = std::make_unique<engine::GrpcNavigator>(navigator, *nav_token, deadline);
+  d->guide = std::make_unique<engine::GrpcGuide>(guide, *nav_token, deadline);
+  d->executor = std::make_unique<engine::Executor>(t.max_concurrency);
+  d->engine = std::make_unique<engine::GameEngine>(
+      engine::GamePorts{d->simulator.get(), d->navigator.get(), d->guide.get(), t.guide_name}, d->executor.get());
+  auto sim_stub = std::shared_ptr<v1::Simulator::Stub>(v1::Simulator::NewStub(sim));
   const std::string tok = *token;
-  p.play = [runner, tok](const v1::Episode& ep, const v1::GameOptions& o) { return runner->Play(ep, o, tok); };
-  p.episodes = [sim, tok](const std::string& split) { return ListAllEpisodes(sim.get(), tok, split); };
-  p.keep = runner;
-  p.usage = [runner] {
-    const GameRunner::Usage& u = runner->usage();
+  p.play = [d](const v1::Episode& ep, const v1::GameOptions& o) { return d->engine->Play(ep, o, d->scorer.get()); };
+  p.episodes = [sim_stub, tok](const std::string& split) { return engine::ListAllEpisodes(sim_stub.get(), tok, split); };
+  p.keep = d;
+  p.usage = [d] {
+    const engine::Usage& u = d->engine->usage();
     return json{{"simulator", {{"calls", u.simulator_calls.load()}, {"seconds", u.simulator_us.load() / 1e6}}},
                 {"navigator", {{"calls", u.navigator_calls.load()}, {"seconds", u.navigator_us.load() / 1e6},
                                {"of which Ask", {{"calls", u.ask_calls.load()}, {"seconds", u.ask_us.load() / 1e6}}}}},
@@ -136,13 +153,17 @@ absl::StatusOr<Player> Connect(const Target& t) {
 }
 
 struct GameFlags {
-  int branches = 1, budget = 0, horizon_actions = 5;
+  int branches = 1, rollouts = 0, budget = 0, horizon_actions = 5;
   std::string rule = "confidence", horizon = "fixed";
   double temperature = 0.6;
   uint64_t seed = 1;
   void Add(CLI::App* cmd) {
     cmd->add_option("--branches", branches, "N: 1 is the plain game, 3 the paper's RMM")->capture_default_str();
-    cmd->add_option("--rule", rule, "confidence (inference) | progress (training; needs an evaluator)")->capture_default_str();
+    cmd->add_option("--rollouts", rollouts, "action sequences per question-answer pair (1 argmax, the rest sampled); 0: N")
+        ->capture_default_str();
+    cmd->add_option("--rule", rule,
+                    "confidence (summed log-probability: inference) | mean-confidence | progress (training; needs an evaluator)")
+        ->capture_default_str();
     cmd->add_option("--horizon", horizon, "fixed | next-question | end")->capture_default_str();
     cmd->add_option("--horizon-actions", horizon_actions, "with --horizon fixed")->capture_default_str();
     cmd->add_option("--temperature", temperature, "sampled questions and answers")->capture_default_str();
@@ -156,14 +177,14 @@ struct GameFlags {
     o.set_horizon_actions(horizon_actions);
     o.set_temperature(temperature);
     o.set_seed(seed);
-    if (rule == "confidence") o.set_rule(v1::BRANCH_RULE_CONFIDENCE);
-    else if (rule == "progress") o.set_rule(v1::BRANCH_RULE_PROGRESS);
-    else return absl::InvalidArgumentError(absl::StrCat("--rule '", rule, "': expected confidence or progress"));
-    if (horizon == "fixed") o.set_horizon(v1::HORIZON_UNSPECIFIED);
-    else if (horizon == "next-question") o.set_horizon(v1::HORIZON_NEXT_QUESTION);
-    else if (horizon == "end") o.set_horizon(v1::HORIZON_END);
-    else return absl::InvalidArgumentError(absl::StrCat("--horizon '", horizon, "': expected fixed, next-question or end"));
-    return NormalizeGameOptions(o);
+    o.set_rollouts(rollouts);
+    absl::StatusOr<v1::BranchRule> r = engine::ParseBranchRule(rule);
+    if (!r.ok()) return rpc::Annotate(r.status(), "--rule");
+    o.set_rule(*r);
+    absl::StatusOr<v1::Horizon> h = engine::ParseHorizon(horizon);
+    if (!h.ok()) return rpc::Annotate(h.status(), "--horizon");
+    o.set_horizon(*h);
+    return engine::NormalizeGameOptions(o);
   }
 };
 
@@ -271,7 +292,7 @@ int RunEval(const EvalFlags& f, Player* given = nullptr) {
   config.progress_bar = !f.quiet;
   config.histories.clear();
   for (const std::string& h : f.histories) {
-    absl::StatusOr<v1::HistoryCondition> c = ParseHistoryCondition(h);
+    absl::StatusOr<v1::HistoryCondition> c = engine::ParseHistoryCondition(h);
     if (!c.ok()) return Fail(c.status());
     config.histories.push_back(*c);
   }
@@ -319,7 +340,8 @@ int RunReplay(const Target& target, const std::string& log, const std::string& e
   if (ep == episodes->end()) return Fail(absl::NotFoundError(absl::StrCat("episode ", episode, ": not on the simulator")));
   absl::StatusOr<v1::GameRecord> again = p->play(*ep, logged->options());
   if (!again.ok()) return Fail(again.status());
-  // Everything the game decided; session ids and call counts differ between runs by nature.
+  // Everything the game decided; session ids, call counts and how many branches overlapped in time
+  // differ between runs by nature.
   // Log-probabilities may differ in the last float bits: a learned navigator's steps are batched with
   // whichever other branches are in flight, and a batch's GEMM rounds differently. Decisions compare exactly.
   google::protobuf::util::MessageDifferencer diff;
@@ -329,6 +351,7 @@ int RunReplay(const Target& target, const std::string& log, const std::string& e
   diff.set_field_comparator(&numbers);
   diff.IgnoreField(v1::Observation::descriptor()->FindFieldByName("session_id"));
   diff.IgnoreField(v1::GameRecord::descriptor()->FindFieldByName("calls"));
+  diff.IgnoreField(v1::BranchChoice::descriptor()->FindFieldByName("concurrent"));  // timing, not a decision
   std::string full;
   diff.ReportDifferencesToString(&full);
   const bool same = diff.Compare(*logged, *again);

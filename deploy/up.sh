@@ -47,7 +47,7 @@ start navigator "$BUILD/agents/navchat-navigator" --address 127.0.0.1:$NAV_PORT 
   --data "$DATA" --policy "$NAV_POLICY" --questioner scripted --oracle-token-file "$LOGS/admin.token"
 start guide "$BUILD/agents/navchat-guide" --address 127.0.0.1:$GUIDE_PORT --sim 127.0.0.1:$SIM_PORT \
   --data "$DATA" --policy "$GUIDE_POLICY" --token-file "$LOGS/guide.token"
-start coordinator "$BUILD/clients/navchat-coordinator" --address 127.0.0.1:$COORD_PORT --sim 127.0.0.1:$SIM_PORT \
+start coordinator "$BUILD/server/navchat-coordinator" --address 127.0.0.1:$COORD_PORT --sim 127.0.0.1:$SIM_PORT \
   --navigator 127.0.0.1:$NAV_PORT --guide 127.0.0.1:$GUIDE_PORT --navigator-token-file "$LOGS/navigator.token" \
   --guide-name guide
 echo "evaluate with: $BUILD/clients/navchat eval --coordinator 127.0.0.1:$COORD_PORT --token-file $LOGS/tokens.json"

@@ -12,6 +12,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/synchronization/mutex.h"
 #include "absl/strings/str_split.h"
+#include "rpc/serve.h"
 #include "server/simulator_service.h"
 #include "simulator/json_util.h"
 #include "simulator/sample_world.h"
@@ -71,6 +72,7 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.set_config("--config", "", "a TOML/INI file of these flags (flag = value)");
   CLI11_PARSE(app, argc, argv);
+  navchat::rpc::BlockStopSignals();  // before any thread starts: only the stopper receives them
   // Debian's Abseil checks lock order on every Mutex operation unless told not to; the server's two
   // mutexes have a documented order (ABSL_ACQUIRED_BEFORE) that the tests exercise.
   absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
@@ -124,33 +126,18 @@ int main(int argc, char** argv) {
   if (!signer.ok()) return Fail(signer.status());
   if (token_key_file.empty()) spdlog::info("no --token-key-file: exported sessions resume on this process only");
 
-  // Block the stop signals in every thread; one thread waits for them.
-  sigset_t stop_signals;
-  sigemptyset(&stop_signals);
-  sigaddset(&stop_signals, SIGTERM);
-  sigaddset(&stop_signals, SIGINT);
-  pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
-
   auto core = std::make_unique<server::SimulatorCore>(*world, std::move(splits), core_options);
   absl::StatusOr<std::unique_ptr<server::Server>> srv =
       server::Server::BuildAndStart(options, std::move(core), *std::move(auth), *std::move(signer));
   if (!srv.ok()) return Fail(srv.status());
-  const std::string host = options.address.substr(0, options.address.rfind(':'));
-  std::cout << "{\"listening\": \"" << host << ":" << (*srv)->port() << "\"";
+  std::string extra;
   if ((*srv)->metrics_port() > 0) {
     const std::string& m = options.metrics_address;
-    std::cout << ", \"metrics\": \"http://" << m.substr(0, m.rfind(':')) << ":" << (*srv)->metrics_port() << "/metrics\"";
+    extra = absl::StrCat(", \"metrics\": \"http://", m.substr(0, m.rfind(':')), ":", (*srv)->metrics_port(), "/metrics\"");
   }
-  std::cout << "}" << std::endl;
-  spdlog::info("serving {} scenes on {}:{}{}", (*srv)->core().world().scenes().size(), host, (*srv)->port(),
+  spdlog::info("serving {} scenes on port {}{}", (*srv)->core().world().scenes().size(), (*srv)->port(),
                options.tls_cert_file.empty() ? " (plaintext)" : " (TLS)");
-  std::thread stopper([&] {
-    int signal = 0;
-    sigwait(&stop_signals, &signal);
-    spdlog::info("signal {}: shutting down (in-flight calls finish, new ones are refused)", signal);
-    (*srv)->Shutdown(absl::Seconds(grace_seconds));
-  });
-  (*srv)->Wait();
-  stopper.join();
+  navchat::rpc::ServeUntilSignalled([&](absl::Duration grace) { (*srv)->Shutdown(grace); }, [&] { (*srv)->Wait(); },
+                                    options.address, (*srv)->port(), absl::Seconds(grace_seconds), extra);
   return 0;
 }

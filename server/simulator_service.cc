@@ -9,45 +9,17 @@
 #include "absl/strings/str_cat.h"
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/health_check_service_interface.h"
-#include "server/grpc_status.h"
-#include "server/serve.h"
+#include "rpc/serve.h"
+#include "rpc/status.h"
+#include "server/convert.h"
 #include "simulator/json_util.h"
 
 namespace navchat::server {
 namespace {
 
-void ToProto(const SessionView& v, v1::Observation* o) {
-  const sim::Scene& scene = v.state.scene();
-  o->set_session_id(v.id);
-  o->set_scan(scene.scan());
-  o->set_viewpoint(scene.viewpoint(v.state.viewpoint()).id);
-  o->set_heading(v.state.heading());
-  o->set_elevation(v.state.elevation());
-  o->set_view_index(v.state.view_index());
-  o->set_steps(v.state.steps());
-  o->set_stopped(v.state.stopped());
-  for (const sim::NavigableEntry& e : v.state.Navigable()) {
-    v1::NavigableViewpoint* n = o->add_navigable();
-    n->set_viewpoint(scene.viewpoint(e.viewpoint).id);
-    n->set_rel_heading(e.rel_heading);
-    n->set_rel_elevation(e.rel_elevation);
-    n->set_distance(e.distance);
-  }
-}
+void ToProto(const SessionView& v, v1::Observation* o) { server::ToProto(v.id, v.state, o); }
 
-absl::StatusOr<sim::Action> FromProto(v1::Action a) {
-  switch (a) {
-    case v1::ACTION_LEFT: return sim::Action::kLeft;
-    case v1::ACTION_RIGHT: return sim::Action::kRight;
-    case v1::ACTION_UP: return sim::Action::kUp;
-    case v1::ACTION_DOWN: return sim::Action::kDown;
-    case v1::ACTION_FORWARD: return sim::Action::kForward;
-    case v1::ACTION_STOP: return sim::Action::kStop;
-    default: return absl::InvalidArgumentError(absl::StrCat("action: ", static_cast<int>(a), " is not an action"));
-  }
-}
-
-grpc::Status Refused(const absl::Status& status) { return ToGrpc(status); }
+grpc::Status Refused(const absl::Status& status) { return rpc::ToGrpc(status); }
 
 }  // namespace
 
@@ -75,7 +47,7 @@ grpc::Status SimulatorService::Handle(Method method, grpc::ServerContext* contex
   grpc::Status status;
   absl::StatusOr<Principal> who = Caller(context);
   if (!who.ok()) {
-    status = ToGrpc(who.status());
+    status = rpc::ToGrpc(who.status());
   } else if (context->deadline() <= std::chrono::system_clock::now()) {
     status = grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED,
                           absl::StrCat(MethodNames()[method], ": the call's deadline passed before it could start"));
@@ -271,17 +243,7 @@ grpc::Status SimulatorService::Score(grpc::ServerContext* context, const v1::Sco
   return Handle(kScore, context, [&](const Principal& who) {
     absl::StatusOr<sim::ItemScore> s = core_->Score(who, request->session_id());
     if (!s.ok()) return Refused(s.status());
-    v1::Score* out = response->mutable_score();
-    out->set_goal_progress(s->goal_progress);
-    out->set_oracle_goal_progress(s->oracle_goal_progress);
-    out->set_ceiling(s->ceiling);
-    out->set_nav_error(s->nav_error);
-    out->set_oracle_nav_error(s->oracle_nav_error);
-    out->set_success(s->success);
-    out->set_oracle_success(s->oracle_success);
-    out->set_spl(s->spl);
-    out->set_path_length(s->path_length);
-    for (double g : s->gp_curve) out->add_gp_curve(g);
+    ToProto(*s, response->mutable_score());
     return grpc::Status::OK;
   });
 }
@@ -321,7 +283,7 @@ grpc::Status SimulatorService::LoadEpisodes(grpc::ServerContext* context, const 
 absl::StatusOr<std::unique_ptr<Server>> Server::BuildAndStart(const Options& options,
                                                               std::unique_ptr<SimulatorCore> core,
                                                               Authenticator auth, TokenSigner signer) {
-  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials = ServerCredentials(
+  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials = rpc::ServerCredentials(
       {.tls_cert_file = options.tls_cert_file, .tls_key_file = options.tls_key_file,
        .tls_client_ca_file = options.tls_client_ca_file});
   if (!credentials.ok()) return credentials.status();

@@ -93,6 +93,7 @@ absl::StatusOr<ItemScore> ScoreTrajectory(const Scene& scene, const Episode& ep,
     best_end = std::min(best_end, to_end);
     s.oracle_nav_error = std::min(s.oracle_nav_error, GoalDistance(scene, ep, traj[k], goal));
     if (k > 0 && k % kActionsPerQuestion == 0) s.gp_curve.push_back(s.ceiling - to_end);
+    s.gp_per_point.push_back(s.ceiling - to_end);
   }
   const int final_vp = traj.back();
   s.goal_progress = s.ceiling - DistanceToNearest(scene, final_vp, ep.goal.end_viewpoints);

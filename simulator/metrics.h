@@ -40,6 +40,9 @@ struct ItemScore {
   int points = 0;                   // trajectory points
   // GP at trajectory point 4k (k = 1, 2, ...: after each question's 4 actions), then the final GP.
   std::vector<double> gp_curve;
+  // GP at every trajectory point (the start's is 0): GP after question k is read off it at the next
+  // question's nav_idx, whatever the questions' spacing.
+  std::vector<double> gp_per_point;
 };
 
 // Scores a trajectory of viewpoint indices, one point per recorded step, starting at the episode's

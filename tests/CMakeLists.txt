@@ -11,11 +11,11 @@ add_test(NAME cli_test
   COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.py --navchat $<TARGET_FILE:navchat> --data ${NAVCHAT_DATA_DIR})
 
 add_executable(sim_server_test sim_server_test.cc)
-target_link_libraries(sim_server_test PRIVATE navchat::clients navchat::server GTest::gtest_main GTest::gmock)
+target_link_libraries(sim_server_test PRIVATE navchat::sim_client navchat::server GTest::gtest_main GTest::gmock)
 gtest_discover_tests(sim_server_test DISCOVERY_TIMEOUT 60)
 
 add_executable(sim_server_session_test sim_server_session_test.cc)
-target_link_libraries(sim_server_session_test PRIVATE navchat::clients navchat::server PkgConfig::httplib
+target_link_libraries(sim_server_session_test PRIVATE navchat::sim_client navchat::server PkgConfig::httplib
   GTest::gtest_main GTest::gmock)
 gtest_discover_tests(sim_server_session_test DISCOVERY_TIMEOUT 60)
 
@@ -32,3 +32,12 @@ set_tests_properties(two_replica_resume_test PROPERTIES TIMEOUT 60)
 add_test(NAME e2e_test
   COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/e2e_test.py --bin ${PROJECT_BINARY_DIR} --proto-dir ${PROJECT_SOURCE_DIR}/proto)
 set_tests_properties(e2e_test PROPERTIES TIMEOUT 300)
+
+# Both agent servers on loopback against a real simulator server.
+add_executable(agent_service_test agent_service_test.cc)
+target_link_libraries(agent_service_test PRIVATE navchat_agent_service navchat::server GTest::gtest_main GTest::gmock)
+target_precompile_headers(agent_service_test REUSE_FROM navchat_agents)
+gtest_discover_tests(agent_service_test DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 300)
+
+# The folders' layers: who may include whom (docs/architecture.md).
+add_test(NAME LayersTest COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_layers.py ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})

@@ -1,8 +1,9 @@
 """End to end with all four processes on loopback: navchat-sim, navchat-navigator, navchat-guide and
 navchat-coordinator, driven through `navchat eval`, `navchat replay`, `navchat up` and the gRPC stubs.
 
-A game with the scripted guide and the teacher reaches the goal; N=3 forks 9 branches that run
-concurrently and keeps the one the confidence rule picks; the guide killed mid-evaluation and
+A game with the scripted guide and the teacher reaches the goal; N=3 forks 27 branches (3 questions x 3
+answers x 3 action sequences, one argmax and two sampled) that run concurrently and keeps the most
+probable sequence; the guide killed mid-evaluation and
 restarted loses no episode; --resume after a killed run gives the same results files as an
 uninterrupted run; replay reproduces a game; a navigator credential cannot obtain scores; navchat up
 stops everything on Ctrl-C."""
@@ -87,7 +88,7 @@ try:
     guide_args = [os.path.join(B, "agents/navchat-guide"), "--address", "127.0.0.1:%d" % guide_port, "--sim", sim_addr,
                   "--data", world, "--policy", "scripted", "--token", T["guide"]]
     guide, guide_addr = serve(*guide_args)
-    _, coord_addr = serve(os.path.join(B, "clients/navchat-coordinator"), "--address", "127.0.0.1:0", "--sim", sim_addr,
+    _, coord_addr = serve(os.path.join(B, "server/navchat-coordinator"), "--address", "127.0.0.1:0", "--sim", sim_addr,
                           "--navigator", nav_addr, "--guide", guide_addr, "--navigator-token", T["nav"],
                           "--guide-name", "guide")
 
@@ -179,13 +180,13 @@ try:
                      for f in ("results_all.json", "results_target.json", "gps_all.csv")),
                  "--resume gives the same results files as the uninterrupted run")
 
-    # 6. RMM with N=3: 9 branches, concurrently, the confidence rule's pick kept; with a learned navigator.
+    # 6. RMM with N=3: 27 branches, concurrently, the most probable sequence kept; with a learned navigator.
     ckpt = os.path.join(tmp, "nav")
     subprocess.run([NAVCHAT, "train", "navigator", "--data", world, "--iterations", "3", "--batch", "4", "--out", ckpt],
                    check=True, capture_output=True)
     _, nav2_addr = serve(os.path.join(B, "agents/navchat-navigator"), "--address", "127.0.0.1:0", "--sim", sim_addr,
                          "--data", world, "--policy", "learned:" + ckpt, log="navchat-navigator-learned")
-    _, coord2_addr = serve(os.path.join(B, "clients/navchat-coordinator"), "--address", "127.0.0.1:0", "--sim", sim_addr,
+    _, coord2_addr = serve(os.path.join(B, "server/navchat-coordinator"), "--address", "127.0.0.1:0", "--sim", sim_addr,
                            "--navigator", nav2_addr, "--guide", "127.0.0.1:%d" % guide_port, "--navigator-token",
                            T["nav"], "--guide-name", "guide", log="navchat-coordinator-learned")
     coord2 = arpc.CoordinatorStub(grpc.insecure_channel(coord2_addr))
@@ -193,16 +194,26 @@ try:
     rec = coord2.PlayGame(apb.PlayGameRequest(episode_id=episode, options=opts), metadata=[("authorization", "Bearer " + T["eval"])])
     choice = rec.branch_choices[0]
     values = [b.value for b in choice.branches]
-    means = [sum(b.log_probs) / len(b.log_probs) for b in choice.branches]
-    checks.check(len(choice.branches) == 9, "N=3 rolls out 9 branches")
+    sums = [sum(b.log_probs) for b in choice.branches]
+    checks.check(len(choice.branches) == 27, "N=3 rolls out 27 branches")
+    checks.check(sorted(set((b.question_index, b.answer_index, b.rollout_index) for b in choice.branches)) ==
+                 [(q, a, k) for q in range(3) for a in range(3) for k in range(3)],
+                 "3 questions x 3 answers x 3 action sequences")
     checks.check(choice.concurrent > 1, "the branches ran concurrently (at most %d in flight at once)" % choice.concurrent)
-    checks.check(all(abs(v - m) < 1e-9 for v, m in zip(values, means)), "each branch's value is its mean action log-probability")
+    checks.check(all(abs(v - m) < 1e-9 for v, m in zip(values, sums)), "each branch's value is its summed action log-probability")
+    sampled_differ = any(list(choice.branches[i].actions) != list(choice.branches[i - i % 3].actions)
+                         for i in range(27) if i % 3 > 0)
+    checks.check(sampled_differ, "sampled action sequences leave the argmax one (the branches differ in actions, not only words)")
     top = max(values)
-    checks.check(choice.chosen == min(i for i in range(9) if values[i] >= top - 1e-5),
-                 "the chosen branch has the highest confidence (ties within 1e-5: the first)")
-    kept = list(rec.actions[:len(choice.branches[choice.chosen].actions)])
-    checks.check(kept == list(choice.branches[choice.chosen].actions) and rec.exchanges[0].answer == choice.branches[choice.chosen].answer,
-                 "the game goes on with the chosen branch's dialogue and actions")
+    checks.check(choice.chosen == min(i for i in range(27) if values[i] >= top - 1e-5),
+                 "the chosen branch has the highest probability (ties within 1e-5: the first)")
+    adopted = choice.adopted_actions
+    kept = list(rec.actions[:adopted])
+    checks.check(0 < adopted <= 4 and kept == list(choice.branches[choice.chosen].actions)[:adopted] and
+                 rec.exchanges[0].answer == choice.branches[choice.chosen].answer,
+                 "the game goes on with the chosen branch's dialogue and its first %d actions" % adopted)
+    checks.check(len(rec.exchanges) < 2 or rec.exchanges[1].nav_idx == adopted,
+                 "the next question comes after the adopted actions (every 4)")
     checks.check(rec.HasField("score"), "the evaluator's N=3 game is scored")
     n3 = os.path.join(tmp, "n3")
     r = navchat("eval", "--coordinator", coord2_addr, "--token", T["eval"], "--split", "val_unseen", "--branches", "3",
@@ -213,10 +224,15 @@ try:
                  "replay reproduces an N=3 game of the learned navigator, branch choices included")
     rec = coord2.PlayGame(apb.PlayGameRequest(episode_id=episode, options=apb.GameOptions(branches=3, budget=30, seed=5)),
                           metadata=[("authorization", "Bearer " + T["eval"])])
-    # Start + one N=3 question (15 calls) fit; a second would not, so it is a plain exchange; the game ends at
-    # the budget (or its stop). Score and Close at the end come on top.
-    checks.check(rec.calls <= 30 + 2 and rec.end_reason in ("budget", "stopped") and len(rec.branch_choices) == 1,
-                 "a budget of 30 calls affords one N=3 question and bounds the game (%d calls, %s)" % (rec.calls, rec.end_reason))
+    # One N=3 question is 1 Ask + 3 Answers + 1 Fork + 27 Rollouts + Close + up to 4 Acts: more than 30, so
+    # the game plays plain exchanges; the budget (Score and Close at the end included) bounds it.
+    checks.check(rec.calls <= 30 and rec.end_reason in ("budget", "stopped") and len(rec.branch_choices) == 0,
+                 "a budget of 30 calls bounds the game, N=3 steps it cannot afford become plain ones (%d calls, %s)"
+                 % (rec.calls, rec.end_reason))
+    rec = coord2.PlayGame(apb.PlayGameRequest(episode_id=episode, options=apb.GameOptions(branches=3, budget=60, seed=5)),
+                          metadata=[("authorization", "Bearer " + T["eval"])])
+    checks.check(rec.calls <= 60 and len(rec.branch_choices) == 1,
+                 "a budget of 60 affords one N=3 question (%d calls, %s)" % (rec.calls, rec.end_reason))
     try:
         coord2.PlayGame(apb.PlayGameRequest(episode_id="no-such-episode"), metadata=[("authorization", "Bearer " + T["eval"])])
         checks.check(False, "an unknown episode is refused")

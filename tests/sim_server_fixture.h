@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
-#include "clients/sim_client.h"
+#include "sim_client/sim_client.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "server/simulator_service.h"
@@ -53,7 +53,7 @@ class SimServerTest : public ::testing::Test {
     server_ = *std::move(srv);
     address_ = absl::StrCat("127.0.0.1:", server_->port());
   }
-  clients::SimClient As(const char* token) { return clients::SimClient::Connect(address_, token); }
+  sim_client::SimClient As(const char* token) { return sim_client::SimClient::Connect(address_, token); }
 
   // One action towards `next` (a neighbour id): forward when it is first in view; else turn (or tilt)
   // so that it becomes first.
@@ -72,7 +72,7 @@ class SimServerTest : public ::testing::Test {
   }
 
   // Drives the session to its goal room with the guide's planner view; returns the actions taken.
-  int WalkToGoal(clients::SimClient& nav, clients::SimClient& guide, v1::Observation obs) {
+  int WalkToGoal(sim_client::SimClient& nav, sim_client::SimClient& guide, v1::Observation obs) {
     int actions = 0;
     while (actions < 80) {
       auto plan = guide.PlannerView(obs.session_id());

@@ -26,7 +26,7 @@ TEST_F(SimServerTest, PlayStreamPlaysAnEpisodeAndReportsErrorsInBand) {
   auto obs = nav.Start("0", "guide1");
   ASSERT_TRUE(obs.ok()) << obs.status();
   const std::string id = obs->session_id();
-  std::unique_ptr<clients::PlayStream> play = nav.Play();
+  std::unique_ptr<sim_client::PlayStream> play = nav.Play();
   auto observed = play->Step(id, v1::ACTION_UNSPECIFIED);
   ASSERT_TRUE(observed.ok()) << observed.status();
   EXPECT_EQ(observed->viewpoint(), obs->viewpoint());
@@ -178,7 +178,7 @@ TEST_F(SimServerTest, DeadlinesAndMessageSizeAreLimits) {
   auto st = nav.Close(ids).status();
   EXPECT_EQ(st.code(), absl::StatusCode::kResourceExhausted) << st;
   EXPECT_FALSE(st.message().empty());
-  clients::SimClient hurried(grpc::CreateChannel(address_, grpc::InsecureChannelCredentials()), kNav,
+  sim_client::SimClient hurried(grpc::CreateChannel(address_, grpc::InsecureChannelCredentials()), kNav,
                              absl::Milliseconds(-1));  // already past when the call starts
   st = hurried.ListEpisodes("").status();
   EXPECT_EQ(st.code(), absl::StatusCode::kDeadlineExceeded) << st;
@@ -237,24 +237,26 @@ TEST_F(TlsTest, TlsServesOnlyTrustingClientsAndMutualTlsOnlyCertifiedOnes) {
   tls.tls_cert_file = server_cert_ + ".pem";
   tls.tls_key_file = server_cert_ + ".key";
   Restart({}, tls);
-  auto channel = clients::MakeChannel(address_, {.tls_ca_file = server_cert_ + ".pem"});
+  auto channel = navchat::rpc::MakeChannel(address_, {.tls_ca_file = server_cert_ + ".pem"});
   ASSERT_TRUE(channel.ok()) << channel.status();
-  clients::SimClient secure(*channel, kNav, absl::Seconds(10));
+  sim_client::SimClient secure(*channel, kNav, absl::Seconds(10));
   auto scenes = secure.ListScenes();
   EXPECT_TRUE(scenes.ok()) << scenes.status();
-  clients::SimClient plain(grpc::CreateChannel(address_, grpc::InsecureChannelCredentials()), kNav, absl::Seconds(3));
+  sim_client::SimClient plain(grpc::CreateChannel(address_, grpc::InsecureChannelCredentials()), kNav, absl::Seconds(3));
   EXPECT_EQ(plain.ListScenes().status().code(), absl::StatusCode::kUnavailable);
 
   tls.tls_client_ca_file = client_cert_ + ".pem";
   Restart({}, tls);
-  clients::SimClient no_cert(*clients::MakeChannel(address_, {.tls_ca_file = server_cert_ + ".pem"}), kNav,
-                             absl::Seconds(3));
+  // Fail fast rather than wait for a server that will never accept this client.
+  sim_client::SimClient no_cert(
+      *navchat::rpc::MakeChannel(address_, {.tls_ca_file = server_cert_ + ".pem", .wait_for_ready = false}), kNav,
+      absl::Seconds(3));
   EXPECT_EQ(no_cert.ListScenes().status().code(), absl::StatusCode::kUnavailable);
-  auto certified = clients::MakeChannel(address_, {.tls_ca_file = server_cert_ + ".pem",
+  auto certified = navchat::rpc::MakeChannel(address_, {.tls_ca_file = server_cert_ + ".pem",
                                                    .tls_cert_file = client_cert_ + ".pem",
                                                    .tls_key_file = client_cert_ + ".key"});
   ASSERT_TRUE(certified.ok());
-  clients::SimClient with_cert(*certified, kNav, absl::Seconds(10));
+  sim_client::SimClient with_cert(*certified, kNav, absl::Seconds(10));
   EXPECT_TRUE(with_cert.ListScenes().ok());
 
   // Bad files are named.
@@ -267,7 +269,7 @@ TEST_F(TlsTest, TlsServesOnlyTrustingClientsAndMutualTlsOnlyCertifiedOnes) {
   EXPECT_EQ(failed.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(failed.status().message(), HasSubstr("--tls-key"));
   EXPECT_THAT(failed.status().message(), HasSubstr("missing.key"));
-  EXPECT_EQ(clients::MakeChannel(address_, {.tls_ca_file = "/nonexistent.pem"}).status().code(),
+  EXPECT_EQ(navchat::rpc::MakeChannel(address_, {.tls_ca_file = "/nonexistent.pem"}).status().code(),
             absl::StatusCode::kInvalidArgument);
 }
 

@@ -1,8 +1,10 @@
-#include "server/grpc_status.h"
+#include "rpc/status.h"
 
 #include <string>
 
-namespace navchat::server {
+#include "absl/strings/str_cat.h"
+
+namespace navchat::rpc {
 
 #define NAVCHAT_SAME_CODE(absl_name, grpc_name)                  \
   static_assert(static_cast<int>(absl::StatusCode::absl_name) == \
@@ -33,4 +35,13 @@ absl::Status FromGrpc(const grpc::Status& status) {
   return absl::Status(static_cast<absl::StatusCode>(status.error_code()), status.error_message());
 }
 
-}  // namespace navchat::server
+absl::Status FromGrpc(const grpc::Status& status, absl::string_view where) {
+  return Annotate(FromGrpc(status), where);
+}
+
+absl::Status Annotate(const absl::Status& status, absl::string_view where) {
+  if (status.ok()) return status;
+  return absl::Status(status.code(), absl::StrCat(where, ": ", status.message()));
+}
+
+}  // namespace navchat::rpc

@@ -1,9 +1,11 @@
-// The agent servers: Navigator (ask, roll out) and Guide (answer) over the registry's agents. They keep
-// no per-game state: the navigator's recurrent state goes back to the caller as a blob. The navigator
-// reaches the simulator with its caller's credential; the guide reads the planner view with its own,
-// after checking that its caller may observe the session.
-#ifndef NAVCHAT_AGENTS_AGENT_SERVICE_H_
-#define NAVCHAT_AGENTS_AGENT_SERVICE_H_
+// The agent servers: Navigator (ask, roll out) and Guide (answer) over the registry's agents. Each
+// handler checks the request, converts it (engine/convert.h), makes one call into agents/rollout.h
+// over gRPC simulator ports, and converts back. They keep no per-game state: the navigator's recurrent
+// state goes back to the caller as a blob. The navigator reaches the simulator with its caller's
+// credential; the guide reads the planner view with its own, after checking that its caller may
+// observe the session.
+#ifndef NAVCHAT_AGENTS_SERVICE_AGENT_SERVICE_H_
+#define NAVCHAT_AGENTS_SERVICE_AGENT_SERVICE_H_
 
 #include <memory>
 #include <string>
@@ -13,7 +15,7 @@
 #include "navchat/v1/agents.grpc.pb.h"
 #include "simulator/world.h"
 
-namespace navchat::agents {
+namespace navchat::agents::service {
 
 // Bounds on what one call may ask for; over them is INVALID_ARGUMENT (or RESOURCE_EXHAUSTED for sizes).
 struct AgentLimits {
@@ -71,6 +73,6 @@ class GuideService final : public v1::Guide::Service {
   v1::AgentInfo info_;
 };
 
-}  // namespace navchat::agents
+}  // namespace navchat::agents::service
 
-#endif  // NAVCHAT_AGENTS_AGENT_SERVICE_H_
+#endif  // NAVCHAT_AGENTS_SERVICE_AGENT_SERVICE_H_

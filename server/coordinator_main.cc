@@ -6,9 +6,9 @@
 #include <spdlog/spdlog.h>
 
 #include "CLI/CLI.hpp"
-#include "clients/coordinator_service.h"
-#include "clients/sim_client.h"
-#include "server/serve.h"
+#include "rpc/channel.h"
+#include "rpc/serve.h"
+#include "server/coordinator_service.h"
 
 namespace {
 
@@ -20,14 +20,15 @@ int Fail(const absl::Status& status) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  namespace clients = navchat::clients;
+  namespace rpc = navchat::rpc;
   CLI::App app{"navchat-coordinator: dialogue games and RMM branch rollouts between agent servers (gRPC)"};
-  navchat::server::ListenOptions listen;
+  rpc::ListenOptions listen;
   listen.address = "127.0.0.1:50054";
   std::string sim = "127.0.0.1:50051", navigator = "127.0.0.1:50052", guide = "127.0.0.1:50053";
   std::string token, token_file, guide_name = "guide", log_level = "info";
-  clients::ChannelOptions tls;
-  double retry_seconds = 30, grace_seconds = 5;
+  rpc::ChannelOptions tls;
+  int max_concurrency = 32;
+  double call_deadline_seconds = 60, grace_seconds = 5;
   app.add_option("--address", listen.address)->capture_default_str();
   app.add_option("--sim", sim, "the simulator")->capture_default_str();
   app.add_option("--navigator", navigator, "the navigator agent")->capture_default_str();
@@ -36,8 +37,13 @@ int main(int argc, char** argv) {
   app.add_option("--navigator-token", token, "the navigator credential that owns the games' sessions");
   app.add_option("--navigator-token-file", token_file, "the same, from a file");
   app.add_option("--guide-name", guide_name, "the guide credential's name, which each session names")->capture_default_str();
-  app.add_option("--retry-seconds", retry_seconds, "how long a call is retried while its service is unavailable")
+  app.add_option("--call-deadline-seconds", call_deadline_seconds,
+                 "each simulator or agent call's deadline; a call waits this long for a service that is restarting")
       ->capture_default_str();
+  app.add_option("--max-concurrency", max_concurrency, "branch rollouts and answers in flight, over all games")
+      ->capture_default_str();
+  app.add_option("--tls-client-cert", tls.tls_cert_file, "PEM client certificate for upstreams that ask for one");
+  app.add_option("--tls-client-key", tls.tls_key_file, "PEM key of --tls-client-cert");
   app.add_option("--max-threads", listen.max_threads)->capture_default_str();
   app.add_option("--tls-cert", listen.tls_cert_file, "PEM certificate chain: serve TLS only");
   app.add_option("--tls-key", listen.tls_key_file, "PEM private key of --tls-cert");
@@ -45,29 +51,29 @@ int main(int argc, char** argv) {
   app.add_option("--log-level", log_level)->capture_default_str();
   app.set_config("--config", "", "a TOML/INI file of these flags (flag = value)");
   CLI11_PARSE(app, argc, argv);
-  navchat::server::BlockStopSignals();
+  rpc::BlockStopSignals();
   spdlog::set_default_logger(spdlog::stderr_color_mt("navchat-coordinator"));
   spdlog::set_level(spdlog::level::from_str(log_level));
-  absl::StatusOr<std::string> credential = clients::ReadCredential(token, token_file, "navigator");
+  absl::StatusOr<std::string> credential = rpc::ReadCredential(token, token_file, "navigator");
   if (!credential.ok()) return Fail(credential.status());
   token = *credential;
   if (token.empty()) return Fail(absl::InvalidArgumentError("--navigator-token or --navigator-token-file: required"));
-  clients::GameEndpoints endpoints;
-  for (auto [address, channel] : {std::pair{&sim, &endpoints.simulator}, std::pair{&navigator, &endpoints.navigator},
-                                  std::pair{&guide, &endpoints.guide}}) {
-    auto c = clients::MakeChannel(*address, tls);
+  navchat::server::CoordinatorOptions options;
+  for (auto [address, channel] : {std::pair{&sim, &options.simulator}, std::pair{&navigator, &options.navigator},
+                                  std::pair{&guide, &options.guide}}) {
+    auto c = rpc::MakeChannel(*address, tls);
     if (!c.ok()) return Fail(c.status());
     *channel = *c;
   }
-  endpoints.navigator_token = token;
-  endpoints.guide_name = guide_name;
-  clients::RetryPolicy retry;
-  retry.give_up_after = absl::Seconds(retry_seconds);
-  clients::CoordinatorService service(endpoints, retry);
+  options.navigator_token = token;
+  options.guide_name = guide_name;
+  options.call_deadline = absl::Seconds(call_deadline_seconds);
+  options.max_concurrency = max_concurrency;
+  navchat::server::CoordinatorService service(options);
   int port = 0;
-  auto server = navchat::server::StartGrpcServer(listen, {&service}, &port);
+  auto server = rpc::StartGrpcServer(listen, {&service}, &port);
   if (!server.ok()) return Fail(server.status());
   spdlog::info("coordinator on port {}: simulator {}, navigator {}, guide {}", port, sim, navigator, guide);
-  navchat::server::ServeUntilSignalled(server->get(), listen.address, port, absl::Seconds(grace_seconds));
+  rpc::ServeUntilSignalled(server->get(), listen.address, port, absl::Seconds(grace_seconds));
   return 0;
 }

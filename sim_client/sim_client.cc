@@ -1,41 +1,15 @@
-#include "clients/sim_client.h"
+#include "sim_client/sim_client.h"
 
 #include "absl/strings/str_cat.h"
-#include "absl/strings/strip.h"
-#include "nlohmann/json.hpp"
-#include "server/grpc_status.h"
-#include "simulator/json_util.h"
+#include "rpc/status.h"
 
-namespace navchat::clients {
+namespace navchat::sim_client {
 
 SimClient::SimClient(std::shared_ptr<grpc::Channel> channel, std::string token, absl::Duration deadline)
     : stub_(v1::Simulator::NewStub(std::move(channel))), token_(std::move(token)), deadline_(deadline) {}
 
 SimClient SimClient::Connect(const std::string& address, std::string token) {
-  return SimClient(grpc::CreateChannel(address, grpc::InsecureChannelCredentials()), std::move(token));
-}
-
-absl::StatusOr<std::shared_ptr<grpc::Channel>> MakeChannel(const std::string& address,
-                                                           const ChannelOptions& options) {
-  grpc::ChannelArguments args;
-  args.SetMaxReceiveMessageSize(64 << 20);
-  if (options.tls_ca_file.empty() && options.tls_cert_file.empty()) {
-    return grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args);
-  }
-  grpc::SslCredentialsOptions ssl;
-  const std::pair<const std::string*, std::string*> files[] = {{&options.tls_ca_file, &ssl.pem_root_certs},
-                                                               {&options.tls_cert_file, &ssl.pem_cert_chain},
-                                                               {&options.tls_key_file, &ssl.pem_private_key}};
-  for (const auto& [path, out] : files) {
-    if (path->empty()) continue;
-    absl::StatusOr<std::string> pem = sim::json::ReadFile(*path);
-    if (!pem.ok()) return absl::InvalidArgumentError(absl::StrCat("TLS: ", pem.status().message()));
-    *out = *std::move(pem);
-  }
-  if (ssl.pem_cert_chain.empty() != ssl.pem_private_key.empty()) {
-    return absl::InvalidArgumentError("TLS: a client certificate needs its key, and a key its certificate");
-  }
-  return grpc::CreateCustomChannel(address, grpc::SslCredentials(ssl), args);
+  return SimClient(*rpc::MakeChannel(address), std::move(token));
 }
 
 absl::StatusOr<v1::Observation> PlayStream::Step(const std::string& session_id, v1::Action action) {
@@ -46,7 +20,7 @@ absl::StatusOr<v1::Observation> PlayStream::Step(const std::string& session_id, 
   v1::PlayResponse response;
   if (!stream_->Write(request) || !stream_->Read(&response)) {
     finished_ = true;
-    return server::FromGrpc(stream_->Finish());
+    return rpc::FromGrpc(stream_->Finish());
   }
   if (response.code() != 0) {
     return absl::Status(static_cast<absl::StatusCode>(response.code()), response.error());
@@ -58,7 +32,7 @@ absl::Status PlayStream::Finish() {
   if (finished_) return absl::OkStatus();
   finished_ = true;
   stream_->WritesDone();
-  return server::FromGrpc(stream_->Finish());
+  return rpc::FromGrpc(stream_->Finish());
 }
 
 std::unique_ptr<PlayStream> SimClient::Play() {
@@ -68,23 +42,8 @@ std::unique_ptr<PlayStream> SimClient::Play() {
   return play;
 }
 
-absl::StatusOr<std::string> ReadCredential(const std::string& token, const std::string& file, const std::string& role) {
-  if (file.empty()) return token;
-  absl::StatusOr<std::string> text = sim::json::ReadFile(file);
-  if (!text.ok()) return text.status();
-  nlohmann::json j = nlohmann::json::parse(*text, nullptr, false);
-  if (j.is_object()) {
-    if (!j.contains(role) || !j[role].is_string()) {
-      return absl::InvalidArgumentError(absl::StrCat(file, ": no \"", role, "\" token"));
-    }
-    return j[role].get<std::string>();
-  }
-  return std::string(absl::StripAsciiWhitespace(*text));
-}
-
 void SimClient::Prepare(grpc::ClientContext* context) const {
-  context->AddMetadata("authorization", "Bearer " + token_);
-  context->set_deadline(std::chrono::system_clock::now() + absl::ToChronoMilliseconds(deadline_));
+  rpc::PrepareCall(context, token_, deadline_);
 }
 
 namespace {
@@ -92,7 +51,7 @@ template <typename Response, typename Call>
 absl::StatusOr<Response> Invoke(Call call) {
   Response response;
   grpc::Status status = call(&response);
-  if (!status.ok()) return server::FromGrpc(status);
+  if (!status.ok()) return rpc::FromGrpc(status);
   return response;
 }
 }  // namespace
@@ -213,4 +172,4 @@ absl::StatusOr<int> SimClient::LoadEpisodes(const std::string& split, const std:
 
 #undef NAVCHAT_RPC
 
-}  // namespace navchat::clients
+}  // namespace navchat::sim_client

@@ -1,8 +1,9 @@
 // What every navchat gRPC server process shares: listening (plaintext or TLS), limits, health checking
 // and reflection, the {"listening": ...} line on stdout, and a graceful stop on SIGTERM/SIGINT.
-#ifndef NAVCHAT_SERVER_SERVE_H_
-#define NAVCHAT_SERVER_SERVE_H_
+#ifndef NAVCHAT_RPC_SERVE_H_
+#define NAVCHAT_RPC_SERVE_H_
 
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -11,7 +12,7 @@
 #include "absl/time/time.h"
 #include "grpcpp/grpcpp.h"
 
-namespace navchat::server {
+namespace navchat::rpc {
 
 struct ListenOptions {
   std::string address = "127.0.0.1:0";
@@ -38,7 +39,10 @@ void BlockStopSignals();
 // down giving in-flight calls `grace`, and returns once it has stopped.
 void ServeUntilSignalled(grpc::Server* server, const std::string& address, int port, absl::Duration grace,
                          const std::string& extra_json = "");
+// The same for a server object of another kind: `shutdown(grace)` on the signal, `wait()` until it stops.
+void ServeUntilSignalled(const std::function<void(absl::Duration)>& shutdown, const std::function<void()>& wait,
+                         const std::string& address, int port, absl::Duration grace, const std::string& extra_json = "");
 
-}  // namespace navchat::server
+}  // namespace navchat::rpc
 
-#endif  // NAVCHAT_SERVER_SERVE_H_
+#endif  // NAVCHAT_RPC_SERVE_H_

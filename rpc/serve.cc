@@ -1,4 +1,4 @@
-#include "server/serve.h"
+#include "rpc/serve.h"
 
 #include <csignal>
 #include <iostream>
@@ -10,13 +10,13 @@
 #include "absl/strings/str_cat.h"
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/health_check_service_interface.h"
-#include "simulator/json_util.h"
+#include "rpc/channel.h"
 
-namespace navchat::server {
+namespace navchat::rpc {
 namespace {
 
 absl::StatusOr<std::string> ReadPem(const std::string& path, absl::string_view what) {
-  absl::StatusOr<std::string> text = sim::json::ReadFile(path);
+  absl::StatusOr<std::string> text = ReadTextFile(path);
   if (!text.ok()) return absl::InvalidArgumentError(absl::StrCat(what, ": ", text.status().message()));
   if (text->find("-----BEGIN") == std::string::npos) {
     return absl::InvalidArgumentError(absl::StrCat(what, ": ", path, " is not a PEM file"));
@@ -93,8 +93,8 @@ void BlockStopSignals() {
   pthread_sigmask(SIG_BLOCK, &s, nullptr);
 }
 
-void ServeUntilSignalled(grpc::Server* server, const std::string& address, int port, absl::Duration grace,
-                         const std::string& extra_json) {
+void ServeUntilSignalled(const std::function<void(absl::Duration)>& shutdown, const std::function<void()>& wait,
+                         const std::string& address, int port, absl::Duration grace, const std::string& extra_json) {
   const std::string host = address.substr(0, address.rfind(':'));
   std::cout << "{\"listening\": \"" << host << ":" << port << "\"" << extra_json << "}" << std::endl;
   std::thread stopper([&] {
@@ -102,10 +102,16 @@ void ServeUntilSignalled(grpc::Server* server, const std::string& address, int p
     int signal = 0;
     sigwait(&s, &signal);
     spdlog::info("signal {}: shutting down (in-flight calls finish, new ones are refused)", signal);
-    server->Shutdown(std::chrono::system_clock::now() + absl::ToChronoSeconds(grace));
+    shutdown(grace);
   });
-  server->Wait();
+  wait();
   stopper.join();
 }
 
-}  // namespace navchat::server
+void ServeUntilSignalled(grpc::Server* server, const std::string& address, int port, absl::Duration grace,
+                         const std::string& extra_json) {
+  ServeUntilSignalled([server](absl::Duration g) { server->Shutdown(std::chrono::system_clock::now() + absl::ToChronoSeconds(g)); },
+                      [server] { server->Wait(); }, address, port, grace, extra_json);
+}
+
+}  // namespace navchat::rpc

@@ -1,7 +1,7 @@
 // A small client over the Simulator stub: one method per RPC, absl::StatusOr results, the bearer
 // token attached to every call, a per-call deadline. Thread-safe (the stub is).
-#ifndef NAVCHAT_CLIENTS_SIM_CLIENT_H_
-#define NAVCHAT_CLIENTS_SIM_CLIENT_H_
+#ifndef NAVCHAT_SIM_CLIENT_SIM_CLIENT_H_
+#define NAVCHAT_SIM_CLIENT_SIM_CLIENT_H_
 
 #include <memory>
 #include <string>
@@ -11,18 +11,9 @@
 #include "absl/time/time.h"
 #include "grpcpp/grpcpp.h"
 #include "navchat/v1/simulator.grpc.pb.h"
+#include "rpc/channel.h"
 
-namespace navchat::clients {
-
-// How to reach a server: plaintext, or TLS with a CA to trust (and a client certificate when the
-// server asks for one). PEM files.
-struct ChannelOptions {
-  std::string tls_ca_file;
-  std::string tls_cert_file;
-  std::string tls_key_file;
-};
-// InvalidArgument naming the file when a PEM file cannot be read.
-absl::StatusOr<std::shared_ptr<grpc::Channel>> MakeChannel(const std::string& address, const ChannelOptions& options);
+namespace navchat::sim_client {
 
 // A Play stream: one response per request, in order; per-step errors come back as statuses and
 // leave the stream open. Not thread-safe.
@@ -40,14 +31,10 @@ class PlayStream {
   bool finished_ = false;
 };
 
-// A credential: `token` itself, or read from `file` — a file holding the token alone, or `navchat up`'s
-// tokens.json (its `role` entry). Errors name the file.
-absl::StatusOr<std::string> ReadCredential(const std::string& token, const std::string& file, const std::string& role);
-
 class SimClient {
  public:
   SimClient(std::shared_ptr<grpc::Channel> channel, std::string token, absl::Duration deadline = absl::Seconds(30));
-  // An insecure channel to `address` (loopback and tests).
+  // A plaintext channel to `address` (loopback and tests).
   static SimClient Connect(const std::string& address, std::string token);
 
   absl::StatusOr<v1::ListScenesResponse> ListScenes();
@@ -74,6 +61,6 @@ class SimClient {
   absl::Duration deadline_;
 };
 
-}  // namespace navchat::clients
+}  // namespace navchat::sim_client
 
-#endif  // NAVCHAT_CLIENTS_SIM_CLIENT_H_
+#endif  // NAVCHAT_SIM_CLIENT_SIM_CLIENT_H_

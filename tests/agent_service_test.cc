@@ -6,13 +6,13 @@
 #include <unistd.h>
 
 #include "absl/strings/str_cat.h"
-#include "agents/agent_service.h"
+#include "agents/service/agent_service.h"
 #include "agents/step_batcher.h"
 #include "agents/training.h"
-#include "clients/sim_client.h"
+#include "sim_client/sim_client.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "server/serve.h"
+#include "rpc/serve.h"
 #include "server/simulator_service.h"
 #include "simulator/house_gen.h"
 
@@ -59,13 +59,13 @@ class AgentServersTest : public ::testing::Test {
     const std::string spec = policy == "learned" ? "learned:" + *dir_ + "/nav" : policy;
     auto nav = MakeNavigator(spec, *features_, 1, max_batch);
     ASSERT_TRUE(nav.ok()) << nav.status();
-    navigator_ = std::make_unique<NavigatorService>(*world_, *std::move(nav), MakeSpeaker("scripted", *features_).value(),
-                                                    channel_, NavigatorService::Options{spec, "scripted", kAdmin, {}});
-    guide_ = std::make_unique<GuideService>(*world_, MakeSpeaker("scripted", *features_).value(), channel_,
-                                            GuideService::Options{"scripted", kGuide, {}});
-    server::ListenOptions listen;
+    navigator_ = std::make_unique<service::NavigatorService>(*world_, *std::move(nav), MakeSpeaker("scripted", *features_).value(),
+                                                    channel_, service::NavigatorService::Options{spec, "scripted", kAdmin, {}});
+    guide_ = std::make_unique<service::GuideService>(*world_, MakeSpeaker("scripted", *features_).value(), channel_,
+                                            service::GuideService::Options{"scripted", kGuide, {}});
+    rpc::ListenOptions listen;
     listen.max_message_bytes = 64 << 10;
-    auto server = server::StartGrpcServer(listen, {navigator_.get(), guide_.get()}, &port_);
+    auto server = rpc::StartGrpcServer(listen, {navigator_.get(), guide_.get()}, &port_);
     ASSERT_TRUE(server.ok()) << server.status();
     agents_ = *std::move(server);
     auto ch = grpc::CreateChannel(absl::StrCat("127.0.0.1:", port_), grpc::InsecureChannelCredentials());
@@ -77,7 +77,7 @@ class AgentServersTest : public ::testing::Test {
   }
 
   std::string Start(int episode = 0, const char* token = kNav) {
-    auto obs = clients::SimClient::Connect(sim_address_, token).Start((*episodes_)[episode].view.id, "guide1");
+    auto obs = sim_client::SimClient::Connect(sim_address_, token).Start((*episodes_)[episode].view.id, "guide1");
     EXPECT_TRUE(obs.ok()) << obs.status();
     return obs.ok() ? obs->session_id() : "";
   }
@@ -113,8 +113,8 @@ class AgentServersTest : public ::testing::Test {
   std::unique_ptr<server::Server> sim_;
   std::string sim_address_;
   std::shared_ptr<grpc::Channel> channel_;
-  std::unique_ptr<NavigatorService> navigator_;
-  std::unique_ptr<GuideService> guide_;
+  std::unique_ptr<service::NavigatorService> navigator_;
+  std::unique_ptr<service::GuideService> guide_;
   std::unique_ptr<grpc::Server> agents_;
   int port_ = 0;
   std::unique_ptr<v1::Navigator::Stub> nav_stub_;
@@ -141,7 +141,7 @@ TEST_F(AgentServersTest, TheTeacherRollsOutToTheGoalRoomInPieces) {
     state = out.state();
   }
   ASSERT_TRUE(out.stopped());
-  auto score = clients::SimClient::Connect(sim_address_, kAdmin).Score(session);
+  auto score = sim_client::SimClient::Connect(sim_address_, kAdmin).Score(session);
   ASSERT_TRUE(score.ok());
   EXPECT_TRUE(score->success()) << "nav error " << score->nav_error() << " after " << actions << " actions";
 }
@@ -162,7 +162,7 @@ TEST_F(AgentServersTest, TheStateBlobContinuesARolloutExactlyAndForks) {
     EXPECT_LE(all.log_probs(k), 0);
   }
   // A branch: fork the session, copy the blob; both continue the same way.
-  auto forks = clients::SimClient::Connect(sim_address_, kNav).Fork(pieces, 2);
+  auto forks = sim_client::SimClient::Connect(sim_address_, kNav).Fork(pieces, 2);
   ASSERT_TRUE(forks.ok());
   v1::RolloutResponse a, b;
   ASSERT_TRUE(Rollout((*forks)[0].session_id(), 4, first.state(), &a).ok());

@@ -10,9 +10,9 @@
 
 #include "CLI/CLI.hpp"
 #include "absl/strings/str_cat.h"
-#include "agents/agent_service.h"
-#include "clients/sim_client.h"
-#include "server/serve.h"
+#include "agents/service/agent_service.h"
+#include "rpc/channel.h"
+#include "rpc/serve.h"
 #include "simulator/sample_world.h"
 
 namespace {
@@ -31,15 +31,15 @@ int Fail(const absl::Status& status) {
 
 int main(int argc, char** argv) {
   CLI::App app{absl::StrCat("navchat-", NAVCHAT_AGENT_ROLE, ": the ", NAVCHAT_AGENT_ROLE, " agent server (gRPC)")};
-  navchat::server::ListenOptions listen;
+  navchat::rpc::ListenOptions listen;
   listen.address = kNavigator ? "127.0.0.1:50052" : "127.0.0.1:50053";
   std::string sim_address = "127.0.0.1:50051", data, features_tsv, policy = kNavigator ? "learned:ckpt/nav" : "scripted";
   std::string questioner = "scripted", token, token_file, log_level = "info";
-  navchat::clients::ChannelOptions sim_tls;
+  navchat::rpc::ChannelOptions sim_tls;
   uint64_t seed = 1;
   int max_batch = 32, torch_threads = 1;
   double grace_seconds = 5;
-  agents::AgentLimits limits;
+  agents::service::AgentLimits limits;
   app.add_option("--address", listen.address, "host:port to listen on")->capture_default_str();
   app.add_option("--sim", sim_address, "the simulator's host:port")->capture_default_str();
   app.add_option("--sim-tls-ca", sim_tls.tls_ca_file, "PEM CA of a TLS simulator");
@@ -71,7 +71,7 @@ int main(int argc, char** argv) {
   app.add_option("--log-level", log_level)->capture_default_str();
   app.set_config("--config", "", "a TOML/INI file of these flags (flag = value)");
   CLI11_PARSE(app, argc, argv);
-  navchat::server::BlockStopSignals();
+  navchat::rpc::BlockStopSignals();
   torch::set_num_threads(std::max(1, torch_threads));
   // OpenBLAS (Debian's pthread build) keeps a thread pool of its own for every GEMM; a server's many
   // small concurrent GEMMs run several times faster without it.
@@ -80,7 +80,7 @@ int main(int argc, char** argv) {
   spdlog::set_level(spdlog::level::from_str(log_level));
 
   absl::StatusOr<std::string> credential =
-      navchat::clients::ReadCredential(token, token_file, kNavigator ? "admin" : "guide");
+      navchat::rpc::ReadCredential(token, token_file, kNavigator ? "admin" : "guide");
   if (!credential.ok()) return Fail(credential.status());
   if (!kNavigator && credential->empty()) return Fail(absl::InvalidArgumentError("--token or --token-file: the guide's credential"));
   absl::StatusOr<std::shared_ptr<const sim::World>> world =
@@ -95,7 +95,7 @@ int main(int argc, char** argv) {
     if (!tsv.ok()) return Fail(tsv.status());
     features = *std::move(tsv);
   }
-  absl::StatusOr<std::shared_ptr<grpc::Channel>> channel = navchat::clients::MakeChannel(sim_address, sim_tls);
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> channel = navchat::rpc::MakeChannel(sim_address, sim_tls);
   if (!channel.ok()) return Fail(channel.status());
 
   std::unique_ptr<grpc::Service> service;
@@ -104,19 +104,19 @@ int main(int argc, char** argv) {
     if (!navigator.ok()) return Fail(navigator.status());
     auto asker = agents::MakeSpeaker(questioner, features, seed);
     if (!asker.ok()) return Fail(asker.status());
-    service = std::make_unique<agents::NavigatorService>(
+    service = std::make_unique<agents::service::NavigatorService>(
         *world, *std::move(navigator), *std::move(asker), *channel,
-        agents::NavigatorService::Options{policy, questioner, *credential, limits});
+        agents::service::NavigatorService::Options{policy, questioner, *credential, limits});
   } else {
     auto guide = agents::MakeSpeaker(policy, features, seed);
     if (!guide.ok()) return Fail(guide.status());
-    service = std::make_unique<agents::GuideService>(*world, *std::move(guide), *channel,
-                                                     agents::GuideService::Options{policy, *credential, limits});
+    service = std::make_unique<agents::service::GuideService>(*world, *std::move(guide), *channel,
+                                                     agents::service::GuideService::Options{policy, *credential, limits});
   }
   int port = 0;
-  auto server = navchat::server::StartGrpcServer(listen, {service.get()}, &port);
+  auto server = navchat::rpc::StartGrpcServer(listen, {service.get()}, &port);
   if (!server.ok()) return Fail(server.status());
   spdlog::info("{} '{}' on port {}, simulator {}", NAVCHAT_AGENT_ROLE, policy, port, sim_address);
-  navchat::server::ServeUntilSignalled(server->get(), listen.address, port, absl::Seconds(grace_seconds));
+  navchat::rpc::ServeUntilSignalled(server->get(), listen.address, port, absl::Seconds(grace_seconds));
   return 0;
 }

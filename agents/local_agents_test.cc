@@ -1,0 +1,197 @@
+// Registry agents as in-process ports: whole games on the game engine with no agent server; the one
+// rollout loop's edge cases (no reachable goal, sampling, a kept state, LibTorch errors).
+#include "agents/local_agents.h"
+
+#include <filesystem>
+
+#include <unistd.h>
+
+#include "absl/strings/str_cat.h"
+#include "agents/rollout.h"
+#include "agents/step_batcher.h"
+#include "agents/training.h"
+#include "engine/executor.h"
+#include "engine/game.h"
+#include "engine/local_simulator.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "simulator/house_gen.h"
+
+namespace navchat::agents {
+namespace {
+
+using ::testing::HasSubstr;
+
+struct World {
+  sim::GeneratedWorld gen = sim::GenerateWorld({.houses = 4, .seed = 31}).value();
+  std::shared_ptr<const sim::World> world = sim::LoadWorldFromFiles(gen.files).value();
+  std::shared_ptr<const sim::FeatureStore> features = sim::FeatureStore::Semantic(world);
+  std::vector<sim::Episode> episodes = sim::GeneratedEpisodes(gen, *world).value();
+  std::string dir = std::filesystem::temp_directory_path() / absl::StrCat("navchat-local-", ::getpid());
+  World() {
+    episodes.resize(std::min<size_t>(episodes.size(), 6));
+    const Vocab vocab = BuildVocab(episodes, 1);
+    ModelSizes sizes;
+    sizes.vocab = vocab.size();
+    sizes.feature = features->dim();
+    torch::manual_seed(3);
+    Navigator nav(sizes);
+    EXPECT_TRUE(SaveCheckpoint(dir + "/nav", *nav, nullptr, vocab, {"navigator", sizes, "semantic", "all", "", 3, 0, ""}).ok());
+  }
+  ~World() { std::filesystem::remove_all(dir); }
+  std::shared_ptr<server::SimulatorCore> Core() const {
+    return std::make_shared<server::SimulatorCore>(world, std::vector<server::SplitEpisodes>{{"train", episodes}},
+                                                   server::CoreOptions{});
+  }
+  v1::Episode Episode(int k) const {
+    v1::Episode ep;
+    ep.set_episode_id(episodes[k].view.id);
+    ep.set_scan(episodes[k].view.scan);
+    ep.set_target(episodes[k].view.target);
+    return ep;
+  }
+};
+const World& W() {
+  static World* w = new World();
+  return *w;
+}
+
+struct InProcess {
+  std::shared_ptr<server::SimulatorCore> core = W().Core();
+  engine::LocalSimulator sim{core, {"admin", server::Role::kAdmin}};
+  LocalNavigator navigator;
+  LocalGuide guide;
+  engine::Executor executor{8};
+  engine::GameEngine engine{{&sim, &navigator, &guide, "guide"}, &executor};
+  explicit InProcess(const std::string& policy)
+      : navigator(W().world, MakeNavigator(policy, W().features).value(), MakeSpeaker("scripted", W().features).value(),
+                  &sim, &sim, AgentInfoFor("navigator", policy, "scripted")),
+        guide(W().world, MakeSpeaker("scripted", W().features).value(), &sim, AgentInfoFor("guide", "scripted")) {}
+};
+
+TEST(LocalAgentsTest, TheTeacherWinsWholeGamesInProcess) {
+  InProcess p("teacher");
+  for (int k = 0; k < 3; ++k) {
+    v1::GameOptions o;
+    auto r = p.engine.Play(W().Episode(k), o, &p.sim);
+    ASSERT_TRUE(r.ok()) << r.status();
+    EXPECT_EQ(r->end_reason(), "stopped");
+    EXPECT_TRUE(r->score().success()) << W().Episode(k).episode_id();
+    EXPECT_GT(r->exchanges_size(), 0);
+    EXPECT_EQ(r->agents().navigator().policy(), "teacher");
+  }
+  EXPECT_EQ(p.core->num_sessions(), 0);
+}
+
+TEST(LocalAgentsTest, ALearnedNavigatorPlaysRmmWithSampledRolloutsReproducibly) {
+  const std::string policy = "learned:" + W().dir + "/nav";
+  v1::GameOptions o;
+  o.set_branches(2);
+  o.set_max_actions(12);
+  o.set_seed(4);
+  InProcess a(policy), b(policy);
+  auto ra = a.engine.Play(W().Episode(0), o, &a.sim);
+  auto rb = b.engine.Play(W().Episode(0), o, &b.sim);
+  ASSERT_TRUE(ra.ok()) << ra.status();
+  ASSERT_TRUE(rb.ok()) << rb.status();
+  ASSERT_GT(ra->branch_choices_size(), 0);
+  bool sampled_differs = false;
+  for (int c = 0; c < ra->branch_choices_size(); ++c) {
+    const v1::BranchChoice& x = ra->branch_choices(c);
+    EXPECT_EQ(x.chosen(), rb->branch_choices(c).chosen());
+    for (int i = 0; i < x.branches_size(); ++i) {
+      EXPECT_EQ(x.branches(i).actions_size(), rb->branch_choices(c).branches(i).actions_size());
+      // Rollout 1 of a pair samples; rollout 0 is the argmax.
+      if (x.branches(i).rollout_index() == 1) {
+        const v1::Branch& argmax = x.branches(i - 1);
+        for (int k = 0; k < std::min(argmax.actions_size(), x.branches(i).actions_size()); ++k) {
+          sampled_differs |= argmax.actions(k) != x.branches(i).actions(k);
+        }
+      }
+    }
+  }
+  EXPECT_TRUE(sampled_differs) << "an untrained policy's samples should leave its argmax somewhere";
+  EXPECT_EQ(ra->actions_size(), rb->actions_size());
+}
+
+// A simulator port whose planner view finds no goal (every PlannerView empty).
+class NoGoal final : public engine::SimulatorPort {
+ public:
+  explicit NoGoal(engine::SimulatorPort* inner) : inner_(inner) {}
+  absl::StatusOr<v1::Observation> Start(const std::string& e, const std::string& g) override { return inner_->Start(e, g); }
+  absl::StatusOr<v1::Observation> Observe(const std::string& s) override { return inner_->Observe(s); }
+  absl::StatusOr<v1::Observation> Act(const std::string& s, v1::Action a) override { return inner_->Act(s, a); }
+  absl::StatusOr<std::vector<v1::Observation>> Fork(const std::string& s, int n) override { return inner_->Fork(s, n); }
+  absl::Status Close(const std::vector<std::string>& s) override { return inner_->Close(s); }
+  absl::StatusOr<v1::PlannerViewResponse> PlannerView(const std::string&) override { return v1::PlannerViewResponse(); }
+  absl::StatusOr<v1::Score> Score(const std::string& s) override { return inner_->Score(s); }
+
+ private:
+  engine::SimulatorPort* inner_;
+};
+
+TEST(LocalAgentsTest, WithNoReachableGoalTheTeacherStopsAndTheGuideStillAnswers) {
+  auto core = W().Core();
+  engine::LocalSimulator sim(core, {"admin", server::Role::kAdmin});
+  NoGoal none(&sim);
+  auto obs = sim.Start(W().Episode(0).episode_id(), "guide");
+  ASSERT_TRUE(obs.ok());
+  engine::RolloutRequest req;
+  req.session = obs->session_id();
+  req.target = W().Episode(0).target();
+  req.max_actions = 4;
+  auto teacher = MakeNavigator("teacher", W().features).value();
+  auto out = RunRollout(*teacher, *W().world, sim, &none, req);
+  ASSERT_TRUE(out.ok()) << out.status();
+  ASSERT_EQ(out->actions.size(), 1u);
+  EXPECT_EQ(out->actions[0], v1::ACTION_STOP);
+  auto guide = MakeSpeaker("scripted", W().features).value();
+  auto obs2 = sim.Start(W().Episode(0).episode_id(), "guide");
+  auto answers = RunAnswer(*guide, *W().world, sim, none, {obs2->session_id(), req.target, "where now?", 2, 0.6, 1});
+  ASSERT_TRUE(answers.ok()) << answers.status();
+  EXPECT_EQ(answers->size(), 2u);
+  EXPECT_FALSE((*answers)[0].text.empty());
+}
+
+TEST(LocalAgentsTest, ARolloutKeepsTheStateAfterTheAskedActions) {
+  auto core = W().Core();
+  engine::LocalSimulator sim(core, {"admin", server::Role::kAdmin});
+  auto nav = MakeNavigator("learned:" + W().dir + "/nav", W().features).value();
+  auto a = sim.Start(W().Episode(1).episode_id(), "guide").value();
+  engine::RolloutRequest req;
+  req.session = a.session_id();
+  req.target = W().Episode(1).target();
+  req.max_actions = 5;
+  req.keep_state_after = 3;
+  auto five = RunRollout(*nav, *W().world, sim, nullptr, req);
+  ASSERT_TRUE(five.ok()) << five.status();
+  ASSERT_GE(five->actions.size(), 3u) << "the untrained navigator stopped early: pick another episode";
+  // Three actions alone end in the kept state.
+  auto b = sim.Start(W().Episode(1).episode_id(), "guide").value();
+  req.session = b.session_id();
+  req.max_actions = 3;
+  req.keep_state_after = 0;
+  auto three = RunRollout(*nav, *W().world, sim, nullptr, req);
+  ASSERT_TRUE(three.ok());
+  EXPECT_EQ(three->state, five->kept_state);
+  // A session that has stopped cannot be rolled out.
+  ASSERT_TRUE(sim.Act(b.session_id(), v1::ACTION_STOP).ok());
+  auto stopped = RunRollout(*nav, *W().world, sim, nullptr, req);
+  EXPECT_EQ(stopped.status().code(), absl::StatusCode::kFailedPrecondition);
+}
+
+TEST(LocalAgentsTest, ALibTorchErrorInTheBatcherIsTheCallersNotTheProcesss) {
+  ModelSizes sizes;
+  sizes.vocab = 20;
+  sizes.feature = 8;
+  Navigator model(sizes);
+  model->eval();
+  StepBatcher batcher(model, 4);
+  NavigatorState state = model->Encode(torch::ones({1, 3}, torch::kInt64));
+  EXPECT_THROW(batcher.Step(state, 0, torch::zeros({1, 5})), std::runtime_error);  // wrong feature size
+  NavigatorState again = model->Encode(torch::ones({1, 3}, torch::kInt64));
+  EXPECT_EQ(batcher.Step(again, 0, torch::zeros({1, 8})).size(1), 6);  // the worker goes on
+}
+
+}  // namespace
+}  // namespace navchat::agents

@@ -1,0 +1,139 @@
+#include "agents/service/agent_service.h"
+
+#include "absl/strings/str_cat.h"
+#include "agents/local_agents.h"
+#include "agents/rollout.h"
+#include "engine/convert.h"
+#include "engine/grpc_ports.h"
+#include "rpc/serve.h"
+#include "rpc/status.h"
+
+namespace navchat::agents::service {
+namespace {
+
+grpc::Status Invalid(const std::string& message) { return {grpc::StatusCode::INVALID_ARGUMENT, message}; }
+
+// The caller's bearer token, which the agent presents to the simulator.
+absl::StatusOr<std::string> CallerToken(const grpc::ServerContext* context, absl::string_view rpc) {
+  return rpc::BearerToken(context, rpc, "the agent reaches the simulator with its caller's credential");
+}
+
+// An error of the call, saying which RPC it was.
+grpc::Status Failed(absl::string_view rpc, const absl::Status& status) { return rpc::ToGrpc(rpc::Annotate(status, rpc)); }
+
+grpc::Status CheckText(absl::string_view field, const std::string& text, const AgentLimits& limits, bool required) {
+  if (required && text.empty()) return Invalid(absl::StrCat(field, ": empty"));
+  if (static_cast<int>(text.size()) > limits.max_text_bytes) {
+    return {grpc::StatusCode::RESOURCE_EXHAUSTED,
+            absl::StrCat(field, ": ", text.size(), " bytes, at most ", limits.max_text_bytes)};
+  }
+  return grpc::Status::OK;
+}
+
+grpc::Status CheckCount(absl::string_view rpc, int n, const AgentLimits& limits) {
+  if (n < 0 || n > limits.max_utterances) {
+    return Invalid(absl::StrCat(rpc, ": n = ", n, ", expected 0..", limits.max_utterances));
+  }
+  return grpc::Status::OK;
+}
+
+}  // namespace
+
+NavigatorService::NavigatorService(std::shared_ptr<const sim::World> world, std::unique_ptr<NavigatorAgent> navigator,
+                                   std::unique_ptr<SpeakerAgent> questioner, std::shared_ptr<grpc::Channel> simulator,
+                                   Options options)
+    : world_(std::move(world)), navigator_(std::move(navigator)), questioner_(std::move(questioner)),
+      simulator_(std::move(simulator)), options_(std::move(options)),
+      info_(AgentInfoFor("navigator", options_.policy, options_.questioner)) {}
+
+grpc::Status NavigatorService::Describe(grpc::ServerContext*, const v1::DescribeRequest*, v1::AgentInfo* info) {
+  *info = info_;
+  return grpc::Status::OK;
+}
+
+grpc::Status NavigatorService::Ask(grpc::ServerContext* context, const v1::AskRequest* request,
+                                   v1::AskResponse* response) {
+  const AgentLimits& limits = options_.limits;
+  if (request->session_id().empty()) return Invalid("Ask: session_id: empty");
+  if (grpc::Status st = CheckText("Ask: target", request->target(), limits, true); !st.ok()) return st;
+  if (grpc::Status st = CheckCount("Ask", request->n(), limits); !st.ok()) return st;
+  absl::StatusOr<std::string> token = CallerToken(context, "Ask");
+  if (!token.ok()) return rpc::ToGrpc(token.status());
+  engine::GrpcSimulator sim(simulator_, *token, limits.sim_deadline);
+  absl::StatusOr<std::vector<engine::Utterance>> questions = RunAsk(*questioner_, *world_, sim, engine::FromProto(*request));
+  if (!questions.ok()) return Failed("Ask", questions.status());
+  engine::ToProto(*questions, response->mutable_questions());
+  return grpc::Status::OK;
+}
+
+grpc::Status NavigatorService::Rollout(grpc::ServerContext* context, const v1::RolloutRequest* request,
+                                       v1::RolloutResponse* response) {
+  const AgentLimits& limits = options_.limits;
+  if (request->session_id().empty()) return Invalid("Rollout: session_id: empty");
+  if (request->max_actions() < 1 || request->max_actions() > limits.max_actions) {
+    return Invalid(absl::StrCat("Rollout: max_actions = ", request->max_actions(), ", expected 1..", limits.max_actions));
+  }
+  if (request->keep_state_after() < 0 || request->keep_state_after() > request->max_actions()) {
+    return Invalid(absl::StrCat("Rollout: keep_state_after = ", request->keep_state_after(), ", expected 0..max_actions"));
+  }
+  if (grpc::Status st = CheckText("Rollout: target", request->target(), limits, true); !st.ok()) return st;
+  if (request->dialogue_size() > limits.max_turns) {
+    return {grpc::StatusCode::RESOURCE_EXHAUSTED,
+            absl::StrCat("Rollout: dialogue: ", request->dialogue_size(), " turns, at most ", limits.max_turns)};
+  }
+  for (int i = 0; i < request->dialogue_size(); ++i) {
+    if (grpc::Status st = CheckText(absl::StrCat("Rollout: dialogue[", i, "].message"), request->dialogue(i).message(),
+                                    limits, false);
+        !st.ok()) {
+      return st;
+    }
+  }
+  if (!v1::HistoryCondition_IsValid(request->history())) {
+    return Invalid(absl::StrCat("Rollout: history: ", static_cast<int>(request->history()), " is not a condition"));
+  }
+  absl::StatusOr<engine::RolloutRequest> req = engine::FromProto(*request);
+  if (!req.ok()) return Failed("Rollout", req.status());
+  absl::StatusOr<std::string> token = CallerToken(context, "Rollout");
+  if (!token.ok()) return rpc::ToGrpc(token.status());
+  engine::GrpcSimulator sim(simulator_, *token, limits.sim_deadline);
+  std::unique_ptr<engine::GrpcSimulator> oracle;
+  if (!options_.oracle_token.empty()) {
+    oracle = std::make_unique<engine::GrpcSimulator>(simulator_, options_.oracle_token, limits.sim_deadline);
+  }
+  absl::StatusOr<engine::RolloutResult> out =
+      RunRollout(*navigator_, *world_, sim, oracle.get(), *req, [context] { return context->IsCancelled(); });
+  if (!out.ok()) return Failed("Rollout", out.status());
+  *response = engine::ToProto(*out);
+  return grpc::Status::OK;
+}
+
+GuideService::GuideService(std::shared_ptr<const sim::World> world, std::unique_ptr<SpeakerAgent> guide,
+                           std::shared_ptr<grpc::Channel> simulator, Options options)
+    : world_(std::move(world)), guide_(std::move(guide)), simulator_(std::move(simulator)),
+      options_(std::move(options)), info_(AgentInfoFor("guide", options_.policy)) {}
+
+grpc::Status GuideService::Describe(grpc::ServerContext*, const v1::DescribeRequest*, v1::AgentInfo* info) {
+  *info = info_;
+  return grpc::Status::OK;
+}
+
+grpc::Status GuideService::Answer(grpc::ServerContext* context, const v1::AnswerRequest* request,
+                                  v1::AnswerResponse* response) {
+  const AgentLimits& limits = options_.limits;
+  if (request->session_id().empty()) return Invalid("Answer: session_id: empty");
+  if (grpc::Status st = CheckText("Answer: question", request->question(), limits, true); !st.ok()) return st;
+  if (grpc::Status st = CheckText("Answer: target", request->target(), limits, true); !st.ok()) return st;
+  if (grpc::Status st = CheckCount("Answer", request->n(), limits); !st.ok()) return st;
+  absl::StatusOr<std::string> token = CallerToken(context, "Answer");
+  if (!token.ok()) return rpc::ToGrpc(token.status());
+  // The caller must be able to see the session itself (its owner, or an admin).
+  engine::GrpcSimulator caller(simulator_, *token, limits.sim_deadline);
+  engine::GrpcSimulator own(simulator_, options_.token, limits.sim_deadline);
+  absl::StatusOr<std::vector<engine::Utterance>> answers =
+      RunAnswer(*guide_, *world_, caller, own, engine::FromProto(*request));
+  if (!answers.ok()) return Failed("Answer", answers.status());
+  engine::ToProto(*answers, response->mutable_answers());
+  return grpc::Status::OK;
+}
+
+}  // namespace navchat::agents::service

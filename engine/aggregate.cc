@@ -1,0 +1,94 @@
+#include "engine/aggregate.h"
+
+#include "absl/strings/str_join.h"
+#include "engine/convert.h"
+#include "simulator/bleu.h"
+
+namespace navchat::engine {
+namespace {
+
+std::string Joined(const v1::GameRecord& r, bool questions) {
+  std::vector<std::string> parts;
+  for (const v1::Exchange& e : r.exchanges()) parts.push_back(questions ? e.question() : e.answer());
+  return absl::StrJoin(parts, " ");
+}
+
+std::string Reference(const v1::Episode& ep, bool questions) {
+  std::vector<std::string> parts;
+  for (const v1::DialogTurn& t : ep.history()) {
+    const absl::StatusOr<Speaker> speaker = ParseSpeaker(t.speaker(), "history.speaker");
+    if (speaker.ok() && (*speaker == Speaker::kNavigator) == questions) parts.push_back(t.message());
+  }
+  return absl::StrJoin(parts, " ");
+}
+
+}  // namespace
+
+std::vector<double> GpAfterEachQuestion(const v1::GameRecord& r) {
+  std::vector<double> out;
+  if (!r.has_score()) return out;
+  const auto& per_point = r.score().gp_per_point();
+  for (int k = 0; k < r.exchanges_size(); ++k) {
+    if (k + 1 < r.exchanges_size()) {
+      const int at = r.exchanges(k + 1).nav_idx();
+      if (at < 0 || at >= per_point.size()) return {};  // a score without the per-point curve
+      out.push_back(per_point[at]);
+    } else {
+      out.push_back(r.score().goal_progress());
+    }
+  }
+  return out;
+}
+
+ConditionSummary Aggregate(v1::HistoryCondition history, const std::vector<v1::Episode>& episodes,
+                           const std::function<const v1::GameRecord*(const v1::Episode&)>& record) {
+  ConditionSummary c;
+  c.history = history;
+  std::vector<std::vector<std::string>> hyp_q, hyp_a;
+  std::vector<std::vector<std::vector<std::string>>> ref_q, ref_a;
+  std::vector<double> gp_sum;
+  std::vector<int> gp_count;
+  for (const v1::Episode& ep : episodes) {
+    ++c.games;
+    const v1::GameRecord* r = record(ep);
+    if (r == nullptr) {
+      ++c.failed;
+      continue;
+    }
+    if (r->has_score()) {
+      const v1::Score& s = r->score();
+      ++c.scored;
+      c.goal_progress += s.goal_progress();
+      c.oracle_goal_progress += s.oracle_goal_progress();
+      c.success += s.success() ? 1 : 0;
+      c.spl += s.spl();
+      const std::vector<double> curve = GpAfterEachQuestion(*r);
+      if (gp_sum.size() < curve.size()) gp_sum.resize(curve.size()), gp_count.resize(curve.size());
+      for (size_t k = 0; k < curve.size(); ++k) {
+        gp_sum[k] += curve[k];
+        ++gp_count[k];
+      }
+    }
+    const std::string hq = Reference(ep, true), ha = Reference(ep, false);
+    if (!hq.empty()) {
+      hyp_q.push_back(sim::SplitSentence(Joined(*r, true)));
+      ref_q.push_back({sim::SplitSentence(hq)});
+    }
+    if (!ha.empty()) {
+      hyp_a.push_back(sim::SplitSentence(Joined(*r, false)));
+      ref_a.push_back({sim::SplitSentence(ha)});
+    }
+  }
+  if (c.scored > 0) {
+    c.goal_progress /= c.scored;
+    c.oracle_goal_progress /= c.scored;
+    c.success /= c.scored;
+    c.spl /= c.scored;
+  }
+  if (!hyp_q.empty()) c.bleu_questions = sim::CorpusBleu(hyp_q, ref_q).bleu;
+  if (!hyp_a.empty()) c.bleu_answers = sim::CorpusBleu(hyp_a, ref_a).bleu;
+  for (size_t k = 0; k < gp_sum.size(); ++k) c.gp_per_question.push_back(gp_sum[k] / gp_count[k]);
+  return c;
+}
+
+}  // namespace navchat::engine

@@ -1,0 +1,35 @@
+// The evaluation's figures from game records, with no I/O: the paper's Table 2 numbers per dialogue
+// condition (GP, oracle GP, success, SPL, BLEU of questions and answers) and the GP-per-question curve
+// (Figure 5), read from each exchange's nav_idx so it is right for any question spacing.
+#ifndef NAVCHAT_ENGINE_AGGREGATE_H_
+#define NAVCHAT_ENGINE_AGGREGATE_H_
+
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "navchat/v1/agents.pb.h"
+
+namespace navchat::engine {
+
+struct ConditionSummary {
+  v1::HistoryCondition history = v1::HISTORY_ALL;
+  int games = 0, failed = 0, scored = 0;
+  double goal_progress = 0, oracle_goal_progress = 0, success = 0, spl = 0;
+  double bleu_questions = -1, bleu_answers = -1;  // -1: no reference dialogue to compare with
+  std::vector<double> gp_per_question;            // mean GP after question k (games that asked k)
+};
+
+// GP after each question of a scored game: after question k, the GP where question k+1 was asked
+// (its nav_idx); after the last, the final GP. Empty without a score.
+std::vector<double> GpAfterEachQuestion(const v1::GameRecord& record);
+
+// The figures of one condition over `episodes` (in split order); `record` gives the episode's finished
+// game or nullptr (a failed or missing game). BLEU compares each game's questions and answers with the
+// episode's `history` where it has one.
+ConditionSummary Aggregate(v1::HistoryCondition history, const std::vector<v1::Episode>& episodes,
+                           const std::function<const v1::GameRecord*(const v1::Episode&)>& record);
+
+}  // namespace navchat::engine
+
+#endif  // NAVCHAT_ENGINE_AGGREGATE_H_

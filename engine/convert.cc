@@ -1,0 +1,126 @@
+#include "engine/convert.h"
+
+#include "absl/strings/str_cat.h"
+
+namespace navchat::engine {
+
+std::string SpeakerName(Speaker speaker) {
+  switch (speaker) {
+    case Speaker::kNavigator: return "navigator";
+    case Speaker::kGuide: return "guide";
+  }
+  return "navigator";
+}
+
+absl::StatusOr<Speaker> ParseSpeaker(absl::string_view name, absl::string_view field) {
+  if (name == "navigator") return Speaker::kNavigator;
+  if (name == "guide") return Speaker::kGuide;
+  return absl::InvalidArgumentError(absl::StrCat(field, ": '", name, "', expected navigator or guide"));
+}
+
+v1::AskRequest ToProto(const AskRequest& r) {
+  v1::AskRequest p;
+  p.set_session_id(r.session);
+  p.set_target(r.target);
+  p.set_turn(r.turn);
+  p.set_n(r.n);
+  p.set_temperature(r.temperature);
+  p.set_seed(r.seed);
+  return p;
+}
+
+AskRequest FromProto(const v1::AskRequest& p) {
+  return {p.session_id(), p.target(), p.turn(), std::max(1, p.n()), p.temperature() > 0 ? p.temperature() : 0.6, p.seed()};
+}
+
+v1::AnswerRequest ToProto(const AnswerRequest& r) {
+  v1::AnswerRequest p;
+  p.set_session_id(r.session);
+  p.set_target(r.target);
+  p.set_question(r.question);
+  p.set_n(r.n);
+  p.set_temperature(r.temperature);
+  p.set_seed(r.seed);
+  return p;
+}
+
+AnswerRequest FromProto(const v1::AnswerRequest& p) {
+  return {p.session_id(), p.target(), p.question(), std::max(1, p.n()),
+          p.temperature() > 0 ? p.temperature() : 0.6, p.seed()};
+}
+
+v1::RolloutRequest ToProto(const RolloutRequest& r) {
+  v1::RolloutRequest p;
+  p.set_session_id(r.session);
+  p.set_target(r.target);
+  for (const Turn& t : r.dialogue) {
+    v1::DialogTurn* d = p.add_dialogue();
+    d->set_speaker(SpeakerName(t.speaker));
+    d->set_message(t.text);
+    d->set_nav_idx(t.nav_idx);
+  }
+  p.set_history(r.history);
+  p.set_state(r.state);
+  p.set_max_actions(r.max_actions);
+  p.set_seed(r.seed);
+  p.set_sample(r.sample);
+  p.set_keep_state_after(r.keep_state_after);
+  return p;
+}
+
+absl::StatusOr<RolloutRequest> FromProto(const v1::RolloutRequest& p) {
+  RolloutRequest r;
+  r.session = p.session_id();
+  r.target = p.target();
+  for (int i = 0; i < p.dialogue_size(); ++i) {
+    const v1::DialogTurn& t = p.dialogue(i);
+    absl::StatusOr<Speaker> speaker = ParseSpeaker(t.speaker(), absl::StrCat("dialogue[", i, "].speaker"));
+    if (!speaker.ok()) return speaker.status();
+    r.dialogue.push_back({*speaker, t.message(), t.nav_idx()});
+  }
+  r.history = p.history();
+  r.state = p.state();
+  r.max_actions = p.max_actions();
+  r.sample = p.sample();
+  r.seed = p.seed();
+  r.keep_state_after = p.keep_state_after();
+  return r;
+}
+
+v1::RolloutResponse ToProto(const RolloutResult& r) {
+  v1::RolloutResponse p;
+  for (v1::Action a : r.actions) p.add_actions(a);
+  for (double lp : r.log_probs) p.add_log_probs(lp);
+  for (const v1::Observation& o : r.observations) *p.add_observations() = o;
+  p.set_state(r.state);
+  p.set_kept_state(r.kept_state);
+  p.set_stopped(r.stopped);
+  return p;
+}
+
+RolloutResult FromProto(const v1::RolloutResponse& p) {
+  RolloutResult r;
+  for (int a : p.actions()) r.actions.push_back(static_cast<v1::Action>(a));
+  r.log_probs.assign(p.log_probs().begin(), p.log_probs().end());
+  r.observations.assign(p.observations().begin(), p.observations().end());
+  r.state = p.state();
+  r.kept_state = p.kept_state();
+  r.stopped = p.stopped();
+  return r;
+}
+
+void ToProto(const std::vector<Utterance>& utterances, google::protobuf::RepeatedPtrField<v1::Utterance>* out) {
+  for (const Utterance& u : utterances) {
+    v1::Utterance* p = out->Add();
+    p->set_text(u.text);
+    p->set_log_prob(u.log_prob);
+  }
+}
+
+std::vector<Utterance> FromProto(const google::protobuf::RepeatedPtrField<v1::Utterance>& utterances) {
+  std::vector<Utterance> out;
+  for (const v1::Utterance& u : utterances) out.push_back({u.text(), u.log_prob()});
+  return out;
+}
+
+}  // namespace navchat::engine

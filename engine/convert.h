@@ -1,0 +1,40 @@
+// Proto <-> domain conversions of the Navigator and Guide services (agents.proto), in one place: the
+// engine's gRPC adapters and the agent servers both use them.
+#ifndef NAVCHAT_ENGINE_CONVERT_H_
+#define NAVCHAT_ENGINE_CONVERT_H_
+
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "engine/ports.h"
+#include "navchat/v1/agents.pb.h"
+#include "server/convert.h"
+
+namespace navchat::engine {
+
+// Observations, actions and scores: the simulator service's conversions (server/convert.h).
+using server::FromProto;
+using server::ToProto;
+
+// "navigator" / "guide".
+std::string SpeakerName(Speaker speaker);
+// InvalidArgument naming `field` for anything else.
+absl::StatusOr<Speaker> ParseSpeaker(absl::string_view name, absl::string_view field);
+
+v1::AskRequest ToProto(const AskRequest& request);
+AskRequest FromProto(const v1::AskRequest& request);
+v1::AnswerRequest ToProto(const AnswerRequest& request);
+AnswerRequest FromProto(const v1::AnswerRequest& request);
+v1::RolloutRequest ToProto(const RolloutRequest& request);
+// InvalidArgument naming the dialogue turn whose speaker is unknown.
+absl::StatusOr<RolloutRequest> FromProto(const v1::RolloutRequest& request);
+v1::RolloutResponse ToProto(const RolloutResult& result);
+RolloutResult FromProto(const v1::RolloutResponse& response);
+
+void ToProto(const std::vector<Utterance>& utterances, google::protobuf::RepeatedPtrField<v1::Utterance>* out);
+std::vector<Utterance> FromProto(const google::protobuf::RepeatedPtrField<v1::Utterance>& utterances);
+
+}  // namespace navchat::engine
+
+#endif  // NAVCHAT_ENGINE_CONVERT_H_

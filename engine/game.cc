@@ -1,0 +1,428 @@
+#include "engine/game.h"
+
+#include <algorithm>
+#include <cmath>
+#include <future>
+#include <limits>
+#include <mutex>
+#include <numeric>
+
+#include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
+#include "engine/options.h"
+
+namespace navchat::engine {
+namespace {
+
+constexpr double kTie = 1e-5;
+
+absl::Status Where(const absl::Status& status, absl::string_view where) {
+  if (status.ok()) return status;
+  return absl::Status(status.code(), absl::StrCat(where, ": ", status.message()));
+}
+
+double Value(v1::BranchRule rule, const std::vector<double>& log_probs) {
+  if (log_probs.empty()) return -std::numeric_limits<double>::infinity();
+  const double sum = std::accumulate(log_probs.begin(), log_probs.end(), 0.0);
+  return rule == v1::BRANCH_RULE_MEAN_CONFIDENCE ? sum / static_cast<double>(log_probs.size()) : sum;
+}
+
+}  // namespace
+
+uint64_t MixSeed(uint64_t seed, std::initializer_list<uint64_t> parts) {
+  // splitmix64 over the parts, so nearby coordinates give unrelated seeds.
+  uint64_t x = seed;
+  auto mix = [](uint64_t z) {
+    z += 0x9e3779b97f4a7c15ULL;
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+    return z ^ (z >> 31);
+  };
+  x = mix(x);
+  for (uint64_t p : parts) x = mix(x ^ mix(p + 1));
+  return x;
+}
+
+GameEngine::GameEngine(GamePorts ports, Executor* executor) : ports_(std::move(ports)), executor_(executor) {}
+
+class GameEngine::Game {
+ public:
+  Game(const GameEngine* engine, const v1::Episode& episode, v1::GameOptions options, SimulatorPort* scorer)
+      : e_(engine), episode_(episode), o_(std::move(options)), scorer_(scorer) {}
+
+  absl::StatusOr<v1::GameRecord> Run() {
+    record_.set_episode_id(episode_.episode_id());
+    record_.set_scan(episode_.scan());
+    record_.set_target(episode_.target());
+    *record_.mutable_options() = o_;
+    absl::StatusOr<v1::Observation> started =
+        Sim("StartSession", [&] { return e_->ports_.simulator->Start(episode_.episode_id(), e_->ports_.guide_name); });
+    if (!started.ok()) return started.status();
+    session_ = started->session_id();
+    *record_.add_trajectory() = *started;
+    absl::Status st = Loop();
+    if (st.ok()) st = Finish();
+    CloseQuietly({session_});
+    if (!st.ok()) return st;
+    record_.set_calls(calls_.load());
+    return record_;
+  }
+
+ private:
+  // One port call, counted and timed; errors name the port and method.
+  template <typename F>
+  auto Count(absl::string_view what, std::atomic<int64_t>& calls, std::atomic<int64_t>& us, F f) -> decltype(f()) {
+    ++calls_;
+    const absl::Time start = absl::Now();
+    auto result = f();
+    calls++;
+    us += absl::ToInt64Microseconds(absl::Now() - start);
+    if constexpr (std::is_same_v<decltype(result), absl::Status>) {
+      return Where(result, what);
+    } else {
+      if (!result.ok()) return decltype(result)(Where(result.status(), what));
+      return result;
+    }
+  }
+  template <typename F>
+  auto Sim(absl::string_view rpc, F f) -> decltype(f()) {
+    Usage& u = e_->usage_;
+    return Count(absl::StrCat("simulator ", rpc), u.simulator_calls, u.simulator_us, f);
+  }
+  template <typename F>
+  auto Nav(absl::string_view rpc, F f) -> decltype(f()) {
+    Usage& u = e_->usage_;
+    return Count(absl::StrCat("navigator ", rpc), u.navigator_calls, u.navigator_us, f);
+  }
+
+  // Whether `calls` more fit the budget with the final Score and Close still to come.
+  bool Affordable(int calls) const { return o_.budget() == 0 || calls_.load() + calls + 2 <= o_.budget(); }
+
+  absl::Status Loop() {
+    int since_question = o_.ask_every();  // the first question comes before the first action
+    int exchanges = 0;
+    record_.set_end_reason("max_actions");
+    while (!stopped_ && actions_ < o_.max_actions()) {
+      if (since_question >= o_.ask_every() && exchanges < o_.max_exchanges()) {
+        const int n = o_.branches(), r = o_.rollouts();
+        const bool rmm = n > 1 || r > 1;
+        const int branches = n * n * r;
+        const int rmm_cost = 1 + n + 1 + branches * (o_.rule() == v1::BRANCH_RULE_PROGRESS ? 2 : 1) + 1 + o_.ask_every();
+        if (rmm && Affordable(rmm_cost)) {
+          absl::StatusOr<int> taken = Branch(exchanges);
+          if (!taken.ok()) return taken.status();
+          since_question = *taken;
+        } else {
+          if (!Affordable(2)) {
+            record_.set_end_reason("budget");
+            return absl::OkStatus();
+          }
+          absl::StatusOr<std::vector<Utterance>> q = Ask(1, exchanges);
+          if (!q.ok()) return q.status();
+          absl::StatusOr<std::vector<Utterance>> a = Answer((*q)[0].text, 1, exchanges, 0);
+          if (!a.ok()) return a.status();
+          AddExchange((*q)[0].text, (*a)[0].text);
+          since_question = 0;
+        }
+        ++exchanges;
+        continue;
+      }
+      if (!Affordable(1)) {
+        record_.set_end_reason("budget");
+        return absl::OkStatus();
+      }
+      int k = o_.max_actions() - actions_;
+      if (exchanges < o_.max_exchanges()) k = std::min(k, o_.ask_every() - since_question);
+      RolloutRequest req = Request(session_, dialogue_, k, exchanges);
+      absl::StatusOr<RolloutResult> out = Nav("Rollout", [&] { return e_->ports_.navigator->Rollout(req); });
+      if (!out.ok()) return out.status();
+      if (out->actions.empty() && !out->stopped) return absl::InternalError("navigator Rollout: no action and no stop");
+      Adopt(*out, static_cast<int>(out->actions.size()));
+      state_ = out->state;
+      since_question += static_cast<int>(out->actions.size());
+    }
+    if (stopped_) record_.set_end_reason("stopped");
+    return absl::OkStatus();
+  }
+
+  RolloutRequest Request(const std::string& session, std::vector<Turn> dialogue, int k, int exchange) const {
+    RolloutRequest req;
+    req.session = session;
+    req.target = episode_.target();
+    req.dialogue = std::move(dialogue);
+    req.history = o_.history();
+    req.state = state_;
+    req.max_actions = k;
+    req.seed = MixSeed(o_.seed(), {3, static_cast<uint64_t>(exchange), static_cast<uint64_t>(actions_)});
+    return req;
+  }
+
+  struct BranchResult {
+    RolloutResult out;
+    double value = 0;
+  };
+
+  // RMM at one question; returns how many of the chosen branch's actions the game went on with.
+  absl::StatusOr<int> Branch(int exchange) {
+    const int n = o_.branches(), r = o_.rollouts();
+    absl::StatusOr<std::vector<Utterance>> questions = Ask(n, exchange);
+    if (!questions.ok()) return questions.status();
+    if (static_cast<int>(questions->size()) != n) {
+      return absl::InternalError(absl::StrCat("navigator Ask: ", questions->size(), " questions, asked for ", n));
+    }
+    std::vector<std::future<absl::StatusOr<std::vector<Utterance>>>> answer_calls;
+    for (int i = 0; i < n; ++i) {
+      answer_calls.push_back(e_->executor_->Submit(
+          [this, text = (*questions)[i].text, n, exchange, i] { return Answer(text, n, exchange, i); }));
+    }
+    struct Pair {
+      int q, a;
+      std::string question, answer;
+    };
+    std::vector<Pair> pairs;
+    absl::Status failed;
+    for (int i = 0; i < n; ++i) {
+      absl::StatusOr<std::vector<Utterance>> answers = answer_calls[i].get();
+      if (!answers.ok()) {
+        failed = answers.status();
+        continue;
+      }
+      if (static_cast<int>(answers->size()) != n) {
+        failed = absl::InternalError(absl::StrCat("guide Answer: ", answers->size(), " answers, asked for ", n));
+        continue;
+      }
+      for (int j = 0; j < n; ++j) pairs.push_back({i, j, (*questions)[i].text, (*answers)[j].text});
+    }
+    if (!failed.ok()) return failed;
+
+    const int count = n * n * r;
+    absl::StatusOr<std::vector<v1::Observation>> forks =
+        Sim("Fork", [&] { return e_->ports_.simulator->Fork(session_, count); });
+    if (!forks.ok()) return forks.status();
+    std::vector<std::string> ids;
+    for (const v1::Observation& o : *forks) ids.push_back(o.session_id());
+    if (static_cast<int>(ids.size()) != count) {
+      CloseQuietly(ids);
+      return absl::InternalError(absl::StrCat("simulator Fork: ", ids.size(), " copies, asked for ", count));
+    }
+    int horizon = o_.horizon_actions();
+    if (o_.horizon() == v1::HORIZON_NEXT_QUESTION) horizon = o_.ask_every();
+    if (o_.horizon() == v1::HORIZON_END) horizon = o_.max_actions();
+    horizon = std::min(horizon, o_.max_actions() - actions_);
+    // After the last question there is no spacing to keep: the whole horizon is adopted.
+    const bool last = exchange + 1 >= o_.max_exchanges();
+    const int keep = last ? horizon : std::min(o_.ask_every(), horizon);
+
+    std::mutex mu;
+    int in_flight = 0, most = 0;
+    std::vector<std::future<absl::StatusOr<BranchResult>>> rollouts;
+    for (int b = 0; b < count; ++b) {
+      const Pair& p = pairs[b / r];
+      const int rollout = b % r;
+      RolloutRequest req = Request(ids[b], dialogue_, horizon, exchange);
+      req.dialogue.push_back({Speaker::kNavigator, p.question, actions_});
+      req.dialogue.push_back({Speaker::kGuide, p.answer, actions_});
+      req.sample = rollout > 0;
+      req.seed = MixSeed(o_.seed(), {4, static_cast<uint64_t>(exchange), static_cast<uint64_t>(p.q),
+                                     static_cast<uint64_t>(p.a), static_cast<uint64_t>(rollout)});
+      req.keep_state_after = keep < horizon ? keep : 0;
+      rollouts.push_back(e_->executor_->Submit([this, req = std::move(req), &mu, &in_flight, &most,
+                                                id = ids[b]]() -> absl::StatusOr<BranchResult> {
+        {
+          std::lock_guard<std::mutex> lock(mu);
+          most = std::max(most, ++in_flight);
+        }
+        absl::StatusOr<RolloutResult> out = Nav("Rollout", [&] { return e_->ports_.navigator->Rollout(req); });
+        {
+          std::lock_guard<std::mutex> lock(mu);
+          --in_flight;
+        }
+        if (!out.ok()) return out.status();
+        BranchResult result{*std::move(out), 0};
+        if (o_.rule() == v1::BRANCH_RULE_PROGRESS) {
+          if (scorer_ == nullptr) return absl::FailedPreconditionError("the progress rule needs an evaluator's scores");
+          absl::StatusOr<v1::Score> s = Sim("Score", [&] { return scorer_->Score(id); });
+          if (!s.ok()) return s.status();
+          result.value = s->goal_progress();
+        } else {
+          result.value = Value(o_.rule(), result.out.log_probs);
+        }
+        return result;
+      }));
+    }
+    v1::BranchChoice* choice = record_.add_branch_choices();
+    choice->set_exchange(exchange);
+    std::vector<RolloutResult> outs(count);
+    int best = -1;
+    for (int b = 0; b < count; ++b) {
+      absl::StatusOr<BranchResult> result = rollouts[b].get();
+      if (!result.ok()) {
+        failed = result.status();
+        continue;
+      }
+      const Pair& p = pairs[b / r];
+      v1::Branch* branch = choice->add_branches();
+      branch->set_question(p.question);
+      branch->set_answer(p.answer);
+      branch->set_question_index(p.q);
+      branch->set_answer_index(p.a);
+      branch->set_rollout_index(b % r);
+      for (v1::Action a : result->out.actions) branch->add_actions(a);
+      for (double lp : result->out.log_probs) branch->add_log_probs(lp);
+      branch->set_value(result->value);
+      // Values within kTie are a tie, which the lowest index wins: batched decoder steps round in the
+      // last float bits, and a replay must pick the same branch.
+      if (best < 0 || result->value > choice->branches(best).value() + kTie) best = b;
+      outs[b] = std::move(result->out);
+    }
+    choice->set_concurrent(most);
+    if (!failed.ok()) {
+      ids.push_back(session_);
+      CloseQuietly(ids);
+      session_.clear();
+      return failed;
+    }
+    choice->set_chosen(best);
+    const RolloutResult& won = outs[best];
+    const Pair& p = pairs[best / r];
+    AddExchange(p.question, p.answer);
+    const int taken = static_cast<int>(won.actions.size());
+    if (taken <= keep) {
+      // The winner's fork carries on; the others and the session they were forked from close.
+      std::vector<std::string> losers = {session_};
+      for (int b = 0; b < count; ++b) {
+        if (b != best) losers.push_back(ids[b]);
+      }
+      CloseQuietly(losers);
+      session_ = ids[best];
+      Adopt(won, taken);
+      state_ = won.state;
+      choice->set_adopted_actions(taken);
+      return taken;
+    }
+    // The winner looked further ahead than the game goes: its first `keep` actions are replayed on
+    // the session it was forked from (moves are deterministic), with the state it had there.
+    CloseQuietly(ids);
+    for (int k = 0; k < keep; ++k) {
+      absl::StatusOr<v1::Observation> o = Sim("Act", [&] { return e_->ports_.simulator->Act(session_, won.actions[k]); });
+      if (!o.ok()) return o.status();
+      if (o->viewpoint() != won.observations[k].viewpoint() || o->view_index() != won.observations[k].view_index()) {
+        return absl::InternalError(absl::StrCat("simulator Act: replaying branch ", best, " action ", k,
+                                                " reached another place than the branch did"));
+      }
+    }
+    if (won.kept_state.empty()) return absl::InternalError("navigator Rollout: no kept_state after the asked actions");
+    Adopt(won, keep);
+    state_ = won.kept_state;
+    choice->set_adopted_actions(keep);
+    return keep;
+  }
+
+  absl::StatusOr<std::vector<Utterance>> Ask(int n, int exchange) {
+    AskRequest req{session_, episode_.target(), exchange, n, o_.temperature(),
+                   MixSeed(o_.seed(), {1, static_cast<uint64_t>(exchange)})};
+    Usage& u = e_->usage_;
+    auto out = Nav("Ask", [&] {
+      const absl::Time start = absl::Now();
+      auto result = e_->ports_.navigator->Ask(req);
+      ++u.ask_calls;
+      u.ask_us += absl::ToInt64Microseconds(absl::Now() - start);
+      return result;
+    });
+    if (out.ok() && out->empty()) return absl::InternalError("navigator Ask: no question");
+    return out;
+  }
+
+  absl::StatusOr<std::vector<Utterance>> Answer(const std::string& question, int n, int exchange, int question_index) {
+    AnswerRequest req{session_, episode_.target(), question.empty() ? "?" : question, n, o_.temperature(),
+                      MixSeed(o_.seed(), {2, static_cast<uint64_t>(exchange), static_cast<uint64_t>(question_index)})};
+    Usage& u = e_->usage_;
+    auto out = Count("guide Answer", u.guide_calls, u.guide_us, [&] { return e_->ports_.guide->Answer(req); });
+    if (out.ok() && out->empty()) return absl::InternalError("guide Answer: no answer");
+    return out;
+  }
+
+  void AddExchange(const std::string& q, const std::string& a) {
+    dialogue_.push_back({Speaker::kNavigator, q, actions_});
+    dialogue_.push_back({Speaker::kGuide, a, actions_});
+    v1::Exchange* e = record_.add_exchanges();
+    e->set_nav_idx(actions_);
+    e->set_question(q);
+    e->set_answer(a);
+  }
+
+  void Adopt(const RolloutResult& out, int k) {
+    for (int i = 0; i < k; ++i) {
+      record_.add_actions(out.actions[i]);
+      *record_.add_trajectory() = out.observations[i];
+    }
+    actions_ += k;
+    stopped_ = k > 0 ? out.observations[k - 1].stopped() : out.stopped;
+  }
+
+  absl::Status Finish() {
+    if (scorer_ == nullptr) {
+      record_.set_score_error("no scorer: scores come only through an evaluator's credential");
+      return absl::OkStatus();
+    }
+    absl::StatusOr<v1::Score> s = Sim("Score", [&] { return scorer_->Score(session_); });
+    if (s.ok()) {
+      *record_.mutable_score() = *s;
+    } else if (s.status().code() == absl::StatusCode::kPermissionDenied ||
+               s.status().code() == absl::StatusCode::kUnauthenticated) {
+      record_.set_score_error(std::string(s.status().message()));
+    } else {
+      return s.status();
+    }
+    return absl::OkStatus();
+  }
+
+  void CloseQuietly(std::vector<std::string> ids) {
+    ids.erase(std::remove(ids.begin(), ids.end(), std::string()), ids.end());
+    if (ids.empty()) return;
+    (void)Sim("Close", [&] { return e_->ports_.simulator->Close(ids); });
+  }
+
+  const GameEngine* e_;
+  const v1::Episode& episode_;
+  const v1::GameOptions o_;
+  SimulatorPort* scorer_;
+  v1::GameRecord record_;
+  std::string session_, state_;
+  std::vector<Turn> dialogue_;
+  int actions_ = 0;
+  bool stopped_ = false;
+  std::atomic<int> calls_{0};
+};
+
+absl::StatusOr<v1::GameRecord> GameEngine::Play(const v1::Episode& episode, const v1::GameOptions& options,
+                                                SimulatorPort* scorer) const {
+  absl::StatusOr<v1::GameOptions> o = NormalizeGameOptions(options);
+  if (!o.ok()) return o.status();
+  Game game(this, episode, *o, scorer);
+  absl::StatusOr<v1::GameRecord> record = game.Run();
+  if (!record.ok()) return record;
+  absl::StatusOr<v1::CoordinatorInfo> info = Describe();
+  if (info.ok()) *record->mutable_agents() = *info;
+  return record;
+}
+
+absl::StatusOr<v1::CoordinatorInfo> GameEngine::Describe() const {
+  {
+    absl::MutexLock lock(&info_mu_);
+    if (info_) return *info_;
+  }
+  // Asked without the lock held: two games may both ask once; the answers are the same.
+  absl::StatusOr<v1::AgentInfo> nav = ports_.navigator->Describe();
+  if (!nav.ok()) return Where(nav.status(), "navigator Describe");
+  absl::StatusOr<v1::AgentInfo> guide = ports_.guide->Describe();
+  if (!guide.ok()) return Where(guide.status(), "guide Describe");
+  v1::CoordinatorInfo info;
+  *info.mutable_navigator() = *nav;
+  *info.mutable_guide() = *guide;
+  absl::MutexLock lock(&info_mu_);
+  info_ = info;
+  return info;
+}
+
+}  // namespace navchat::engine

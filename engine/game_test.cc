@@ -1,0 +1,428 @@
+// The game engine with in-process fakes: the simulator core in-process (the built-in sample world)
+// and scripted navigator and guide ports. No processes, no sockets.
+#include "engine/game.h"
+
+#include <map>
+#include <mutex>
+#include <set>
+
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "engine/local_simulator.h"
+#include "engine/options.h"
+#include "gmock/gmock.h"
+#include "google/protobuf/util/message_differencer.h"
+#include "gtest/gtest.h"
+#include "simulator/sample_world.h"
+
+namespace navchat::engine {
+namespace {
+
+using ::testing::AllOf;
+using ::testing::Each;
+using ::testing::ElementsAre;
+using ::testing::Ge;
+using ::testing::HasSubstr;
+using ::testing::Le;
+using ::testing::SizeIs;
+
+std::shared_ptr<server::SimulatorCore> SampleCore() {
+  auto world = sim::LoadWorldFromFiles(sim::SampleWorldFiles().world).value();
+  auto episodes = sim::ParseEpisodes(sim::SampleWorldFiles().episodes_json, "sample", *world).value();
+  return std::make_shared<server::SimulatorCore>(world, std::vector<server::SplitEpisodes>{{"sample", std::move(episodes)}},
+                                                 server::CoreOptions{});
+}
+
+v1::Episode FirstEpisode(const server::SimulatorCore& core) {
+  auto page = core.ListEpisodes("sample", 0, 10).value();
+  v1::Episode ep;
+  ep.set_episode_id(*page.episodes[0].id);
+  ep.set_scan(page.episodes[0].view->scan);
+  ep.set_target(page.episodes[0].view->target);
+  return ep;
+}
+
+// What the fake navigator does at one step: the action and its log-probability.
+struct Step {
+  v1::Action action;
+  double log_prob;
+};
+using Policy = std::function<Step(const RolloutRequest&, int k, const v1::Observation&)>;
+
+// Never stops: forward where something is in view, else right; greedy -0.1 a step, sampled -1.
+Step Wander(const RolloutRequest& r, int k, const v1::Observation& o) {
+  if (r.sample) {
+    const uint64_t pick = MixSeed(r.seed, {static_cast<uint64_t>(k)}) % 3;
+    const v1::Action a = pick == 0 && !o.navigable().empty() ? v1::ACTION_FORWARD : pick == 1 ? v1::ACTION_LEFT : v1::ACTION_RIGHT;
+    return {a, -1.0 - static_cast<double>(pick) / 10};
+  }
+  return {o.navigable().empty() ? v1::ACTION_RIGHT : v1::ACTION_FORWARD, -0.1};
+}
+
+// A navigator port over the simulator port: takes the policy's actions; its state counts its actions.
+class FakeNavigator final : public NavigatorPort {
+ public:
+  FakeNavigator(SimulatorPort* sim, Policy policy) : sim_(sim), policy_(std::move(policy)) {}
+  absl::StatusOr<v1::AgentInfo> Describe() override {
+    v1::AgentInfo info;
+    info.set_kind("navigator");
+    info.set_policy("fake");
+    return info;
+  }
+  absl::StatusOr<std::vector<Utterance>> Ask(const AskRequest& r) override {
+    std::lock_guard<std::mutex> lock(mu_);
+    asks.push_back(r);
+    std::vector<Utterance> out;
+    for (int i = 0; i < r.n; ++i) out.push_back({absl::StrCat("q", r.turn, "-", i), -1.0 * i});
+    return out;
+  }
+  absl::StatusOr<RolloutResult> Rollout(const RolloutRequest& r) override {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      rollouts.push_back(r);
+      if (fail_at > 0 && static_cast<int>(rollouts.size()) == fail_at) return absl::UnavailableError("boom");
+    }
+    int before = 0;
+    if (!r.state.empty() && !absl::SimpleAtoi(r.state, &before)) return absl::InvalidArgumentError("state");
+    absl::StatusOr<v1::Observation> obs = sim_->Observe(r.session);
+    if (!obs.ok()) return obs.status();
+    RolloutResult out;
+    for (int k = 0; k < r.max_actions; ++k) {
+      const Step s = policy_(r, k, *obs);
+      obs = sim_->Act(r.session, s.action);
+      if (!obs.ok()) return obs.status();
+      out.actions.push_back(s.action);
+      out.log_probs.push_back(s.log_prob);
+      out.observations.push_back(*obs);
+      if (k + 1 == r.keep_state_after) out.kept_state = absl::StrCat(before + k + 1);
+      if (obs->stopped()) break;
+    }
+    out.stopped = obs->stopped();
+    out.state = absl::StrCat(before + static_cast<int>(out.actions.size()));
+    return out;
+  }
+  std::vector<RolloutRequest> Requests() {
+    std::lock_guard<std::mutex> lock(mu_);
+    return rollouts;
+  }
+  int fail_at = 0;  // fail that Rollout call (1-based)
+  std::vector<AskRequest> asks;
+  std::vector<RolloutRequest> rollouts;
+
+ private:
+  SimulatorPort* sim_;
+  Policy policy_;
+  std::mutex mu_;
+};
+
+class FakeGuide final : public GuidePort {
+ public:
+  absl::StatusOr<v1::AgentInfo> Describe() override {
+    v1::AgentInfo info;
+    info.set_kind("guide");
+    info.set_policy("fake");
+    return info;
+  }
+  absl::StatusOr<std::vector<Utterance>> Answer(const AnswerRequest& r) override {
+    std::lock_guard<std::mutex> lock(mu_);
+    answers.push_back(r);
+    if (fail) return absl::InternalError("guide down");
+    std::vector<Utterance> out;
+    for (int i = 0; i < r.n; ++i) out.push_back({absl::StrCat("a", i), 0});
+    return out;
+  }
+  std::vector<AnswerRequest> answers;
+  bool fail = false;
+
+ private:
+  std::mutex mu_;
+};
+
+struct Table {
+  std::shared_ptr<server::SimulatorCore> core = SampleCore();
+  LocalSimulator sim{core, {"admin", server::Role::kAdmin}};
+  FakeNavigator navigator;
+  FakeGuide guide;
+  Executor executor{8};
+  GameEngine engine{{&sim, &navigator, &guide, "guide"}, &executor};
+  v1::Episode episode = FirstEpisode(*core);
+  explicit Table(Policy policy = Wander) : navigator(&sim, std::move(policy)) {}
+  absl::StatusOr<v1::GameRecord> Play(v1::GameOptions o) { return engine.Play(episode, o, &sim); }
+};
+
+std::vector<int> NavIdx(const v1::GameRecord& r) {
+  std::vector<int> out;
+  for (const v1::Exchange& e : r.exchanges()) out.push_back(e.nav_idx());
+  return out;
+}
+
+TEST(GameEngineTest, TheFirstQuestionComesBeforeTheFirstActionThenEveryAskEvery) {
+  Table t;
+  v1::GameOptions o;
+  o.set_ask_every(3);
+  o.set_max_actions(14);
+  auto r = t.Play(o);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_THAT(NavIdx(*r), ElementsAre(0, 3, 6, 9, 12));
+  EXPECT_EQ(r->actions_size(), 14);
+  EXPECT_EQ(r->trajectory_size(), 15);
+  EXPECT_EQ(r->end_reason(), "max_actions");
+  EXPECT_TRUE(r->has_score());
+  EXPECT_EQ(r->agents().navigator().policy(), "fake");
+  // Every rollout between questions was asked for the actions left to the next one, greedily.
+  for (const RolloutRequest& q : t.navigator.Requests()) {
+    EXPECT_FALSE(q.sample);
+    EXPECT_THAT(q.max_actions, AllOf(Ge(1), Le(3)));
+  }
+  EXPECT_EQ(t.core->num_sessions(), 0);
+}
+
+TEST(GameEngineTest, AtMostTwentyExchangesAndEightyActions) {
+  Table t;
+  v1::GameOptions o;  // defaults: every 4, 20 exchanges, 80 actions
+  auto r = t.Play(o);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->exchanges_size(), 20);
+  EXPECT_EQ(r->actions_size(), 80);
+  o.set_ask_every(2);  // questions would run out after 40 actions; navigation goes on to 80
+  auto dense = t.Play(o);
+  ASSERT_TRUE(dense.ok()) << dense.status();
+  EXPECT_EQ(dense->exchanges_size(), 20);
+  EXPECT_EQ(dense->exchanges(19).nav_idx(), 38);
+  EXPECT_EQ(dense->actions_size(), 80);
+}
+
+TEST(GameEngineTest, AStopEndsTheGame) {
+  Table t([](const RolloutRequest&, int k, const v1::Observation& o) -> Step {
+    if (o.steps() >= 6) return {v1::ACTION_STOP, -0.1};
+    return Wander(RolloutRequest{}, k, o);
+  });
+  auto r = t.Play({});
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->end_reason(), "stopped");
+  EXPECT_EQ(r->actions_size(), 7);
+  EXPECT_EQ(r->actions(6), v1::ACTION_STOP);
+}
+
+TEST(GameEngineTest, RmmBranchesAreNTimesNTimesNForksWithOneArgmaxAndSampledRollouts) {
+  Table t;
+  v1::GameOptions o;
+  o.set_branches(3);
+  o.set_max_actions(12);
+  o.set_seed(5);
+  auto r = t.Play(o);
+  ASSERT_TRUE(r.ok()) << r.status();
+  ASSERT_THAT(NavIdx(*r), ElementsAre(0, 4, 8));  // the 5-action horizon keeps the 4-action spacing
+  ASSERT_EQ(r->branch_choices_size(), 3);
+  for (const v1::BranchChoice& c : r->branch_choices()) {
+    ASSERT_EQ(c.branches_size(), 27);
+    EXPECT_GE(c.concurrent(), 1);
+    std::set<std::tuple<int, int, int>> seen;
+    for (int b = 0; b < 27; ++b) {
+      const v1::Branch& br = c.branches(b);
+      EXPECT_EQ(b, (br.question_index() * 3 + br.answer_index()) * 3 + br.rollout_index());
+      seen.insert({br.question_index(), br.answer_index(), br.rollout_index()});
+      EXPECT_EQ(br.question(), absl::StrCat("q", c.exchange(), "-", br.question_index()));
+      EXPECT_EQ(br.answer(), absl::StrCat("a", br.answer_index()));
+      double sum = 0;
+      for (double lp : br.log_probs()) sum += lp;
+      EXPECT_DOUBLE_EQ(br.value(), sum);  // the paper's rule: the most probable sequence
+      EXPECT_EQ(br.actions_size(), c.exchange() == 2 ? 4 : 5);  // 12 actions: 4 are left at the last
+    }
+    EXPECT_THAT(seen, SizeIs(27));
+    // The argmax rollouts (-0.1 a step) beat every sampled one (-1 or less); ties go to the first.
+    EXPECT_EQ(c.chosen(), 0);
+    EXPECT_EQ(c.adopted_actions(), 4);
+  }
+  EXPECT_EQ(r->exchanges(1).question(), "q1-0");
+  EXPECT_EQ(r->exchanges(1).answer(), "a0");
+  // One Ask of n=3 per question, three Answers of n=3.
+  ASSERT_THAT(t.navigator.asks, SizeIs(3));
+  EXPECT_EQ(t.navigator.asks[0].n, 3);
+  EXPECT_THAT(t.guide.answers, SizeIs(9));
+  // Per branch point: 9 argmax rollouts and 18 sampled, each sampled one with its own seed.
+  std::set<uint64_t> seeds;
+  int sampled = 0;
+  for (const RolloutRequest& q : t.navigator.Requests()) {
+    if (q.sample) {
+      ++sampled;
+      seeds.insert(q.seed);
+      EXPECT_THAT(q.dialogue, SizeIs(2 * (1 + q.dialogue.back().nav_idx / 4)));
+    }
+    // Rolled out 5 ahead, 4 kept; at the last question only 4 actions are left, all kept.
+    EXPECT_EQ(q.keep_state_after, q.max_actions == 5 ? 4 : 0);
+  }
+  EXPECT_EQ(sampled, 3 * 18);
+  EXPECT_THAT(seeds, SizeIs(3 * 18));
+  // The game went on from the chosen branch's first 4 actions, with its state after them.
+  EXPECT_EQ(r->actions_size(), 12);
+  for (int k = 0; k < 4; ++k) EXPECT_EQ(r->actions(k), r->branch_choices(0).branches(0).actions(k));
+  EXPECT_EQ(t.core->num_sessions(), 0);  // losers, replayed winners and the game's session all closed
+}
+
+TEST(GameEngineTest, TheStateAfterTheAdoptedActionsCarriesOn) {
+  Table t;
+  v1::GameOptions o;
+  o.set_branches(2);
+  o.set_max_actions(9);
+  auto r = t.Play(o);
+  ASSERT_TRUE(r.ok()) << r.status();
+  ASSERT_THAT(NavIdx(*r), ElementsAre(0, 4, 8));
+  // The fake's state counts actions: each branch point's rollouts start from the adopted count.
+  for (const RolloutRequest& q : t.navigator.Requests()) {
+    const int nav_idx = q.dialogue.empty() ? 0 : q.dialogue.back().nav_idx;
+    EXPECT_EQ(q.state, nav_idx == 0 ? "" : absl::StrCat(nav_idx)) << q.max_actions;
+  }
+  EXPECT_EQ(r->actions_size(), 9);
+}
+
+TEST(GameEngineTest, TheSameSeedPlaysTheSameGame) {
+  v1::GameOptions o;
+  o.set_branches(2);
+  o.set_max_actions(16);
+  o.set_rule(v1::BRANCH_RULE_MEAN_CONFIDENCE);
+  o.set_seed(11);
+  auto Game = [&](uint64_t seed) {
+    Table t([](const RolloutRequest& r, int k, const v1::Observation& obs) -> Step {
+      // Sampled rollouts score by their seed, so which branch wins depends on the seeds.
+      Step s = Wander(r, k, obs);
+      if (r.sample) s.log_prob = -0.05 * static_cast<double>(MixSeed(r.seed, {}) % 5);
+      return s;
+    });
+    o.set_seed(seed);
+    return t.Play(o).value();
+  };
+  const v1::GameRecord a = Game(11), b = Game(11), c = Game(12);
+  google::protobuf::util::MessageDifferencer same;
+  same.IgnoreField(v1::Observation::descriptor()->FindFieldByName("session_id"));
+  same.IgnoreField(v1::BranchChoice::descriptor()->FindFieldByName("concurrent"));  // timing, not a decision
+  EXPECT_TRUE(same.Compare(a, b));
+  EXPECT_FALSE(same.Compare(a, c));
+}
+
+// Branch a0 stops at once (-0.5); branch a1 walks its 5 actions at -0.2 each (-1.0 in all).
+Step ByAnswer(const RolloutRequest& r, int k, const v1::Observation& o) {
+  if (!r.dialogue.empty() && r.dialogue.back().text == "a0" && r.max_actions == 5) return {v1::ACTION_STOP, -0.5};
+  Step s = Wander(RolloutRequest{}, k, o);
+  s.log_prob = -0.2;
+  return s;
+}
+
+TEST(GameEngineTest, ConfidenceSumsLogProbabilitiesAndMeanConfidenceNormalisesThem) {
+  v1::GameOptions o;
+  o.set_branches(2);
+  o.set_rollouts(1);
+  o.set_max_actions(12);
+  {
+    Table t(ByAnswer);
+    auto r = t.Play(o);
+    ASSERT_TRUE(r.ok()) << r.status();
+    EXPECT_EQ(r->options().rule(), v1::BRANCH_RULE_CONFIDENCE);
+    EXPECT_EQ(r->branch_choices(0).branches(r->branch_choices(0).chosen()).answer(), "a0");
+    EXPECT_EQ(r->end_reason(), "stopped");
+    EXPECT_EQ(r->actions_size(), 1);
+  }
+  {
+    Table t(ByAnswer);
+    o.set_rule(v1::BRANCH_RULE_MEAN_CONFIDENCE);
+    auto r = t.Play(o);
+    ASSERT_TRUE(r.ok()) << r.status();
+    const v1::BranchChoice& c = r->branch_choices(0);
+    EXPECT_EQ(c.branches(c.chosen()).answer(), "a1");
+    EXPECT_NEAR(c.branches(c.chosen()).value(), -0.2, 1e-12);
+    EXPECT_EQ(r->actions_size(), 12);
+  }
+}
+
+TEST(GameEngineTest, TheProgressRuleFollowsTheMostGoalProgressFromTheScorer) {
+  Table t;
+  v1::GameOptions o;
+  o.set_branches(2);
+  o.set_rule(v1::BRANCH_RULE_PROGRESS);
+  o.set_max_actions(12);
+  auto r = t.Play(o);
+  ASSERT_TRUE(r.ok()) << r.status();
+  for (const v1::BranchChoice& c : r->branch_choices()) {
+    double best = -1e9;
+    for (const v1::Branch& b : c.branches()) best = std::max(best, b.value());
+    EXPECT_NEAR(c.branches(c.chosen()).value(), best, 1e-5);
+    for (int b = 0; b < c.chosen(); ++b) EXPECT_LT(c.branches(b).value(), best - 1e-5);
+  }
+  // Without an evaluator's scores the rule cannot be played.
+  auto unscored = t.engine.Play(t.episode, o, nullptr);
+  EXPECT_EQ(unscored.status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(unscored.status().message(), HasSubstr("evaluator"));
+  EXPECT_EQ(t.core->num_sessions(), 0);
+}
+
+TEST(GameEngineTest, ABudgetBoundsTheCallsOfAGame) {
+  Table t;
+  v1::GameOptions o;
+  o.set_budget(12);
+  auto r = t.Play(o);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->end_reason(), "budget");
+  EXPECT_LE(r->calls(), 12);
+  o.set_branches(3);  // an RMM step costs more than the budget: plain exchanges instead
+  o.set_budget(30);
+  auto rmm = t.Play(o);
+  ASSERT_TRUE(rmm.ok()) << rmm.status();
+  EXPECT_EQ(rmm->branch_choices_size(), 0);
+  EXPECT_LE(rmm->calls(), 30);
+  EXPECT_EQ(rmm->end_reason(), "budget");
+}
+
+TEST(GameEngineTest, AnAgentFailingMidGameFailsThatGameWithItsErrorAndNotTheNext) {
+  Table t;
+  t.navigator.fail_at = 3;
+  v1::GameOptions o;
+  o.set_branches(2);
+  auto r = t.Play(o);
+  EXPECT_EQ(r.status().code(), absl::StatusCode::kUnavailable);
+  EXPECT_THAT(r.status().message(), HasSubstr("navigator Rollout: boom"));
+  EXPECT_EQ(t.core->num_sessions(), 0);  // the branches and the game's session were closed
+  auto next = t.Play(o);
+  EXPECT_TRUE(next.ok()) << next.status();
+  t.guide.fail = true;
+  auto no_guide = t.Play(o);
+  EXPECT_THAT(no_guide.status().message(), HasSubstr("guide Answer: guide down"));
+  EXPECT_EQ(t.core->num_sessions(), 0);
+}
+
+TEST(GameEngineTest, OptionsOutOfRangeAreRefusedNamingTheField) {
+  Table t;
+  v1::GameOptions o;
+  o.set_branches(5);
+  EXPECT_THAT(t.Play(o).status().message(), HasSubstr("options.branches"));
+  o.set_branches(4);
+  o.set_rollouts(5);
+  EXPECT_THAT(t.Play(o).status().message(), HasSubstr("options.rollouts"));
+  o.set_rollouts(0);
+  o.set_ask_every(81);
+  EXPECT_THAT(t.Play(o).status().message(), HasSubstr("options.ask_every"));
+  auto n = NormalizeGameOptions(v1::GameOptions());
+  ASSERT_TRUE(n.ok());
+  EXPECT_EQ(n->rollouts(), 1);
+  EXPECT_EQ(n->rule(), v1::BRANCH_RULE_CONFIDENCE);
+  EXPECT_EQ(n->ask_every(), 4);
+  EXPECT_EQ(n->horizon_actions(), 5);
+}
+
+TEST(GameEngineTest, TheExecutorBoundsConcurrency) {
+  Executor one(1);
+  std::atomic<int> running{0}, most{0};
+  std::vector<std::future<int>> f;
+  for (int i = 0; i < 20; ++i) {
+    f.push_back(one.Submit([&, i] {
+      most = std::max(most.load(), ++running);
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+      --running;
+      return i;
+    }));
+  }
+  for (int i = 0; i < 20; ++i) EXPECT_EQ(f[i].get(), i);
+  EXPECT_EQ(most.load(), 1);
+}
+
+}  // namespace
+}  // namespace navchat::engine

@@ -1,0 +1,35 @@
+// The simulator port in-process, over the simulator core itself (no gRPC): for the RMM trainer, tests
+// and in-process games. Every call acts as one principal (usually an admin: an in-process caller holds
+// the data anyway). Thread-safe (the core is).
+#ifndef NAVCHAT_ENGINE_LOCAL_SIMULATOR_H_
+#define NAVCHAT_ENGINE_LOCAL_SIMULATOR_H_
+
+#include <memory>
+
+#include "engine/ports.h"
+#include "server/simulator_core.h"
+
+namespace navchat::engine {
+
+class LocalSimulator final : public SimulatorPort {
+ public:
+  LocalSimulator(std::shared_ptr<server::SimulatorCore> core, server::Principal who);
+
+  absl::StatusOr<v1::Observation> Start(const std::string& episode_id, const std::string& guide) override;
+  absl::StatusOr<v1::Observation> Observe(const std::string& session) override;
+  absl::StatusOr<v1::Observation> Act(const std::string& session, v1::Action action) override;
+  absl::StatusOr<std::vector<v1::Observation>> Fork(const std::string& session, int count) override;
+  absl::Status Close(const std::vector<std::string>& sessions) override;
+  absl::StatusOr<v1::PlannerViewResponse> PlannerView(const std::string& session) override;
+  absl::StatusOr<v1::Score> Score(const std::string& session) override;
+
+  server::SimulatorCore& core() { return *core_; }
+
+ private:
+  std::shared_ptr<server::SimulatorCore> core_;
+  server::Principal who_;
+};
+
+}  // namespace navchat::engine
+
+#endif  // NAVCHAT_ENGINE_LOCAL_SIMULATOR_H_

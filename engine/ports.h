@@ -1,0 +1,104 @@
+// The three ports the game engine plays through — a simulator, a navigator, a guide — and the data
+// that crosses them. gRPC adapters (grpc_ports.h), in-process ones (local_simulator.h here,
+// agents/local_agents.h for registry agents) and, later, people implement them. Implementations must
+// be thread-safe: a game calls them from several branches at once.
+#ifndef NAVCHAT_ENGINE_PORTS_H_
+#define NAVCHAT_ENGINE_PORTS_H_
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "navchat/v1/agents.pb.h"
+#include "navchat/v1/simulator.pb.h"
+
+namespace navchat::engine {
+
+// Sessions of one caller (the credential the port was made with).
+class SimulatorPort {
+ public:
+  virtual ~SimulatorPort() = default;
+  // A new session at the episode's start; `guide` names the guide that may read its planner view.
+  virtual absl::StatusOr<v1::Observation> Start(const std::string& episode_id, const std::string& guide) = 0;
+  virtual absl::StatusOr<v1::Observation> Observe(const std::string& session) = 0;
+  virtual absl::StatusOr<v1::Observation> Act(const std::string& session, v1::Action action) = 0;
+  // `count` independent copies.
+  virtual absl::StatusOr<std::vector<v1::Observation>> Fork(const std::string& session, int count) = 0;
+  virtual absl::Status Close(const std::vector<std::string>& sessions) = 0;
+  // The next hops of the shortest path, current viewpoint first (guides; empty when no goal is
+  // reachable).
+  virtual absl::StatusOr<v1::PlannerViewResponse> PlannerView(const std::string& session) = 0;
+  // The session's metrics (evaluators).
+  virtual absl::StatusOr<v1::Score> Score(const std::string& session) = 0;
+};
+
+enum class Speaker { kNavigator, kGuide };
+
+struct Turn {
+  Speaker speaker = Speaker::kNavigator;
+  std::string text;
+  int nav_idx = 0;  // actions taken before it
+};
+
+struct Utterance {
+  std::string text;
+  double log_prob = 0;  // the sequence's log-probability; 0 for scripted speakers
+};
+
+// n utterances: the first greedy, the others sampled at `temperature` from `seed`.
+struct AskRequest {
+  std::string session;
+  std::string target;
+  int turn = 0;  // questions asked before this one
+  int n = 1;
+  double temperature = 0.6;
+  uint64_t seed = 1;
+};
+struct AnswerRequest {
+  std::string session;
+  std::string target;
+  std::string question;
+  int n = 1;
+  double temperature = 0.6;
+  uint64_t seed = 1;
+};
+
+struct RolloutRequest {
+  std::string session;
+  std::string target;
+  std::vector<Turn> dialogue;       // the exchanges so far (the condition picks what is read)
+  v1::HistoryCondition history = v1::HISTORY_UNSPECIFIED;
+  std::string state;                // empty: the episode's first call
+  int max_actions = 1;
+  bool sample = false;              // sample each action from the policy (no temperature), else argmax
+  uint64_t seed = 1;                // of the samples
+  int keep_state_after = 0;         // > 0: also return the state after that many actions
+};
+struct RolloutResult {
+  std::vector<v1::Action> actions;
+  std::vector<double> log_probs;             // of each action under the policy (0 for rules)
+  std::vector<v1::Observation> observations; // after each action
+  std::string state;                         // hand back on the next call
+  std::string kept_state;                    // after keep_state_after actions (when asked and reached)
+  bool stopped = false;
+};
+
+class NavigatorPort {
+ public:
+  virtual ~NavigatorPort() = default;
+  virtual absl::StatusOr<v1::AgentInfo> Describe() = 0;
+  virtual absl::StatusOr<std::vector<Utterance>> Ask(const AskRequest& request) = 0;
+  virtual absl::StatusOr<RolloutResult> Rollout(const RolloutRequest& request) = 0;
+};
+
+class GuidePort {
+ public:
+  virtual ~GuidePort() = default;
+  virtual absl::StatusOr<v1::AgentInfo> Describe() = 0;
+  virtual absl::StatusOr<std::vector<Utterance>> Answer(const AnswerRequest& request) = 0;
+};
+
+}  // namespace navchat::engine
+
+#endif  // NAVCHAT_ENGINE_PORTS_H_

@@ -1,0 +1,12 @@
+# navchat::rpc — what every gRPC process shares: the status bridge, server start-up and signal-driven
+# shutdown, bearer tokens, channels (TLS, retry policy, wait-for-ready), credential files.
+add_library(navchat_rpc status.cc serve.cc channel.cc)
+add_library(navchat::rpc ALIAS navchat_rpc)
+target_include_directories(navchat_rpc PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(navchat_rpc
+  PUBLIC absl::status absl::statusor absl::strings absl::time gRPC::grpc++ gRPC::grpc++_reflection
+  PRIVATE nlohmann_json::nlohmann_json spdlog::spdlog)
+
+add_executable(rpc_test status_test.cc channel_test.cc)
+target_link_libraries(rpc_test PRIVATE navchat::rpc GTest::gtest_main GTest::gmock nlohmann_json::nlohmann_json)
+gtest_discover_tests(rpc_test DISCOVERY_TIMEOUT 60)

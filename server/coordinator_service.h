@@ -1,0 +1,54 @@
+// The Coordinator service (navchat-coordinator): plays games for remote callers on the game engine,
+// over gRPC ports to the simulator and the two agent servers. Sessions belong to the coordinator's own
+// navigator credential; a game's score is asked for with the caller's credential, so only an
+// evaluator caller gets one.
+#ifndef NAVCHAT_SERVER_COORDINATOR_SERVICE_H_
+#define NAVCHAT_SERVER_COORDINATOR_SERVICE_H_
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/container/flat_hash_map.h"
+#include "absl/synchronization/mutex.h"
+#include "absl/time/time.h"
+#include "engine/executor.h"
+#include "engine/game.h"
+#include "engine/grpc_ports.h"
+#include "grpcpp/grpcpp.h"
+#include "navchat/v1/agents.grpc.pb.h"
+
+namespace navchat::server {
+
+struct CoordinatorOptions {
+  std::shared_ptr<grpc::Channel> simulator, navigator, guide;
+  std::string navigator_token;  // owns the games' sessions; the navigator agent acts with it
+  std::string guide_name = "guide";
+  absl::Duration call_deadline = absl::Seconds(60);  // per simulator or agent call
+  int max_concurrency = 32;     // branch rollouts and answers in flight, over all games
+};
+
+class CoordinatorService final : public v1::Coordinator::Service {
+ public:
+  explicit CoordinatorService(CoordinatorOptions options);
+
+  grpc::Status Describe(grpc::ServerContext*, const v1::DescribeRequest*, v1::CoordinatorInfo*) override;
+  grpc::Status PlayGame(grpc::ServerContext*, const v1::PlayGameRequest*, v1::GameRecord*) override;
+  grpc::Status ListEpisodes(grpc::ServerContext*, const v1::ListEpisodesRequest*, v1::ListEpisodesResponse*) override;
+
+ private:
+  absl::StatusOr<v1::Episode> FindEpisode(const std::string& id);
+  CoordinatorOptions options_;
+  std::unique_ptr<v1::Simulator::Stub> sim_;
+  engine::GrpcSimulator simulator_;
+  engine::GrpcNavigator navigator_;
+  engine::GrpcGuide guide_;
+  engine::Executor executor_;
+  engine::GameEngine engine_;
+  absl::Mutex mu_;
+  absl::flat_hash_map<std::string, v1::Episode> episodes_ ABSL_GUARDED_BY(mu_);
+};
+
+}  // namespace navchat::server
+
+#endif  // NAVCHAT_SERVER_COORDINATOR_SERVICE_H_
