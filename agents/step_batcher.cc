@@ -65,26 +65,32 @@ void StepBatcher::Run() {
       feature.push_back(r->feature);
       prev.push_back(r->prev);
     }
+    // Everything LibTorch does for the batch is inside the try: a failure goes back to the batch's
+    // callers (a throw in this thread would end the process).
     std::string error;
-    NavigatorState s;
-    torch::Tensor logits;
+    std::vector<torch::Tensor> out_h(batch.size()), out_c(batch.size()), out_logits(batch.size());
     try {
-      s = NavigatorState{torch::cat(h), torch::cat(c), torch::cat(ctx), torch::cat(mask)};
-      logits = model_->Step(s, torch::tensor(prev, torch::kInt64), torch::cat(feature));
+      NavigatorState s{torch::cat(h), torch::cat(c), torch::cat(ctx), torch::cat(mask)};
+      const torch::Tensor logits = model_->Step(s, torch::tensor(prev, torch::kInt64), torch::cat(feature));
+      for (size_t i = 0; i < batch.size(); ++i) {
+        const int64_t k = static_cast<int64_t>(i);
+        out_h[i] = s.h.slice(0, k, k + 1).clone();
+        out_c[i] = s.c.slice(0, k, k + 1).clone();
+        out_logits[i] = logits.slice(0, k, k + 1).clone();
+      }
     } catch (const std::exception& e) {
       error = e.what();
       if (error.empty()) error = "LibTorch error";
     }
     lock.lock();
-    for (size_t i = 0; i < batch.size() && !error.empty(); ++i) {
-      batch[i]->error = error;
-      batch[i]->done = true;
-    }
-    for (size_t i = 0; i < batch.size() && error.empty(); ++i) {
-      const int64_t k = static_cast<int64_t>(i);
-      batch[i]->state->h = s.h.slice(0, k, k + 1).clone();
-      batch[i]->state->c = s.c.slice(0, k, k + 1).clone();
-      batch[i]->logits = logits.slice(0, k, k + 1).clone();
+    for (size_t i = 0; i < batch.size(); ++i) {
+      if (error.empty()) {
+        batch[i]->state->h = std::move(out_h[i]);
+        batch[i]->state->c = std::move(out_c[i]);
+        batch[i]->logits = std::move(out_logits[i]);
+      } else {
+        batch[i]->error = error;
+      }
       batch[i]->done = true;
     }
     ++batches_;

@@ -24,10 +24,15 @@ std::string FindBinary(const std::string& name) {
   const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", ec);
   std::vector<std::string> candidates;
   if (!ec) {
+    // In a build tree (CMakeCache.txt one level up) each binary has its folder; a stale copy beside
+    // navchat from an older layout must not win. Installed, they all sit beside navchat.
+    const std::filesystem::path build = self.parent_path().parent_path();
+    const bool build_tree = std::filesystem::exists(build / "CMakeCache.txt", ec);
+    std::vector<std::string> tree;
+    for (const char* dir : {"server", "agents", "clients"}) tree.push_back((build / dir / name).string());
+    if (build_tree) candidates = tree;
     candidates.push_back((self.parent_path() / name).string());
-    for (const char* dir : {"server", "agents", "clients"}) {
-      candidates.push_back((self.parent_path().parent_path() / dir / name).string());
-    }
+    if (!build_tree) candidates.insert(candidates.end(), tree.begin(), tree.end());
   }
   for (const std::string& c : candidates) {
     if (std::filesystem::exists(c, ec)) return c;

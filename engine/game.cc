@@ -6,6 +6,7 @@
 #include <limits>
 #include <mutex>
 #include <numeric>
+#include <stdexcept>
 
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
@@ -15,6 +16,25 @@ namespace navchat::engine {
 namespace {
 
 constexpr double kTie = 1e-5;
+
+// A navigator's answer the engine can use: one observation and log-probability per action, valid
+// actions, no more than asked for.
+absl::Status CheckRollout(const RolloutResult& r, int asked) {
+  if (r.actions.size() != r.observations.size() || r.actions.size() != r.log_probs.size()) {
+    return absl::InternalError(absl::StrCat("navigator Rollout: ", r.actions.size(), " actions, ", r.observations.size(),
+                                            " observations, ", r.log_probs.size(), " log-probabilities"));
+  }
+  if (static_cast<int>(r.actions.size()) > asked) {
+    return absl::InternalError(absl::StrCat("navigator Rollout: ", r.actions.size(), " actions, asked for at most ", asked));
+  }
+  if (r.actions.empty() && !r.stopped) return absl::InternalError("navigator Rollout: no action and no stop");
+  for (v1::Action a : r.actions) {
+    if (a == v1::ACTION_UNSPECIFIED || !v1::Action_IsValid(a)) {
+      return absl::InternalError(absl::StrCat("navigator Rollout: action ", static_cast<int>(a), " is not an action"));
+    }
+  }
+  return absl::OkStatus();
+}
 
 absl::Status Where(const absl::Status& status, absl::string_view where) {
   if (status.ok()) return status;
@@ -74,7 +94,15 @@ class GameEngine::Game {
   auto Count(absl::string_view what, std::atomic<int64_t>& calls, std::atomic<int64_t>& us, F f) -> decltype(f()) {
     ++calls_;
     const absl::Time start = absl::Now();
-    auto result = f();
+    // A port that throws fails its call, never the engine (tasks of the executor must not throw).
+    decltype(f()) result = absl::InternalError("no result");
+    try {
+      result = f();
+    } catch (const std::exception& e) {
+      result = absl::InternalError(absl::StrCat("threw: ", e.what()));
+    } catch (...) {
+      result = absl::InternalError("threw");
+    }
     calls++;
     us += absl::ToInt64Microseconds(absl::Now() - start);
     if constexpr (std::is_same_v<decltype(result), absl::Status>) {
@@ -136,7 +164,7 @@ class GameEngine::Game {
       RolloutRequest req = Request(session_, dialogue_, k, exchanges);
       absl::StatusOr<RolloutResult> out = Nav("Rollout", [&] { return e_->ports_.navigator->Rollout(req); });
       if (!out.ok()) return out.status();
-      if (out->actions.empty() && !out->stopped) return absl::InternalError("navigator Rollout: no action and no stop");
+      if (absl::Status st = CheckRollout(*out, k); !st.ok()) return st;
       Adopt(*out, static_cast<int>(out->actions.size()));
       state_ = out->state;
       since_question += static_cast<int>(out->actions.size());
@@ -238,6 +266,11 @@ class GameEngine::Game {
           --in_flight;
         }
         if (!out.ok()) return out.status();
+        if (absl::Status st = CheckRollout(*out, req.max_actions); !st.ok()) return st;
+        if (req.keep_state_after > 0 && static_cast<int>(out->actions.size()) > req.keep_state_after &&
+            out->kept_state.empty()) {
+          return absl::InternalError("navigator Rollout: no kept_state after the asked actions");
+        }
         BranchResult result{*std::move(out), 0};
         if (o_.rule() == v1::BRANCH_RULE_PROGRESS) {
           if (scorer_ == nullptr) return absl::FailedPreconditionError("the progress rule needs an evaluator's scores");
@@ -253,6 +286,7 @@ class GameEngine::Game {
     v1::BranchChoice* choice = record_.add_branch_choices();
     choice->set_exchange(exchange);
     std::vector<RolloutResult> outs(count);
+    std::vector<double> values(count, 0);
     int best = -1;
     for (int b = 0; b < count; ++b) {
       absl::StatusOr<BranchResult> result = rollouts[b].get();
@@ -272,7 +306,8 @@ class GameEngine::Game {
       branch->set_value(result->value);
       // Values within kTie are a tie, which the lowest index wins: batched decoder steps round in the
       // last float bits, and a replay must pick the same branch.
-      if (best < 0 || result->value > choice->branches(best).value() + kTie) best = b;
+      values[b] = result->value;
+      if (best < 0 || result->value > values[best] + kTie) best = b;
       outs[b] = std::move(result->out);
     }
     choice->set_concurrent(most);
@@ -303,6 +338,8 @@ class GameEngine::Game {
     // The winner looked further ahead than the game goes: its first `keep` actions are replayed on
     // the session it was forked from (moves are deterministic), with the state it had there.
     CloseQuietly(ids);
+    RolloutResult replayed;
+    replayed.state = won.kept_state;
     for (int k = 0; k < keep; ++k) {
       absl::StatusOr<v1::Observation> o = Sim("Act", [&] { return e_->ports_.simulator->Act(session_, won.actions[k]); });
       if (!o.ok()) return o.status();
@@ -310,9 +347,11 @@ class GameEngine::Game {
         return absl::InternalError(absl::StrCat("simulator Act: replaying branch ", best, " action ", k,
                                                 " reached another place than the branch did"));
       }
+      replayed.actions.push_back(won.actions[k]);
+      replayed.log_probs.push_back(won.log_probs[k]);
+      replayed.observations.push_back(*std::move(o));
     }
-    if (won.kept_state.empty()) return absl::InternalError("navigator Rollout: no kept_state after the asked actions");
-    Adopt(won, keep);
+    Adopt(replayed, keep);
     state_ = won.kept_state;
     choice->set_adopted_actions(keep);
     return keep;
@@ -399,6 +438,9 @@ absl::StatusOr<v1::GameRecord> GameEngine::Play(const v1::Episode& episode, cons
                                                 SimulatorPort* scorer) const {
   absl::StatusOr<v1::GameOptions> o = NormalizeGameOptions(options);
   if (!o.ok()) return o.status();
+  if (o->rule() == v1::BRANCH_RULE_PROGRESS && o->branches() * o->branches() * o->rollouts() > 1 && scorer == nullptr) {
+    return absl::FailedPreconditionError("options.rule: progress needs an evaluator's scores (no scorer given)");
+  }
   Game game(this, episode, *o, scorer);
   absl::StatusOr<v1::GameRecord> record = game.Run();
   if (!record.ok()) return record;

@@ -5,6 +5,7 @@
 #include <map>
 #include <mutex>
 #include <set>
+#include <stdexcept>
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
@@ -82,6 +83,7 @@ class FakeNavigator final : public NavigatorPort {
       rollouts.push_back(r);
       if (fail_at > 0 && static_cast<int>(rollouts.size()) == fail_at) return absl::UnavailableError("boom");
     }
+    if (throws) throw std::runtime_error("kaboom");
     int before = 0;
     if (!r.state.empty() && !absl::SimpleAtoi(r.state, &before)) return absl::InvalidArgumentError("state");
     absl::StatusOr<v1::Observation> obs = sim_->Observe(r.session);
@@ -99,6 +101,7 @@ class FakeNavigator final : public NavigatorPort {
     }
     out.stopped = obs->stopped();
     out.state = absl::StrCat(before + static_cast<int>(out.actions.size()));
+    if (malformed) out.observations.clear();
     return out;
   }
   std::vector<RolloutRequest> Requests() {
@@ -106,6 +109,8 @@ class FakeNavigator final : public NavigatorPort {
     return rollouts;
   }
   int fail_at = 0;  // fail that Rollout call (1-based)
+  bool malformed = false;  // answer with actions but no observations
+  bool throws = false;     // throw from Rollout
   std::vector<AskRequest> asks;
   std::vector<RolloutRequest> rollouts;
 
@@ -348,10 +353,12 @@ TEST(GameEngineTest, TheProgressRuleFollowsTheMostGoalProgressFromTheScorer) {
     EXPECT_NEAR(c.branches(c.chosen()).value(), best, 1e-5);
     for (int b = 0; b < c.chosen(); ++b) EXPECT_LT(c.branches(b).value(), best - 1e-5);
   }
-  // Without an evaluator's scores the rule cannot be played.
+  // Without an evaluator's scores the rule cannot be played: refused before any session starts.
+  const size_t before = t.navigator.Requests().size();
   auto unscored = t.engine.Play(t.episode, o, nullptr);
   EXPECT_EQ(unscored.status().code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_THAT(unscored.status().message(), HasSubstr("evaluator"));
+  EXPECT_EQ(t.navigator.Requests().size(), before);
   EXPECT_EQ(t.core->num_sessions(), 0);
 }
 
@@ -386,6 +393,23 @@ TEST(GameEngineTest, AnAgentFailingMidGameFailsThatGameWithItsErrorAndNotTheNext
   t.guide.fail = true;
   auto no_guide = t.Play(o);
   EXPECT_THAT(no_guide.status().message(), HasSubstr("guide Answer: guide down"));
+  EXPECT_EQ(t.core->num_sessions(), 0);
+}
+
+TEST(GameEngineTest, AMalformedOrThrowingNavigatorFailsItsGameNotTheEngine) {
+  Table t;
+  t.navigator.malformed = true;
+  v1::GameOptions o;
+  auto r = t.Play(o);
+  EXPECT_EQ(r.status().code(), absl::StatusCode::kInternal);
+  EXPECT_THAT(r.status().message(), HasSubstr("0 observations"));
+  o.set_branches(2);
+  EXPECT_THAT(t.Play(o).status().message(), HasSubstr("0 observations"));
+  t.navigator.malformed = false;
+  t.navigator.throws = true;
+  auto thrown = t.Play(o);
+  EXPECT_EQ(thrown.status().code(), absl::StatusCode::kInternal);
+  EXPECT_THAT(thrown.status().message(), HasSubstr("navigator Rollout: threw: kaboom"));
   EXPECT_EQ(t.core->num_sessions(), 0);
 }
 

@@ -1,7 +1,8 @@
 // The three ports the game engine plays through — a simulator, a navigator, a guide — and the data
 // that crosses them. gRPC adapters (grpc_ports.h), in-process ones (local_simulator.h here,
 // agents/local_agents.h for registry agents) and, later, people implement them. Implementations must
-// be thread-safe: a game calls them from several branches at once.
+// be thread-safe: a game calls them from several branches at once. They report failures as statuses;
+// an exception that escapes one fails that call (Internal), never the engine.
 #ifndef NAVCHAT_ENGINE_PORTS_H_
 #define NAVCHAT_ENGINE_PORTS_H_
 

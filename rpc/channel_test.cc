@@ -100,5 +100,16 @@ TEST(RpcChannelTest, ACallWaitsForAServerThatComesUp) {
   EXPECT_EQ(HealthCheck(*fast).error_code(), grpc::StatusCode::UNAVAILABLE);
 }
 
+TEST(RpcServeTest, ASecondServerOnAPortInUseFailsToStart) {
+  int port = 0;
+  auto first = StartGrpcServer({.address = "127.0.0.1:0"}, {}, &port);
+  ASSERT_TRUE(first.ok()) << first.status();
+  int again = 0;
+  auto second = StartGrpcServer({.address = "127.0.0.1:" + std::to_string(port)}, {}, &again);
+  EXPECT_EQ(second.status().code(), absl::StatusCode::kUnavailable);
+  EXPECT_THAT(second.status().message(), HasSubstr(std::to_string(port)));
+  (*first)->Shutdown();
+}
+
 }  // namespace
 }  // namespace navchat::rpc

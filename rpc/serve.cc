@@ -67,6 +67,7 @@ absl::StatusOr<std::unique_ptr<grpc::Server>> StartGrpcServer(const ListenOption
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
   builder.AddListeningPort(options.address, *credentials, port);
+  builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, options.reuse_port ? 1 : 0);
   builder.SetMaxReceiveMessageSize(options.max_message_bytes);
   builder.SetMaxSendMessageSize(options.max_message_bytes);
   grpc::ResourceQuota quota("navchat");
@@ -74,7 +75,10 @@ absl::StatusOr<std::unique_ptr<grpc::Server>> StartGrpcServer(const ListenOption
   builder.SetResourceQuota(quota);
   for (grpc::Service* s : services) builder.RegisterService(s);
   std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
-  if (server == nullptr || *port == 0) return absl::UnavailableError(absl::StrCat("cannot listen on ", options.address));
+  if (server == nullptr || *port == 0) {
+    return absl::UnavailableError(absl::StrCat("cannot listen on ", options.address,
+                                               " (is another process using the port?)"));
+  }
   return server;
 }
 

@@ -19,12 +19,16 @@ struct ListenOptions {
   int max_message_bytes = 4 << 20;
   int max_threads = 64;
   std::string tls_cert_file, tls_key_file, tls_client_ca_file;  // PEM; see docs/protocol.md
+  // SO_REUSEPORT: off, so a second server on a port another process holds fails to start instead of
+  // listening beside it.
+  bool reuse_port = false;
 };
 
 // Plaintext, TLS, or mutual TLS from the options; InvalidArgument naming the flag for a bad file.
 absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> ServerCredentials(const ListenOptions& options);
 
 // Builds and starts a server with `services` (not owned), health checking and reflection on.
+// Unavailable naming the address when it cannot listen there (for one, a port in use).
 absl::StatusOr<std::unique_ptr<grpc::Server>> StartGrpcServer(const ListenOptions& options,
                                                               const std::vector<grpc::Service*>& services, int* port);
 

@@ -67,6 +67,7 @@ int main(int argc, char** argv) {
   app.add_option("--tls-cert", options.tls_cert_file, "PEM certificate chain: serve TLS only");
   app.add_option("--tls-key", options.tls_key_file, "PEM private key of --tls-cert");
   app.add_option("--tls-client-ca", options.tls_client_ca_file, "PEM CA: require client certificates it signed");
+  app.add_flag("--reuse-port", options.reuse_port, "SO_REUSEPORT: let other processes listen on the same port (off: a port in use is an error)");
   app.add_option("--metrics-address", options.metrics_address, "HOST:PORT serving Prometheus /metrics over HTTP");
   app.add_option("--log-level", log_level, "trace|debug|info|warn|error|off (debug logs every refused call)")
       ->capture_default_str();

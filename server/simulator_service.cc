@@ -306,21 +306,15 @@ absl::StatusOr<std::unique_ptr<Server>> Server::BuildAndStart(const Options& opt
   server->service_ = std::make_unique<SimulatorService>(server->core_.get(), server->auth_.get(),
                                                         server->signer_.get(), server->metrics_.get(),
                                                         options.token_ttl);
-  grpc::EnableDefaultHealthCheckService(true);
-  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
-  grpc::ServerBuilder builder;
-  builder.AddListeningPort(options.address, *credentials, &server->port_);
-  builder.SetMaxReceiveMessageSize(options.max_message_bytes);
-  builder.SetMaxSendMessageSize(options.max_message_bytes);
-  grpc::ResourceQuota quota("navchat-sim");
-  quota.SetMaxThreads(options.max_threads);
-  builder.SetResourceQuota(quota);
-  builder.RegisterService(server->service_.get());
-  for (grpc::Service* extra : options.extra_services) builder.RegisterService(extra);
-  server->server_ = builder.BuildAndStart();
-  if (server->server_ == nullptr || server->port_ == 0) {
-    return absl::UnavailableError(absl::StrCat("cannot listen on ", options.address));
-  }
+  std::vector<grpc::Service*> services = {server->service_.get()};
+  services.insert(services.end(), options.extra_services.begin(), options.extra_services.end());
+  absl::StatusOr<std::unique_ptr<grpc::Server>> started = rpc::StartGrpcServer(
+      {.address = options.address, .max_message_bytes = options.max_message_bytes, .max_threads = options.max_threads,
+       .tls_cert_file = options.tls_cert_file, .tls_key_file = options.tls_key_file,
+       .tls_client_ca_file = options.tls_client_ca_file, .reuse_port = options.reuse_port},
+      services, &server->port_);
+  if (!started.ok()) return started.status();
+  server->server_ = *std::move(started);
   if (!options.metrics_address.empty()) {
     RpcMetrics* metrics = server->metrics_.get();
     absl::StatusOr<std::unique_ptr<MetricsHttpServer>> http =

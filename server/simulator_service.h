@@ -69,6 +69,7 @@ class Server {
     // TLS: PEM files. With a certificate and key the port speaks TLS only; with a client CA too,
     // every client must present a certificate that CA signed.
     std::string tls_cert_file, tls_key_file, tls_client_ca_file;
+    bool reuse_port = false;      // SO_REUSEPORT (rpc::ListenOptions)
     std::string metrics_address;  // "host:port" for /metrics over HTTP; empty: none
     absl::Duration token_ttl = absl::Hours(24);
     std::vector<grpc::Service*> extra_services;  // served beside Simulator (benchmark baselines); not owned

@@ -9,7 +9,10 @@ SimClient::SimClient(std::shared_ptr<grpc::Channel> channel, std::string token, 
     : stub_(v1::Simulator::NewStub(std::move(channel))), token_(std::move(token)), deadline_(deadline) {}
 
 SimClient SimClient::Connect(const std::string& address, std::string token) {
-  return SimClient(*rpc::MakeChannel(address), std::move(token));
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> channel = rpc::MakeChannel(address);
+  // An address MakeChannel refuses (empty) still gives a client, whose calls fail.
+  return SimClient(channel.ok() ? *channel : grpc::CreateChannel(address, grpc::InsecureChannelCredentials()),
+                   std::move(token));
 }
 
 absl::StatusOr<v1::Observation> PlayStream::Step(const std::string& session_id, v1::Action action) {
