@@ -3,6 +3,8 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <map>
+#include <set>
 #include <functional>
 #include <fstream>
 #include <iostream>
@@ -25,6 +27,7 @@
 #include "simulator/json_util.h"
 #include "simulator/world_stats.h"
 #include "simulator/episode.h"
+#include "simulator/episode_gen.h"
 #include "simulator/metrics.h"
 #include "simulator/nav_state.h"
 #include "simulator/planner.h"
@@ -252,6 +255,85 @@ int RunWorldGenerate(const sim::GenerateOptions& options, const std::string& out
   return 0;
 }
 
+// `world script`: scripted games on a data root's own set-ups (the real CVDN ones), written as a data
+// root of its own that refers to the source's graphs and annotations by symbolic links.
+int RunWorldScript(const std::string& data, const std::string& out, const sim::ScriptOptions& options) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  const fs::path root = fs::weakly_canonical(fs::absolute(data, ec), ec);
+  for (const char* needed : {"matterport/connectivity", "matterport/splits.json", "cvdn/house_target_tuple.json",
+                             "cvdn/house_region_to_panorama.json", "cvdn/house_obj_regions.json"}) {
+    if (!fs::exists(root / needed, ec)) {
+      return Fail(absl::NotFoundError(absl::StrCat((root / needed).string(), ": missing (world script reads the set-ups, ",
+                                                   "rooms, objects and house splits of --data)")));
+    }
+  }
+  absl::StatusOr<std::shared_ptr<const sim::World>> world = sim::LoadWorld(
+      {.connectivity_dir = (root / "matterport/connectivity").string(), .annotations_dir = (root / "cvdn").string()});
+  if (!world.ok()) return Fail(world.status());
+  const std::string splits_path = (root / "matterport/splits.json").string();
+  absl::StatusOr<std::string> splits_text = sim::json::ReadFile(splits_path);
+  if (!splits_text.ok()) return Fail(splits_text.status());
+  json splits = json::parse(*splits_text, nullptr, false);
+  if (!splits.is_object()) return Fail(absl::InvalidArgumentError(absl::StrCat(splits_path, ": expected {split: [scan, ...]}")));
+  std::map<std::string, std::string> split_of;
+  for (const auto& [split, scans] : splits.items()) {
+    if (!scans.is_array()) return Fail(absl::InvalidArgumentError(absl::StrCat(splits_path, ": ", split, ": expected a list")));
+    for (const json& scan : scans) {
+      if (scan.is_string()) split_of[scan.get<std::string>()] = split;
+    }
+  }
+  absl::StatusOr<sim::ScriptedGames> games = sim::ScriptGames(**world, split_of, options);
+  if (!games.ok()) return Fail(games.status());
+  for (const std::string& why : games->dropped) std::cerr << "navchat world script: dropped " << why << "\n";
+  fs::create_directories(fs::path(out) / "matterport", ec);
+  fs::create_directories(fs::path(out) / "cvdn", ec);
+  if (ec) return Fail(absl::PermissionDeniedError(absl::StrCat(out, ": cannot create: ", ec.message())));
+  // The graphs and annotations are linked, never copied.
+  for (const char* link : {"matterport/connectivity", "matterport/splits.json", "cvdn/house_target_tuple.json",
+                           "cvdn/house_region_to_panorama.json", "cvdn/house_obj_regions.json"}) {
+    const fs::path at = fs::path(out) / link;
+    fs::remove(at, ec);
+    fs::create_symlink(root / link, at, ec);
+    if (ec) return Fail(absl::PermissionDeniedError(absl::StrCat(at.string(), ": cannot link: ", ec.message())));
+  }
+  for (const auto& [split, text] : games->split_files) {
+    if (absl::Status st = sim::WriteFileAtomically((fs::path(out) / "cvdn" / (split + ".json")).string(), text); !st.ok()) {
+      return Fail(st);
+    }
+  }
+  Print({{"written", out}, {"games", games->games}, {"setups", games->setups}, {"dropped", games->dropped.size()},
+         {"seed", options.seed}, {"games_per_setup", options.games_per_setup},
+         {"val_seen_fraction", options.val_seen_fraction}});
+  return 0;
+}
+
+// Dialogue statistics of CVDN/NDH files: games, turns per game, words per turn, vocabulary size.
+int RunDialogueStats(const std::vector<std::string>& files) {
+  for (const std::string& path : files) {
+    absl::StatusOr<std::string> text = sim::json::ReadFile(path);
+    if (!text.ok()) return Fail(text.status());
+    json doc = json::parse(*text, nullptr, false);
+    if (!doc.is_array()) return Fail(absl::InvalidArgumentError(absl::StrCat(path, ": expected a JSON list of games")));
+    std::set<std::string> vocabulary;
+    int64_t games = 0, turns = 0, words = 0;
+    for (const json& g : doc) {
+      if (!g.is_object() || !g.contains("dialog_history")) continue;
+      ++games;
+      for (const json& t : g["dialog_history"]) {
+        ++turns;
+        for (const std::string& w : sim::SplitSentence(t.value("message", ""))) {
+          ++words;
+          vocabulary.insert(w);
+        }
+      }
+    }
+    Print({{"file", path}, {"games", games}, {"turns_per_game", games ? static_cast<double>(turns) / games : 0.0},
+           {"words_per_turn", turns ? static_cast<double>(words) / turns : 0.0}, {"vocabulary", vocabulary.size()}});
+  }
+  return 0;
+}
+
 int RunWorldStats(const DataFlags& data) {
   absl::StatusOr<std::shared_ptr<const sim::World>> world = data.Load();
   if (!world.ok()) return Fail(world.status());
@@ -390,6 +472,20 @@ int Main(int argc, char** argv) {
   generate->add_option("--houses", gen.houses)->capture_default_str();
   generate->add_option("--seed", gen.seed)->capture_default_str();
   generate->add_option("--out", gen_out, "the data root to write (matterport/, cvdn/)")->required();
+  std::string script_data, script_out;
+  sim::ScriptOptions script;
+  auto* script_cmd = world_cmd->add_subcommand(
+      "script", "Scripted games on a data root's own set-ups (the real CVDN ones) as a data root of their own");
+  script_cmd->add_option("--data", script_data, "the source data root (../shared/data)")->required();
+  script_cmd->add_option("--out", script_out, "the data root to write (links to the source's graphs and annotations)")
+      ->required();
+  script_cmd->add_option("--seed", script.seed)->capture_default_str();
+  script_cmd->add_option("--games-per-setup", script.games_per_setup, "dialogue variants per set-up")->capture_default_str();
+  script_cmd->add_option("--val-seen-fraction", script.val_seen_fraction,
+                         "of the train houses' set-ups held out as val_seen")->capture_default_str();
+  std::vector<std::string> dialogue_files;
+  auto* dialogue_stats = world_cmd->add_subcommand("dialogue-stats", "Turns per game, words per turn, vocabulary size");
+  dialogue_stats->add_option("files", dialogue_files, "CVDN or NDH files")->required();
   DataFlags stats_data;
   auto* stats = world_cmd->add_subcommand("stats", "Statistics of a world's houses (JSON)");
   stats_data.Add(stats);
@@ -412,6 +508,8 @@ int Main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   if (play_command) return play_command();
   if (*generate) return RunWorldGenerate(gen, gen_out);
+  if (*script_cmd) return RunWorldScript(script_data, script_out, script);
+  if (*dialogue_stats) return RunDialogueStats(dialogue_files);
   if (*stats) return RunWorldStats(stats_data);
   if (*render) {
     return RunWorldRender(render_data, render_scan, render_episodes, render_episode, render_trajectory, render_floor,

@@ -5,6 +5,7 @@
 #ifndef NAVCHAT_SIMULATOR_EPISODE_GEN_H_
 #define NAVCHAT_SIMULATOR_EPISODE_GEN_H_
 
+#include <map>
 #include <string>
 #include <vector>
 
@@ -30,6 +31,28 @@ struct GeneratedGames {
 absl::StatusOr<GeneratedGames> GenerateGames(const World& world, const std::vector<std::string>& scans,
                                              const std::vector<std::string>& split_of, uint64_t seed,
                                              double val_seen_fraction);
+
+struct ScriptOptions {
+  uint64_t seed = 1;
+  int games_per_setup = 1;          // dialogue variants per set-up: schedules, start headings, wordings
+  double val_seen_fraction = 0.15;  // of the train houses' set-ups, held out as val_seen
+};
+
+struct ScriptedGames {
+  std::vector<std::pair<std::string, std::string>> split_files;  // train, val_seen, val_unseen, test -> CVDN JSON
+  std::map<std::string, int> games;                              // per split
+  int setups = 0;                                                // read
+  std::vector<std::string> dropped;                              // set-ups not played, each with why
+  int houses_without_split = 0;
+};
+
+// Scripted games on the world's own set-ups (house_target_tuple.json, e.g. the 1,629 real CVDN ones),
+// from their start viewpoints, played like GenerateGames' games with the world's rooms and objects.
+// `split_of_scan` gives each house's split (matterport/splits.json): train houses' set-ups go to train
+// or, a deterministic `val_seen_fraction` of them, to val_seen; val_unseen and test houses' to their
+// split only. A set-up whose goal room no action sequence reaches is dropped, with the reason.
+absl::StatusOr<ScriptedGames> ScriptGames(const World& world, const std::map<std::string, std::string>& split_of_scan,
+                                         const ScriptOptions& options);
 
 }  // namespace navchat::sim
 

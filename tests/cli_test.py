@@ -128,6 +128,53 @@ def main():
     open(path, "w").write('[{"inst_idx": 1, "trajectory": [["a", 0')
     rc, _, err = run(nc, "score", "--connectivity", conn, "--episodes", ndh, "--results", path)
     check(rc == 1 and "human.json: invalid JSON" in err, "score names a truncated results file")
+    script_checks(nc, tmp, data)
+
+
+def script_checks(nc, tmp, data):
+    """navchat world script on the real CVDN set-ups: splits by house, links not copies, variants, bad input."""
+    out = tmp + "/real"
+    rc, lines, err = run(nc, "world", "script", "--data", data, "--out", out)
+    res = lines[-1] if lines else {}
+    g = res.get("games", {})
+    check(rc == 0 and res.get("setups") == 1629 and res.get("dropped") == 0 and g.get("val_unseen") == 219 and
+          g.get("test") == 291 and g.get("train", 0) + g.get("val_seen", 0) == 1119 and 0 < g.get("val_seen", 0) < 300,
+          "world script plays all 1,629 real set-ups: %s %s" % (g, err[-300:]))
+    splits = json.load(open(data + "/matterport/splits.json"))
+    house = {scan: split for split, scans in splits.items() for scan in scans}
+    files = {s: json.load(open("%s/cvdn/%s.json" % (out, s))) for s in ("train", "val_seen", "val_unseen", "test")}
+    check(all(house[x["scan"]] == "train" for s in ("train", "val_seen") for x in files[s]) and
+          all(house[x["scan"]] == s for s in ("val_unseen", "test") for x in files[s]),
+          "train and val_seen games are in train houses only; val_unseen and test games in their own houses")
+    tuples = json.load(open(data + "/cvdn/house_target_tuple.json"))
+    starts = {(scan, t[1]) for scan, rows in tuples.items() for t in rows}
+    check(all((x["scan"], x["start_pano"]["pano"]) in starts for s in files for x in files[s]),
+          "every game starts at a real set-up's start viewpoint")
+    check(all(x["dialog_history"] and x["dialog_history"][0]["nav_idx"] == 0 for x in files["train"]),
+          "every game has a scripted dialogue from its start")
+    check(os.path.islink(out + "/matterport/connectivity") and os.path.islink(out + "/cvdn/house_obj_regions.json"),
+          "the graphs and annotations are linked, not copied")
+    rc, lines, err = run(nc, "scenes", "--data", out)
+    check(rc == 0 and lines[-1]["total"]["scans"] == 90, "the written root loads as a data root " + err[-200:])
+    rc, lines, _ = run(nc, "world", "script", "--data", data, "--out", tmp + "/real3", "--games-per-setup", "3")
+    g3 = lines[-1]["games"] if lines else {}
+    check(rc == 0 and g3.get("val_unseen") == 3 * 219 and g3.get("train") == 3 * g.get("train", -1),
+          "--games-per-setup 3 writes three variants of every set-up, in the same splits")
+    v = json.load(open(tmp + "/real3/cvdn/val_unseen.json"))
+    check(any(v[3 * k]["dialog_history"] != v[3 * k + 1]["dialog_history"] for k in range(20)),
+          "the variants' dialogues differ")
+    # A data root without its set-ups: named, nothing written.
+    broken = tmp + "/broken"
+    os.makedirs(broken + "/cvdn")
+    os.symlink(os.path.abspath(data + "/matterport"), broken + "/matterport")
+    for f in ("house_region_to_panorama.json", "house_obj_regions.json"):
+        os.symlink(os.path.abspath(data + "/cvdn/" + f), broken + "/cvdn/" + f)
+    rc, _, err = run(nc, "world", "script", "--data", broken, "--out", tmp + "/none")
+    check(rc == 1 and "house_target_tuple.json: missing" in err and not os.path.exists(tmp + "/none"),
+          "world script names the missing set-up file and writes nothing")
+    rc, lines, _ = run(nc, "world", "dialogue-stats", out + "/cvdn/train.json", data + "/ndh/val_seen.json")
+    check(rc == 0 and len(lines) == 2 and lines[1]["games"] == 382 and lines[0]["turns_per_game"] > 0,
+          "world dialogue-stats reads CVDN and NDH files")
 
 
 if __name__ == "__main__":
