@@ -2,11 +2,14 @@
 // rollout loop's edge cases (no reachable goal, sampling, a kept state, LibTorch errors).
 #include "agents/local_agents.h"
 
+#include <atomic>
 #include <filesystem>
+#include <thread>
 
 #include <unistd.h>
 
 #include "absl/strings/str_cat.h"
+#include "agents/history_cache.h"
 #include "agents/rollout.h"
 #include "agents/step_batcher.h"
 #include "agents/training.h"
@@ -178,6 +181,60 @@ TEST(LocalAgentsTest, ARolloutKeepsTheStateAfterTheAskedActions) {
   ASSERT_TRUE(sim.Act(b.session_id(), v1::ACTION_STOP).ok());
   auto stopped = RunRollout(*nav, *W().world, sim, nullptr, req);
   EXPECT_EQ(stopped.status().code(), absl::StatusCode::kFailedPrecondition);
+}
+
+TEST(LocalAgentsTest, CachedHistoryEncodingsGiveTheSameRollouts) {
+  auto core = W().Core();
+  engine::LocalSimulator sim(core, {"admin", server::Role::kAdmin});
+  const std::string spec = "learned:" + W().dir + "/nav";
+  auto plain = MakeNavigator(spec, W().features, 1, 0, 0).value();
+  auto cached = MakeNavigator(spec, W().features, 1, 0, 8).value();
+  for (int k = 0; k < 3; ++k) {
+    engine::RolloutRequest req;
+    req.target = W().Episode(k).target();
+    req.dialogue = {{engine::Speaker::kNavigator, "where is it?", 0}, {engine::Speaker::kGuide, "go up the stairs", 0}};
+    req.history = v1::HISTORY_ALL;
+    req.max_actions = 6;
+    std::vector<engine::RolloutResult> outs;
+    for (NavigatorAgent* nav : {plain.get(), cached.get(), cached.get()}) {  // the second cached one hits
+      req.session = sim.Start(W().Episode(k).episode_id(), "guide").value().session_id();
+      auto out = RunRollout(*nav, *W().world, sim, nullptr, req);
+      ASSERT_TRUE(out.ok()) << out.status();
+      outs.push_back(*out);
+    }
+    for (int i : {1, 2}) {
+      EXPECT_EQ(outs[i].actions, outs[0].actions);
+      EXPECT_EQ(outs[i].log_probs, outs[0].log_probs);
+      EXPECT_EQ(outs[i].state, outs[0].state);
+    }
+  }
+}
+
+TEST(LocalAgentsTest, TheHistoryCacheEncodesEachKeyOnceAndKeepsTheMostRecentlyUsed) {
+  HistoryCache cache(2);
+  std::atomic<int> encodes{0};
+  auto encode = [&] {
+    ++encodes;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    return NavigatorState{torch::ones({1, 2}), torch::ones({1, 2}), torch::ones({1, 3, 2}), torch::zeros({1, 3}, torch::kBool)};
+  };
+  // Eight concurrent callers of one key (an RMM step's branches): one encoding.
+  std::vector<std::thread> callers;
+  for (int i = 0; i < 8; ++i) callers.emplace_back([&] { cache.Get({1, 2}, encode); });
+  for (std::thread& t : callers) t.join();
+  EXPECT_EQ(encodes.load(), 1);
+  EXPECT_EQ(cache.hits(), 7);
+  cache.Get({3}, encode);
+  cache.Get({1, 2}, encode);  // now the most recent
+  cache.Get({4}, encode);     // drops {3}
+  EXPECT_EQ(cache.size(), 2);
+  const int before = encodes.load();
+  cache.Get({3}, encode);
+  EXPECT_EQ(encodes.load(), before + 1);
+  // A failing encoding reaches its caller and is not cached.
+  EXPECT_THROW(cache.Get({9}, [&]() -> NavigatorState { throw std::runtime_error("no"); }), std::runtime_error);
+  cache.Get({9}, encode);
+  EXPECT_EQ(encodes.load(), before + 2);
 }
 
 TEST(LocalAgentsTest, ALibTorchErrorInTheBatcherIsTheCallersNotTheProcesss) {

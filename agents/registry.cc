@@ -7,6 +7,7 @@
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
+#include "agents/history_cache.h"
 #include "agents/models.h"
 #include "agents/step_batcher.h"
 #include "agents/teacher.h"
@@ -104,9 +105,10 @@ class ForwardNavigator final : public NavigatorAgent {
 class LearnedNavigator final : public NavigatorAgent {
  public:
   LearnedNavigator(Navigator model, std::shared_ptr<const Vocab> vocab, History history,
-                   std::shared_ptr<const sim::FeatureStore> features, std::shared_ptr<StepBatcher> batcher)
+                   std::shared_ptr<const sim::FeatureStore> features, std::shared_ptr<StepBatcher> batcher,
+                   std::shared_ptr<HistoryCache> cache)
       : model_(std::move(model)), vocab_(std::move(vocab)), history_(history), features_(std::move(features)),
-        batcher_(std::move(batcher)) {
+        batcher_(std::move(batcher)), cache_(std::move(cache)) {
     model_->eval();
   }
   std::string name() const override { return "learned"; }
@@ -161,7 +163,7 @@ class LearnedNavigator final : public NavigatorAgent {
     }
   }
   std::unique_ptr<NavigatorAgent> Clone() const override {
-    return std::make_unique<LearnedNavigator>(model_, vocab_, history_, features_, batcher_);
+    return std::make_unique<LearnedNavigator>(model_, vocab_, history_, features_, batcher_, cache_);
   }
   // "NVS1", hidden size, the previous action, then h and c as float32.
   std::string SaveState() const override {
@@ -204,19 +206,24 @@ class LearnedNavigator final : public NavigatorAgent {
     // Only the real tokens go through the LSTM (the padding would only hold its state); the context
     // is padded back to kHistoryLength, masked, so every state has the shape the batcher stacks.
     const int64_t real = std::max<int64_t>(1, std::count_if(ids.begin(), ids.end(), [](int id) { return id != kPad; }));
-    torch::Tensor history = torch::tensor(std::vector<int64_t>(ids.begin(), ids.begin() + real), torch::kInt64).unsqueeze(0);
-    state_ = model_->Encode(history);
-    const int64_t L = static_cast<int64_t>(ids.size());
-    if (real < L) {
-      state_.ctx = torch::cat({state_.ctx, torch::zeros({1, L - real, state_.ctx.size(2)})}, 1);
-      state_.mask = torch::cat({state_.mask, torch::ones({1, L - real}, torch::kBool)}, 1);
-    }
+    const std::vector<int64_t> key(ids.begin(), ids.begin() + real);
+    auto encode = [&] {
+      NavigatorState state = model_->Encode(torch::tensor(key, torch::kInt64).unsqueeze(0));
+      const int64_t L = static_cast<int64_t>(ids.size());
+      if (real < L) {
+        state.ctx = torch::cat({state.ctx, torch::zeros({1, L - real, state.ctx.size(2)})}, 1);
+        state.mask = torch::cat({state.mask, torch::ones({1, L - real}, torch::kBool)}, 1);
+      }
+      return state;
+    };
+    state_ = cache_ ? cache_->Get(key, encode) : encode();
   }
   Navigator model_;
   std::shared_ptr<const Vocab> vocab_;
   History history_;
   std::shared_ptr<const sim::FeatureStore> features_;
   std::shared_ptr<StepBatcher> batcher_;
+  std::shared_ptr<HistoryCache> cache_;  // may be null
   NavigatorState state_;
   int64_t prev_ = kStartAction;
   std::optional<std::mt19937_64> rng_;  // set: sample actions
@@ -319,7 +326,7 @@ absl::StatusOr<Learned<Model>> LoadLearned(const std::string& dir, const std::st
 
 absl::StatusOr<std::unique_ptr<NavigatorAgent>> MakeNavigator(const std::string& spec,
                                                               std::shared_ptr<const sim::FeatureStore> features,
-                                                              uint64_t seed, int max_batch) {
+                                                              uint64_t seed, int max_batch, int history_cache) {
   if (spec == "teacher") return std::make_unique<TeacherNavigator>();
   if (spec == "random") return std::make_unique<RandomNavigator>(seed);
   if (spec == "forward") return std::make_unique<ForwardNavigator>();
@@ -333,8 +340,10 @@ absl::StatusOr<std::unique_ptr<NavigatorAgent>> MakeNavigator(const std::string&
       loaded->model->eval();
       batcher = std::make_shared<StepBatcher>(loaded->model, max_batch);
     }
+    std::shared_ptr<HistoryCache> cache;
+    if (history_cache > 0) cache = std::make_shared<HistoryCache>(history_cache);
     return std::make_unique<LearnedNavigator>(std::move(loaded->model), std::make_shared<const Vocab>(std::move(loaded->vocab)),
-                                              *history, features, std::move(batcher));
+                                              *history, features, std::move(batcher), std::move(cache));
   }
   return absl::InvalidArgumentError(absl::StrCat("navigator '", spec, "': expected teacher, random, forward or learned:DIR"));
 }
