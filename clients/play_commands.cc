@@ -475,7 +475,7 @@ int RunDemo(const DemoFlags& f) {
     e.target.token = (*stack)->tokens().evaluator;
     e.game.branches = n;
     e.split = "val_unseen";
-    // N=1 under the three conditions of Table 2; N=3 (nine branches a question) under QA_{1:i-1}.
+    // N=1 under the three conditions of Table 2; N=3 (27 branches a question) under QA_{1:i-1}.
     e.histories = n == 1 ? std::vector<std::string>{"target", "last-qa", "all"} : std::vector<std::string>{"all"};
     e.out = absl::StrCat(f.dir, "/eval-N", n);
     e.resume = true;

@@ -39,6 +39,14 @@ absl::Status FromGrpc(const grpc::Status& status, absl::string_view where) {
   return Annotate(FromGrpc(status), where);
 }
 
+absl::Status FromCode(int code, absl::string_view message) {
+  if (code == 0) return absl::OkStatus();
+  if (code < 0 || code > static_cast<int>(grpc::StatusCode::UNAUTHENTICATED)) {
+    return absl::UnknownError(absl::StrCat("code ", code, ": ", message));
+  }
+  return FromGrpc(grpc::Status(static_cast<grpc::StatusCode>(code), std::string(message)));
+}
+
 absl::Status Annotate(const absl::Status& status, absl::string_view where) {
   if (status.ok()) return status;
   return absl::Status(status.code(), absl::StrCat(where, ": ", status.message()));

@@ -15,6 +15,9 @@ grpc::Status ToGrpc(const absl::Status& status);
 absl::Status FromGrpc(const grpc::Status& status);
 // FromGrpc with `where` ("guide Answer") before the message.
 absl::Status FromGrpc(const grpc::Status& status, absl::string_view where);
+// A status from a google.rpc.Code carried in a message (a Play stream's or ActBatch's per-item code);
+// a number that is no code is Unknown.
+absl::Status FromCode(int code, absl::string_view message);
 // The same status with `where` before its message (OK stays OK).
 absl::Status Annotate(const absl::Status& status, absl::string_view where);
 

@@ -26,6 +26,9 @@ TEST(RpcStatusTest, LongMessagesAreCutAndPlacesNamed) {
   EXPECT_EQ(s.code(), absl::StatusCode::kNotFound);
   EXPECT_EQ(s.message(), "simulator Act: no such session");
   EXPECT_TRUE(Annotate(absl::OkStatus(), "x").ok());
+  EXPECT_EQ(FromCode(5, "gone").code(), absl::StatusCode::kNotFound);
+  EXPECT_TRUE(FromCode(0, "").ok());
+  EXPECT_EQ(FromCode(99, "odd").code(), absl::StatusCode::kUnknown);
 }
 
 }  // namespace

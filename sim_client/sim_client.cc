@@ -26,7 +26,7 @@ absl::StatusOr<v1::Observation> PlayStream::Step(const std::string& session_id, 
     return rpc::FromGrpc(stream_->Finish());
   }
   if (response.code() != 0) {
-    return absl::Status(static_cast<absl::StatusCode>(response.code()), response.error());
+    return rpc::FromCode(response.code(), response.error());
   }
   return std::move(*response.mutable_observation());
 }
