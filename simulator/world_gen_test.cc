@@ -19,6 +19,7 @@
 #include "simulator/json_util.h"
 #include "simulator/planner.h"
 #include "simulator/scripted.h"
+#include "simulator/test_graphs.h"
 
 namespace navchat::sim {
 namespace {
@@ -304,6 +305,38 @@ TEST(ScriptedTest, TheGuideDescribesThePathAndAnswersTheQuestion) {
   ScriptedQuestioner questioner(7);
   const std::string q = questioner.Ask(scene, t.start_viewpoint, 0, t.target, 0);
   EXPECT_EQ(q.back(), '?');
+}
+
+}  // namespace
+}  // namespace navchat::sim
+
+namespace navchat::sim {
+namespace {
+
+// world script's core: a set-up whose goal room no action reaches is dropped, naming it; the others play.
+TEST(ScriptGamesTest, AnUnreachableSetUpIsDroppedWithItsReasonAndTheRestArePlayed) {
+  WorldFiles files;
+  // The plus graph's centre and arms, and `iso`, a viewpoint with no edge at all.
+  files.connectivity = {{"t1", testing::ConnectivityJson({{"c", 0, 0, 1.5}, {"n", 0, 2, 1.5}, {"e", 2, 0, 1.5},
+                                                          {"s", 0, -2, 1.5}, {"w", -2, 0, 1.5}, {"iso", 8, 8, 1.5}},
+                                                         {{0, 1}, {0, 2}, {0, 3}, {0, 4}})}};
+  files.region_to_panorama = R"({"t1": {"0": ["c", "e", "s", "w"], "1": ["iso"], "2": ["n"]}})";
+  files.obj_regions = R"({"t1": {"plant": ["1", "2"]}})";
+  files.target_tuples = R"({"t1": [["plant", "c", "1", ["iso"], [1]], ["plant", "s", "2", ["n"], [3]]]})";
+  auto world = LoadWorldFromFiles(files);
+  ASSERT_TRUE(world.ok()) << world.status();
+  auto games = ScriptGames(**world, {{"t1", "val_unseen"}}, {.seed = 3, .games_per_setup = 2});
+  ASSERT_TRUE(games.ok()) << games.status();
+  EXPECT_EQ(games->setups, 2);
+  ASSERT_EQ(games->dropped.size(), 1u);
+  EXPECT_THAT(games->dropped[0], ::testing::HasSubstr("scan t1 set-up 0 (plant)"));
+  EXPECT_THAT(games->dropped[0], ::testing::HasSubstr("cannot be reached with actions"));
+  EXPECT_EQ(games->games["val_unseen"], 2);  // two variants of the reachable set-up
+  EXPECT_EQ(games->games["train"], 0);
+  EXPECT_EQ(ScriptGames(**world, {}, {.games_per_setup = 0}).status().code(), absl::StatusCode::kInvalidArgument);
+  auto none = ScriptGames(**world, {}, {});  // a house with no split plays nothing
+  ASSERT_TRUE(none.ok());
+  EXPECT_EQ(none->houses_without_split, 1);
 }
 
 }  // namespace
