@@ -3,6 +3,7 @@
 #include <exception>
 
 #include "absl/strings/str_cat.h"
+#include "rpc/status.h"
 #include "engine/convert.h"
 #include "simulator/nav_state.h"
 #include "simulator/planner.h"
@@ -10,10 +11,6 @@
 namespace navchat::agents {
 namespace {
 
-absl::Status Where(const absl::Status& status, absl::string_view where) {
-  if (status.ok()) return status;
-  return absl::Status(status.code(), absl::StrCat(where, ": ", status.message()));
-}
 
 std::optional<History> HistoryOf(v1::HistoryCondition h) {
   switch (h) {
@@ -54,7 +51,7 @@ absl::StatusOr<engine::RolloutResult> RunRollout(const NavigatorAgent& prototype
                                                  const std::function<bool()>& cancelled) {
   return Guarded<engine::RolloutResult>("Rollout", [&]() -> absl::StatusOr<engine::RolloutResult> {
     absl::StatusOr<v1::Observation> obs = sim.Observe(request.session);
-    if (!obs.ok()) return Where(obs.status(), "simulator");
+    if (!obs.ok()) return rpc::Annotate(obs.status(), "simulator");
     if (obs->stopped()) return absl::FailedPreconditionError(absl::StrCat("session ", request.session, " has stopped"));
     absl::StatusOr<sim::NavState> state = StateOf(world, *obs);
     if (!state.ok()) return state.status();
@@ -67,7 +64,7 @@ absl::StatusOr<engine::RolloutResult> RunRollout(const NavigatorAgent& prototype
     // a node on the shortest path towards it), read again at every step; none when no goal is reachable.
     auto oracle_goal = [&]() -> absl::Status {
       absl::StatusOr<v1::PlannerViewResponse> view = oracle->PlannerView(request.session);
-      if (!view.ok()) return Where(view.status(), "the teacher's planner view");
+      if (!view.ok()) return rpc::Annotate(view.status(), "the teacher's planner view");
       episode.goal.clear();
       if (view->path_size() == 0) return absl::OkStatus();
       const std::optional<int> end = state->scene().Find(view->path(view->path_size() - 1));
@@ -96,7 +93,7 @@ absl::StatusOr<engine::RolloutResult> RunRollout(const NavigatorAgent& prototype
       const NavStep step = agent->Act(*state);
       const v1::Action action = engine::ToProto(step.action);
       obs = sim.Act(request.session, action);
-      if (!obs.ok()) return Where(obs.status(), "simulator");
+      if (!obs.ok()) return rpc::Annotate(obs.status(), "simulator");
       out.actions.push_back(action);
       out.log_probs.push_back(step.log_prob);
       out.observations.push_back(*obs);
@@ -115,7 +112,7 @@ absl::StatusOr<std::vector<engine::Utterance>> RunAsk(SpeakerAgent& questioner, 
                                                       engine::SimulatorPort& sim, const engine::AskRequest& request) {
   return Guarded<std::vector<engine::Utterance>>("Ask", [&]() -> absl::StatusOr<std::vector<engine::Utterance>> {
     absl::StatusOr<v1::Observation> obs = sim.Observe(request.session);
-    if (!obs.ok()) return Where(obs.status(), "simulator");
+    if (!obs.ok()) return rpc::Annotate(obs.status(), "simulator");
     absl::StatusOr<sim::NavState> state = StateOf(world, *obs);
     if (!state.ok()) return state.status();
     std::vector<engine::Utterance> out;
@@ -132,9 +129,9 @@ absl::StatusOr<std::vector<engine::Utterance>> RunAnswer(SpeakerAgent& guide, co
                                                          const engine::AnswerRequest& request) {
   return Guarded<std::vector<engine::Utterance>>("Answer", [&]() -> absl::StatusOr<std::vector<engine::Utterance>> {
     absl::StatusOr<v1::Observation> obs = caller.Observe(request.session);
-    if (!obs.ok()) return Where(obs.status(), "the caller's session: simulator");
+    if (!obs.ok()) return rpc::Annotate(obs.status(), "the caller's session: simulator");
     absl::StatusOr<v1::PlannerViewResponse> view = guide_view.PlannerView(request.session);
-    if (!view.ok()) return Where(view.status(), "the guide's planner view: simulator");
+    if (!view.ok()) return rpc::Annotate(view.status(), "the guide's planner view: simulator");
     absl::StatusOr<sim::NavState> state = StateOf(world, *obs);
     if (!state.ok()) return state.status();
     std::vector<int> path;

@@ -9,6 +9,7 @@
 #include <stdexcept>
 
 #include "absl/strings/str_cat.h"
+#include "rpc/status.h"
 #include "absl/time/clock.h"
 #include "engine/options.h"
 
@@ -36,10 +37,6 @@ absl::Status CheckRollout(const RolloutResult& r, int asked) {
   return absl::OkStatus();
 }
 
-absl::Status Where(const absl::Status& status, absl::string_view where) {
-  if (status.ok()) return status;
-  return absl::Status(status.code(), absl::StrCat(where, ": ", status.message()));
-}
 
 double Value(v1::BranchRule rule, const std::vector<double>& log_probs) {
   if (log_probs.empty()) return -std::numeric_limits<double>::infinity();
@@ -106,9 +103,9 @@ class GameEngine::Game {
     calls++;
     us += absl::ToInt64Microseconds(absl::Now() - start);
     if constexpr (std::is_same_v<decltype(result), absl::Status>) {
-      return Where(result, what);
+      return rpc::Annotate(result, what);
     } else {
-      if (!result.ok()) return decltype(result)(Where(result.status(), what));
+      if (!result.ok()) return decltype(result)(rpc::Annotate(result.status(), what));
       return result;
     }
   }
@@ -456,9 +453,9 @@ absl::StatusOr<v1::CoordinatorInfo> GameEngine::Describe() const {
   }
   // Asked without the lock held: two games may both ask once; the answers are the same.
   absl::StatusOr<v1::AgentInfo> nav = ports_.navigator->Describe();
-  if (!nav.ok()) return Where(nav.status(), "navigator Describe");
+  if (!nav.ok()) return rpc::Annotate(nav.status(), "navigator Describe");
   absl::StatusOr<v1::AgentInfo> guide = ports_.guide->Describe();
-  if (!guide.ok()) return Where(guide.status(), "guide Describe");
+  if (!guide.ok()) return rpc::Annotate(guide.status(), "guide Describe");
   v1::CoordinatorInfo info;
   *info.mutable_navigator() = *nav;
   *info.mutable_guide() = *guide;

@@ -45,10 +45,7 @@ absl::StatusOr<v1::PlannerViewResponse> LocalSimulator::PlannerView(const std::s
   absl::StatusOr<server::PlannerResult> r = core_->Planner(who_, session, 0);
   if (!r.ok()) return r.status();
   v1::PlannerViewResponse out;
-  for (size_t k = 0; k < r->path.size(); ++k) {
-    out.add_path(r->views[k].scene().viewpoint(r->path[k]).id);
-    server::ToProto(session, r->views[k], out.add_steps());
-  }
+  server::ToProto(session, *r, &out);
   return out;
 }
 

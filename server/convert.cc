@@ -43,6 +43,13 @@ void ToProto(const sim::ItemScore& s, v1::Score* out) {
   for (double g : s.gp_per_point) out->add_gp_per_point(g);
 }
 
+void ToProto(const std::string& session_id, const PlannerResult& planner, v1::PlannerViewResponse* out) {
+  for (size_t k = 0; k < planner.path.size(); ++k) {
+    out->add_path(planner.views[k].scene().viewpoint(planner.path[k]).id);
+    ToProto(session_id, planner.views[k], out->add_steps());
+  }
+}
+
 absl::StatusOr<sim::Action> FromProto(v1::Action a) {
   switch (a) {
     case v1::ACTION_LEFT: return sim::Action::kLeft;

@@ -8,6 +8,7 @@
 #include "absl/status/statusor.h"
 #include "navchat/v1/simulator.pb.h"
 #include "simulator/metrics.h"
+#include "server/simulator_core.h"
 #include "simulator/nav_state.h"
 
 namespace navchat::server {
@@ -16,6 +17,8 @@ namespace navchat::server {
 void ToProto(const std::string& session_id, const sim::NavState& state, v1::Observation* out);
 v1::Observation ToProto(const std::string& session_id, const sim::NavState& state);
 void ToProto(const sim::ItemScore& score, v1::Score* out);
+// The planner view of session `session_id`: each node's id and the view there.
+void ToProto(const std::string& session_id, const PlannerResult& planner, v1::PlannerViewResponse* out);
 // InvalidArgument for ACTION_UNSPECIFIED or a value that is not an action.
 absl::StatusOr<sim::Action> FromProto(v1::Action action);
 v1::Action ToProto(sim::Action action);

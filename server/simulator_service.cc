@@ -7,8 +7,6 @@
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
-#include "grpcpp/ext/proto_server_reflection_plugin.h"
-#include "grpcpp/health_check_service_interface.h"
 #include "rpc/serve.h"
 #include "rpc/status.h"
 #include "server/convert.h"
@@ -230,10 +228,7 @@ grpc::Status SimulatorService::PlannerView(grpc::ServerContext* context, const v
   return Handle(kPlannerView, context, [&](const Principal& who) {
     absl::StatusOr<PlannerResult> r = core_->Planner(who, request->session_id(), request->hops());
     if (!r.ok()) return Refused(r.status());
-    for (size_t k = 0; k < r->path.size(); ++k) {
-      response->add_path(r->views[k].scene().viewpoint(r->path[k]).id);
-      ToProto(SessionView{request->session_id(), r->views[k]}, response->add_steps());
-    }
+    server::ToProto(request->session_id(), *r, response);
     return grpc::Status::OK;
   });
 }
@@ -283,10 +278,6 @@ grpc::Status SimulatorService::LoadEpisodes(grpc::ServerContext* context, const 
 absl::StatusOr<std::unique_ptr<Server>> Server::BuildAndStart(const Options& options,
                                                               std::unique_ptr<SimulatorCore> core,
                                                               Authenticator auth, TokenSigner signer) {
-  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials = rpc::ServerCredentials(
-      {.tls_cert_file = options.tls_cert_file, .tls_key_file = options.tls_key_file,
-       .tls_client_ca_file = options.tls_client_ca_file});
-  if (!credentials.ok()) return credentials.status();
   auto server = std::unique_ptr<Server>(new Server());
   server->core_ = std::move(core);
   server->auth_ = std::make_unique<Authenticator>(std::move(auth));

@@ -51,7 +51,7 @@ int main(int argc, char** argv) {
     app.add_option("--questioner", questioner, "scripted | learned:CKPT")->capture_default_str();
     app.add_option("--max-batch", max_batch, "decoder steps of concurrent rollouts batched together")->capture_default_str();
     app.add_option("--history-cache", history_cache,
-                   "encoded dialogue histories kept (about 0.33 MB each); 0: encode every time")
+                   "encoded dialogue histories kept (each 160 x hidden float32: 0.33 MB at hidden 512); 0: encode every time")
         ->capture_default_str();
     app.add_option("--oracle-token", token, "teacher only: a guide or admin credential to read the planner view");
     app.add_option("--oracle-token-file", token_file, "the same, from a file");
