@@ -62,7 +62,8 @@ Fixture& F() {
 // 20 episodes, full-size model (dropout 0.1: this is about fitting), teacher forcing, lr 2e-3: the
 // summed per-episode loss must fall from about 30 (ln 6 per step over ~17 steps) to below 3.
 TEST(ModelsTest, TheNavigatorOverfitsTwentyEpisodes) {
-  std::vector<NavExample> all = NavigatorExamples(F().episodes, *F().world, F().vocab, History::kAllQa);
+  std::vector<NavExample> all =
+      NavigatorExamples(F().episodes, *F().world, F().vocab, History::kAllQa, ExampleStarts::kGame);
   ASSERT_GE(all.size(), 20u);
   all.resize(20);
   ModelSizes sizes = F().Sizes();
@@ -103,12 +104,14 @@ TEST(ModelsTest, SaveThenLoadGivesIdenticalOutputs) {
   all.resize(4);
   torch::manual_seed(3);
   Navigator a(F().Sizes());
-  Manifest m{"navigator", F().Sizes(), F().features->kind(), "target", "test", 3, 0, ""};
+  Manifest m{"navigator", F().Sizes(), F().features->kind(), "target", "test", 3, 0, "", "exchange", "init-dir"};
   ASSERT_TRUE(SaveCheckpoint(dir, *a, nullptr, F().vocab, m).ok());
   auto manifest = ReadManifest(dir);
   ASSERT_TRUE(manifest.ok()) << manifest.status();
   EXPECT_EQ(manifest->sizes.feature, F().features->dim());
   EXPECT_EQ(manifest->feature_kind, "semantic");
+  EXPECT_EQ(manifest->examples, "exchange");
+  EXPECT_EQ(manifest->init, "init-dir");
   torch::manual_seed(99);
   Navigator b(manifest->sizes);
   ASSERT_TRUE(LoadWeights(dir, *b).ok());
@@ -131,6 +134,53 @@ TEST(ModelsTest, SaveThenLoadGivesIdenticalOutputs) {
   EXPECT_NE(ra.loss.item<double>(), rc.loss.item<double>());
   EXPECT_EQ(LoadWeights(dir + "-missing", *b).code(), absl::StatusCode::kInvalidArgument);
   std::filesystem::remove_all(dir);
+}
+
+// What a game shows the navigator: at exchange j, the dialogue up to and including it under the condition,
+// from where question j was asked, facing along the hop that led there; the teacher's goal always.
+TEST(ModelsTest, ExchangeExamplesStartWhereEachQuestionWasAskedWithTheDialogueSoFar) {
+  for (History h : {History::kTarget, History::kLastQa, History::kAllQa}) {
+    const std::vector<NavExample> ex = NavigatorExamples(F().episodes, *F().world, F().vocab, h);
+    const std::vector<NavExample> games = NavigatorExamples(F().episodes, *F().world, F().vocab, h, ExampleStarts::kGame);
+    ASSERT_EQ(games.size(), F().episodes.size());
+    size_t at = 0;
+    int mid_path = 0;
+    for (size_t g = 0; g < F().episodes.size(); ++g) {
+      const sim::Episode& ep = F().episodes[g];
+      const std::vector<Turn> dialogue = EpisodeDialogue(ep);
+      const std::vector<int> whole = F().vocab.EncodeHistory(dialogue, ep.view.target, h);
+      EXPECT_EQ(games[g].history, std::vector<int64_t>(whole.begin(), whole.end()));
+      EXPECT_EQ(games[g].start, ep.view.start_viewpoint);
+      const sim::Scene& scene = *F().world->Find(ep.view.scan);
+      const std::vector<sim::DialogTurn>& turns = ep.goal.reference_dialog;
+      ASSERT_GE(turns.size(), 2u);
+      for (size_t k = 0; k + 1 < turns.size(); k += 2, ++at) {
+        ASSERT_EQ(turns[k].speaker, sim::Speaker::kNavigator);
+        ASSERT_LT(at, ex.size());
+        const NavExample& e = ex[at];
+        EXPECT_EQ(e.id, absl::StrCat(ep.view.id, "#", k / 2));
+        const std::vector<int> so_far =
+            F().vocab.EncodeHistory(std::span<const Turn>(dialogue).first(k + 2), ep.view.target, h);
+        EXPECT_EQ(e.history, std::vector<int64_t>(so_far.begin(), so_far.end())) << e.id;
+        const int idx = turns[k].nav_idx;
+        EXPECT_EQ(e.start, ep.goal.player_path[idx]) << e.id;
+        if (idx > 0) {
+          ++mid_path;
+          EXPECT_DOUBLE_EQ(e.heading, sim::HeadingTo(scene, ep.goal.player_path[idx - 1], e.start)) << e.id;
+        } else {
+          EXPECT_DOUBLE_EQ(e.heading, ep.view.start_heading);
+        }
+        EXPECT_EQ(e.goal, ep.goal.end_viewpoints);
+      }
+    }
+    EXPECT_EQ(at, ex.size());
+    EXPECT_GT(mid_path, 0);
+    if (h == History::kAllQa) {  // the last exchange's history is the whole dialogue; the first's is not
+      EXPECT_NE(ex.front().history, games.front().history);
+    }
+  }
+  EXPECT_EQ(ParseExampleStarts("exchange").value(), ExampleStarts::kExchange);
+  EXPECT_EQ(ParseExampleStarts("episode").status().code(), absl::StatusCode::kInvalidArgument);
 }
 
 TEST(ModelsTest, TheSpeakerLearnsAnswersAndDecodesGreedilyAndBySampling) {
@@ -158,6 +208,17 @@ TEST(ModelsTest, TheSpeakerLearnsAnswersAndDecodesGreedilyAndBySampling) {
   torch::Generator rng = at::detail::createCPUGenerator(5);
   auto sampled = SpeakerGenerate(model, e.img, e.can, prefix, 9, 0.6, 40, &rng);
   EXPECT_EQ(sampled.size(), 9u);
+  // BLEU of its greedy words against the examples' own: high on what it fitted, and each hypothesis is
+  // the greedy decode of its context.
+  const SpeakerBleuResult bleu = SpeakerBleu(model, F().vocab, few);
+  EXPECT_EQ(bleu.question_count + bleu.answer_count, 16);
+  EXPECT_EQ(bleu.hypotheses[1], F().vocab.DecodeWords(std::vector<int>(greedy[0].words.begin(), greedy[0].words.end())));
+  EXPECT_GT(bleu.answers, 0.3);
+  EXPECT_GT(bleu.questions, 0.3);
+  // Against other references (the answers shifted by one) it is far lower.
+  std::vector<SpeakerExample> shifted = few;
+  for (size_t k = 0; k < shifted.size(); ++k) shifted[k].reference = few[(k + 2) % few.size()].reference;
+  EXPECT_LT(SpeakerBleu(model, F().vocab, shifted).answers, bleu.answers);
 }
 
 }  // namespace

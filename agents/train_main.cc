@@ -4,6 +4,7 @@
 
 #include "CLI/CLI.hpp"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
 #include "agents/models.h"
 #include "agents/training.h"
 #include "nlohmann/json.hpp"
@@ -23,15 +24,18 @@ int Fail(const absl::Status& st) {
 
 struct Common {
   std::string data;
-  std::vector<std::string> episode_files;
-  std::string vocab_path, features_tsv, out;
+  std::vector<std::string> episode_files, vocab_files;
+  std::string vocab_path, features_tsv, out, init;
   int min_count = 5;
   agents::TrainOptions options;
   void Add(CLI::App* cmd) {
     cmd->add_option("--data", data, "data root (matterport/connectivity, cvdn/): ../shared/data or a generated world")
         ->required();
     cmd->add_option("--episodes", episode_files, "CVDN or NDH files to train on (default: DATA/cvdn/train.json)");
-    cmd->add_option("--vocab", vocab_path, "a vocabulary file (default: built from the training dialogues)");
+    cmd->add_option("--vocab", vocab_path, "a vocabulary file (default: --init's, or built from the training dialogues)");
+    cmd->add_option("--vocab-episodes", vocab_files,
+                    "more CVDN or NDH files whose words go into a built vocabulary (not trained on)");
+    cmd->add_option("--init", init, "a checkpoint of the same kind to start from (fine-tuning): its weights and vocabulary");
     cmd->add_option("--min-count", min_count, "words kept in a built vocabulary")->capture_default_str();
     cmd->add_option("--features", features_tsv, "precomputed-feature TSV (default: semantic features)");
     cmd->add_option("--out", options.out, "checkpoint folder")->required();
@@ -44,50 +48,125 @@ struct Common {
   }
 };
 
+absl::StatusOr<std::unique_ptr<sim::FeatureStore>> Features(const std::shared_ptr<const sim::World>& world,
+                                                             const std::string& tsv) {
+  if (tsv.empty()) return sim::FeatureStore::Semantic(world);
+  return sim::FeatureStore::ReadTsv(tsv);
+}
+
+// `bleu`: a speaker checkpoint's greedy questions and answers against the episodes' dialogue.
+int RunBleu(const std::string& data, const std::string& speaker, const std::vector<std::string>& files,
+            const std::string& features_tsv) {
+  absl::StatusOr<agents::Manifest> manifest = agents::ReadManifest(speaker);
+  if (!manifest.ok()) return Fail(manifest.status());
+  if (manifest->kind != "speaker") {
+    return Fail(absl::InvalidArgumentError(absl::StrCat("--speaker ", speaker, ": a ", manifest->kind, " checkpoint")));
+  }
+  absl::StatusOr<agents::Vocab> vocab = agents::Vocab::Load(speaker + "/vocab.txt");
+  if (!vocab.ok()) return Fail(vocab.status());
+  absl::StatusOr<std::shared_ptr<const sim::World>> world =
+      sim::LoadWorld({.connectivity_dir = data + "/matterport/connectivity", .annotations_dir = data + "/cvdn"});
+  if (!world.ok()) return Fail(world.status());
+  absl::StatusOr<std::unique_ptr<sim::FeatureStore>> features = Features(*world, features_tsv);
+  if (!features.ok()) return Fail(features.status());
+  if ((*features)->dim() != manifest->sizes.feature) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat("--speaker ", speaker, ": trained on ", manifest->sizes.feature,
+                                                        "-d features, these are ", (*features)->dim(), "-d")));
+  }
+  std::vector<sim::Episode> episodes;
+  for (const std::string& f : files) {
+    absl::StatusOr<std::vector<sim::Episode>> eps = sim::LoadEpisodes(f, **world);
+    if (!eps.ok()) return Fail(eps.status());
+    episodes.insert(episodes.end(), eps->begin(), eps->end());
+  }
+  absl::StatusOr<std::vector<agents::SpeakerExample>> examples =
+      agents::SpeakerExamples(episodes, **world, **features, *vocab);
+  if (!examples.ok()) return Fail(examples.status());
+  agents::Speaker model(manifest->sizes);
+  if (absl::Status st = agents::LoadWeights(speaker, *model); !st.ok()) return Fail(st);
+  const agents::SpeakerBleuResult r = agents::SpeakerBleu(model, *vocab, *examples);
+  std::cout << nlohmann::json{{"speaker", speaker},
+                              {"episodes", files},
+                              {"questions", r.question_count},
+                              {"answers", r.answer_count},
+                              {"bleu_questions", 100 * r.questions},
+                              {"bleu_answers", 100 * r.answers}}
+                   .dump()
+            << std::endl;
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"navchat-train: pretrain the navigator or the speaker (LibTorch, CPU)"};
   app.require_subcommand(1);
   Common nav, spk;
-  std::string history_name = "all", feedback_name = "sample";
+  std::string history_name = "all", feedback_name = "sample", examples_name = "exchange";
   auto* navigator = app.add_subcommand("navigator", "cross-entropy on shortest-path actions, student forcing");
   nav.Add(navigator);
   navigator->add_option("--history", history_name, "target | last-qa | all")->capture_default_str();
   navigator->add_option("--feedback", feedback_name, "sample (student forcing) | teacher | argmax")->capture_default_str();
   navigator->add_option("--max-steps", nav.options.max_steps)->capture_default_str();
+  navigator->add_option("--examples", examples_name,
+                        "exchange (each exchange of a game, from where it was asked, the history up to it) | game "
+                        "(each game from its start with its whole dialogue)")
+      ->capture_default_str();
   auto* speaker = app.add_subcommand("speaker", "cross-entropy on the dialogues' questions and answers");
   spk.Add(speaker);
+  std::string bleu_data, bleu_speaker, bleu_features;
+  std::vector<std::string> bleu_files;
+  auto* bleu = app.add_subcommand("bleu", "BLEU-4 of a speaker's greedy questions and answers against episodes' dialogue");
+  bleu->add_option("--data", bleu_data, "data root")->required();
+  bleu->add_option("--speaker", bleu_speaker, "speaker checkpoint folder")->required();
+  bleu->add_option("--episodes", bleu_files, "CVDN or NDH files whose exchanges to speak")->required();
+  bleu->add_option("--features", bleu_features, "precomputed-feature TSV (default: semantic features)");
   CLI11_PARSE(app, argc, argv);
+  if (*bleu) return RunBleu(bleu_data, bleu_speaker, bleu_files, bleu_features);
   Common& c = *navigator ? nav : spk;
 
   absl::StatusOr<std::shared_ptr<const sim::World>> world =
       sim::LoadWorld({.connectivity_dir = c.data + "/matterport/connectivity", .annotations_dir = c.data + "/cvdn"});
   if (!world.ok()) return Fail(world.status());
   if (c.episode_files.empty()) c.episode_files.push_back(c.data + "/cvdn/train.json");
-  std::vector<sim::Episode> episodes;
+  std::vector<sim::Episode> episodes, vocab_episodes;
   for (const std::string& f : c.episode_files) {
     absl::StatusOr<std::vector<sim::Episode>> eps = sim::LoadEpisodes(f, **world);
     if (!eps.ok()) return Fail(eps.status());
     episodes.insert(episodes.end(), eps->begin(), eps->end());
   }
-  std::unique_ptr<sim::FeatureStore> features;
-  if (c.features_tsv.empty()) {
-    features = sim::FeatureStore::Semantic(*world);
-  } else {
-    absl::StatusOr<std::unique_ptr<sim::FeatureStore>> tsv = sim::FeatureStore::ReadTsv(c.features_tsv);
-    if (!tsv.ok()) return Fail(tsv.status());
-    features = *std::move(tsv);
+  vocab_episodes = episodes;
+  for (const std::string& f : c.vocab_files) {
+    absl::StatusOr<std::vector<sim::Episode>> eps = sim::LoadEpisodes(f, **world);
+    if (!eps.ok()) return Fail(eps.status());
+    vocab_episodes.insert(vocab_episodes.end(), eps->begin(), eps->end());
   }
+  const std::string kind = *navigator ? "navigator" : "speaker";
+  if (!c.init.empty()) {
+    absl::StatusOr<agents::Manifest> init = agents::ReadManifest(c.init);
+    if (!init.ok()) return Fail(init.status());
+    if (init->kind != kind) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat("--init ", c.init, ": a ", init->kind, " checkpoint, not a ", kind)));
+    }
+    if (c.vocab_path.empty()) c.vocab_path = c.init + "/vocab.txt";
+  }
+  absl::StatusOr<std::unique_ptr<sim::FeatureStore>> loaded = Features(*world, c.features_tsv);
+  if (!loaded.ok()) return Fail(loaded.status());
+  std::unique_ptr<sim::FeatureStore> features = *std::move(loaded);
   absl::StatusOr<agents::Vocab> vocab = [&]() -> absl::StatusOr<agents::Vocab> {
     if (!c.vocab_path.empty()) return agents::Vocab::Load(c.vocab_path);
-    return agents::BuildVocab(episodes, c.min_count);
+    return agents::BuildVocab(vocab_episodes, c.min_count);
   }();
   if (!vocab.ok()) return Fail(vocab.status());
   agents::ModelSizes sizes;
   sizes.vocab = vocab->size();
   sizes.feature = features->dim();
-  c.options.data_description = absl::StrCat(c.data, " ", c.episode_files[0], c.episode_files.size() > 1 ? " …" : "");
+  c.options.data_description = absl::StrCat(c.data, ": ", absl::StrJoin(c.episode_files, ", "));
+  c.options.init = c.init;
+  // Fine-tuning starts from --init's weights (a --resume of this run's own checkpoint then overrides them).
+  auto start_from_init = [&](torch::nn::Module& model) -> absl::Status {
+    return c.init.empty() ? absl::OkStatus() : agents::LoadWeights(c.init, model);
+  };
   auto log = [](const agents::TrainLog& l) {
     std::cout << nlohmann::json{{"iteration", l.iteration}, {"loss", l.loss}, {"examples_per_s", l.examples_per_second}}.dump()
               << std::endl;
@@ -99,14 +178,21 @@ int main(int argc, char** argv) {
     absl::StatusOr<agents::Feedback> feedback = agents::ParseFeedback(feedback_name);
     if (!feedback.ok()) return Fail(feedback.status());
     c.options.feedback = *feedback;
-    const std::vector<agents::NavExample> examples = agents::NavigatorExamples(episodes, **world, *vocab, *history);
+    absl::StatusOr<agents::ExampleStarts> starts = agents::ParseExampleStarts(examples_name);
+    if (!starts.ok()) return Fail(starts.status());
+    c.options.examples = examples_name;
+    const std::vector<agents::NavExample> examples =
+        agents::NavigatorExamples(episodes, **world, *vocab, *history, *starts);
+    std::cerr << "navchat-train: " << examples.size() << " navigator examples from " << episodes.size() << " episodes\n";
     agents::Navigator model(sizes);
+    if (absl::Status st = start_from_init(*model); !st.ok()) return Fail(st);
     loss = agents::TrainNavigator(model, *vocab, *features, examples, c.options, *history, log);
   } else {
     absl::StatusOr<std::vector<agents::SpeakerExample>> examples =
         agents::SpeakerExamples(episodes, **world, *features, *vocab);
     if (!examples.ok()) return Fail(examples.status());
     agents::Speaker model(sizes);
+    if (absl::Status st = start_from_init(*model); !st.ok()) return Fail(st);
     loss = agents::TrainSpeaker(model, *vocab, *examples, c.options, features->kind(), log);
   }
   if (!loss.ok()) return Fail(loss.status());

@@ -10,6 +10,7 @@
 #include "agents/registry.h"
 #include "agents/teacher.h"
 #include "nlohmann/json.hpp"
+#include "simulator/bleu.h"
 #include "simulator/json_util.h"
 #include "simulator/metrics.h"
 #include "simulator/planner.h"
@@ -52,15 +53,63 @@ Vocab BuildVocab(const std::vector<sim::Episode>& episodes, int min_count) {
   return Vocab::Build(messages, targets, min_count);
 }
 
+namespace {
+
+// Where the dialogue's turns were said: NDH's nav_history, a game's recorded path; at least the start.
+std::vector<int> DialoguePath(const sim::Episode& ep) {
+  std::vector<int> path = ep.view.history.empty() ? ep.goal.player_path : ep.view.nav_history;
+  if (path.empty()) path = {ep.view.start_viewpoint};
+  return path;
+}
+
+// The viewpoint and heading at which a turn was said: the turn's nav_idx along the path, facing along
+// the hop that led there (the start heading at the path's first node).
+std::pair<int, double> SaidAt(const sim::Scene& scene, const sim::Episode& ep, const std::vector<int>& path,
+                              const sim::DialogTurn& turn) {
+  const int at_index = std::clamp(turn.nav_idx, 0, static_cast<int>(path.size()) - 1);
+  const int at = path[at_index];
+  return {at, at_index == 0 ? ep.view.start_heading : HeadingTo(scene, path[at_index - 1], at)};
+}
+
+}  // namespace
+
+absl::StatusOr<ExampleStarts> ParseExampleStarts(absl::string_view name) {
+  if (name == "exchange") return ExampleStarts::kExchange;
+  if (name == "game") return ExampleStarts::kGame;
+  return absl::InvalidArgumentError(absl::StrCat("examples '", name, "': expected exchange or game"));
+}
+
+absl::string_view ExampleStartsName(ExampleStarts starts) {
+  return starts == ExampleStarts::kExchange ? "exchange" : "game";
+}
+
 std::vector<NavExample> NavigatorExamples(const std::vector<sim::Episode>& episodes, const sim::World& world,
-                                          const Vocab& vocab, History history) {
+                                          const Vocab& vocab, History history, ExampleStarts starts) {
   std::vector<NavExample> out;
+  auto add = [&](const sim::Episode& ep, const sim::Scene* scene, std::span<const Turn> turns, int start,
+                 double heading, std::string id) {
+    const std::vector<int> ids = vocab.EncodeHistory(turns, ep.view.target, history);
+    out.push_back({std::move(id), scene, start, heading, ep.goal.end_viewpoints,
+                   std::vector<int64_t>(ids.begin(), ids.end())});
+  };
   for (const sim::Episode& ep : episodes) {
     const sim::Scene* scene = world.Find(ep.view.scan);
     if (scene == nullptr || ep.goal.end_viewpoints.empty()) continue;
-    const std::vector<int> ids = vocab.EncodeHistory(EpisodeDialogue(ep), ep.view.target, history);
-    out.push_back({ep.view.id, scene, ep.view.start_viewpoint, ep.view.start_heading, ep.goal.end_viewpoints,
-                   std::vector<int64_t>(ids.begin(), ids.end())});
+    const std::vector<Turn> dialogue = EpisodeDialogue(ep);
+    // An NDH instance is one exchange already: its history, from its start.
+    if (starts == ExampleStarts::kGame || !ep.view.history.empty()) {
+      add(ep, scene, dialogue, ep.view.start_viewpoint, ep.view.start_heading, ep.view.id);
+      continue;
+    }
+    const std::vector<sim::DialogTurn>& turns = ep.goal.reference_dialog;
+    const std::vector<int> path = DialoguePath(ep);
+    int exchanges = 0;
+    for (size_t k = 0; k + 1 < turns.size(); ++k) {
+      if (turns[k].speaker != sim::Speaker::kNavigator || turns[k + 1].speaker != sim::Speaker::kGuide) continue;
+      const auto [at, heading] = SaidAt(*scene, ep, path, turns[k]);
+      add(ep, scene, std::span<const Turn>(dialogue).first(k + 2), at, heading, absl::StrCat(ep.view.id, "#", exchanges++));
+    }
+    if (exchanges == 0) add(ep, scene, {}, ep.view.start_viewpoint, ep.view.start_heading, ep.view.id);
   }
   return out;
 }
@@ -180,16 +229,11 @@ absl::StatusOr<std::vector<SpeakerExample>> SpeakerExamples(const std::vector<si
   for (const sim::Episode& ep : episodes) {
     const sim::Scene* scene = world.Find(ep.view.scan);
     if (scene == nullptr) continue;
-    const bool ndh = !ep.view.history.empty();
-    const std::vector<sim::DialogTurn>& turns = ndh ? ep.view.history : ep.goal.reference_dialog;
-    // Where each turn was said: NDH's nav_history, a game's recorded path.
-    std::vector<int> path = ndh ? ep.view.nav_history : ep.goal.player_path;
-    if (path.empty()) path = {ep.view.start_viewpoint};
+    const std::vector<sim::DialogTurn>& turns = ep.view.history.empty() ? ep.goal.reference_dialog : ep.view.history;
+    const std::vector<int> path = DialoguePath(ep);
     for (size_t k = 0; k + 1 < turns.size(); ++k) {
       if (turns[k].speaker != sim::Speaker::kNavigator || turns[k + 1].speaker != sim::Speaker::kGuide) continue;
-      const int at_index = std::clamp(turns[k].nav_idx, 0, static_cast<int>(path.size()) - 1);
-      const int at = path[at_index];
-      const double heading = at_index == 0 ? ep.view.start_heading : HeadingTo(*scene, path[at_index - 1], at);
+      const auto [at, heading] = SaidAt(*scene, ep, path, turns[k]);
       SpeakerExample q;
       q.question = true;
       SpeakerViews(features, *scene, std::vector<int>{at}, heading, &q.img, &q.can);
@@ -197,12 +241,14 @@ absl::StatusOr<std::vector<SpeakerExample>> SpeakerExamples(const std::vector<si
       q.scored_from = static_cast<int>(q.words.size());
       for (int w : vocab.Words(turns[k].message)) q.words.push_back(w);
       q.words.push_back(kEos);
+      q.reference = turns[k].message;
       SpeakerExample a;
       SpeakerViews(features, *scene, sim::PlannerPath(*scene, at, ep.goal.end_viewpoints), heading, &a.img, &a.can);
       a.words = SpeakerPrefix(vocab, ep.view.target, turns[k].message, true);
       a.scored_from = static_cast<int>(a.words.size());
       for (int w : vocab.Words(turns[k + 1].message)) a.words.push_back(w);
       a.words.push_back(kEos);
+      a.reference = turns[k + 1].message;
       out.push_back(std::move(q));
       out.push_back(std::move(a));
     }
@@ -297,6 +343,27 @@ std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vect
   return out;
 }
 
+SpeakerBleuResult SpeakerBleu(Speaker& model, const Vocab& vocab, const std::vector<SpeakerExample>& examples,
+                              int max_words) {
+  model->eval();
+  SpeakerBleuResult r;
+  std::vector<std::vector<std::string>> hyp[2];
+  std::vector<std::vector<std::vector<std::string>>> ref[2];
+  for (const SpeakerExample& e : examples) {
+    const std::vector<int64_t> prefix(e.words.begin(), e.words.begin() + e.scored_from);
+    const std::vector<Decoded> d = SpeakerGenerate(model, e.img, e.can, prefix, 1, 0, max_words);
+    const std::vector<int> ids(d[0].words.begin(), d[0].words.end());
+    r.hypotheses.push_back(vocab.DecodeWords(ids));
+    hyp[e.question].push_back(sim::SplitSentence(r.hypotheses.back()));
+    ref[e.question].push_back({sim::SplitSentence(e.reference)});
+  }
+  r.question_count = static_cast<int>(hyp[1].size());
+  r.answer_count = static_cast<int>(hyp[0].size());
+  if (!hyp[1].empty()) r.questions = sim::CorpusBleu(hyp[1], ref[1]).bleu;
+  if (!hyp[0].empty()) r.answers = sim::CorpusBleu(hyp[0], ref[0]).bleu;
+  return r;
+}
+
 absl::Status SaveCheckpoint(const std::string& dir, torch::nn::Module& model, torch::optim::Optimizer* optimizer,
                             const Vocab& vocab, const Manifest& m) {
   namespace fs = std::filesystem;
@@ -325,7 +392,9 @@ absl::Status SaveCheckpoint(const std::string& dir, torch::nn::Module& model, to
                             {"data", m.data},
                             {"seed", m.seed},
                             {"iterations", m.iterations},
-                            {"commit", m.commit.empty() ? BuildCommit() : m.commit}};
+                            {"commit", m.commit.empty() ? BuildCommit() : m.commit},
+                            {"examples", m.examples},
+                            {"init", m.init}};
   if (absl::Status st = sim::WriteFileAtomically((tmp / "manifest.json").string(), j.dump(1)); !st.ok()) return st;
   const fs::path old = final_dir.string() + absl::StrCat(".old-", ::getpid());
   if (fs::exists(final_dir)) fs::rename(final_dir, old, ec);
@@ -358,6 +427,8 @@ absl::StatusOr<Manifest> ReadManifest(const std::string& dir) {
     m.seed = j.value("seed", uint64_t{0});
     m.iterations = j.value("iterations", 0);
     m.commit = j.value("commit", "");
+    m.examples = j.value("examples", "");
+    m.init = j.value("init", "");
   } catch (const std::exception& e) {
     return absl::InvalidArgumentError(absl::StrCat(path, ": ", e.what()));
   }
@@ -465,7 +536,8 @@ absl::StatusOr<double> TrainNavigator(Navigator& model, const Vocab& vocab, cons
   torch::manual_seed(o.seed);
   torch::Generator rng = at::detail::createCPUGenerator(o.seed);
   torch::optim::Adam optimizer(model->parameters(), torch::optim::AdamOptions(o.learning_rate).weight_decay(o.weight_decay));
-  Manifest m{"navigator", model->sizes, features.kind(), std::string(HistoryName(history)), o.data_description, o.seed, 0, ""};
+  Manifest m{"navigator", model->sizes, features.kind(), std::string(HistoryName(history)), o.data_description, o.seed,
+             0, "", o.examples, o.init};
   return Loop(*model, optimizer, vocab, examples, o, m, log, [&](const std::vector<const NavExample*>& batch) {
     return Rollout(model, features, batch, o.feedback, o.max_steps, /*with_loss=*/true, &rng).loss;
   });
@@ -476,7 +548,7 @@ absl::StatusOr<double> TrainSpeaker(Speaker& model, const Vocab& vocab, const st
                                     const std::function<void(const TrainLog&)>& log) {
   torch::manual_seed(o.seed);
   torch::optim::RMSprop optimizer(model->parameters(), torch::optim::RMSpropOptions(o.learning_rate));
-  Manifest m{"speaker", model->sizes, feature_kind, "", o.data_description, o.seed, 0, ""};
+  Manifest m{"speaker", model->sizes, feature_kind, "", o.data_description, o.seed, 0, "", "", o.init};
   return Loop(
       *model, optimizer, vocab, examples, o, m, log,
       [&](const std::vector<const SpeakerExample*>& batch) { return SpeakerLoss(model, batch); },

@@ -33,8 +33,17 @@ std::vector<Turn> EpisodeDialogue(const sim::Episode& episode);
 // A vocabulary from the episodes' dialogues and target names.
 Vocab BuildVocab(const std::vector<sim::Episode>& episodes, int min_count);
 
+// Where a navigator's examples start. kExchange, what a game shows: for every exchange of a game, the
+// history under the condition up to and including that exchange, from where its question was asked (an
+// NDH instance is one exchange: its history, from its start). kGame, the reference's pretraining: each
+// episode from its start with its whole dialogue. Either way the teacher supervises to the goal room.
+enum class ExampleStarts { kExchange, kGame };
+absl::StatusOr<ExampleStarts> ParseExampleStarts(absl::string_view name);  // "exchange", "game"
+absl::string_view ExampleStartsName(ExampleStarts starts);
+
 std::vector<NavExample> NavigatorExamples(const std::vector<sim::Episode>& episodes, const sim::World& world,
-                                          const Vocab& vocab, History history);
+                                          const Vocab& vocab, History history,
+                                          ExampleStarts starts = ExampleStarts::kExchange);
 
 enum class Feedback { kTeacher, kSample, kArgmax };  // teacher forcing, student forcing, greedy
 absl::StatusOr<Feedback> ParseFeedback(absl::string_view name);
@@ -56,6 +65,7 @@ struct SpeakerExample {
   std::vector<int64_t> words;                // <BOS> <TAR> target [<NAV> question] <ROLE> words... <EOS>
   int scored_from = 0;                       // index of the first word the loss counts (after <ROLE>)
   bool question = false;                     // navigator's question or guide's answer
+  std::string reference;                     // the words as said (for BLEU)
 };
 
 // Questions (the view at the asking point) and answers (the views along the guide's planner path)
@@ -81,6 +91,16 @@ std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vect
                                      const std::vector<std::vector<float>>& can, const std::vector<int64_t>& prefix,
                                      int n, double temperature, int max_words, torch::Generator* rng = nullptr);
 
+// Corpus BLEU-4 (as `navchat bleu`) of the speaker's greedy questions and answers against the
+// examples' own (each from its context: the questioner's view; the guide's path and the question said).
+struct SpeakerBleuResult {
+  double questions = 0, answers = 0;
+  int question_count = 0, answer_count = 0;
+  std::vector<std::string> hypotheses;  // in the examples' order
+};
+SpeakerBleuResult SpeakerBleu(Speaker& model, const Vocab& vocab, const std::vector<SpeakerExample>& examples,
+                              int max_words = 40);
+
 struct TrainOptions {
   int iterations = 2000;
   int batch = 10;
@@ -93,6 +113,8 @@ struct TrainOptions {
   std::string out;              // checkpoint folder
   bool resume = false;
   std::string data_description;  // written to the manifest
+  std::string examples;          // navigator: ExampleStartsName; written to the manifest
+  std::string init;              // a checkpoint the weights started from (fine-tuning); written to the manifest
 };
 
 struct TrainLog {
@@ -119,6 +141,8 @@ struct Manifest {
   uint64_t seed = 0;
   int iterations = 0;
   std::string commit;
+  std::string examples;  // navigator: "exchange" or "game"
+  std::string init;      // the checkpoint fine-tuned from, if any
 };
 absl::Status SaveCheckpoint(const std::string& dir, torch::nn::Module& model, torch::optim::Optimizer* optimizer,
                             const Vocab& vocab, const Manifest& manifest);

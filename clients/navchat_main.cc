@@ -255,9 +255,45 @@ int RunWorldGenerate(const sim::GenerateOptions& options, const std::string& out
   return 0;
 }
 
+// The human NDH val_seen instances split by game for the speaker: games whose game_idx is a multiple of
+// `every` are held out (to measure BLEU against people), the rest train. Writes out/ndh/val_seen_{train,heldout}.json.
+absl::StatusOr<json> SplitNdhByGame(const std::filesystem::path& source, const std::filesystem::path& out, int every) {
+  const std::string path = source.string();
+  absl::StatusOr<std::string> text = sim::json::ReadFile(path);
+  if (!text.ok()) return text.status();
+  json doc = json::parse(*text, nullptr, false);
+  if (!doc.is_array()) return absl::InvalidArgumentError(absl::StrCat(path, ": expected a JSON list of NDH instances"));
+  json train = json::array(), heldout = json::array();
+  std::set<int64_t> train_games, heldout_games;
+  for (size_t i = 0; i < doc.size(); ++i) {
+    const json& g = doc[i];
+    if (!g.is_object() || !g.contains("game_idx") || !g["game_idx"].is_number_integer()) {
+      return absl::InvalidArgumentError(absl::StrCat(path, ": instance ", i, ": game_idx: expected an integer"));
+    }
+    const int64_t game = g["game_idx"].get<int64_t>();
+    const bool held = game % every == 0;
+    (held ? heldout : train).push_back(g);
+    (held ? heldout_games : train_games).insert(game);
+  }
+  std::error_code ec;
+  std::filesystem::create_directories(out / "ndh", ec);
+  if (ec) return absl::PermissionDeniedError(absl::StrCat((out / "ndh").string(), ": cannot create: ", ec.message()));
+  for (const auto& [name, part] : {std::pair<const char*, const json*>{"val_seen_train.json", &train},
+                                   std::pair<const char*, const json*>{"val_seen_heldout.json", &heldout}}) {
+    if (absl::Status st = sim::WriteFileAtomically((out / "ndh" / name).string(), part->dump()); !st.ok()) return st;
+  }
+  return json{{"train", {{"games", train_games.size()}, {"instances", train.size()}}},
+              {"heldout", {{"games", heldout_games.size()}, {"instances", heldout.size()}, {"game_idx", heldout_games}}},
+              {"held_out_every", every}};
+}
+
 // `world script`: scripted games on a data root's own set-ups (the real CVDN ones), written as a data
 // root of its own that refers to the source's graphs and annotations by symbolic links.
-int RunWorldScript(const std::string& data, const std::string& out, const sim::ScriptOptions& options) {
+int RunWorldScript(const std::string& data, const std::string& out, const sim::ScriptOptions& options,
+                   int ndh_held_out_every) {
+  if (ndh_held_out_every < 1) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat("--ndh-held-out-every ", ndh_held_out_every, ": expected >= 1")));
+  }
   namespace fs = std::filesystem;
   std::error_code ec;
   const fs::path root = fs::weakly_canonical(fs::absolute(data, ec), ec);
@@ -302,9 +338,15 @@ int RunWorldScript(const std::string& data, const std::string& out, const sim::S
       return Fail(st);
     }
   }
+  json ndh = nullptr;  // a source without human dialogue has nothing to split
+  if (fs::exists(root / "ndh/val_seen.json", ec)) {
+    absl::StatusOr<json> split = SplitNdhByGame(root / "ndh/val_seen.json", out, ndh_held_out_every);
+    if (!split.ok()) return Fail(split.status());
+    ndh = *std::move(split);
+  }
   Print({{"written", out}, {"games", games->games}, {"setups", games->setups}, {"dropped", games->dropped.size()},
          {"seed", options.seed}, {"games_per_setup", options.games_per_setup},
-         {"val_seen_fraction", options.val_seen_fraction}});
+         {"val_seen_fraction", options.val_seen_fraction}, {"ndh_val_seen", ndh}});
   return 0;
 }
 
@@ -483,6 +525,11 @@ int Main(int argc, char** argv) {
   script_cmd->add_option("--games-per-setup", script.games_per_setup, "dialogue variants per set-up")->capture_default_str();
   script_cmd->add_option("--val-seen-fraction", script.val_seen_fraction,
                          "of the train houses' set-ups held out as val_seen")->capture_default_str();
+  int ndh_held_out_every = 5;
+  script_cmd->add_option("--ndh-held-out-every", ndh_held_out_every,
+                         "human NDH val_seen games whose game_idx is a multiple of this are held out for BLEU "
+                         "(ndh/val_seen_heldout.json), the rest train the speaker (ndh/val_seen_train.json)")
+      ->capture_default_str();
   std::vector<std::string> dialogue_files;
   auto* dialogue_stats = world_cmd->add_subcommand("dialogue-stats", "Turns per game, words per turn, vocabulary size");
   dialogue_stats->add_option("files", dialogue_files, "CVDN or NDH files")->required();
@@ -508,7 +555,7 @@ int Main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   if (play_command) return play_command();
   if (*generate) return RunWorldGenerate(gen, gen_out);
-  if (*script_cmd) return RunWorldScript(script_data, script_out, script);
+  if (*script_cmd) return RunWorldScript(script_data, script_out, script, ndh_held_out_every);
   if (*dialogue_stats) return RunDialogueStats(dialogue_files);
   if (*stats) return RunWorldStats(stats_data);
   if (*render) {

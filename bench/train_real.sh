@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# Every real-house checkpoint of docs/agents.md#real-houses, from nothing but the real data:
+#   bench/train_real.sh OUT [DATA]          (DATA: ../shared/data, or $NAVCHAT_DATA)
+# 1. scripted games on the real set-ups: OUT/real (one variant a set-up: the evaluation splits) and
+#    OUT/real3 (three variants: the training games), with the human NDH val_seen split by game;
+# 2. four chains at once, one LibTorch thread each: the navigator under t_O, QA_{i-1} and QA_{1:i-1}
+#    (OUT/ckpt/nav-{target,last-qa,all}), and the speaker, pretrained on the scripted games
+#    (OUT/ckpt/speaker-scripted) then fine-tuned on the human NDH training games (OUT/ckpt/speaker).
+# Resumable: run it again after an interruption and every chain goes on from its last checkpoint (each
+# --log-every iterations); finished ones are skipped. Progress: one JSON line per 100 iterations, prefixed
+# by the chain, here and in OUT/logs/. Iterations: NAV_ITERS, SPEAKER_ITERS, FINETUNE_ITERS.
+set -euo pipefail
+OUT=$1 DATA=${2:-${NAVCHAT_DATA:-../shared/data}}
+NAV_ITERS=${NAV_ITERS:-1500} SPEAKER_ITERS=${SPEAKER_ITERS:-1000} FINETUNE_ITERS=${FINETUNE_ITERS:-400}
+NAV_LR=${NAV_LR:-5e-4}
+NAVCHAT=${NAVCHAT:-build/clients/navchat}
+export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
+mkdir -p "$OUT/logs" "$OUT/ckpt"
+say() { echo "[train_real $(date +%T)] $*" >&2; }
+
+[[ -f $OUT/real/cvdn/val_unseen.json ]] || "$NAVCHAT" world script --data "$DATA" --out "$OUT/real" --seed 1
+[[ -f $OUT/real3/cvdn/train.json ]] ||
+  "$NAVCHAT" world script --data "$DATA" --out "$OUT/real3" --seed 1 --games-per-setup 3
+G=$OUT/real3
+VOCAB=(--vocab-episodes "$G/ndh/val_seen_train.json")  # the human training games' words too
+
+train() {  # train NAME ARGS...: one resumable run, its log lines prefixed by NAME
+  local name=$1
+  shift
+  say "$name: $*"
+  "$NAVCHAT" train "$@" --out "$OUT/ckpt/$name" --resume 2>&1 | tee -a "$OUT/logs/$name.log" | sed -u "s/^/[$name] /"
+  return "${PIPESTATUS[0]}"
+}
+navigator() {
+  train "nav-$1" navigator --data "$G" "${VOCAB[@]}" --history "$1" --examples exchange \
+    --iterations "$NAV_ITERS" --lr "$NAV_LR"
+}
+speaker() {
+  train speaker-scripted speaker --data "$G" "${VOCAB[@]}" --iterations "$SPEAKER_ITERS" &&
+    train speaker speaker --data "$G" --episodes "$G/ndh/val_seen_train.json" --init "$OUT/ckpt/speaker-scripted" \
+      --iterations "$FINETUNE_ITERS"
+}
+
+start=$(date +%s)
+pids=()
+for h in target last-qa all; do navigator "$h" & pids+=($!); done
+speaker & pids+=($!)
+failed=0
+for p in "${pids[@]}"; do wait "$p" || failed=1; done
+say "done in $(( $(date +%s) - start )) s; checkpoints in $OUT/ckpt"
+exit $failed
