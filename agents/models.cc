@@ -40,12 +40,26 @@ NavigatorState NavigatorImpl::Encode(const torch::Tensor& history) {
   const int64_t B = history.size(0), L = history.size(1), H = sizes.hidden;
   const torch::Tensor mask = history.eq(0);
   const torch::Tensor x = dropout(embedding(history));  // [B, L, E]
-  if (!torch::GradMode::is_enabled() && B == 1 && !mask.any().item<bool>()) {
-    // Inference on one history without padding (the agent servers'): the fused LSTM gives the same
-    // states as the loop below, many times faster.
-    auto [out, hc] = encoder->forward(x);
+  if (!torch::GradMode::is_enabled() && B == 1) {
+    // Inference on one history (the agent servers'): the fused LSTM over its real tokens gives the same
+    // states as the loop below, many times faster; the context is zero past them.
+    const int64_t real = std::max<int64_t>(1, history.ne(0).sum().item<int64_t>());
+    auto [out, hc] = encoder->forward(x.slice(1, 0, real));
     NavigatorState state;
-    state.ctx = dropout(out);
+    state.ctx = dropout(real < L ? torch::cat({out, torch::zeros({1, L - real, H})}, 1) : out);
+    state.mask = mask;
+    state.h = torch::tanh(encoder_to_decoder(std::get<0>(hc)[0]));
+    state.c = std::get<1>(hc)[0];
+    return state;
+  }
+  if (!torch::GradMode::is_enabled()) {
+    // Inference on several histories (the step batcher's): the fused LSTM over a packed batch, each row
+    // to its own length, the context zero past it: the states of the loop below.
+    namespace rnn = torch::nn::utils::rnn;
+    const torch::Tensor lengths = history.ne(0).sum(1).clamp_min(1);
+    auto [out, hc] = encoder->forward_with_packed_input(rnn::pack_padded_sequence(x, lengths, true, false));
+    NavigatorState state;
+    state.ctx = dropout(std::get<0>(rnn::pad_packed_sequence(out, true, 0.0, L)));
     state.mask = mask;
     state.h = torch::tanh(encoder_to_decoder(std::get<0>(hc)[0]));
     state.c = std::get<1>(hc)[0];

@@ -244,5 +244,31 @@ TEST(ModelsTest, TheFusedInferenceEncoderEqualsTheTrainingLoop) {
   EXPECT_TRUE(torch::equal(loop.mask, fused.mask));
 }
 
+// Several histories of different lengths at once (the step batcher's encodes): each row's states are
+// those of the training loop, whose rows are independent, and of the row encoded on its own.
+TEST(ModelsTest, ThePackedInferenceEncoderEqualsTheTrainingLoopRowByRow) {
+  ModelSizes sizes;
+  sizes.vocab = 60;
+  sizes.feature = 8;
+  torch::manual_seed(10);
+  Navigator model(sizes);
+  model->eval();
+  torch::Tensor history = torch::zeros({4, 30}, torch::kInt64);
+  const int64_t lengths[] = {12, 30, 1, 21};  // unsorted, one full row
+  for (int64_t b = 0; b < 4; ++b) {
+    history[b].slice(0, 0, lengths[b]).copy_(torch::randint(1, sizes.vocab, {lengths[b]}, torch::kInt64));
+  }
+  const NavigatorState loop = model->Encode(history);
+  torch::NoGradGuard no_grad;
+  const NavigatorState packed = model->Encode(history);
+  EXPECT_TRUE(torch::allclose(loop.ctx, packed.ctx, 1e-5, 1e-6));
+  EXPECT_TRUE(torch::allclose(loop.h, packed.h, 1e-5, 1e-6));
+  EXPECT_TRUE(torch::allclose(loop.c, packed.c, 1e-5, 1e-6));
+  EXPECT_TRUE(torch::equal(loop.mask, packed.mask));
+  EXPECT_EQ(packed.ctx.slice(1, 12, 30)[0].abs().sum().item<float>(), 0.0f);  // zero past a row's end
+  const NavigatorState alone = model->Encode(history.slice(0, 3, 4));
+  EXPECT_TRUE(torch::allclose(alone.h, packed.h.slice(0, 3, 4), 1e-5, 1e-6));
+}
+
 }  // namespace
 }  // namespace navchat::agents

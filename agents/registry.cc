@@ -203,18 +203,13 @@ class LearnedNavigator final : public NavigatorAgent {
   void Encode(const EpisodeContext& c) {
     torch::NoGradGuard no_grad;
     const std::vector<int> ids = vocab_->EncodeHistory(c.dialogue, c.target, c.history.value_or(history_));
-    // Only the real tokens go through the LSTM (the padding would only hold its state); the context
-    // is padded back to kHistoryLength, masked, so every state has the shape the batcher stacks.
+    // The key: the real tokens (Encode runs the LSTM over those only; the context is zero past them).
     const int64_t real = std::max<int64_t>(1, std::count_if(ids.begin(), ids.end(), [](int id) { return id != kPad; }));
     const std::vector<int64_t> key(ids.begin(), ids.begin() + real);
     auto encode = [&] {
-      NavigatorState state = model_->Encode(torch::tensor(key, torch::kInt64).unsqueeze(0));
-      const int64_t L = static_cast<int64_t>(ids.size());
-      if (real < L) {
-        state.ctx = torch::cat({state.ctx, torch::zeros({1, L - real, state.ctx.size(2)})}, 1);
-        state.mask = torch::cat({state.mask, torch::ones({1, L - real}, torch::kBool)}, 1);
-      }
-      return state;
+      const torch::Tensor history = torch::tensor(std::vector<int64_t>(ids.begin(), ids.end()), torch::kInt64).unsqueeze(0);
+      // Through the batcher, concurrent callers' histories are encoded together.
+      return batcher_ ? batcher_->Encode(history) : model_->Encode(history);
     };
     state_ = cache_ ? cache_->Get(key, encode) : encode();
   }

@@ -31,6 +31,16 @@ torch::Tensor StepBatcher::Step(NavigatorState& state, int64_t prev_action, cons
   return row.logits;
 }
 
+NavigatorState StepBatcher::Encode(const torch::Tensor& history) {
+  EncodeRow row{history};
+  std::unique_lock<std::mutex> lock(mu_);
+  encodes_.push_back(&row);
+  arrived_.notify_one();
+  finished_.wait(lock, [&] { return row.done; });
+  if (!row.error.empty()) throw std::runtime_error("step batcher: " + row.error);
+  return std::move(row.state);
+}
+
 int64_t StepBatcher::batches() const {
   std::lock_guard<std::mutex> lock(mu_);
   return batches_;
@@ -44,59 +54,109 @@ int64_t StepBatcher::rows() const {
 void StepBatcher::Run() {
   torch::NoGradGuard no_grad;
   std::unique_lock<std::mutex> lock(mu_);
+  auto waiting = [&] { return static_cast<int>(queue_.size() + encodes_.size()); };
   while (true) {
-    arrived_.wait(lock, [&] { return stop_ || !queue_.empty(); });
-    if (stop_ && queue_.empty()) return;
+    arrived_.wait(lock, [&] { return stop_ || waiting() > 0; });
+    if (stop_ && waiting() == 0) return;
     // A little longer for the others of a burst (branches started together arrive within microseconds).
-    arrived_.wait_for(lock, max_wait_, [&] { return stop_ || static_cast<int>(queue_.size()) >= max_batch_; });
-    std::vector<Row*> batch;
-    while (!queue_.empty() && static_cast<int>(batch.size()) < max_batch_) {
-      batch.push_back(queue_.front());
-      queue_.pop_front();
-    }
-    lock.unlock();
-    std::vector<torch::Tensor> h, c, ctx, mask, feature;
-    std::vector<int64_t> prev;
-    for (Row* r : batch) {
-      h.push_back(r->state->h);
-      c.push_back(r->state->c);
-      ctx.push_back(r->state->ctx);
-      mask.push_back(r->state->mask);
-      feature.push_back(r->feature);
-      prev.push_back(r->prev);
-    }
-    // Everything LibTorch does for the batch is inside the try: a failure goes back to the batch's
-    // callers (a throw in this thread would end the process).
-    std::string error;
-    std::vector<torch::Tensor> out_h(batch.size()), out_c(batch.size()), out_logits(batch.size());
-    try {
-      NavigatorState s{torch::cat(h), torch::cat(c), torch::cat(ctx), torch::cat(mask)};
-      const torch::Tensor logits = model_->Step(s, torch::tensor(prev, torch::kInt64), torch::cat(feature));
-      for (size_t i = 0; i < batch.size(); ++i) {
-        const int64_t k = static_cast<int64_t>(i);
-        out_h[i] = s.h.slice(0, k, k + 1).clone();
-        out_c[i] = s.c.slice(0, k, k + 1).clone();
-        out_logits[i] = logits.slice(0, k, k + 1).clone();
+    arrived_.wait_for(lock, max_wait_, [&] { return stop_ || waiting() >= max_batch_; });
+    if (!encodes_.empty()) {  // encodings first: their callers' steps come after them
+      std::vector<EncodeRow*> batch;
+      while (!encodes_.empty() && static_cast<int>(batch.size()) < max_batch_) {
+        batch.push_back(encodes_.front());
+        encodes_.pop_front();
       }
-    } catch (const std::exception& e) {
-      error = e.what();
-      if (error.empty()) error = "LibTorch error";
+      lock.unlock();
+      RunEncodes(std::move(batch));
+    } else {
+      std::vector<Row*> batch;
+      while (!queue_.empty() && static_cast<int>(batch.size()) < max_batch_) {
+        batch.push_back(queue_.front());
+        queue_.pop_front();
+      }
+      lock.unlock();
+      RunSteps(std::move(batch));
     }
     lock.lock();
-    for (size_t i = 0; i < batch.size(); ++i) {
-      if (error.empty()) {
-        batch[i]->state->h = std::move(out_h[i]);
-        batch[i]->state->c = std::move(out_c[i]);
-        batch[i]->logits = std::move(out_logits[i]);
-      } else {
-        batch[i]->error = error;
-      }
-      batch[i]->done = true;
-    }
-    ++batches_;
-    rows_ += static_cast<int64_t>(batch.size());
     finished_.notify_all();
   }
+}
+
+// Everything LibTorch does for a batch is inside a try: a failure goes back to the batch's callers (a
+// throw in this thread would end the process). Both run without the lock and mark their rows under it.
+void StepBatcher::RunEncodes(std::vector<EncodeRow*> batch) {
+  std::string error;
+  std::vector<NavigatorState> out(batch.size());
+  try {
+    int64_t L = 0;
+    for (const EncodeRow* r : batch) L = std::max(L, r->history.size(1));
+    std::vector<torch::Tensor> rows;
+    for (const EncodeRow* r : batch) {
+      rows.push_back(r->history.size(1) == L ? r->history
+                                              : torch::cat({r->history, torch::zeros({1, L - r->history.size(1)}, torch::kInt64)}, 1));
+    }
+    const NavigatorState s = model_->Encode(torch::cat(rows));
+    for (size_t i = 0; i < batch.size(); ++i) {
+      const int64_t k = static_cast<int64_t>(i), own = batch[i]->history.size(1);
+      out[i] = {s.h.slice(0, k, k + 1).clone(), s.c.slice(0, k, k + 1).clone(),
+                s.ctx.slice(0, k, k + 1).slice(1, 0, own).clone(), s.mask.slice(0, k, k + 1).slice(1, 0, own).clone()};
+    }
+  } catch (const std::exception& e) {
+    error = e.what();
+    if (error.empty()) error = "LibTorch error";
+  }
+  std::lock_guard<std::mutex> lock(mu_);
+  for (size_t i = 0; i < batch.size(); ++i) {
+    if (error.empty()) {
+      batch[i]->state = std::move(out[i]);
+    } else {
+      batch[i]->error = error;
+    }
+    batch[i]->done = true;
+  }
+  ++batches_;
+  rows_ += static_cast<int64_t>(batch.size());
+}
+
+void StepBatcher::RunSteps(std::vector<Row*> batch) {
+  std::vector<torch::Tensor> h, c, ctx, mask, feature;
+  std::vector<int64_t> prev;
+  for (Row* r : batch) {
+    h.push_back(r->state->h);
+    c.push_back(r->state->c);
+    ctx.push_back(r->state->ctx);
+    mask.push_back(r->state->mask);
+    feature.push_back(r->feature);
+    prev.push_back(r->prev);
+  }
+  std::string error;
+  std::vector<torch::Tensor> out_h(batch.size()), out_c(batch.size()), out_logits(batch.size());
+  try {
+    NavigatorState s{torch::cat(h), torch::cat(c), torch::cat(ctx), torch::cat(mask)};
+    const torch::Tensor logits = model_->Step(s, torch::tensor(prev, torch::kInt64), torch::cat(feature));
+    for (size_t i = 0; i < batch.size(); ++i) {
+      const int64_t k = static_cast<int64_t>(i);
+      out_h[i] = s.h.slice(0, k, k + 1).clone();
+      out_c[i] = s.c.slice(0, k, k + 1).clone();
+      out_logits[i] = logits.slice(0, k, k + 1).clone();
+    }
+  } catch (const std::exception& e) {
+    error = e.what();
+    if (error.empty()) error = "LibTorch error";
+  }
+  std::lock_guard<std::mutex> lock(mu_);
+  for (size_t i = 0; i < batch.size(); ++i) {
+    if (error.empty()) {
+      batch[i]->state->h = std::move(out_h[i]);
+      batch[i]->state->c = std::move(out_c[i]);
+      batch[i]->logits = std::move(out_logits[i]);
+    } else {
+      batch[i]->error = error;
+    }
+    batch[i]->done = true;
+  }
+  ++batches_;
+  rows_ += static_cast<int64_t>(batch.size());
 }
 
 }  // namespace navchat::agents

@@ -1,6 +1,9 @@
-// Batches the navigator's decoder steps of concurrent callers: each caller submits one row and waits;
-// a worker runs the rows that arrived together (up to max_batch, waiting at most max_wait for more)
-// through Navigator::Step as one batch. Rows are independent, so results equal unbatched steps.
+// Batches the navigator's work of concurrent callers — decoder steps, and history encodings — : each
+// caller submits one row and waits; a worker runs the rows that arrived together (up to max_batch,
+// waiting at most max_wait for more) through Navigator::Step or Navigator::Encode as one batch. Rows are
+// independent, so results equal unbatched calls. An encoding costs about as much for nine histories as for
+// one (the LSTM's weights are read once a time step), so the branches of an RMM step, and games played
+// at once, share them.
 #ifndef NAVCHAT_AGENTS_STEP_BATCHER_H_
 #define NAVCHAT_AGENTS_STEP_BATCHER_H_
 
@@ -25,6 +28,9 @@ class StepBatcher {
   // Throws std::runtime_error with LibTorch's message when the batch fails (callers catch it at the
   // agent boundary); the worker goes on with the next batch.
   torch::Tensor Step(NavigatorState& state, int64_t prev_action, const torch::Tensor& feature);
+  // One history [1, L] of ids, right-padded with <PAD>: its state, as Navigator::Encode gives it.
+  // Throws as Step does.
+  NavigatorState Encode(const torch::Tensor& history);
   // Batches run so far and rows in them (for tests and benchmarks).
   int64_t batches() const;
   int64_t rows() const;
@@ -37,7 +43,15 @@ class StepBatcher {
     std::string error;  // the batch's LibTorch error, if it failed
     bool done = false;
   };
+  struct EncodeRow {
+    torch::Tensor history;
+    NavigatorState state;
+    std::string error;
+    bool done = false;
+  };
   void Run();
+  void RunSteps(std::vector<Row*> batch);
+  void RunEncodes(std::vector<EncodeRow*> batch);
 
   Navigator model_;
   const int max_batch_;
@@ -45,6 +59,7 @@ class StepBatcher {
   mutable std::mutex mu_;
   std::condition_variable arrived_, finished_;
   std::deque<Row*> queue_;
+  std::deque<EncodeRow*> encodes_;
   bool stop_ = false;
   int64_t batches_ = 0, rows_ = 0;
   std::thread worker_;

@@ -46,6 +46,25 @@ void BM_NavigatorEncodeHistory(benchmark::State& state) {
 }
 BENCHMARK(BM_NavigatorEncodeHistory)->Arg(20)->Arg(80)->Arg(160)->Unit(benchmark::kMillisecond);
 
+// B histories of 80-160 tokens encoded as one packed batch (the step batcher's encodings: an RMM step's
+// nine dialogues, or games at once); against B x BM_NavigatorEncodeHistory.
+void BM_NavigatorEncodeHistoryBatch(benchmark::State& state) {
+  torch::NoGradGuard no_grad;
+  ModelSizes sizes;
+  sizes.feature = kFeature;
+  Navigator model(sizes);
+  model->eval();
+  const int64_t B = state.range(0);
+  torch::Tensor history = torch::zeros({B, 160}, torch::kInt64);
+  for (int64_t b = 0; b < B; ++b) {
+    const int64_t real = 160 - (b * 80) / std::max<int64_t>(1, B);
+    history[b].slice(0, 0, real).copy_(torch::randint(1, 1000, {real}, torch::kInt64));
+  }
+  for (auto _ : state) benchmark::DoNotOptimize(model->Encode(history));
+  state.counters["histories_per_s"] = benchmark::Counter(static_cast<double>(B), benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(BM_NavigatorEncodeHistoryBatch)->Arg(1)->Arg(3)->Arg(9)->Arg(27)->Unit(benchmark::kMillisecond);
+
 void BM_SpeakerTwentyTokens(benchmark::State& state) {
   torch::NoGradGuard no_grad;
   ModelSizes sizes;

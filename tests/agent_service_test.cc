@@ -250,6 +250,45 @@ TEST_F(AgentServersTest, BadInputIsRefusedWithClearCodes) {
   EXPECT_THAT(st.error_message(), HasSubstr("n = 99"));
 }
 
+// Concurrent encodings of histories of different lengths share a batch, and each equals the history
+// encoded alone (the RMM step's nine dialogues, games played at once).
+TEST(StepBatcherTest, ConcurrentEncodingsRunTogetherAndEqualSingleOnes) {
+  ModelSizes sizes;
+  sizes.vocab = 50;
+  sizes.feature = 16;
+  torch::manual_seed(5);
+  Navigator model(sizes);
+  model->eval();
+  torch::NoGradGuard no_grad;
+  StepBatcher batcher(model, 16, std::chrono::milliseconds(20));
+  constexpr int kRows = 6;
+  std::vector<torch::Tensor> histories;
+  std::vector<NavigatorState> want;
+  for (int i = 0; i < kRows; ++i) {
+    torch::Tensor h = torch::zeros({1, kHistoryLength}, torch::kInt64);
+    const int64_t real = 10 + 25 * i;  // up to 135 of 160
+    h.slice(1, 0, real).copy_(torch::randint(1, sizes.vocab, {1, real}, torch::kInt64));
+    histories.push_back(h);
+    want.push_back(model->Encode(h));
+  }
+  std::vector<NavigatorState> got(kRows);
+  std::vector<std::thread> threads;
+  for (int i = 0; i < kRows; ++i) threads.emplace_back([&, i] { got[i] = batcher.Encode(histories[i]); });
+  for (std::thread& t : threads) t.join();
+  EXPECT_EQ(batcher.rows(), kRows);
+  EXPECT_LT(batcher.batches(), kRows) << "no two encodings shared a batch";
+  for (int i = 0; i < kRows; ++i) {
+    EXPECT_EQ(got[i].ctx.sizes(), want[i].ctx.sizes()) << i;
+    EXPECT_TRUE(torch::allclose(got[i].ctx, want[i].ctx, 1e-4, 1e-5)) << i;
+    EXPECT_TRUE(torch::allclose(got[i].h, want[i].h, 1e-4, 1e-5)) << i;
+    EXPECT_TRUE(torch::allclose(got[i].c, want[i].c, 1e-4, 1e-5)) << i;
+    EXPECT_TRUE(torch::equal(got[i].mask, want[i].mask)) << i;
+  }
+  // A bad row fails its callers, not the process; the batcher goes on.
+  EXPECT_THROW(batcher.Encode(torch::full({1, 4}, int64_t{sizes.vocab + 7}, torch::kInt64)), std::runtime_error);
+  EXPECT_TRUE(torch::allclose(batcher.Encode(histories[0]).h, want[0].h, 1e-4, 1e-5));
+}
+
 TEST(StepBatcherTest, ConcurrentStepsRunTogetherAndEqualSingleSteps) {
   ModelSizes sizes;
   sizes.vocab = 50;

@@ -156,6 +156,14 @@ def script_checks(nc, tmp, data):
           "the graphs and annotations are linked, not copied")
     rc, lines, err = run(nc, "scenes", "--data", out)
     check(rc == 0 and lines[-1]["total"]["scans"] == 90, "the written root loads as a data root " + err[-200:])
+    # The human NDH val_seen instances, split by game: held out the games with game_idx % 5 == 0.
+    human = json.load(open(data + "/ndh/val_seen.json"))
+    part = {k: json.load(open("%s/ndh/val_seen_%s.json" % (out, k))) for k in ("train", "heldout")}
+    games = {k: {x["game_idx"] for x in v} for k, v in part.items()}
+    check(len(part["train"]) + len(part["heldout"]) == len(human) and not games["train"] & games["heldout"] and
+          games["heldout"] == {x["game_idx"] for x in human if x["game_idx"] % 5 == 0} and
+          res.get("ndh_val_seen", {}).get("heldout", {}).get("games") == len(games["heldout"]) > 0,
+          "world script splits the human NDH val_seen instances by game, none in both halves")
     rc, lines, _ = run(nc, "world", "script", "--data", data, "--out", tmp + "/real3", "--games-per-setup", "3")
     g3 = lines[-1]["games"] if lines else {}
     check(rc == 0 and g3.get("val_unseen") == 3 * 219 and g3.get("train") == 3 * g.get("train", -1),

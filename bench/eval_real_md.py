@@ -1,0 +1,55 @@
+"""Markdown of the real-house results from bench/eval_real.sh's folder, in the paper's Table 2 layout: per
+split, one row per guide and N, goal progress of the three per-condition navigators (each under its own
+condition), then the QA_{1:i-1} navigator's oracle GP, success, SPL and BLEU against the games' scripted
+dialogue; the shortest-path teacher's GP (the ceiling) last. Then the speakers' BLEU against people.
+    /usr/bin/python3 bench/eval_real_md.py OUT"""
+import glob
+import json
+import os
+import sys
+
+out = sys.argv[1]
+runs = {}
+for path in sorted(glob.glob(os.path.join(out, "*", "summary.json"))):
+    split, guide, n, cond = os.path.basename(os.path.dirname(path)).split("~")
+    s = json.load(open(path))
+    c = s["conditions"][0]
+    wall = os.path.join(os.path.dirname(path), "wall.json")
+    c["wall_s"] = json.load(open(wall))["wall_ms"] / 1000 if os.path.exists(wall) else None
+    runs[(split, guide, n, cond)] = c
+
+
+def f(x, scale=1):
+    return "–" if x is None else "%.1f" % (scale * x)
+
+
+GUIDE = {"scripted": "scripted", "speaker-scripted": "learned (scripted games)",
+         "speaker": "learned (+ human fine-tune)"}
+print("| split | guide | N | games | GP t_O | GP QA_{i-1} | GP QA_{1:i-1} | oracle GP | success % | SPL % "
+      "| BLEU Q | BLEU A | games/min |")
+print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+for split in ("val_seen", "val_unseen"):
+    keys = sorted({(g, n) for (s, g, n, c) in runs if s == split and c != "teacher"},
+                  key=lambda k: (k[1], list(GUIDE).index(k[0]) if k[0] in GUIDE else 9))
+    for guide, n in keys:
+        conds = {c: runs.get((split, guide, n, c)) for c in ("target", "last-qa", "all")}
+        a = conds["all"]
+        games = "/".join(str(v["scored"]) for v in conds.values() if v)
+        gpm = a and a["wall_s"] and 60 * a["scored"] / a["wall_s"]
+        print("| real %s | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s |" % (
+            split, GUIDE.get(guide, guide), n[1:], games,
+            *(f(v and v["goal_progress"]) for v in conds.values()), f(a and a["oracle_goal_progress"]),
+            f(a and a["success_rate"], 100), f(a and a["spl"], 100), f(a and a["bleu_questions"], 100),
+            f(a and a["bleu_answers"], 100), f(gpm)))
+    t = runs.get((split, "scripted", "N1", "teacher"))
+    if t:
+        print("| real %s | shortest path (the ceiling) | – | %d | %s | %s | %s | %s | %s | %s | – | – | – |" % (
+            split, t["scored"], *(f(t["goal_progress"]),) * 4, f(t["success_rate"], 100), f(t["spl"], 100)))
+
+print()
+print("| speaker | BLEU Q, human held-out | BLEU A, human held-out | pairs |")
+print("| --- | --- | --- | --- |")
+for path in sorted(glob.glob(os.path.join(out, "bleu~*.json"))):
+    b = json.load(open(path))
+    name = os.path.basename(path)[len("bleu~"):-len(".json")]
+    print("| %s | %.1f | %.1f | %d |" % (GUIDE.get(name, name), b["bleu_questions"], b["bleu_answers"], b["answers"]))
