@@ -1,22 +1,23 @@
 # navchat::agents — the learned agents (LibTorch, CPU) and what they need. Torch headers stay here.
 find_package(Torch REQUIRED GLOBAL)  # GLOBAL: bench/ links the agents too
 
-execute_process(COMMAND git rev-parse --short HEAD WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
-                OUTPUT_VARIABLE NAVCHAT_GIT_COMMIT OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
-if(NOT NAVCHAT_GIT_COMMIT)
-  set(NAVCHAT_GIT_COMMIT unknown)
-endif()
 
 # Without torch: tokenizer and teacher.
 add_library(navchat_agents_core tokenizer.cc teacher.cc)
 add_library(navchat::agents_core ALIAS navchat_agents_core)
 target_link_libraries(navchat_agents_core PUBLIC navchat::simulator)
 
-# The commit goes into its own generated file so that every torch target shares one precompiled header.
-configure_file(build_info.cc.in ${CMAKE_CURRENT_BINARY_DIR}/build_info.cc @ONLY)
+# The commit goes into its own generated file so that every torch target shares one precompiled header;
+# it is read at every build, so checkpoints name the code that trained them.
+add_custom_target(navchat_build_info
+  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -DIN=${CMAKE_CURRENT_SOURCE_DIR}/build_info.cc.in
+          -DOUT=${CMAKE_CURRENT_BINARY_DIR}/build_info.cc -P ${CMAKE_CURRENT_SOURCE_DIR}/build_info.cmake
+  BYPRODUCTS ${CMAKE_CURRENT_BINARY_DIR}/build_info.cc
+  COMMENT "build_info.cc: the commit")
 add_library(navchat_agents models.cc registry.cc step_batcher.cc training.cc local_agents.cc rollout.cc
   ${CMAKE_CURRENT_BINARY_DIR}/build_info.cc)
 add_library(navchat::agents ALIAS navchat_agents)
+add_dependencies(navchat_agents navchat_build_info)
 target_link_libraries(navchat_agents PUBLIC navchat::agents_core navchat::engine ${TORCH_LIBRARIES} PRIVATE nlohmann_json::nlohmann_json)
 # -pthread (so _REENTRANT) on every torch target, so that those that also link gRPC or spdlog, which add
 # it, can use the one precompiled torch header.
