@@ -40,6 +40,10 @@ struct World {
     torch::manual_seed(3);
     Navigator nav(sizes);
     EXPECT_TRUE(SaveCheckpoint(dir + "/nav", *nav, nullptr, vocab, {"navigator", sizes, "semantic", "all", "", 3, 0, ""}).ok());
+    // The same weights, trained per exchange as far as the manifest says.
+    EXPECT_TRUE(SaveCheckpoint(dir + "/nav-exchange", *nav, nullptr, vocab,
+                               {"navigator", sizes, "semantic", "all", "", 3, 0, "", "exchange", ""})
+                    .ok());
   }
   ~World() { std::filesystem::remove_all(dir); }
   std::shared_ptr<server::SimulatorCore> Core() const {
@@ -181,6 +185,57 @@ TEST(LocalAgentsTest, ARolloutKeepsTheStateAfterTheAskedActions) {
   ASSERT_TRUE(sim.Act(b.session_id(), v1::ACTION_STOP).ok());
   auto stopped = RunRollout(*nav, *W().world, sim, nullptr, req);
   EXPECT_EQ(stopped.status().code(), absl::StatusCode::kFailedPrecondition);
+}
+
+// A navigator trained per exchange starts each new dialogue from its encoding, as its examples did; with
+// the same dialogue its state carries on. One trained on whole games carries its state across exchanges.
+TEST(LocalAgentsTest, APerExchangeNavigatorStartsEachExchangeAfresh) {
+  auto core = W().Core();
+  engine::LocalSimulator sim(core, {"admin", server::Role::kAdmin});
+  for (const char* name : {"nav-exchange", "nav"}) {
+    const bool afresh = std::string(name) == "nav-exchange";
+    auto nav = MakeNavigator("learned:" + W().dir + "/" + name, W().features).value();
+    engine::RolloutRequest req;
+    req.target = W().Episode(2).target();
+    req.dialogue = {{engine::Speaker::kNavigator, "where is it?", 0}, {engine::Speaker::kGuide, "turn left", 0}};
+    req.history = v1::HISTORY_ALL;
+    req.max_actions = 3;
+    req.session = sim.Start(W().Episode(2).episode_id(), "guide").value().session_id();
+    auto first = RunRollout(*nav, *W().world, sim, nullptr, req);
+    ASSERT_TRUE(first.ok()) << first.status();
+    ASSERT_EQ(first->actions.size(), 3u) << "the untrained navigator stopped early: pick another episode";
+    const std::string session = req.session;
+    // The same dialogue again: the state carries on, both ways (two pieces equal one rollout of 5).
+    req.state = first->state;
+    req.max_actions = 2;
+    auto more = RunRollout(*nav, *W().world, sim, nullptr, req);
+    ASSERT_TRUE(more.ok());
+    engine::RolloutRequest whole = req;
+    whole.state.clear();
+    whole.max_actions = 5;
+    whole.session = sim.Start(W().Episode(2).episode_id(), "guide").value().session_id();
+    auto five = RunRollout(*nav, *W().world, sim, nullptr, whole);
+    ASSERT_TRUE(five.ok());
+    std::vector<double> pieces = first->log_probs;
+    pieces.insert(pieces.end(), more->log_probs.begin(), more->log_probs.end());
+    EXPECT_EQ(pieces, five->log_probs) << name;
+    // A new exchange: from the state of the actions before, or from none, on one fork of the session.
+    req.dialogue.push_back({engine::Speaker::kNavigator, "and now?", 5});
+    req.dialogue.push_back({engine::Speaker::kGuide, "go up the stairs", 5});
+    auto forks = sim.Fork(session, 2).value();
+    req.state = more->state;
+    req.session = forks[0].session_id();
+    auto carried = RunRollout(*nav, *W().world, sim, nullptr, req);
+    req.state.clear();
+    req.session = forks[1].session_id();
+    auto fresh = RunRollout(*nav, *W().world, sim, nullptr, req);
+    ASSERT_TRUE(carried.ok() && fresh.ok());
+    if (afresh) {
+      EXPECT_EQ(carried->log_probs, fresh->log_probs) << name;
+    } else {
+      EXPECT_NE(carried->log_probs, fresh->log_probs) << name;
+    }
+  }
 }
 
 TEST(LocalAgentsTest, CachedHistoryEncodingsGiveTheSameRollouts) {

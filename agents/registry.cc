@@ -104,21 +104,28 @@ class ForwardNavigator final : public NavigatorAgent {
 
 class LearnedNavigator final : public NavigatorAgent {
  public:
+  // `afresh`: trained per exchange (manifest examples "exchange"), so each new dialogue starts afresh.
   LearnedNavigator(Navigator model, std::shared_ptr<const Vocab> vocab, History history,
                    std::shared_ptr<const sim::FeatureStore> features, std::shared_ptr<StepBatcher> batcher,
-                   std::shared_ptr<HistoryCache> cache)
+                   std::shared_ptr<HistoryCache> cache, bool afresh)
       : model_(std::move(model)), vocab_(std::move(vocab)), history_(history), features_(std::move(features)),
-        batcher_(std::move(batcher)), cache_(std::move(cache)) {
+        batcher_(std::move(batcher)), cache_(std::move(cache)), afresh_(afresh) {
     model_->eval();
   }
   std::string name() const override { return "learned"; }
   void Reset(const EpisodeContext& c) override {
     Encode(c);
     prev_ = kStartAction;
+    turns_ = static_cast<int64_t>(c.dialogue.size());
   }
   void Update(const EpisodeContext& c) override {
+    if (afresh_) {
+      Reset(c);
+      return;
+    }
     // New dialogue: the history is encoded again; the decoder's recurrent state carries on (the
     // released code re-initialised it here, losing the navigation memory: brief B7).
+    turns_ = static_cast<int64_t>(c.dialogue.size());
     torch::NoGradGuard no_grad;
     const torch::Tensor h = state_.h, c_state = state_.c;
     Encode(c);
@@ -163,13 +170,13 @@ class LearnedNavigator final : public NavigatorAgent {
     }
   }
   std::unique_ptr<NavigatorAgent> Clone() const override {
-    return std::make_unique<LearnedNavigator>(model_, vocab_, history_, features_, batcher_, cache_);
+    return std::make_unique<LearnedNavigator>(model_, vocab_, history_, features_, batcher_, cache_, afresh_);
   }
-  // "NVS1", hidden size, the previous action, then h and c as float32.
+  // "NVS2", hidden size, the previous action, the dialogue's turn count, then h and c as float32.
   std::string SaveState() const override {
     const int64_t H = model_->sizes.hidden;
-    std::string out = "NVS1";
-    const int64_t header[2] = {H, prev_};
+    std::string out = "NVS2";
+    const int64_t header[3] = {H, prev_, turns_};
     out.append(reinterpret_cast<const char*>(header), sizeof(header));
     for (const torch::Tensor& t : {state_.h, state_.c}) {
       const torch::Tensor x = t.contiguous();
@@ -179,16 +186,19 @@ class LearnedNavigator final : public NavigatorAgent {
   }
   absl::Status LoadState(absl::string_view state) override {
     const int64_t H = model_->sizes.hidden;
-    const size_t want = 4 + 2 * sizeof(int64_t) + 2 * H * sizeof(float);
-    if (state.size() != want || !absl::StartsWith(state, "NVS1")) {
+    const size_t want = 4 + 3 * sizeof(int64_t) + 2 * H * sizeof(float);
+    if (state.size() != want || !absl::StartsWith(state, "NVS2")) {
       return absl::InvalidArgumentError(
           absl::StrCat("state: ", state.size(), " bytes, not a learned navigator's state (", want, " bytes)"));
     }
-    int64_t header[2];
+    int64_t header[3];
     std::memcpy(header, state.data() + 4, sizeof(header));
-    if (header[0] != H || header[1] < 0 || header[1] > kStartAction) {
+    if (header[0] != H || header[1] < 0 || header[1] > kStartAction || header[2] < 0) {
       return absl::InvalidArgumentError("state: made by a navigator of another size");
     }
+    // Trained per exchange, the navigator starts every exchange as each of its examples did: from the
+    // new dialogue's encoding (Reset), not the state of the actions before it.
+    if (afresh_ && header[2] != turns_) return absl::OkStatus();
     prev_ = header[1];
     const char* p = state.data() + 4 + sizeof(header);
     for (torch::Tensor* t : {&state_.h, &state_.c}) {
@@ -219,6 +229,8 @@ class LearnedNavigator final : public NavigatorAgent {
   std::shared_ptr<const sim::FeatureStore> features_;
   std::shared_ptr<StepBatcher> batcher_;
   std::shared_ptr<HistoryCache> cache_;  // may be null
+  bool afresh_ = false;
+  int64_t turns_ = 0;  // of the dialogue encoded
   NavigatorState state_;
   int64_t prev_ = kStartAction;
   std::optional<std::mt19937_64> rng_;  // set: sample actions
@@ -338,7 +350,8 @@ absl::StatusOr<std::unique_ptr<NavigatorAgent>> MakeNavigator(const std::string&
     std::shared_ptr<HistoryCache> cache;
     if (history_cache > 0) cache = std::make_shared<HistoryCache>(history_cache);
     return std::make_unique<LearnedNavigator>(std::move(loaded->model), std::make_shared<const Vocab>(std::move(loaded->vocab)),
-                                              *history, features, std::move(batcher), std::move(cache));
+                                              *history, features, std::move(batcher), std::move(cache),
+                                              loaded->manifest.examples == "exchange");
   }
   return absl::InvalidArgumentError(absl::StrCat("navigator '", spec, "': expected teacher, random, forward or learned:DIR"));
 }
