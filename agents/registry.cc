@@ -333,7 +333,8 @@ absl::StatusOr<Learned<Model>> LoadLearned(const std::string& dir, const std::st
 
 absl::StatusOr<std::unique_ptr<NavigatorAgent>> MakeNavigator(const std::string& spec,
                                                               std::shared_ptr<const sim::FeatureStore> features,
-                                                              uint64_t seed, int max_batch, int history_cache) {
+                                                              uint64_t seed, int max_batch, int history_cache,
+                                                              int batch_workers) {
   if (spec == "teacher") return std::make_unique<TeacherNavigator>();
   if (spec == "random") return std::make_unique<RandomNavigator>(seed);
   if (spec == "forward") return std::make_unique<ForwardNavigator>();
@@ -345,7 +346,7 @@ absl::StatusOr<std::unique_ptr<NavigatorAgent>> MakeNavigator(const std::string&
     std::shared_ptr<StepBatcher> batcher;
     if (max_batch > 1) {
       loaded->model->eval();
-      batcher = std::make_shared<StepBatcher>(loaded->model, max_batch);
+      batcher = std::make_shared<StepBatcher>(loaded->model, max_batch, std::chrono::microseconds(300), batch_workers);
     }
     std::shared_ptr<HistoryCache> cache;
     if (history_cache > 0) cache = std::make_shared<HistoryCache>(history_cache);

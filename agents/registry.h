@@ -91,12 +91,13 @@ class SpeakerAgent {
 // "teacher", "random", "forward", or "learned:<checkpoint folder>" (with `features`); `seed` drives
 // randomness. InvalidArgument naming the spec when unknown; the checkpoint's errors otherwise.
 // With `max_batch` > 1 a learned navigator and its clones run their decoder steps through one batcher:
-// steps that concurrent callers take at the same time go through the model as one batch. With
-// `history_cache` > 0 they share that many encoded dialogue histories (agents/history_cache.h).
+// steps and history encodings that concurrent callers ask for at the same time go through the model as
+// one batch, on `batch_workers` threads (0: one a core, at most 4). With `history_cache` > 0 they share
+// that many encoded dialogue histories (agents/history_cache.h).
 absl::StatusOr<std::unique_ptr<NavigatorAgent>> MakeNavigator(const std::string& spec,
                                                               std::shared_ptr<const sim::FeatureStore> features,
                                                               uint64_t seed = 1, int max_batch = 0,
-                                                              int history_cache = 0);
+                                                              int history_cache = 0, int batch_workers = 0);
 // A learned checkpoint's manifest in one line (kind, data, iterations, commit); empty for rules.
 std::string ModelVersion(const std::string& spec);
 // The commit this build came from.

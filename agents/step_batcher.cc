@@ -1,14 +1,16 @@
 #include "agents/step_batcher.h"
 
+#include <algorithm>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
 namespace navchat::agents {
 
-StepBatcher::StepBatcher(Navigator model, int max_batch, std::chrono::microseconds max_wait)
+StepBatcher::StepBatcher(Navigator model, int max_batch, std::chrono::microseconds max_wait, int workers)
     : model_(std::move(model)), max_batch_(std::max(1, max_batch)), max_wait_(max_wait) {
-  worker_ = std::thread([this] { Run(); });
+  if (workers <= 0) workers = static_cast<int>(std::clamp(std::thread::hardware_concurrency(), 1u, 4u));
+  for (int k = 0; k < workers; ++k) workers_.emplace_back([this] { Run(); });
 }
 
 StepBatcher::~StepBatcher() {
@@ -17,7 +19,7 @@ StepBatcher::~StepBatcher() {
     stop_ = true;
   }
   arrived_.notify_all();
-  worker_.join();
+  for (std::thread& t : workers_) t.join();
 }
 
 torch::Tensor StepBatcher::Step(NavigatorState& state, int64_t prev_action, const torch::Tensor& feature) {

@@ -12,6 +12,7 @@
 #include <mutex>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "agents/models.h"
 
@@ -19,7 +20,10 @@ namespace navchat::agents {
 
 class StepBatcher {
  public:
-  StepBatcher(Navigator model, int max_batch, std::chrono::microseconds max_wait = std::chrono::microseconds(300));
+  // `workers` threads take batches from the queue, each a LibTorch thread of its own (0: one a core, at
+  // most 4): one can encode while another steps.
+  StepBatcher(Navigator model, int max_batch, std::chrono::microseconds max_wait = std::chrono::microseconds(300),
+              int workers = 0);
   ~StepBatcher();
   StepBatcher(const StepBatcher&) = delete;
   StepBatcher& operator=(const StepBatcher&) = delete;
@@ -62,7 +66,7 @@ class StepBatcher {
   std::deque<EncodeRow*> encodes_;
   bool stop_ = false;
   int64_t batches_ = 0, rows_ = 0;
-  std::thread worker_;
+  std::vector<std::thread> workers_;
 };
 
 }  // namespace navchat::agents

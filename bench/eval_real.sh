@@ -4,15 +4,16 @@
 # For each split (SPLITS: the scripted games of real val_seen and val_unseen, TRAIN_OUT/real), each
 # per-condition navigator (CONDS) under its own condition, each guide (GUIDES: scripted, or a speaker
 # checkpoint of TRAIN_OUT/ckpt), N=1 and — for N3_CONDS, on the first N3_LIMIT games (0: all) — N=3, one
-# `navchat up` stack and one `navchat eval` into OUT/<split>~<guide>~N<n>~<condition>/. The questions come
+# `navchat up` stack and one `navchat eval` into OUT/<split>~<guide>~N<n>~<condition>/ (N=3: the guides
+# N3_GUIDES), PARALLEL games at once (8; the navigator batches their encodings). The questions come
 # from QUESTIONER. Also the shortest-path teacher (the split's ceiling) and each speaker's BLEU against
 # the held-out human NDH games (OUT/bleu~<speaker>.json). Finished runs are kept (eval --resume).
 # Then: /usr/bin/python3 bench/eval_real_md.py OUT
 set -euo pipefail
 T=$1 OUT=$2 N3_LIMIT=${3:-0}
 SPLITS=${SPLITS:-"val_seen val_unseen"} CONDS=${CONDS:-"target last-qa all"} N3_CONDS=${N3_CONDS:-all}
-GUIDES=${GUIDES:-"scripted speaker-scripted"} QUESTIONER=${QUESTIONER:-speaker-scripted} BRANCHES=${BRANCHES:-"1 3"}
-PARALLEL=${PARALLEL:-2}
+GUIDES=${GUIDES:-"scripted speaker-scripted"} N3_GUIDES=${N3_GUIDES:-scripted} QUESTIONER=${QUESTIONER:-speaker-scripted} BRANCHES=${BRANCHES:-"1 3"}
+PARALLEL=${PARALLEL:-8}
 NAVCHAT=${NAVCHAT:-build/clients/navchat}
 DATA=$T/real
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
@@ -31,11 +32,14 @@ run() {  # run SPLIT GUIDE N CONDITION NAVIGATOR_POLICY LIMIT NAME
   until grep -q coordinator "$dir/up.json" 2>/dev/null; do kill -0 $up || exit 1; sleep 0.2; done
   local coord start
   coord=$(sed 's/.*"coordinator":"\([^"]*\)".*/\1/' "$dir/up.json")
+  local before=0
+  [[ -f $dir/games.jsonl ]] && before=$(wc -l < "$dir/games.jsonl")
   start=$(date +%s%N)
   "$NAVCHAT" eval --coordinator "$coord" --token-file "$dir/logs/tokens.json" --split "$split" --history "$cond" \
     --branches "$n" --limit "$limit" --out "$dir" --resume --parallel "$PARALLEL" --quiet \
     --references "$DATA/cvdn/$split.json" | tee "$dir/table.txt"
-  echo "{\"wall_ms\": $(( ($(date +%s%N) - start) / 1000000 ))}" > "$dir/wall.json"
+  echo "{\"wall_ms\": $(( ($(date +%s%N) - start) / 1000000 )), \"played\": $(( $(wc -l < "$dir/games.jsonl") - before ))}" \
+    > "$dir/wall.json"
   kill -INT $up
   wait $up
 }
@@ -45,9 +49,9 @@ for split in $SPLITS; do
   for n in $BRANCHES; do
     for cond in $CONDS; do
       [[ $n != 1 && " $N3_CONDS " != *" $cond "* ]] && continue
-      lim=0
-      [[ $n != 1 ]] && lim=$N3_LIMIT
-      for g in $GUIDES; do
+      lim=0 guides=$GUIDES
+      [[ $n != 1 ]] && lim=$N3_LIMIT guides=$N3_GUIDES
+      for g in $guides; do
         run "$split" "$g" "$n" "$cond" "learned:$T/ckpt/nav-$cond" "$lim" "$split~$g~N$n~$cond"
       done
     done

@@ -37,7 +37,7 @@ int main(int argc, char** argv) {
   std::string questioner = "scripted", token, token_file, log_level = "info";
   navchat::rpc::ChannelOptions sim_tls;
   uint64_t seed = 1;
-  int max_batch = 32, torch_threads = 1, history_cache = 64;
+  int max_batch = 32, torch_threads = 1, history_cache = 64, batch_workers = 0;
   double grace_seconds = 5;
   agents::service::AgentLimits limits;
   app.add_option("--address", listen.address, "host:port to listen on")->capture_default_str();
@@ -50,6 +50,9 @@ int main(int argc, char** argv) {
     app.add_option("--policy", policy, "teacher | random | forward | learned:CKPT")->capture_default_str();
     app.add_option("--questioner", questioner, "scripted | learned:CKPT")->capture_default_str();
     app.add_option("--max-batch", max_batch, "decoder steps of concurrent rollouts batched together")->capture_default_str();
+    app.add_option("--batch-workers", batch_workers,
+                   "threads running the batched steps and encodings, each one LibTorch thread; 0: one a core, at most 4")
+        ->capture_default_str();
     app.add_option("--history-cache", history_cache,
                    "encoded dialogue histories kept (each 160 x hidden float32: 0.33 MB at hidden 512); 0: encode every time")
         ->capture_default_str();
@@ -103,7 +106,7 @@ int main(int argc, char** argv) {
 
   std::unique_ptr<grpc::Service> service;
   if (kNavigator) {
-    auto navigator = agents::MakeNavigator(policy, features, seed, max_batch, history_cache);
+    auto navigator = agents::MakeNavigator(policy, features, seed, max_batch, history_cache, batch_workers);
     if (!navigator.ok()) return Fail(navigator.status());
     auto asker = agents::MakeSpeaker(questioner, features, seed);
     if (!asker.ok()) return Fail(asker.status());
