@@ -97,7 +97,7 @@ class SpeakerAgent {
 absl::StatusOr<std::unique_ptr<NavigatorAgent>> MakeNavigator(const std::string& spec,
                                                               std::shared_ptr<const sim::FeatureStore> features,
                                                               uint64_t seed = 1, int max_batch = 0,
-                                                              int history_cache = 0, int batch_workers = 0);
+                                                              int history_cache = 0, int batch_workers = 1);
 // A learned checkpoint's manifest in one line (kind, data, iterations, commit); empty for rules.
 std::string ModelVersion(const std::string& spec);
 // The commit this build came from.

@@ -21,9 +21,10 @@ namespace navchat::agents {
 class StepBatcher {
  public:
   // `workers` threads take batches from the queue, each a LibTorch thread of its own (0: one a core, at
-  // most 4): one can encode while another steps.
+  // most 4), so that one can encode while another steps. On the 2-core machine a second worker changed
+  // nothing measurable (bench/navigator_ab.sh ... --batch-workers 2), so one is the default.
   StepBatcher(Navigator model, int max_batch, std::chrono::microseconds max_wait = std::chrono::microseconds(300),
-              int workers = 0);
+              int workers = 1);
   ~StepBatcher();
   StepBatcher(const StepBatcher&) = delete;
   StepBatcher& operator=(const StepBatcher&) = delete;

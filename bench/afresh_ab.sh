@@ -20,7 +20,10 @@ for way in afresh carry; do
   until grep -q coordinator "$OUT/$way.up.json" 2>/dev/null; do kill -0 $up; sleep 0.2; done
   coord=$(sed 's/.*"coordinator":"\([^"]*\)".*/\1/' "$OUT/$way.up.json")
   "$NAVCHAT" eval --coordinator "$coord" --token-file "$OUT/$way/logs/tokens.json" --split "$SPLIT" \
-    --history "$cond" --limit "$LIMIT" --parallel 2 --quiet --out "$OUT/$way" | grep scored | sed "s/^/$way: /"
+    --history "$cond" --limit "$LIMIT" --parallel 2 --quiet --out "$OUT/$way" > /dev/null
+  /usr/bin/python3 -c "import json,sys; c=json.load(open(sys.argv[1]))['conditions'][0]; print(sys.argv[2],
+    'GP %.2f oracle GP %.2f success %.1f %%' % (c['goal_progress'], c['oracle_goal_progress'], 100 * c['success_rate']))" \
+    "$OUT/$way/summary.json" "$way"
   kill -INT $up
   wait $up
 done

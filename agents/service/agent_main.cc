@@ -37,7 +37,7 @@ int main(int argc, char** argv) {
   std::string questioner = "scripted", token, token_file, log_level = "info";
   navchat::rpc::ChannelOptions sim_tls;
   uint64_t seed = 1;
-  int max_batch = 32, torch_threads = 1, history_cache = 64, batch_workers = 0;
+  int max_batch = 32, torch_threads = 1, history_cache = 64, batch_workers = 1;
   double grace_seconds = 5;
   agents::service::AgentLimits limits;
   app.add_option("--address", listen.address, "host:port to listen on")->capture_default_str();
