@@ -6,6 +6,25 @@
 #include <vector>
 
 namespace navchat::agents {
+namespace {
+
+// Up to `n` rows from the front of `queue` (the caller holds the lock).
+template <typename T>
+std::vector<T*> Take(std::deque<T*>& queue, int n) {
+  std::vector<T*> batch;
+  while (!queue.empty() && static_cast<int>(batch.size()) < n) {
+    batch.push_back(queue.front());
+    queue.pop_front();
+  }
+  return batch;
+}
+
+std::string ErrorText(const std::exception& e) {
+  const std::string what = e.what();
+  return what.empty() ? "LibTorch error" : what;
+}
+
+}  // namespace
 
 StepBatcher::StepBatcher(Navigator model, int max_batch, std::chrono::microseconds max_wait, int workers)
     : model_(std::move(model)), max_batch_(std::max(1, max_batch)), max_wait_(max_wait) {
@@ -63,19 +82,11 @@ void StepBatcher::Run() {
     // A little longer for the others of a burst (branches started together arrive within microseconds).
     arrived_.wait_for(lock, max_wait_, [&] { return stop_ || waiting() >= max_batch_; });
     if (!encodes_.empty()) {  // encodings first: their callers' steps come after them
-      std::vector<EncodeRow*> batch;
-      while (!encodes_.empty() && static_cast<int>(batch.size()) < max_batch_) {
-        batch.push_back(encodes_.front());
-        encodes_.pop_front();
-      }
+      std::vector<EncodeRow*> batch = Take(encodes_, max_batch_);
       lock.unlock();
       RunEncodes(std::move(batch));
     } else {
-      std::vector<Row*> batch;
-      while (!queue_.empty() && static_cast<int>(batch.size()) < max_batch_) {
-        batch.push_back(queue_.front());
-        queue_.pop_front();
-      }
+      std::vector<Row*> batch = Take(queue_, max_batch_);
       lock.unlock();
       RunSteps(std::move(batch));
     }
@@ -104,20 +115,9 @@ void StepBatcher::RunEncodes(std::vector<EncodeRow*> batch) {
                 s.ctx.slice(0, k, k + 1).slice(1, 0, own).clone(), s.mask.slice(0, k, k + 1).slice(1, 0, own).clone()};
     }
   } catch (const std::exception& e) {
-    error = e.what();
-    if (error.empty()) error = "LibTorch error";
+    error = ErrorText(e);
   }
-  std::lock_guard<std::mutex> lock(mu_);
-  for (size_t i = 0; i < batch.size(); ++i) {
-    if (error.empty()) {
-      batch[i]->state = std::move(out[i]);
-    } else {
-      batch[i]->error = error;
-    }
-    batch[i]->done = true;
-  }
-  ++batches_;
-  rows_ += static_cast<int64_t>(batch.size());
+  Finish(batch, error, [&](EncodeRow* r, size_t i) { r->state = std::move(out[i]); });
 }
 
 void StepBatcher::RunSteps(std::vector<Row*> batch) {
@@ -143,22 +143,13 @@ void StepBatcher::RunSteps(std::vector<Row*> batch) {
       out_logits[i] = logits.slice(0, k, k + 1).clone();
     }
   } catch (const std::exception& e) {
-    error = e.what();
-    if (error.empty()) error = "LibTorch error";
+    error = ErrorText(e);
   }
-  std::lock_guard<std::mutex> lock(mu_);
-  for (size_t i = 0; i < batch.size(); ++i) {
-    if (error.empty()) {
-      batch[i]->state->h = std::move(out_h[i]);
-      batch[i]->state->c = std::move(out_c[i]);
-      batch[i]->logits = std::move(out_logits[i]);
-    } else {
-      batch[i]->error = error;
-    }
-    batch[i]->done = true;
-  }
-  ++batches_;
-  rows_ += static_cast<int64_t>(batch.size());
+  Finish(batch, error, [&](Row* r, size_t i) {
+    r->state->h = std::move(out_h[i]);
+    r->state->c = std::move(out_c[i]);
+    r->logits = std::move(out_logits[i]);
+  });
 }
 
 }  // namespace navchat::agents

@@ -57,6 +57,21 @@ class StepBatcher {
   void Run();
   void RunSteps(std::vector<Row*> batch);
   void RunEncodes(std::vector<EncodeRow*> batch);
+  // Under the lock: each row gets its result (`set`) or the batch's error, and is done.
+  template <typename R, typename Set>
+  void Finish(const std::vector<R*>& batch, const std::string& error, Set set) {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (size_t i = 0; i < batch.size(); ++i) {
+      if (error.empty()) {
+        set(batch[i], i);
+      } else {
+        batch[i]->error = error;
+      }
+      batch[i]->done = true;
+    }
+    ++batches_;
+    rows_ += static_cast<int64_t>(batch.size());
+  }
 
   Navigator model_;
   const int max_batch_;
