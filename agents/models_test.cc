@@ -1,6 +1,7 @@
 // The learned agents: parameter counts against the reference's, a training run that overfits 20
 // examples, save -> load giving identical outputs, and speaker decoding.
 #include <filesystem>
+#include <numbers>
 
 #include <unistd.h>
 
@@ -10,6 +11,7 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "simulator/house_gen.h"
+#include "simulator/planner.h"
 
 namespace navchat::agents {
 namespace {
@@ -104,7 +106,8 @@ TEST(ModelsTest, SaveThenLoadGivesIdenticalOutputs) {
   all.resize(4);
   torch::manual_seed(3);
   Navigator a(F().Sizes());
-  Manifest m{"navigator", F().Sizes(), F().features->kind(), "target", "test", 3, 0, "", "exchange", "init-dir"};
+  Manifest m{"navigator", F().Sizes(), F().features->kind(), "target", "test", 3, 0, "", "exchange", "init-dir",
+             "navigator+path"};
   ASSERT_TRUE(SaveCheckpoint(dir, *a, nullptr, F().vocab, m).ok());
   auto manifest = ReadManifest(dir);
   ASSERT_TRUE(manifest.ok()) << manifest.status();
@@ -112,6 +115,7 @@ TEST(ModelsTest, SaveThenLoadGivesIdenticalOutputs) {
   EXPECT_EQ(manifest->feature_kind, "semantic");
   EXPECT_EQ(manifest->examples, "exchange");
   EXPECT_EQ(manifest->init, "init-dir");
+  EXPECT_EQ(manifest->answer_views, "navigator+path");
   torch::manual_seed(99);
   Navigator b(manifest->sizes);
   ASSERT_TRUE(LoadWeights(dir, *b).ok());
@@ -183,8 +187,37 @@ TEST(ModelsTest, ExchangeExamplesStartWhereEachQuestionWasAskedWithTheDialogueSo
   EXPECT_EQ(ParseExampleStarts("episode").status().code(), absl::StatusCode::kInvalidArgument);
 }
 
+TEST(ModelsTest, TheGuideSeesWhereTheNavigatorFacesBeforeThePath) {
+  const sim::Episode& ep = F().episodes.front();
+  const sim::Scene& scene = *F().world->Find(ep.view.scan);
+  const std::vector<int> path = sim::PlannerPath(scene, ep.view.start_viewpoint, ep.goal.end_viewpoints);
+  ASSERT_GE(path.size(), 2u);
+  std::vector<std::vector<float>> img, can, path_img, path_can, turned_img, turned_can;
+  SpeakerViews(*F().features, scene, path, 0.0, &path_img, &path_can);
+  GuideViews(*F().features, scene, path, 0.0, AnswerViews::kPath, &img, &can);
+  EXPECT_EQ(img, path_img);
+  EXPECT_EQ(can, path_can);
+  // With the navigator's view: one element more in front, paired with the view toward the next node;
+  // the path's own views follow unchanged.
+  const double heading = 0.0, behind = std::numbers::pi;
+  GuideViews(*F().features, scene, path, heading, AnswerViews::kNavigatorThenPath, &img, &can);
+  ASSERT_EQ(img.size(), path.size() + 1);
+  EXPECT_EQ(can[0], path_img[0]);
+  EXPECT_EQ(std::vector(img.begin() + 1, img.end()), path_img);
+  EXPECT_EQ(std::vector(can.begin() + 1, can.end()), path_can);
+  // Facing the other way changes the first view (and the path's last, which faces the heading given),
+  // not the views along the path.
+  GuideViews(*F().features, scene, path, behind, AnswerViews::kNavigatorThenPath, &turned_img, &turned_can);
+  EXPECT_NE(turned_img[0], img[0]);
+  EXPECT_EQ(std::vector(turned_img.begin() + 1, turned_img.end() - 1), std::vector(path_img.begin(), path_img.end() - 1));
+  EXPECT_EQ(turned_can, can);
+  EXPECT_EQ(ParseAnswerViews("").value(), AnswerViews::kPath);
+  EXPECT_EQ(AnswerViewsName(ParseAnswerViews("navigator+path").value()), "navigator+path");
+  EXPECT_EQ(ParseAnswerViews("heading").status().code(), absl::StatusCode::kInvalidArgument);
+}
+
 TEST(ModelsTest, TheSpeakerLearnsAnswersAndDecodesGreedilyAndBySampling) {
-  auto examples = SpeakerExamples(F().episodes, *F().world, *F().features, F().vocab);
+  auto examples = SpeakerExamples(F().episodes, *F().world, *F().features, F().vocab, AnswerViews::kNavigatorThenPath);
   ASSERT_TRUE(examples.ok()) << examples.status();
   std::vector<SpeakerExample> few(examples->begin(), examples->begin() + 16);
   Speaker model(F().Sizes());

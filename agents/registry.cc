@@ -266,8 +266,8 @@ class ScriptedSpeaker final : public SpeakerAgent {
 
 class LearnedSpeaker final : public SpeakerAgent {
  public:
-  LearnedSpeaker(Speaker model, Vocab vocab, std::shared_ptr<const sim::FeatureStore> features)
-      : model_(std::move(model)), vocab_(std::move(vocab)), features_(std::move(features)) {
+  LearnedSpeaker(Speaker model, Vocab vocab, std::shared_ptr<const sim::FeatureStore> features, AnswerViews answer_views)
+      : model_(std::move(model)), vocab_(std::move(vocab)), features_(std::move(features)), answer_views_(answer_views) {
     model_->eval();
   }
   std::string name() const override { return "learned"; }
@@ -281,7 +281,7 @@ class LearnedSpeaker final : public SpeakerAgent {
                                 absl::string_view target, std::span<const int>, absl::string_view question,
                                 const SpeakOptions& o) override {
     std::vector<std::vector<float>> img, can;
-    SpeakerViews(*features_, scene, path, heading, &img, &can);
+    GuideViews(*features_, scene, path, heading, answer_views_, &img, &can);
     return Decode(img, can, SpeakerPrefix(vocab_, target, question, true), o);
   }
 
@@ -303,6 +303,7 @@ class LearnedSpeaker final : public SpeakerAgent {
   Speaker model_;
   Vocab vocab_;
   std::shared_ptr<const sim::FeatureStore> features_;
+  AnswerViews answer_views_;
 };
 
 template <typename Model>
@@ -364,7 +365,9 @@ absl::StatusOr<std::unique_ptr<SpeakerAgent>> MakeSpeaker(const std::string& spe
   if (absl::StartsWith(spec, "learned:")) {
     auto loaded = LoadLearned<Speaker>(spec.substr(8), "speaker", features.get());
     if (!loaded.ok()) return loaded.status();
-    return std::make_unique<LearnedSpeaker>(std::move(loaded->model), std::move(loaded->vocab), features);
+    absl::StatusOr<AnswerViews> views = ParseAnswerViews(loaded->manifest.answer_views);
+    if (!views.ok()) return absl::InvalidArgumentError(absl::StrCat(spec.substr(8), ": ", views.status().message()));
+    return std::make_unique<LearnedSpeaker>(std::move(loaded->model), std::move(loaded->vocab), features, *views);
   }
   return absl::InvalidArgumentError(absl::StrCat("speaker '", spec, "': expected scripted or learned:DIR"));
 }

@@ -79,8 +79,10 @@ int RunBleu(const std::string& data, const std::string& speaker, const std::vect
     if (!eps.ok()) return Fail(eps.status());
     episodes.insert(episodes.end(), eps->begin(), eps->end());
   }
+  absl::StatusOr<agents::AnswerViews> views = agents::ParseAnswerViews(manifest->answer_views);
+  if (!views.ok()) return Fail(absl::InvalidArgumentError(absl::StrCat(speaker, "/manifest.json: ", views.status().message())));
   absl::StatusOr<std::vector<agents::SpeakerExample>> examples =
-      agents::SpeakerExamples(episodes, **world, **features, *vocab);
+      agents::SpeakerExamples(episodes, **world, **features, *vocab, *views);
   if (!examples.ok()) return Fail(examples.status());
   agents::Speaker model(manifest->sizes);
   if (absl::Status st = agents::LoadWeights(speaker, *model); !st.ok()) return Fail(st);
@@ -114,6 +116,10 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   auto* speaker = app.add_subcommand("speaker", "cross-entropy on the dialogues' questions and answers");
   spk.Add(speaker);
+  std::string answer_views_name;
+  speaker->add_option("--answer-views", answer_views_name,
+                      "what an answer is conditioned on: navigator+path (the navigator's own view, then the planner "
+                      "path) | path (the path only, as older checkpoints); default navigator+path, or --init's");
   std::string bleu_data, bleu_speaker, bleu_features;
   std::vector<std::string> bleu_files;
   auto* bleu = app.add_subcommand("bleu", "BLEU-4 of a speaker's greedy questions and answers against episodes' dialogue");
@@ -149,6 +155,18 @@ int main(int argc, char** argv) {
       return Fail(absl::InvalidArgumentError(absl::StrCat("--init ", c.init, ": a ", init->kind, " checkpoint, not a ", kind)));
     }
     if (c.vocab_path.empty()) c.vocab_path = c.init + "/vocab.txt";
+    // A fine-tune keeps what its starting point was trained to see.
+    absl::StatusOr<agents::AnswerViews> init_views = agents::ParseAnswerViews(init->answer_views);
+    if (!init_views.ok()) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat(c.init, "/manifest.json: ", init_views.status().message())));
+    }
+    const std::string init_name = agents::AnswerViewsName(*init_views);
+    if (answer_views_name.empty()) {
+      answer_views_name = init_name;
+    } else if (*speaker && answer_views_name != init_name) {
+      return Fail(absl::InvalidArgumentError(
+          absl::StrCat("--answer-views ", answer_views_name, ": --init ", c.init, " was trained with ", init_name)));
+    }
   }
   absl::StatusOr<std::unique_ptr<sim::FeatureStore>> loaded = Features(*world, c.features_tsv);
   if (!loaded.ok()) return Fail(loaded.status());
@@ -188,8 +206,12 @@ int main(int argc, char** argv) {
     if (absl::Status st = start_from_init(*model); !st.ok()) return Fail(st);
     loss = agents::TrainNavigator(model, *vocab, *features, examples, c.options, *history, log);
   } else {
+    absl::StatusOr<agents::AnswerViews> views =
+        agents::ParseAnswerViews(answer_views_name.empty() ? "navigator+path" : answer_views_name);
+    if (!views.ok()) return Fail(absl::InvalidArgumentError(absl::StrCat("--answer-views: ", views.status().message())));
+    c.options.answer_views = agents::AnswerViewsName(*views);
     absl::StatusOr<std::vector<agents::SpeakerExample>> examples =
-        agents::SpeakerExamples(episodes, **world, *features, *vocab);
+        agents::SpeakerExamples(episodes, **world, *features, *vocab, *views);
     if (!examples.ok()) return Fail(examples.status());
     agents::Speaker model(sizes);
     if (absl::Status st = start_from_init(*model); !st.ok()) return Fail(st);

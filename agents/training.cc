@@ -222,9 +222,31 @@ void SpeakerViews(const sim::FeatureStore& features, const sim::Scene& scene, st
   }
 }
 
+absl::StatusOr<AnswerViews> ParseAnswerViews(absl::string_view name) {
+  if (name.empty() || name == "path") return AnswerViews::kPath;
+  if (name == "navigator+path") return AnswerViews::kNavigatorThenPath;
+  return absl::InvalidArgumentError(absl::StrCat("answer views '", name, "': expected path or navigator+path"));
+}
+
+std::string AnswerViewsName(AnswerViews views) {
+  return views == AnswerViews::kPath ? "path" : "navigator+path";
+}
+
+void GuideViews(const sim::FeatureStore& features, const sim::Scene& scene, std::span<const int> path, double heading,
+                AnswerViews views, std::vector<std::vector<float>>* img, std::vector<std::vector<float>>* can) {
+  SpeakerViews(features, scene, path, heading, img, can);
+  if (views == AnswerViews::kPath || path.empty()) return;
+  const int D = features.dim();
+  absl::StatusOr<std::span<const float>> row = Row(features, scene, path[0]);
+  std::vector<float> facing = row.ok() ? View(*row, sim::ViewIndex(sim::HeadingStep(heading), 1), D) : std::vector<float>(D, 0.0f);
+  // Where the navigator faces, beside the view toward the next node (the path's first element's own).
+  img->insert(img->begin(), std::move(facing));
+  can->insert(can->begin(), (*img)[1]);
+}
+
 absl::StatusOr<std::vector<SpeakerExample>> SpeakerExamples(const std::vector<sim::Episode>& episodes,
                                                             const sim::World& world, const sim::FeatureStore& features,
-                                                            const Vocab& vocab) {
+                                                            const Vocab& vocab, AnswerViews answer_views) {
   std::vector<SpeakerExample> out;
   for (const sim::Episode& ep : episodes) {
     const sim::Scene* scene = world.Find(ep.view.scan);
@@ -243,7 +265,8 @@ absl::StatusOr<std::vector<SpeakerExample>> SpeakerExamples(const std::vector<si
       q.words.push_back(kEos);
       q.reference = turns[k].message;
       SpeakerExample a;
-      SpeakerViews(features, *scene, sim::PlannerPath(*scene, at, ep.goal.end_viewpoints), heading, &a.img, &a.can);
+      GuideViews(features, *scene, sim::PlannerPath(*scene, at, ep.goal.end_viewpoints), heading, answer_views, &a.img,
+                 &a.can);
       a.words = SpeakerPrefix(vocab, ep.view.target, turns[k].message, true);
       a.scored_from = static_cast<int>(a.words.size());
       for (int w : vocab.Words(turns[k + 1].message)) a.words.push_back(w);
@@ -394,7 +417,8 @@ absl::Status SaveCheckpoint(const std::string& dir, torch::nn::Module& model, to
                             {"iterations", m.iterations},
                             {"commit", m.commit.empty() ? BuildCommit() : m.commit},
                             {"examples", m.examples},
-                            {"init", m.init}};
+                            {"init", m.init},
+                            {"answer_views", m.answer_views}};
   if (absl::Status st = sim::WriteFileAtomically((tmp / "manifest.json").string(), j.dump(1)); !st.ok()) return st;
   const fs::path old = final_dir.string() + absl::StrCat(".old-", ::getpid());
   if (fs::exists(final_dir)) fs::rename(final_dir, old, ec);
@@ -429,6 +453,7 @@ absl::StatusOr<Manifest> ReadManifest(const std::string& dir) {
     m.commit = j.value("commit", "");
     m.examples = j.value("examples", "");
     m.init = j.value("init", "");
+    m.answer_views = j.value("answer_views", "");
   } catch (const std::exception& e) {
     return absl::InvalidArgumentError(absl::StrCat(path, ": ", e.what()));
   }
@@ -548,7 +573,7 @@ absl::StatusOr<double> TrainSpeaker(Speaker& model, const Vocab& vocab, const st
                                     const std::function<void(const TrainLog&)>& log) {
   torch::manual_seed(o.seed);
   torch::optim::RMSprop optimizer(model->parameters(), torch::optim::RMSpropOptions(o.learning_rate));
-  Manifest m{"speaker", model->sizes, feature_kind, "", o.data_description, o.seed, 0, "", "", o.init};
+  Manifest m{"speaker", model->sizes, feature_kind, "", o.data_description, o.seed, 0, "", "", o.init, o.answer_views};
   return Loop(
       *model, optimizer, vocab, examples, o, m, log,
       [&](const std::vector<const SpeakerExample*>& batch) { return SpeakerLoss(model, batch); },

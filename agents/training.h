@@ -68,16 +68,27 @@ struct SpeakerExample {
   std::string reference;                     // the words as said (for BLEU)
 };
 
-// Questions (the view at the asking point) and answers (the views along the guide's planner path)
-// of the episodes' dialogues, positions from the dialogue's nav_idx along the recorded path.
+// What the guide's answer is conditioned on (the manifest's `answer_views`): the views along its planner
+// path only ("path", checkpoints before it was recorded), or first the navigator's own view — where it
+// faces, paired with the view toward the path's next node — then the path ("navigator+path"), so that an
+// answer can say which way to turn.
+enum class AnswerViews { kPath, kNavigatorThenPath };
+absl::StatusOr<AnswerViews> ParseAnswerViews(absl::string_view name);  // "" reads as "path"
+std::string AnswerViewsName(AnswerViews views);
+
+// Questions (the view at the asking point) and answers (AnswerViews, from the place and heading it
+// was asked at) of the episodes' dialogues, positions from the dialogue's nav_idx along the recorded path.
 absl::StatusOr<std::vector<SpeakerExample>> SpeakerExamples(const std::vector<sim::Episode>& episodes,
                                                             const sim::World& world, const sim::FeatureStore& features,
-                                                            const Vocab& vocab);
+                                                            const Vocab& vocab, AnswerViews answer_views);
 // Prefix ids for a call: questioner (`question` empty) or guide.
 std::vector<int64_t> SpeakerPrefix(const Vocab& vocab, absl::string_view target, absl::string_view question, bool guide);
 // The speaker's visual context at a place: one view (questioner) or the planner path's views (guide).
 void SpeakerViews(const sim::FeatureStore& features, const sim::Scene& scene, std::span<const int> path,
                   double heading, std::vector<std::vector<float>>* img, std::vector<std::vector<float>>* can);
+// The guide's context for an answer: `path` starts where the navigator stands, facing `heading`.
+void GuideViews(const sim::FeatureStore& features, const sim::Scene& scene, std::span<const int> path, double heading,
+                AnswerViews views, std::vector<std::vector<float>>* img, std::vector<std::vector<float>>* can);
 
 // Mean over the batch of the CE of the scored words; `batch` indexes into `examples`.
 torch::Tensor SpeakerLoss(Speaker& model, const std::vector<const SpeakerExample*>& batch);
@@ -115,6 +126,7 @@ struct TrainOptions {
   std::string data_description;  // written to the manifest
   std::string examples;          // navigator: ExampleStartsName; written to the manifest
   std::string init;              // a checkpoint the weights started from (fine-tuning); written to the manifest
+  std::string answer_views;      // speaker: AnswerViewsName; written to the manifest
 };
 
 struct TrainLog {
@@ -143,6 +155,7 @@ struct Manifest {
   std::string commit;
   std::string examples;  // navigator: "exchange" or "game"
   std::string init;      // the checkpoint fine-tuned from, if any
+  std::string answer_views;  // speaker: AnswerViewsName ("" in older checkpoints: "path")
 };
 absl::Status SaveCheckpoint(const std::string& dir, torch::nn::Module& model, torch::optim::Optimizer* optimizer,
                             const Vocab& vocab, const Manifest& manifest);

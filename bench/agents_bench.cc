@@ -142,7 +142,7 @@ void BM_SpeakerPretrainingIteration(benchmark::State& state) {
   sizes.feature = D().features->dim();
   Speaker model(sizes);
   torch::optim::RMSprop rms(model->parameters(), torch::optim::RMSpropOptions(1e-4));
-  const std::vector<SpeakerExample> examples = SpeakerExamples(D().episodes, *D().world, *D().features, D().vocab).value();
+  const std::vector<SpeakerExample> examples = SpeakerExamples(D().episodes, *D().world, *D().features, D().vocab, AnswerViews::kNavigatorThenPath).value();
   std::vector<const SpeakerExample*> batch;
   for (int k = 0; k < 10; ++k) batch.push_back(&examples[k]);
   for (auto _ : state) {
