@@ -1,10 +1,15 @@
 // Encoded dialogue histories of a learned navigator, shared by the navigator and its clones: the
 // branches of an RMM step and the rollouts of one exchange hand the navigator the same dialogue, and
 // encoding it is most of a Rollout's time. Keyed by the history's token ids (the model is fixed, so
-// equal ids give an equal encoding); at most `capacity` entries, the least recently used dropped.
+// equal ids give an equal encoding); at most `capacity` entries, the least recently used dropped (and
+// as many dialogue prefixes, below).
 // Concurrent callers of one key encode it once: the branches of an RMM step start together, and the
 // first encodes while the others wait for it. The cached tensors are never written (a navigator's
-// Step assigns new h and c). Thread-safe.
+// Step assigns new h and c).
+// Beside them, the encoder's states after dialogues (a history's part before its target): the next
+// exchange's history, and the nine of an RMM step, start with the dialogue encoded before, and the
+// LSTM reads left to right, so only the new turns and the target need encoding (LearnedNavigator).
+// Thread-safe.
 #ifndef NAVCHAT_AGENTS_HISTORY_CACHE_H_
 #define NAVCHAT_AGENTS_HISTORY_CACHE_H_
 
@@ -14,6 +19,9 @@
 #include <list>
 #include <map>
 #include <mutex>
+#include <optional>
+#include <span>
+#include <utility>
 #include <vector>
 
 #include "agents/models.h"
@@ -61,6 +69,43 @@ class HistoryCache {
     }
   }
 
+  // The encoder LSTM's outputs over a dialogue's ids [1, n, hidden] and its state after them [1, hidden].
+  struct Prefix {
+    torch::Tensor out, h, c;
+  };
+  // The longest stored prefix ids[0, e) among the ends `ends`; its length is out.size(1).
+  std::optional<Prefix> Longest(const std::vector<int64_t>& ids, std::span<const size_t> ends) {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (auto e = ends.rbegin(); e != ends.rend(); ++e) {
+      if (*e == 0 || *e > ids.size()) continue;
+      auto it = prefix_index_.find(std::vector<int64_t>(ids.begin(), ids.begin() + static_cast<std::ptrdiff_t>(*e)));
+      if (it == prefix_index_.end()) continue;
+      ++prefix_hits_;
+      prefix_order_.splice(prefix_order_.begin(), prefix_order_, it->second);
+      return it->second->second;
+    }
+    ++prefix_misses_;
+    return std::nullopt;
+  }
+  void Put(std::vector<int64_t> ids, Prefix prefix) {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (prefix_index_.count(ids) > 0) return;
+    prefix_order_.emplace_front(ids, std::move(prefix));
+    prefix_index_.emplace(std::move(ids), prefix_order_.begin());
+    while (static_cast<int>(prefix_order_.size()) > capacity_) {
+      prefix_index_.erase(prefix_order_.back().first);
+      prefix_order_.pop_back();
+    }
+  }
+  int64_t prefix_hits() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return prefix_hits_;
+  }
+  int64_t prefix_misses() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return prefix_misses_;
+  }
+
   int64_t hits() const {
     std::lock_guard<std::mutex> lock(mu_);
     return hits_;
@@ -81,6 +126,10 @@ class HistoryCache {
   std::list<Entry> order_;  // most recently used first
   std::map<std::vector<int64_t>, std::list<Entry>::iterator> index_;
   int64_t hits_ = 0, misses_ = 0;
+  using PrefixEntry = std::pair<std::vector<int64_t>, Prefix>;
+  std::list<PrefixEntry> prefix_order_;  // most recently used first
+  std::map<std::vector<int64_t>, std::list<PrefixEntry>::iterator> prefix_index_;
+  int64_t prefix_hits_ = 0, prefix_misses_ = 0;
 };
 
 }  // namespace navchat::agents

@@ -265,6 +265,43 @@ TEST(LocalAgentsTest, CachedHistoryEncodingsGiveTheSameRollouts) {
   }
 }
 
+// Through the step batcher, a history is encoded in pieces: the dialogue from the longest dialogue
+// encoded before (the previous exchange's), then the target. The rollouts are those of one encoding.
+TEST(LocalAgentsTest, DialoguesEncodedFromTheirEncodedPrefixesGiveTheSameRollouts) {
+  auto core = W().Core();
+  engine::LocalSimulator sim(core, {"admin", server::Role::kAdmin});
+  const std::string spec = "learned:" + W().dir + "/nav";
+  auto plain = MakeNavigator(spec, W().features, 1, 0, 0).value();
+  auto pieces = MakeNavigator(spec, W().features, 1, 8, 8).value();
+  engine::RolloutRequest req;
+  req.target = W().Episode(0).target();
+  req.history = v1::HISTORY_ALL;
+  req.max_actions = 5;
+  std::string long_answer;
+  for (int i = 0; i < 24; ++i) absl::StrAppend(&long_answer, "go past the table and turn left ");
+  const std::vector<std::pair<std::string, std::string>> exchanges = {
+      {"where is it?", "go up the stairs"}, {"which way now?", "turn right at the top"}, {"here?", "the room ahead"},
+      {"and now?", long_answer}};  // the last history is cut to its last 160 ids
+  for (const auto& [question, answer] : exchanges) {
+    req.dialogue.push_back({engine::Speaker::kNavigator, question, 0});
+    req.dialogue.push_back({engine::Speaker::kGuide, answer, 0});
+    std::vector<engine::RolloutResult> outs;
+    for (NavigatorAgent* nav : {plain.get(), pieces.get()}) {
+      req.session = sim.Start(W().Episode(0).episode_id(), "guide").value().session_id();
+      auto out = RunRollout(*nav, *W().world, sim, nullptr, req);
+      ASSERT_TRUE(out.ok()) << out.status();
+      outs.push_back(*out);
+    }
+    EXPECT_EQ(outs[1].actions, outs[0].actions) << question;
+    ASSERT_EQ(outs[1].log_probs.size(), outs[0].log_probs.size());
+    for (size_t k = 0; k < outs[0].log_probs.size(); ++k) EXPECT_NEAR(outs[1].log_probs[k], outs[0].log_probs[k], 1e-4);
+  }
+  // The second exchange's and the third's dialogues started from the one before; the cut one is
+  // encoded whole (its start is gone).
+  EXPECT_THAT(pieces->Usage(), HasSubstr("dialogue prefixes: 2 found, 1 not"));
+  EXPECT_EQ(plain->Usage(), "");
+}
+
 TEST(LocalAgentsTest, TheHistoryCacheEncodesEachKeyOnceAndKeepsTheMostRecentlyUsed) {
   HistoryCache cache(2);
   std::atomic<int> encodes{0};

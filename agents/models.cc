@@ -91,6 +91,26 @@ NavigatorState NavigatorImpl::Encode(const torch::Tensor& history) {
   return state;
 }
 
+NavigatorImpl::EncoderRun NavigatorImpl::RunEncoder(const torch::Tensor& tokens, const torch::Tensor& lengths,
+                                                   const torch::Tensor& h0, const torch::Tensor& c0) {
+  namespace rnn = torch::nn::utils::rnn;
+  const torch::Tensor x = dropout(embedding(tokens));
+  auto [out, hc] = encoder->forward_with_packed_input(rnn::pack_padded_sequence(x, lengths, true, false),
+                                                      std::make_tuple(h0.unsqueeze(0), c0.unsqueeze(0)));
+  return {std::get<0>(rnn::pad_packed_sequence(out, true, 0.0, tokens.size(1))), std::get<0>(hc)[0],
+          std::get<1>(hc)[0]};
+}
+
+NavigatorState NavigatorImpl::StartDecoder(const torch::Tensor& ctx, const torch::Tensor& mask, const torch::Tensor& h,
+                                           const torch::Tensor& c) {
+  NavigatorState state;
+  state.ctx = dropout(ctx);
+  state.mask = mask;
+  state.h = torch::tanh(encoder_to_decoder(h));
+  state.c = c;
+  return state;
+}
+
 torch::Tensor NavigatorImpl::Step(NavigatorState& state, const torch::Tensor& prev_action, const torch::Tensor& feature) {
   const torch::Tensor x = dropout(torch::cat({action_embedding(prev_action), feature}, 1));
   auto [h, c] = decoder(x, std::make_tuple(state.h, state.c));

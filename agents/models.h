@@ -42,6 +42,20 @@ struct NavigatorImpl : torch::nn::Module {
   explicit NavigatorImpl(const ModelSizes& sizes);
   // history [B, 160] int64 (right-padded with 0). Each row needs at least one non-pad id.
   NavigatorState Encode(const torch::Tensor& history);
+  // Inference, for encoding a history in pieces (a dialogue's shared prefix once): the encoder LSTM
+  // over each row's first lengths[b] ids of `tokens` [B, L] (each >= 1), from the states h0, c0 [B,
+  // hidden], both defined (zeros: a history's start). Returns the outputs [B, L, hidden], zero past each row's
+  // length, and the LSTM states after each row's ids. Pieces run one after the other give the
+  // outputs and states of the whole.
+  struct EncoderRun {
+    torch::Tensor out, h, c;
+  };
+  EncoderRun RunEncoder(const torch::Tensor& tokens, const torch::Tensor& lengths, const torch::Tensor& h0,
+                        const torch::Tensor& c0);
+  // Encode's decoder state from the encoder's outputs over a whole history (ctx [B, L, hidden], zero
+  // past the tokens), its padding mask and the LSTM's state after its last id.
+  NavigatorState StartDecoder(const torch::Tensor& ctx, const torch::Tensor& mask, const torch::Tensor& h,
+                              const torch::Tensor& c);
   // One decoder step: previous action [B] int64 (kStartAction first), current view feature [B, feature].
   // Returns logits [B, 6]; `state.h`/`state.c` advance.
   torch::Tensor Step(NavigatorState& state, const torch::Tensor& prev_action, const torch::Tensor& feature);

@@ -211,6 +211,22 @@ TEST(ModelsTest, TheGuideSeesWhereTheNavigatorFacesBeforeThePath) {
   EXPECT_NE(turned_img[0], img[0]);
   EXPECT_EQ(std::vector(turned_img.begin() + 1, turned_img.end() - 1), std::vector(path_img.begin(), path_img.end() - 1));
   EXPECT_EQ(turned_can, can);
+  // Relative: the same views with their headings turned by the navigator's; its own view faces 0.
+  const int a = sim::Semantic().angles;
+  GuideViews(*F().features, scene, path, 1.0, AnswerViews::kNavigatorThenPath, &img, &can);
+  GuideViews(*F().features, scene, path, 1.0, AnswerViews::kRelative, &turned_img, &turned_can);
+  ASSERT_EQ(turned_img.size(), img.size());
+  EXPECT_NEAR(turned_img[0][a], 0.0, 0.2);  // the view's heading is the nearest of 12, within 15 degrees
+  EXPECT_GT(turned_img[0][a + 1], 0.96);
+  for (size_t k = 0; k < img.size(); ++k) {
+    const double h = std::atan2(img[k][a], img[k][a + 1]), rel = std::atan2(turned_img[k][a], turned_img[k][a + 1]);
+    EXPECT_NEAR(std::remainder(h - 1.0 - rel, 2 * std::numbers::pi), 0.0, 1e-5) << k;
+    for (int d = 0; d < F().features->dim(); ++d) {
+      if (d != a && d != a + 1) EXPECT_EQ(turned_img[k][d], img[k][d]);
+    }
+  }
+  EXPECT_TRUE(CheckAnswerViews(AnswerViews::kRelative, *F().features).ok());
+  EXPECT_EQ(AnswerViewsName(ParseAnswerViews("relative").value()), "relative");
   EXPECT_EQ(ParseAnswerViews("").value(), AnswerViews::kPath);
   EXPECT_EQ(AnswerViewsName(ParseAnswerViews("navigator+path").value()), "navigator+path");
   EXPECT_EQ(ParseAnswerViews("heading").status().code(), absl::StatusCode::kInvalidArgument);

@@ -7,6 +7,7 @@
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "agents/history_cache.h"
 #include "agents/models.h"
 #include "agents/step_batcher.h"
@@ -172,6 +173,24 @@ class LearnedNavigator final : public NavigatorAgent {
   std::unique_ptr<NavigatorAgent> Clone() const override {
     return std::make_unique<LearnedNavigator>(model_, vocab_, history_, features_, batcher_, cache_, afresh_);
   }
+  std::string Usage() const override {
+    std::string out;
+    if (batcher_) {
+      const StepBatcher::Usage u = batcher_->usage();
+      auto per = [](double a, int64_t b) { return b > 0 ? a / static_cast<double>(b) : 0.0; };
+      out = absl::StrFormat(
+          "encodings: %d batches, %.1f rows and %.0f LSTM steps a batch, %.1f s; decoder steps: %d batches, %.1f rows a "
+          "batch, %.1f s",
+          u.encode_batches, per(u.encode_rows, u.encode_batches), per(u.encode_time_steps, u.encode_batches),
+          u.encode_seconds, u.step_batches, per(u.step_rows, u.step_batches), u.step_seconds);
+    }
+    if (cache_) {
+      absl::StrAppend(&out, out.empty() ? "" : "; ", "history cache: ", cache_->hits(), " hits, ", cache_->misses(),
+                      " misses; dialogue prefixes: ", cache_->prefix_hits(), " found, ", cache_->prefix_misses(),
+                      " not");
+    }
+    return out;
+  }
   // "NVS2", hidden size, the previous action, the dialogue's turn count, then h and c as float32.
   std::string SaveState() const override {
     const int64_t H = model_->sizes.hidden;
@@ -219,9 +238,50 @@ class LearnedNavigator final : public NavigatorAgent {
     auto encode = [&] {
       const torch::Tensor history = torch::tensor(std::vector<int64_t>(ids.begin(), ids.end()), torch::kInt64).unsqueeze(0);
       // Through the batcher, concurrent callers' histories are encoded together.
-      return batcher_ ? batcher_->Encode(history) : model_->Encode(history);
+      return batcher_ ? EncodeInPieces(key, history) : model_->Encode(history);
     };
     state_ = cache_ ? cache_->Get(key, encode) : encode();
+  }
+  // Encode's state from the batcher in two pieces: the dialogue (from the longest dialogue prefix
+  // encoded before, when the history was not cut; kept for the next), then the target and <EOS>.
+  NavigatorState EncodeInPieces(const std::vector<int64_t>& key, const torch::Tensor& history) {
+    const auto target = std::find(key.rbegin(), key.rend(), int64_t{kTar});
+    const size_t tar = target == key.rend() ? 0 : static_cast<size_t>(key.rend() - target) - 1;
+    const bool whole = cache_ && key.size() < static_cast<size_t>(kHistoryLength);  // nothing cut from the left
+    std::optional<HistoryCache::Prefix> prefix;
+    if (whole && tar > 0) {
+      std::vector<size_t> ends;  // the dialogue's turn boundaries, and its end
+      for (size_t p = 1; p < tar; ++p) {
+        if (key[p] == kNav || key[p] == kOra) ends.push_back(p);
+      }
+      ends.push_back(tar);
+      prefix = cache_->Longest(key, ends);
+    }
+    std::vector<torch::Tensor> outs;
+    torch::Tensor h, c;
+    size_t from = 0;
+    if (prefix) {
+      outs.push_back(prefix->out);
+      h = prefix->h;
+      c = prefix->c;
+      from = static_cast<size_t>(prefix->out.size(1));
+    }
+    auto piece = [&](size_t a, size_t b) {
+      const torch::Tensor ids = torch::tensor(std::vector<int64_t>(key.begin() + a, key.begin() + b), torch::kInt64);
+      NavigatorImpl::EncoderRun run = batcher_->RunEncoder(ids.unsqueeze(0), h, c);
+      outs.push_back(std::move(run.out));
+      h = std::move(run.h);
+      c = std::move(run.c);
+    };
+    if (tar > from) {
+      piece(from, tar);
+      if (whole) cache_->Put(std::vector<int64_t>(key.begin(), key.begin() + tar), {torch::cat(outs, 1), h, c});
+    }
+    piece(tar, key.size());
+    torch::Tensor ctx = torch::cat(outs, 1);
+    const int64_t L = history.size(1);
+    if (ctx.size(1) < L) ctx = torch::cat({ctx, torch::zeros({1, L - ctx.size(1), ctx.size(2)})}, 1);
+    return model_->StartDecoder(ctx, history.eq(0), h, c);
   }
   Navigator model_;
   std::shared_ptr<const Vocab> vocab_;
@@ -367,6 +427,9 @@ absl::StatusOr<std::unique_ptr<SpeakerAgent>> MakeSpeaker(const std::string& spe
     if (!loaded.ok()) return loaded.status();
     absl::StatusOr<AnswerViews> views = ParseAnswerViews(loaded->manifest.answer_views);
     if (!views.ok()) return absl::InvalidArgumentError(absl::StrCat(spec.substr(8), ": ", views.status().message()));
+    if (absl::Status st = CheckAnswerViews(*views, *features); !st.ok()) {
+      return absl::InvalidArgumentError(absl::StrCat(spec.substr(8), ": ", st.message()));
+    }
     return std::make_unique<LearnedSpeaker>(std::move(loaded->model), std::move(loaded->vocab), features, *views);
   }
   return absl::InvalidArgumentError(absl::StrCat("speaker '", spec, "': expected scripted or learned:DIR"));

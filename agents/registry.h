@@ -50,6 +50,9 @@ class NavigatorAgent {
   // From the next Act on, each action is sampled from the policy (no temperature) with random numbers
   // from `seed`; nullopt: the argmax again. Deterministic rules ignore it.
   virtual void SetSampling(std::optional<uint64_t> seed) { (void)seed; }
+  // What the agent's shared machinery (step batcher, history cache) did so far, in one line; empty
+  // for rules. The agent server logs it when it stops.
+  virtual std::string Usage() const { return ""; }
 };
 
 struct Utterance {

@@ -52,14 +52,24 @@ torch::Tensor StepBatcher::Step(NavigatorState& state, int64_t prev_action, cons
   return row.logits;
 }
 
-NavigatorState StepBatcher::Encode(const torch::Tensor& history) {
-  EncodeRow row{history};
+NavigatorImpl::EncoderRun StepBatcher::RunEncoder(const torch::Tensor& ids, const torch::Tensor& h0,
+                                                  const torch::Tensor& c0) {
+  EncodeRow row{ids, h0, c0};
   std::unique_lock<std::mutex> lock(mu_);
   encodes_.push_back(&row);
   arrived_.notify_one();
   finished_.wait(lock, [&] { return row.done; });
   if (!row.error.empty()) throw std::runtime_error("step batcher: " + row.error);
-  return std::move(row.state);
+  return std::move(row.result);
+}
+
+NavigatorState StepBatcher::Encode(const torch::Tensor& history) {
+  const int64_t L = history.size(1), real = std::max<int64_t>(1, history.ne(0).sum().item<int64_t>());
+  NavigatorImpl::EncoderRun run = RunEncoder(history.slice(1, 0, real), {}, {});
+  torch::Tensor ctx = run.out;
+  if (real < L) ctx = torch::cat({ctx, torch::zeros({1, L - real, ctx.size(2)})}, 1);
+  torch::NoGradGuard no_grad;
+  return model_->StartDecoder(ctx, history.eq(0), run.h, run.c);
 }
 
 int64_t StepBatcher::batches() const {
@@ -72,6 +82,11 @@ int64_t StepBatcher::rows() const {
   return rows_;
 }
 
+StepBatcher::Usage StepBatcher::usage() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return usage_;
+}
+
 void StepBatcher::Run() {
   torch::NoGradGuard no_grad;
   std::unique_lock<std::mutex> lock(mu_);
@@ -81,6 +96,17 @@ void StepBatcher::Run() {
     if (stop_ && waiting() == 0) return;
     // A little longer for the others of a burst (branches started together arrive within microseconds).
     arrived_.wait_for(lock, max_wait_, [&] { return stop_ || waiting() >= max_batch_; });
+    // Encodings wait on while more keep coming, each within max_wait of the one before, for about 16
+    // max_waits at most (decoder steps queued meanwhile wait with them): the branches of an RMM step
+    // reach the batcher spread out (each first observes its simulator session), and an encoding costs
+    // little more for nine histories than for one.
+    const auto deadline = std::chrono::steady_clock::now() + 16 * max_wait_;
+    for (size_t seen = encodes_.size(); !stop_ && seen > 0 && static_cast<int>(seen) < max_batch_;
+         seen = encodes_.size()) {
+      const bool more = arrived_.wait_for(lock, max_wait_, [&] { return stop_ || encodes_.size() > seen; });
+      if (!more || std::chrono::steady_clock::now() >= deadline) break;
+    }
+    if (waiting() == 0) continue;  // another worker took them
     if (!encodes_.empty()) {  // encodings first: their callers' steps come after them
       std::vector<EncodeRow*> batch = Take(encodes_, max_batch_);
       lock.unlock();
@@ -99,25 +125,36 @@ void StepBatcher::Run() {
 // throw in this thread would end the process). Both run without the lock and mark their rows under it.
 void StepBatcher::RunEncodes(std::vector<EncodeRow*> batch) {
   std::string error;
-  std::vector<NavigatorState> out(batch.size());
+  std::vector<NavigatorImpl::EncoderRun> out(batch.size());
+  const auto start = std::chrono::steady_clock::now();
+  const int64_t B = static_cast<int64_t>(batch.size()), H = model_->sizes.hidden;
+  Usage add{.encode_batches = 1, .encode_rows = B};
   try {
-    int64_t L = 0;
-    for (const EncodeRow* r : batch) L = std::max(L, r->history.size(1));
-    std::vector<torch::Tensor> rows;
-    for (const EncodeRow* r : batch) {
-      rows.push_back(r->history.size(1) == L ? r->history
-                                              : torch::cat({r->history, torch::zeros({1, L - r->history.size(1)}, torch::kInt64)}, 1));
+    int64_t L = 1;
+    for (const EncodeRow* r : batch) L = std::max(L, r->ids.size(1));
+    torch::Tensor ids = torch::zeros({B, L}, torch::kInt64), lengths = torch::empty({B}, torch::kInt64);
+    torch::Tensor h0 = torch::zeros({B, H}), c0 = torch::zeros({B, H});
+    for (int64_t k = 0; k < B; ++k) {
+      const EncodeRow& r = *batch[k];
+      ids[k].slice(0, 0, r.ids.size(1)).copy_(r.ids[0]);
+      lengths[k] = r.ids.size(1);
+      if (r.h0.defined()) {
+        h0[k].copy_(r.h0[0]);
+        c0[k].copy_(r.c0[0]);
+      }
     }
-    const NavigatorState s = model_->Encode(torch::cat(rows));
-    for (size_t i = 0; i < batch.size(); ++i) {
-      const int64_t k = static_cast<int64_t>(i), own = batch[i]->history.size(1);
-      out[i] = {s.h.slice(0, k, k + 1).clone(), s.c.slice(0, k, k + 1).clone(),
-                s.ctx.slice(0, k, k + 1).slice(1, 0, own).clone(), s.mask.slice(0, k, k + 1).slice(1, 0, own).clone()};
+    add.encode_time_steps = L;
+    const NavigatorImpl::EncoderRun run = model_->RunEncoder(ids, lengths, h0, c0);
+    for (int64_t k = 0; k < B; ++k) {
+      const int64_t own = batch[k]->ids.size(1);
+      out[k] = {run.out.slice(0, k, k + 1).slice(1, 0, own).clone(), run.h.slice(0, k, k + 1).clone(),
+                run.c.slice(0, k, k + 1).clone()};
     }
   } catch (const std::exception& e) {
     error = ErrorText(e);
   }
-  Finish(batch, error, [&](EncodeRow* r, size_t i) { r->state = std::move(out[i]); });
+  add.encode_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  Finish(batch, error, [&](EncodeRow* r, size_t i) { r->result = std::move(out[i]); }, add);
 }
 
 void StepBatcher::RunSteps(std::vector<Row*> batch) {
@@ -133,6 +170,8 @@ void StepBatcher::RunSteps(std::vector<Row*> batch) {
   }
   std::string error;
   std::vector<torch::Tensor> out_h(batch.size()), out_c(batch.size()), out_logits(batch.size());
+  const auto start = std::chrono::steady_clock::now();
+  Usage add{.step_batches = 1, .step_rows = static_cast<int64_t>(batch.size())};
   try {
     NavigatorState s{torch::cat(h), torch::cat(c), torch::cat(ctx), torch::cat(mask)};
     const torch::Tensor logits = model_->Step(s, torch::tensor(prev, torch::kInt64), torch::cat(feature));
@@ -145,11 +184,15 @@ void StepBatcher::RunSteps(std::vector<Row*> batch) {
   } catch (const std::exception& e) {
     error = ErrorText(e);
   }
-  Finish(batch, error, [&](Row* r, size_t i) {
-    r->state->h = std::move(out_h[i]);
-    r->state->c = std::move(out_c[i]);
-    r->logits = std::move(out_logits[i]);
-  });
+  add.step_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  Finish(
+      batch, error,
+      [&](Row* r, size_t i) {
+        r->state->h = std::move(out_h[i]);
+        r->state->c = std::move(out_c[i]);
+        r->logits = std::move(out_logits[i]);
+      },
+      add);
 }
 
 }  // namespace navchat::agents

@@ -1,12 +1,14 @@
-// Batches the navigator's work of concurrent callers — decoder steps, and history encodings — : each
-// caller submits one row and waits; a worker runs the rows that arrived together (up to max_batch,
-// waiting at most max_wait for more) through Navigator::Step or Navigator::Encode as one batch. Rows are
-// independent, so results equal unbatched calls. An encoding costs about as much for nine histories as for
-// one (the LSTM's weights are read once a time step), so the branches of an RMM step, and games played
-// at once, share them.
+// Batches the navigator's work of concurrent callers — decoder steps, and history encodings (or pieces
+// of them) — : each caller submits one row and waits; a worker runs the rows that arrived together (up
+// to max_batch, waiting at most max_wait for more; encodings while more keep coming, each within
+// max_wait of the one before, for about 16 max_waits) through the Navigator as one batch. Rows are
+// independent, so results equal unbatched calls. An encoding costs about as much for nine histories as
+// for one (the LSTM's weights are read once a time step), so the branches of an RMM step, and games
+// played at once, share them.
 #ifndef NAVCHAT_AGENTS_STEP_BATCHER_H_
 #define NAVCHAT_AGENTS_STEP_BATCHER_H_
 
+#include <chrono>
 #include <condition_variable>
 #include <deque>
 #include <mutex>
@@ -36,9 +38,19 @@ class StepBatcher {
   // One history [1, L] of ids, right-padded with <PAD>: its state, as Navigator::Encode gives it.
   // Throws as Step does.
   NavigatorState Encode(const torch::Tensor& history);
+  // One piece of a history, ids [1, n] (n >= 1, no padding), from the encoder states h0, c0 [1, hidden]
+  // (undefined: a history's start): Navigator::RunEncoder of that row. Throws as Step does.
+  NavigatorImpl::EncoderRun RunEncoder(const torch::Tensor& ids, const torch::Tensor& h0, const torch::Tensor& c0);
   // Batches run so far and rows in them (for tests and benchmarks).
   int64_t batches() const;
   int64_t rows() const;
+  // What the worker did, by kind: batches, rows, seconds inside LibTorch; for encodings also the LSTM's
+  // time steps (each batch runs as many as its longest history has tokens).
+  struct Usage {
+    int64_t encode_batches = 0, encode_rows = 0, encode_time_steps = 0, step_batches = 0, step_rows = 0;
+    double encode_seconds = 0, step_seconds = 0;
+  };
+  Usage usage() const;
 
  private:
   struct Row {
@@ -49,8 +61,8 @@ class StepBatcher {
     bool done = false;
   };
   struct EncodeRow {
-    torch::Tensor history;
-    NavigatorState state;
+    torch::Tensor ids, h0, c0;
+    NavigatorImpl::EncoderRun result;
     std::string error;
     bool done = false;
   };
@@ -59,8 +71,15 @@ class StepBatcher {
   void RunEncodes(std::vector<EncodeRow*> batch);
   // Under the lock: each row gets its result (`set`) or the batch's error, and is done.
   template <typename R, typename Set>
-  void Finish(const std::vector<R*>& batch, const std::string& error, Set set) {
+  void Finish(const std::vector<R*>& batch, const std::string& error, Set set, Usage add) {
     std::lock_guard<std::mutex> lock(mu_);
+    usage_.encode_batches += add.encode_batches;
+    usage_.encode_rows += add.encode_rows;
+    usage_.encode_time_steps += add.encode_time_steps;
+    usage_.step_batches += add.step_batches;
+    usage_.step_rows += add.step_rows;
+    usage_.encode_seconds += add.encode_seconds;
+    usage_.step_seconds += add.step_seconds;
     for (size_t i = 0; i < batch.size(); ++i) {
       if (error.empty()) {
         set(batch[i], i);
@@ -82,6 +101,7 @@ class StepBatcher {
   std::deque<EncodeRow*> encodes_;
   bool stop_ = false;
   int64_t batches_ = 0, rows_ = 0;
+  Usage usage_;
   std::vector<std::thread> workers_;
 };
 

@@ -81,6 +81,9 @@ int RunBleu(const std::string& data, const std::string& speaker, const std::vect
   }
   absl::StatusOr<agents::AnswerViews> views = agents::ParseAnswerViews(manifest->answer_views);
   if (!views.ok()) return Fail(absl::InvalidArgumentError(absl::StrCat(speaker, "/manifest.json: ", views.status().message())));
+  if (absl::Status st = agents::CheckAnswerViews(*views, **features); !st.ok()) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat("--speaker ", speaker, ": ", st.message())));
+  }
   absl::StatusOr<std::vector<agents::SpeakerExample>> examples =
       agents::SpeakerExamples(episodes, **world, **features, *vocab, *views);
   if (!examples.ok()) return Fail(examples.status());
@@ -119,7 +122,8 @@ int main(int argc, char** argv) {
   std::string answer_views_name;
   speaker->add_option("--answer-views", answer_views_name,
                       "what an answer is conditioned on: navigator+path (the navigator's own view, then the planner "
-                      "path) | path (the path only, as older checkpoints); default navigator+path, or --init's");
+                      "path) | relative (the same, headings relative to the navigator's) | path (the path only, as "
+                      "older checkpoints); default navigator+path, or --init's");
   std::string bleu_data, bleu_speaker, bleu_features;
   std::vector<std::string> bleu_files;
   auto* bleu = app.add_subcommand("bleu", "BLEU-4 of a speaker's greedy questions and answers against episodes' dialogue");
@@ -209,6 +213,9 @@ int main(int argc, char** argv) {
     absl::StatusOr<agents::AnswerViews> views =
         agents::ParseAnswerViews(answer_views_name.empty() ? "navigator+path" : answer_views_name);
     if (!views.ok()) return Fail(absl::InvalidArgumentError(absl::StrCat("--answer-views: ", views.status().message())));
+    if (absl::Status st = agents::CheckAnswerViews(*views, *features); !st.ok()) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat("--answer-views: ", st.message())));
+    }
     c.options.answer_views = agents::AnswerViewsName(*views);
     absl::StatusOr<std::vector<agents::SpeakerExample>> examples =
         agents::SpeakerExamples(episodes, **world, *features, *vocab, *views);

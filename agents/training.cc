@@ -225,11 +225,23 @@ void SpeakerViews(const sim::FeatureStore& features, const sim::Scene& scene, st
 absl::StatusOr<AnswerViews> ParseAnswerViews(absl::string_view name) {
   if (name.empty() || name == "path") return AnswerViews::kPath;
   if (name == "navigator+path") return AnswerViews::kNavigatorThenPath;
-  return absl::InvalidArgumentError(absl::StrCat("answer views '", name, "': expected path or navigator+path"));
+  if (name == "relative") return AnswerViews::kRelative;
+  return absl::InvalidArgumentError(absl::StrCat("answer views '", name, "': expected path, navigator+path or relative"));
 }
 
 std::string AnswerViewsName(AnswerViews views) {
-  return views == AnswerViews::kPath ? "path" : "navigator+path";
+  switch (views) {
+    case AnswerViews::kPath: return "path";
+    case AnswerViews::kNavigatorThenPath: return "navigator+path";
+    case AnswerViews::kRelative: return "relative";
+  }
+  return "path";
+}
+
+absl::Status CheckAnswerViews(AnswerViews views, const sim::FeatureStore& features) {
+  if (views != AnswerViews::kRelative || features.kind() == "semantic") return absl::OkStatus();
+  return absl::InvalidArgumentError(absl::StrCat("answer views 'relative' turn the semantic features' headings; these are ",
+                                                 features.kind(), " features"));
 }
 
 void GuideViews(const sim::FeatureStore& features, const sim::Scene& scene, std::span<const int> path, double heading,
@@ -242,6 +254,17 @@ void GuideViews(const sim::FeatureStore& features, const sim::Scene& scene, std:
   // Where the navigator faces, beside the view toward the next node (the path's first element's own).
   img->insert(img->begin(), std::move(facing));
   can->insert(can->begin(), (*img)[1]);
+  if (views != AnswerViews::kRelative) return;
+  // sin and cos of each view's heading h become those of h - heading (a missing view, all zeros, stays so).
+  const int a = sim::Semantic().angles;
+  const float s = static_cast<float>(std::sin(heading)), c = static_cast<float>(std::cos(heading));
+  for (std::vector<std::vector<float>>* views_of : {img, can}) {
+    for (std::vector<float>& f : *views_of) {
+      const float sin_h = f[a], cos_h = f[a + 1];
+      f[a] = sin_h * c - cos_h * s;
+      f[a + 1] = cos_h * c + sin_h * s;
+    }
+  }
 }
 
 absl::StatusOr<std::vector<SpeakerExample>> SpeakerExamples(const std::vector<sim::Episode>& episodes,

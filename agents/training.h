@@ -69,10 +69,13 @@ struct SpeakerExample {
 };
 
 // What the guide's answer is conditioned on (the manifest's `answer_views`): the views along its planner
-// path only ("path", checkpoints before it was recorded), or first the navigator's own view — where it
-// faces, paired with the view toward the path's next node — then the path ("navigator+path"), so that an
-// answer can say which way to turn.
-enum class AnswerViews { kPath, kNavigatorThenPath };
+// path only ("path", checkpoints before it was recorded); or first the navigator's own view — where it
+// faces, paired with the view toward the path's next node — then the path ("navigator+path"); or that,
+// with every view's heading (the semantic features' angle fields) turned relative to where the navigator
+// faces ("relative", as the R2R features give headings), so that which way to turn is in the input.
+enum class AnswerViews { kPath, kNavigatorThenPath, kRelative };
+// "relative" needs the semantic features' layout.
+absl::Status CheckAnswerViews(AnswerViews views, const sim::FeatureStore& features);
 absl::StatusOr<AnswerViews> ParseAnswerViews(absl::string_view name);  // "" reads as "path"
 std::string AnswerViewsName(AnswerViews views);
 

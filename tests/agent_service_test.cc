@@ -277,6 +277,14 @@ TEST(StepBatcherTest, ConcurrentEncodingsRunTogetherAndEqualSingleOnes) {
   for (std::thread& t : threads) t.join();
   EXPECT_EQ(batcher.rows(), kRows);
   EXPECT_LT(batcher.batches(), kRows) << "no two encodings shared a batch";
+  const StepBatcher::Usage usage = batcher.usage();
+  EXPECT_EQ(usage.encode_rows, kRows);
+  EXPECT_EQ(usage.encode_batches, batcher.batches());
+  // Each batch runs its longest history's tokens: at least the longest's 135, at most every batch's 135.
+  EXPECT_GE(usage.encode_time_steps, 135);
+  EXPECT_LE(usage.encode_time_steps, 135 * usage.encode_batches);
+  EXPECT_GT(usage.encode_seconds, 0);
+  EXPECT_EQ(usage.step_rows, 0);
   for (int i = 0; i < kRows; ++i) {
     EXPECT_EQ(got[i].ctx.sizes(), want[i].ctx.sizes()) << i;
     EXPECT_TRUE(torch::allclose(got[i].ctx, want[i].ctx, 1e-4, 1e-5)) << i;
@@ -287,6 +295,50 @@ TEST(StepBatcherTest, ConcurrentEncodingsRunTogetherAndEqualSingleOnes) {
   // A bad row fails its callers, not the process; the batcher goes on.
   EXPECT_THROW(batcher.Encode(torch::full({1, 4}, int64_t{sizes.vocab + 7}, torch::kInt64)), std::runtime_error);
   EXPECT_TRUE(torch::allclose(batcher.Encode(histories[0]).h, want[0].h, 1e-4, 1e-5));
+}
+
+// Pieces of histories continued from different encoder states (dialogue prefixes encoded before),
+// of different lengths, batched: each equals its own run.
+TEST(StepBatcherTest, ConcurrentEncoderRunsFromTheirOwnStatesEqualSingleOnes) {
+  ModelSizes sizes;
+  sizes.vocab = 50;
+  sizes.feature = 16;
+  torch::manual_seed(6);
+  Navigator model(sizes);
+  model->eval();
+  torch::NoGradGuard no_grad;
+  StepBatcher batcher(model, 16, std::chrono::milliseconds(20));
+  constexpr int kRows = 5;
+  std::vector<torch::Tensor> ids, h0, c0;
+  std::vector<NavigatorImpl::EncoderRun> want;
+  for (int i = 0; i < kRows; ++i) {
+    const int64_t n = 3 + 11 * i;
+    ids.push_back(torch::randint(1, sizes.vocab, {1, n}, torch::kInt64));
+    h0.push_back(i == 0 ? torch::Tensor() : 0.5 * torch::randn({1, sizes.hidden}));
+    c0.push_back(i == 0 ? torch::Tensor() : torch::randn({1, sizes.hidden}));
+    want.push_back(model->RunEncoder(ids[i], torch::full({1}, n, torch::kInt64),
+                                     i == 0 ? torch::zeros({1, sizes.hidden}) : h0[i],
+                                     i == 0 ? torch::zeros({1, sizes.hidden}) : c0[i]));
+  }
+  std::vector<NavigatorImpl::EncoderRun> got(kRows);
+  std::vector<std::thread> threads;
+  for (int i = 0; i < kRows; ++i) threads.emplace_back([&, i] { got[i] = batcher.RunEncoder(ids[i], h0[i], c0[i]); });
+  for (std::thread& t : threads) t.join();
+  EXPECT_LT(batcher.batches(), kRows) << "no two runs shared a batch";
+  for (int i = 0; i < kRows; ++i) {
+    EXPECT_EQ(got[i].out.sizes(), want[i].out.sizes()) << i;
+    EXPECT_TRUE(torch::allclose(got[i].out, want[i].out, 1e-4, 1e-5)) << i;
+    EXPECT_TRUE(torch::allclose(got[i].h, want[i].h, 1e-4, 1e-5)) << i;
+    EXPECT_TRUE(torch::allclose(got[i].c, want[i].c, 1e-4, 1e-5)) << i;
+  }
+  // Two pieces one after the other are the whole.
+  const torch::Tensor whole = torch::cat({ids[1], ids[2]}, 1);
+  const auto zeros = torch::zeros({1, sizes.hidden});
+  const NavigatorImpl::EncoderRun all = model->RunEncoder(whole, torch::full({1}, whole.size(1), torch::kInt64), zeros, zeros);
+  const NavigatorImpl::EncoderRun first = batcher.RunEncoder(ids[1], {}, {});
+  const NavigatorImpl::EncoderRun second = batcher.RunEncoder(ids[2], first.h, first.c);
+  EXPECT_TRUE(torch::allclose(torch::cat({first.out, second.out}, 1), all.out, 1e-4, 1e-5));
+  EXPECT_TRUE(torch::allclose(second.h, all.h, 1e-4, 1e-5));
 }
 
 TEST(StepBatcherTest, ConcurrentStepsRunTogetherAndEqualSingleSteps) {
@@ -316,6 +368,9 @@ TEST(StepBatcherTest, ConcurrentStepsRunTogetherAndEqualSingleSteps) {
   for (std::thread& t : threads) t.join();
   EXPECT_EQ(batcher.rows(), kRows);
   EXPECT_LT(batcher.batches(), kRows) << "no two steps shared a batch";
+  EXPECT_EQ(batcher.usage().step_rows, kRows);
+  EXPECT_EQ(batcher.usage().step_batches, batcher.batches());
+  EXPECT_EQ(batcher.usage().encode_rows, 0);
   for (int i = 0; i < kRows; ++i) {
     EXPECT_TRUE(torch::allclose(got[i], want[i], 1e-4, 1e-5)) << i;
     EXPECT_TRUE(torch::allclose(states[i].h, expected[i].h, 1e-4, 1e-5)) << i;

@@ -105,9 +105,11 @@ int main(int argc, char** argv) {
   if (!channel.ok()) return Fail(channel.status());
 
   std::unique_ptr<grpc::Service> service;
+  const agents::NavigatorAgent* navigator_agent = nullptr;  // owned by `service`
   if (kNavigator) {
     auto navigator = agents::MakeNavigator(policy, features, seed, max_batch, history_cache, batch_workers);
     if (!navigator.ok()) return Fail(navigator.status());
+    navigator_agent = navigator->get();
     auto asker = agents::MakeSpeaker(questioner, features, seed);
     if (!asker.ok()) return Fail(asker.status());
     service = std::make_unique<agents::service::NavigatorService>(
@@ -124,5 +126,6 @@ int main(int argc, char** argv) {
   if (!server.ok()) return Fail(server.status());
   spdlog::info("{} '{}' on port {}, simulator {}", NAVCHAT_AGENT_ROLE, policy, port, sim_address);
   navchat::rpc::ServeUntilSignalled(server->get(), listen.address, port, absl::Seconds(grace_seconds));
+  if (navigator_agent != nullptr && !navigator_agent->Usage().empty()) spdlog::info("{}", navigator_agent->Usage());
   return 0;
 }
