@@ -104,7 +104,8 @@ NavigatorImpl::EncoderRun NavigatorImpl::RunEncoder(const torch::Tensor& tokens,
 NavigatorState NavigatorImpl::StartDecoder(const torch::Tensor& ctx, const torch::Tensor& mask, const torch::Tensor& h,
                                            const torch::Tensor& c) {
   NavigatorState state;
-  state.ctx = dropout(ctx);
+  const int64_t n = ctx.size(1), L = mask.size(1);
+  state.ctx = dropout(n < L ? torch::cat({ctx, torch::zeros({ctx.size(0), L - n, ctx.size(2)})}, 1) : ctx);
   state.mask = mask;
   state.h = torch::tanh(encoder_to_decoder(h));
   state.c = c;

@@ -52,8 +52,9 @@ struct NavigatorImpl : torch::nn::Module {
   };
   EncoderRun RunEncoder(const torch::Tensor& tokens, const torch::Tensor& lengths, const torch::Tensor& h0,
                         const torch::Tensor& c0);
-  // Encode's decoder state from the encoder's outputs over a whole history (ctx [B, L, hidden], zero
-  // past the tokens), its padding mask and the LSTM's state after its last id.
+  // Encode's decoder state from the encoder's outputs over a whole history's tokens (ctx [B, n,
+  // hidden], zero-padded here to the mask's length L >= n), its padding mask [B, L] and the LSTM's
+  // state after its last id.
   NavigatorState StartDecoder(const torch::Tensor& ctx, const torch::Tensor& mask, const torch::Tensor& h,
                               const torch::Tensor& c);
   // One decoder step: previous action [B] int64 (kStartAction first), current view feature [B, feature].

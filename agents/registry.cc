@@ -278,10 +278,7 @@ class LearnedNavigator final : public NavigatorAgent {
       if (whole) cache_->Put(std::vector<int64_t>(key.begin(), key.begin() + tar), {torch::cat(outs, 1), h, c});
     }
     piece(tar, key.size());
-    torch::Tensor ctx = torch::cat(outs, 1);
-    const int64_t L = history.size(1);
-    if (ctx.size(1) < L) ctx = torch::cat({ctx, torch::zeros({1, L - ctx.size(1), ctx.size(2)})}, 1);
-    return model_->StartDecoder(ctx, history.eq(0), h, c);
+    return model_->StartDecoder(torch::cat(outs, 1), history.eq(0), h, c);
   }
   Navigator model_;
   std::shared_ptr<const Vocab> vocab_;
@@ -425,11 +422,8 @@ absl::StatusOr<std::unique_ptr<SpeakerAgent>> MakeSpeaker(const std::string& spe
   if (absl::StartsWith(spec, "learned:")) {
     auto loaded = LoadLearned<Speaker>(spec.substr(8), "speaker", features.get());
     if (!loaded.ok()) return loaded.status();
-    absl::StatusOr<AnswerViews> views = ParseAnswerViews(loaded->manifest.answer_views);
-    if (!views.ok()) return absl::InvalidArgumentError(absl::StrCat(spec.substr(8), ": ", views.status().message()));
-    if (absl::Status st = CheckAnswerViews(*views, *features); !st.ok()) {
-      return absl::InvalidArgumentError(absl::StrCat(spec.substr(8), ": ", st.message()));
-    }
+    absl::StatusOr<AnswerViews> views = CheckpointAnswerViews(spec.substr(8), loaded->manifest, features.get());
+    if (!views.ok()) return views.status();
     return std::make_unique<LearnedSpeaker>(std::move(loaded->model), std::move(loaded->vocab), features, *views);
   }
   return absl::InvalidArgumentError(absl::StrCat("speaker '", spec, "': expected scripted or learned:DIR"));

@@ -64,12 +64,10 @@ NavigatorImpl::EncoderRun StepBatcher::RunEncoder(const torch::Tensor& ids, cons
 }
 
 NavigatorState StepBatcher::Encode(const torch::Tensor& history) {
-  const int64_t L = history.size(1), real = std::max<int64_t>(1, history.ne(0).sum().item<int64_t>());
+  const int64_t real = std::max<int64_t>(1, history.ne(0).sum().item<int64_t>());
   NavigatorImpl::EncoderRun run = RunEncoder(history.slice(1, 0, real), {}, {});
-  torch::Tensor ctx = run.out;
-  if (real < L) ctx = torch::cat({ctx, torch::zeros({1, L - real, ctx.size(2)})}, 1);
   torch::NoGradGuard no_grad;
-  return model_->StartDecoder(ctx, history.eq(0), run.h, run.c);
+  return model_->StartDecoder(run.out, history.eq(0), run.h, run.c);
 }
 
 int64_t StepBatcher::batches() const {

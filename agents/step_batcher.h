@@ -49,6 +49,16 @@ class StepBatcher {
   struct Usage {
     int64_t encode_batches = 0, encode_rows = 0, encode_time_steps = 0, step_batches = 0, step_rows = 0;
     double encode_seconds = 0, step_seconds = 0;
+    Usage& operator+=(const Usage& o) {
+      encode_batches += o.encode_batches;
+      encode_rows += o.encode_rows;
+      encode_time_steps += o.encode_time_steps;
+      step_batches += o.step_batches;
+      step_rows += o.step_rows;
+      encode_seconds += o.encode_seconds;
+      step_seconds += o.step_seconds;
+      return *this;
+    }
   };
   Usage usage() const;
 
@@ -73,13 +83,7 @@ class StepBatcher {
   template <typename R, typename Set>
   void Finish(const std::vector<R*>& batch, const std::string& error, Set set, Usage add) {
     std::lock_guard<std::mutex> lock(mu_);
-    usage_.encode_batches += add.encode_batches;
-    usage_.encode_rows += add.encode_rows;
-    usage_.encode_time_steps += add.encode_time_steps;
-    usage_.step_batches += add.step_batches;
-    usage_.step_rows += add.step_rows;
-    usage_.encode_seconds += add.encode_seconds;
-    usage_.step_seconds += add.step_seconds;
+    usage_ += add;
     for (size_t i = 0; i < batch.size(); ++i) {
       if (error.empty()) {
         set(batch[i], i);

@@ -79,11 +79,8 @@ int RunBleu(const std::string& data, const std::string& speaker, const std::vect
     if (!eps.ok()) return Fail(eps.status());
     episodes.insert(episodes.end(), eps->begin(), eps->end());
   }
-  absl::StatusOr<agents::AnswerViews> views = agents::ParseAnswerViews(manifest->answer_views);
-  if (!views.ok()) return Fail(absl::InvalidArgumentError(absl::StrCat(speaker, "/manifest.json: ", views.status().message())));
-  if (absl::Status st = agents::CheckAnswerViews(*views, **features); !st.ok()) {
-    return Fail(absl::InvalidArgumentError(absl::StrCat("--speaker ", speaker, ": ", st.message())));
-  }
+  absl::StatusOr<agents::AnswerViews> views = agents::CheckpointAnswerViews(speaker, *manifest, features->get());
+  if (!views.ok()) return Fail(views.status());
   absl::StatusOr<std::vector<agents::SpeakerExample>> examples =
       agents::SpeakerExamples(episodes, **world, **features, *vocab, *views);
   if (!examples.ok()) return Fail(examples.status());
@@ -159,11 +156,9 @@ int main(int argc, char** argv) {
       return Fail(absl::InvalidArgumentError(absl::StrCat("--init ", c.init, ": a ", init->kind, " checkpoint, not a ", kind)));
     }
     if (c.vocab_path.empty()) c.vocab_path = c.init + "/vocab.txt";
-    // A fine-tune keeps what its starting point was trained to see.
-    absl::StatusOr<agents::AnswerViews> init_views = agents::ParseAnswerViews(init->answer_views);
-    if (!init_views.ok()) {
-      return Fail(absl::InvalidArgumentError(absl::StrCat(c.init, "/manifest.json: ", init_views.status().message())));
-    }
+    // A fine-tune keeps what its starting point was trained to see (checked against the features below).
+    absl::StatusOr<agents::AnswerViews> init_views = agents::CheckpointAnswerViews(c.init, *init, nullptr);
+    if (!init_views.ok()) return Fail(init_views.status());
     const std::string init_name = agents::AnswerViewsName(*init_views);
     if (answer_views_name.empty()) {
       answer_views_name = init_name;

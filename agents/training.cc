@@ -244,6 +244,14 @@ absl::Status CheckAnswerViews(AnswerViews views, const sim::FeatureStore& featur
                                                  features.kind(), " features"));
 }
 
+absl::StatusOr<AnswerViews> CheckpointAnswerViews(const std::string& dir, const Manifest& m,
+                                                  const sim::FeatureStore* features) {
+  absl::StatusOr<AnswerViews> views = ParseAnswerViews(m.answer_views);
+  absl::Status st = views.ok() && features != nullptr ? CheckAnswerViews(*views, *features) : views.status();
+  if (!st.ok()) return absl::InvalidArgumentError(absl::StrCat(dir, "/manifest.json: ", st.message()));
+  return views;
+}
+
 void GuideViews(const sim::FeatureStore& features, const sim::Scene& scene, std::span<const int> path, double heading,
                 AnswerViews views, std::vector<std::vector<float>>* img, std::vector<std::vector<float>>* can) {
   SpeakerViews(features, scene, path, heading, img, can);

@@ -163,6 +163,10 @@ struct Manifest {
 absl::Status SaveCheckpoint(const std::string& dir, torch::nn::Module& model, torch::optim::Optimizer* optimizer,
                             const Vocab& vocab, const Manifest& manifest);
 absl::StatusOr<Manifest> ReadManifest(const std::string& dir);
+// A speaker checkpoint's answer views (its manifest `m`, read from `dir`), checked against `features`
+// when given; errors name the manifest.
+absl::StatusOr<AnswerViews> CheckpointAnswerViews(const std::string& dir, const Manifest& m,
+                                                  const sim::FeatureStore* features);
 // Loads weights into `model` (built from the manifest's sizes), and the optimizer when given.
 absl::Status LoadWeights(const std::string& dir, torch::nn::Module& model, torch::optim::Optimizer* optimizer = nullptr);
 

@@ -12,6 +12,7 @@ NAVCHAT=${NAVCHAT:-build/clients/navchat}
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 G=$T/real3
 mkdir -p "$OUT"
+start=$(date +%s)
 if [[ ! -f $OUT/ft_val.json ]]; then
   /usr/bin/python3 - "$G/ndh/val_seen_train.json" "$OUT" <<'PY'
 import json, os, sys
@@ -31,3 +32,4 @@ for n in $COUNTS; do
   bleu=$("$NAVCHAT" train bleu --data "$G" --speaker "$OUT/ft" --episodes "$OUT/ft_val.json")
   echo "{\"iterations\":$n,${bleu#\{}" | tee -a "$OUT/bleu.jsonl"
 done
+echo "[finetune_select] done in $(( $(date +%s) - start )) s; validation BLEU in $OUT/bleu.jsonl" >&2

@@ -126,6 +126,6 @@ int main(int argc, char** argv) {
   if (!server.ok()) return Fail(server.status());
   spdlog::info("{} '{}' on port {}, simulator {}", NAVCHAT_AGENT_ROLE, policy, port, sim_address);
   navchat::rpc::ServeUntilSignalled(server->get(), listen.address, port, absl::Seconds(grace_seconds));
-  if (navigator_agent != nullptr && !navigator_agent->Usage().empty()) spdlog::info("{}", navigator_agent->Usage());
+  if (const std::string usage = navigator_agent ? navigator_agent->Usage() : ""; !usage.empty()) spdlog::info("{}", usage);
   return 0;
 }
