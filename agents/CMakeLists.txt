@@ -14,7 +14,7 @@ add_custom_target(navchat_build_info
           -DOUT=${CMAKE_CURRENT_BINARY_DIR}/build_info.cc -P ${CMAKE_CURRENT_SOURCE_DIR}/build_info.cmake
   BYPRODUCTS ${CMAKE_CURRENT_BINARY_DIR}/build_info.cc
   COMMENT "build_info.cc: the commit")
-add_library(navchat_agents models.cc registry.cc step_batcher.cc training.cc local_agents.cc rollout.cc
+add_library(navchat_agents models.cc registry.cc rmm.cc step_batcher.cc training.cc local_agents.cc rollout.cc
   ${CMAKE_CURRENT_BINARY_DIR}/build_info.cc)
 add_library(navchat::agents ALIAS navchat_agents)
 add_dependencies(navchat_agents navchat_build_info)
@@ -53,3 +53,10 @@ foreach(role navigator guide)
   target_compile_definitions(navchat-${role} PRIVATE NAVCHAT_AGENT_ROLE="${role}")
   target_precompile_headers(navchat-${role} REUSE_FROM navchat_agents)
 endforeach()
+
+add_executable(agents_rmm_test rmm_test.cc)
+target_link_libraries(agents_rmm_test PRIVATE navchat::agents GTest::gtest_main GTest::gmock)
+target_precompile_headers(agents_rmm_test REUSE_FROM navchat_agents)
+# One BLAS thread a caller: games run many inference threads at once, and OpenBLAS's own pool spins.
+gtest_discover_tests(agents_rmm_test DISCOVERY_TIMEOUT 120
+  PROPERTIES TIMEOUT 600 ENVIRONMENT "OMP_NUM_THREADS=1;OPENBLAS_NUM_THREADS=1")

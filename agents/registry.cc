@@ -9,6 +9,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "agents/history_cache.h"
+#include "agents/learned_agents.h"
 #include "agents/models.h"
 #include "agents/step_batcher.h"
 #include "agents/teacher.h"
@@ -389,6 +390,25 @@ absl::StatusOr<Learned<Model>> LoadLearned(const std::string& dir, const std::st
 
 }  // namespace
 
+std::unique_ptr<NavigatorAgent> MakeLearnedNavigator(Navigator model, std::shared_ptr<const Vocab> vocab, History history,
+                                                     std::shared_ptr<const sim::FeatureStore> features, bool afresh,
+                                                     int max_batch, int history_cache, int batch_workers) {
+  std::shared_ptr<StepBatcher> batcher;
+  if (max_batch > 1) {
+    model->eval();
+    batcher = std::make_shared<StepBatcher>(model, max_batch, std::chrono::microseconds(300), batch_workers);
+  }
+  std::shared_ptr<HistoryCache> cache;
+  if (history_cache > 0) cache = std::make_shared<HistoryCache>(history_cache);
+  return std::make_unique<LearnedNavigator>(std::move(model), std::move(vocab), history, std::move(features),
+                                            std::move(batcher), std::move(cache), afresh);
+}
+
+std::unique_ptr<SpeakerAgent> MakeLearnedSpeaker(Speaker model, Vocab vocab, std::shared_ptr<const sim::FeatureStore> features,
+                                                 AnswerViews answer_views) {
+  return std::make_unique<LearnedSpeaker>(std::move(model), std::move(vocab), std::move(features), answer_views);
+}
+
 absl::StatusOr<std::unique_ptr<NavigatorAgent>> MakeNavigator(const std::string& spec,
                                                               std::shared_ptr<const sim::FeatureStore> features,
                                                               uint64_t seed, int max_batch, int history_cache,
@@ -401,16 +421,9 @@ absl::StatusOr<std::unique_ptr<NavigatorAgent>> MakeNavigator(const std::string&
     if (!loaded.ok()) return loaded.status();
     absl::StatusOr<History> history = ParseHistory(loaded->manifest.history);
     if (!history.ok()) return history.status();
-    std::shared_ptr<StepBatcher> batcher;
-    if (max_batch > 1) {
-      loaded->model->eval();
-      batcher = std::make_shared<StepBatcher>(loaded->model, max_batch, std::chrono::microseconds(300), batch_workers);
-    }
-    std::shared_ptr<HistoryCache> cache;
-    if (history_cache > 0) cache = std::make_shared<HistoryCache>(history_cache);
-    return std::make_unique<LearnedNavigator>(std::move(loaded->model), std::make_shared<const Vocab>(std::move(loaded->vocab)),
-                                              *history, features, std::move(batcher), std::move(cache),
-                                              loaded->manifest.examples == "exchange");
+    return MakeLearnedNavigator(std::move(loaded->model), std::make_shared<const Vocab>(std::move(loaded->vocab)), *history,
+                                features, loaded->manifest.examples == "exchange", max_batch, history_cache,
+                                batch_workers);
   }
   return absl::InvalidArgumentError(absl::StrCat("navigator '", spec, "': expected teacher, random, forward or learned:DIR"));
 }
@@ -424,7 +437,7 @@ absl::StatusOr<std::unique_ptr<SpeakerAgent>> MakeSpeaker(const std::string& spe
     if (!loaded.ok()) return loaded.status();
     absl::StatusOr<AnswerViews> views = CheckpointAnswerViews(spec.substr(8), loaded->manifest, features.get());
     if (!views.ok()) return views.status();
-    return std::make_unique<LearnedSpeaker>(std::move(loaded->model), std::move(loaded->vocab), features, *views);
+    return MakeLearnedSpeaker(std::move(loaded->model), std::move(loaded->vocab), features, *views);
   }
   return absl::InvalidArgumentError(absl::StrCat("speaker '", spec, "': expected scripted or learned:DIR"));
 }

@@ -1,11 +1,13 @@
 // navchat-train (also `navchat train`): pretrains the navigator or the speaker on CVDN-format episodes.
 // One JSON line per log interval; the checkpoint folder is rewritten at each (atomically).
+#include <filesystem>
 #include <iostream>
 
 #include "CLI/CLI.hpp"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "agents/models.h"
+#include "agents/rmm.h"
 #include "agents/training.h"
 #include "nlohmann/json.hpp"
 #include "simulator/features.h"
@@ -98,6 +100,114 @@ int RunBleu(const std::string& data, const std::string& speaker, const std::vect
   return 0;
 }
 
+
+struct RmmFlags {
+  std::string data, navigator, speaker, out, features_tsv, val_file, history_name;
+  std::vector<std::string> episode_files, speaker_files;
+  int branches = 3;
+  agents::RmmOptions options;
+  bool no_speaker = false;
+};
+
+absl::StatusOr<std::vector<sim::Episode>> LoadAll(const std::vector<std::string>& files, const sim::World& world) {
+  std::vector<sim::Episode> out;
+  for (const std::string& f : files) {
+    absl::StatusOr<std::vector<sim::Episode>> eps = sim::LoadEpisodes(f, world);
+    if (!eps.ok()) return eps.status();
+    out.insert(out.end(), eps->begin(), eps->end());
+  }
+  return out;
+}
+
+// `rmm`: self-play fine-tuning of a pretrained navigator and speaker (agents/rmm.h).
+int RunRmm(RmmFlags& f) {
+  auto checkpoint = [](const std::string& flag, const std::string& dir,
+                       const std::string& kind) -> absl::StatusOr<agents::Manifest> {
+    absl::StatusOr<agents::Manifest> m = agents::ReadManifest(dir);
+    if (!m.ok()) return absl::InvalidArgumentError(absl::StrCat(flag, " ", dir, ": ", m.status().message()));
+    if (m->kind != kind) {
+      return absl::InvalidArgumentError(absl::StrCat(flag, " ", dir, ": a ", m->kind, " checkpoint, not a ", kind));
+    }
+    return m;
+  };
+  absl::StatusOr<agents::Manifest> nav_m = checkpoint("--navigator", f.navigator, "navigator");
+  if (!nav_m.ok()) return Fail(nav_m.status());
+  absl::StatusOr<agents::Manifest> spk_m = checkpoint("--speaker", f.speaker, "speaker");
+  if (!spk_m.ok()) return Fail(spk_m.status());
+  absl::StatusOr<agents::Vocab> vocab = agents::Vocab::Load(f.navigator + "/vocab.txt");
+  if (!vocab.ok()) return Fail(vocab.status());
+  absl::StatusOr<agents::Vocab> spk_vocab = agents::Vocab::Load(f.speaker + "/vocab.txt");
+  if (!spk_vocab.ok()) return Fail(spk_vocab.status());
+  if (vocab->tokens() != spk_vocab->tokens()) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat(
+        "--navigator ", f.navigator, " (", vocab->size(), " words) and --speaker ", f.speaker, " (", spk_vocab->size(),
+        " words) have different vocabularies: pretrain both with the same --vocab")));
+  }
+  if (f.history_name.empty()) f.history_name = nav_m->history;
+  absl::StatusOr<History> history = agents::ParseHistory(f.history_name);
+  if (!history.ok()) return Fail(absl::InvalidArgumentError(absl::StrCat("--history: ", history.status().message())));
+  if (f.history_name != nav_m->history) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat("--history ", f.history_name, ": --navigator ", f.navigator,
+                                                        " was pretrained under ", nav_m->history)));
+  }
+  absl::StatusOr<std::shared_ptr<const sim::World>> world =
+      sim::LoadWorld({.connectivity_dir = f.data + "/matterport/connectivity", .annotations_dir = f.data + "/cvdn"});
+  if (!world.ok()) return Fail(world.status());
+  absl::StatusOr<std::unique_ptr<sim::FeatureStore>> loaded = Features(*world, f.features_tsv);
+  if (!loaded.ok()) return Fail(loaded.status());
+  std::shared_ptr<const sim::FeatureStore> features = *std::move(loaded);
+  for (const auto& [flag, m] : {std::pair{"--navigator", &*nav_m}, std::pair{"--speaker", &*spk_m}}) {
+    if (m->sizes.feature != features->dim()) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat(flag, ": trained on ", m->sizes.feature, "-d ", m->feature_kind,
+                                                          " features, these are ", features->dim(), "-d ",
+                                                          features->kind())));
+    }
+  }
+  absl::StatusOr<agents::AnswerViews> views = agents::CheckpointAnswerViews(f.speaker, *spk_m, features.get());
+  if (!views.ok()) return Fail(views.status());
+  if (f.episode_files.empty()) f.episode_files.push_back(f.data + "/cvdn/train.json");
+  if (f.speaker_files.empty()) f.speaker_files = f.episode_files;
+  if (f.val_file.empty() && std::filesystem::exists(f.data + "/cvdn/val_seen.json")) f.val_file = f.data + "/cvdn/val_seen.json";
+  absl::StatusOr<std::vector<sim::Episode>> train = LoadAll(f.episode_files, **world);
+  if (!train.ok()) return Fail(train.status());
+  absl::StatusOr<std::vector<sim::Episode>> val =
+      f.val_file.empty() ? std::vector<sim::Episode>{} : LoadAll({f.val_file}, **world);
+  if (!val.ok()) return Fail(val.status());
+  absl::StatusOr<std::vector<sim::Episode>> speaker_eps = LoadAll(f.speaker_files, **world);
+  if (!speaker_eps.ok()) return Fail(speaker_eps.status());
+  absl::StatusOr<std::vector<agents::SpeakerExample>> speaker_examples =
+      agents::SpeakerExamples(*speaker_eps, **world, *features, *vocab, *views);
+  if (!speaker_examples.ok()) return Fail(speaker_examples.status());
+  agents::Navigator navigator(nav_m->sizes);
+  if (absl::Status st = agents::LoadWeights(f.navigator, *navigator); !st.ok()) return Fail(st);
+  agents::Speaker speaker(spk_m->sizes);
+  if (absl::Status st = agents::LoadWeights(f.speaker, *speaker); !st.ok()) return Fail(st);
+  nav_m->init = f.navigator;
+  spk_m->init = f.speaker;
+  f.options.out = f.out;
+  f.options.history = *history;
+  f.options.game.set_branches(f.branches);
+  f.options.train_speaker = !f.no_speaker;
+  f.options.data_description = absl::StrCat(f.data, ": ", absl::StrJoin(f.episode_files, ", "), " (RMM)");
+  std::cerr << "navchat-train: RMM on " << train->size() << " games, validating on " << val->size() << ", "
+            << speaker_examples->size() << " speaker examples\n";
+  absl::StatusOr<std::unique_ptr<agents::RmmTrainer>> trainer = agents::RmmTrainer::Create(
+      *world, features, *std::move(train), *std::move(val), *std::move(speaker_examples), std::move(navigator), *nav_m,
+      std::move(speaker), *spk_m, *std::move(vocab), f.options);
+  if (!trainer.ok()) return Fail(trainer.status());
+  absl::Status st = (*trainer)->Run([](const agents::RmmLog& l) {
+    nlohmann::json j = {{"iteration", l.iteration}, {"loss", l.loss}, {"ce", l.ce}, {"actor", l.actor},
+                        {"critic", l.critic}, {"speaker_ce", l.speaker_ce}, {"speaker_pg", l.speaker_pg},
+                        {"reward", l.reward}, {"advantage", l.advantage}, {"games_per_s", l.games_per_second},
+                        {"play_s", l.play_seconds}, {"learn_s", l.learn_seconds}};
+    if (l.val_gp) j["val_gp"] = *l.val_gp;
+    std::cout << j.dump() << std::endl;
+  });
+  if (!st.ok()) return Fail(st);
+  std::cout << nlohmann::json{{"done", f.out}}.dump() << std::endl;
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -128,7 +238,39 @@ int main(int argc, char** argv) {
   bleu->add_option("--speaker", bleu_speaker, "speaker checkpoint folder")->required();
   bleu->add_option("--episodes", bleu_files, "CVDN or NDH files whose exchanges to speak")->required();
   bleu->add_option("--features", bleu_features, "precomputed-feature TSV (default: semantic features)");
+  RmmFlags rf;
+  auto* rmm = app.add_subcommand("rmm", "RMM: self-play with branch rollouts, A2C + CE for the navigator, CE + policy "
+                                        "gradient for the speaker (from pretrained checkpoints)");
+  rmm->add_option("--data", rf.data, "data root (matterport/connectivity, cvdn/)")->required();
+  rmm->add_option("--navigator", rf.navigator, "pretrained navigator checkpoint")->required();
+  rmm->add_option("--speaker", rf.speaker, "pretrained speaker checkpoint (questioner and guide)")->required();
+  rmm->add_option("--out", rf.out, "checkpoint folder: the navigator, the speaker in OUT/speaker")->required();
+  rmm->add_option("--branches", rf.branches, "N: questions, answers each and rollouts each at every question")
+      ->capture_default_str();
+  rmm->add_option("--history", rf.history_name, "target | last-qa | all (default: the navigator's own)");
+  rmm->add_option("--episodes", rf.episode_files, "training games (default DATA/cvdn/train.json)");
+  rmm->add_option("--speaker-episodes", rf.speaker_files, "the speaker's cross-entropy dialogues (default --episodes)");
+  rmm->add_option("--val", rf.val_file, "validation games (default DATA/cvdn/val_seen.json; never val_unseen or test)");
+  rmm->add_option("--features", rf.features_tsv, "precomputed-feature TSV (default: semantic features)");
+  rmm->add_option("--iterations", rf.options.iterations)->capture_default_str();
+  rmm->add_option("--batch", rf.options.batch, "games an iteration")->capture_default_str();
+  rmm->add_option("--seed", rf.options.seed)->capture_default_str();
+  rmm->add_option("--checkpoint-every", rf.options.checkpoint_every)->capture_default_str();
+  rmm->add_option("--val-every", rf.options.val_every, "validation GP every K iterations (0: never)")->capture_default_str();
+  rmm->add_option("--val-games", rf.options.val_games, "validation games played (0: all)")->capture_default_str();
+  rmm->add_option("--lr", rf.options.navigator_lr, "navigator learning rate (Adam)")->capture_default_str();
+  rmm->add_option("--speaker-lr", rf.options.speaker_lr, "speaker learning rate (RMSprop)")->capture_default_str();
+  rmm->add_option("--ce-weight", rf.options.weights.ce)->capture_default_str();
+  rmm->add_option("--actor-weight", rf.options.weights.actor)->capture_default_str();
+  rmm->add_option("--critic-weight", rf.options.weights.critic)->capture_default_str();
+  rmm->add_option("--speaker-ce-weight", rf.options.weights.speaker_ce)->capture_default_str();
+  rmm->add_option("--speaker-pg-weight", rf.options.weights.speaker_pg)->capture_default_str();
+  rmm->add_flag("--no-speaker", rf.no_speaker, "keep the speaker fixed (navigator only)");
+  rmm->add_option("--max-batch", rf.options.max_batch, "rows a batched decoder step or encoding holds (<= 1: none)")
+      ->capture_default_str();
+  rmm->add_flag("--resume", rf.options.resume, "continue the run in --out from its last checkpoint");
   CLI11_PARSE(app, argc, argv);
+  if (*rmm) return RunRmm(rf);
   if (*bleu) return RunBleu(bleu_data, bleu_speaker, bleu_files, bleu_features);
   Common& c = *navigator ? nav : spk;
 

@@ -343,16 +343,30 @@ SpeakerBatch Pack(const std::vector<const SpeakerExample*>& batch, int64_t D) {
 
 }  // namespace
 
-torch::Tensor SpeakerLoss(Speaker& model, const std::vector<const SpeakerExample*>& batch) {
+namespace {
+
+// The CE of every next-word prediction [B, W-1] and which of them are scored.
+std::pair<torch::Tensor, torch::Tensor> SpeakerWordLosses(Speaker& model, const std::vector<const SpeakerExample*>& batch) {
   SpeakerBatch p = Pack(batch, model->sizes.feature);
   auto [ctx, mask] = model->Encode(p.img, p.can, p.lengths);
   const torch::Tensor logits = model->Decode(p.words, ctx, mask);  // [B, W, V]
-  const int64_t W = p.words.size(1);
+  const int64_t B = p.words.size(0), W = p.words.size(1);
   const torch::Tensor pred = logits.slice(1, 0, W - 1).reshape({-1, model->sizes.vocab});
   const torch::Tensor gold = p.words.slice(1, 1, W).reshape({-1});
   const torch::Tensor ce = F::cross_entropy(pred, gold, F::CrossEntropyFuncOptions().reduction(torch::kNone));
-  const torch::Tensor m = p.scored.reshape({-1}).to(torch::kFloat);
+  return {ce.reshape({B, W - 1}), p.scored.to(torch::kFloat)};
+}
+
+}  // namespace
+
+torch::Tensor SpeakerLoss(Speaker& model, const std::vector<const SpeakerExample*>& batch) {
+  auto [ce, m] = SpeakerWordLosses(model, batch);
   return (ce * m).sum() / m.sum().clamp_min(1);
+}
+
+torch::Tensor SpeakerLogProbs(Speaker& model, const std::vector<const SpeakerExample*>& batch) {
+  auto [ce, m] = SpeakerWordLosses(model, batch);
+  return -(ce * m).sum(1);
 }
 
 std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vector<float>>& img,

@@ -95,6 +95,8 @@ void GuideViews(const sim::FeatureStore& features, const sim::Scene& scene, std:
 
 // Mean over the batch of the CE of the scored words; `batch` indexes into `examples`.
 torch::Tensor SpeakerLoss(Speaker& model, const std::vector<const SpeakerExample*>& batch);
+// Each example's summed log-probability of its scored words, [B] (the RMM speaker's policy gradient).
+torch::Tensor SpeakerLogProbs(Speaker& model, const std::vector<const SpeakerExample*>& batch);
 
 struct Decoded {
   std::vector<int64_t> words;  // without the prefix, up to and without <EOS>

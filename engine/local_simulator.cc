@@ -57,4 +57,11 @@ absl::StatusOr<v1::Score> LocalSimulator::Score(const std::string& session) {
   return out;
 }
 
+std::unique_ptr<LocalSimulator> MakeLocalSimulator(std::shared_ptr<const sim::World> world, const std::string& split,
+                                                   std::vector<sim::Episode> episodes) {
+  auto core = std::make_shared<server::SimulatorCore>(
+      std::move(world), std::vector<server::SplitEpisodes>{{split, std::move(episodes)}}, server::CoreOptions{});
+  return std::make_unique<LocalSimulator>(std::move(core), server::Principal{"local-admin", server::Role::kAdmin});
+}
+
 }  // namespace navchat::engine

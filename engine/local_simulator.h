@@ -30,6 +30,11 @@ class LocalSimulator final : public SimulatorPort {
   server::Principal who_;
 };
 
+// An in-process simulator over a core of its own holding `episodes` as split `split`, every call as an
+// admin (the RMM trainer's, which holds the data anyway).
+std::unique_ptr<LocalSimulator> MakeLocalSimulator(std::shared_ptr<const sim::World> world, const std::string& split,
+                                                   std::vector<sim::Episode> episodes);
+
 }  // namespace navchat::engine
 
 #endif  // NAVCHAT_ENGINE_LOCAL_SIMULATOR_H_

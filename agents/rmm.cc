@@ -1,0 +1,646 @@
+#include "agents/rmm.h"
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <numeric>
+#include <random>
+#include <thread>
+
+#include <unistd.h>
+
+#include "absl/strings/str_cat.h"
+#include "agents/learned_agents.h"
+#include "agents/local_agents.h"
+#include "agents/rollout.h"
+#include "agents/teacher.h"
+#include "engine/convert.h"
+#include "engine/executor.h"
+#include "engine/game.h"
+#include "engine/local_simulator.h"
+#include "nlohmann/json.hpp"
+#include "simulator/json_util.h"
+#include "simulator/metrics.h"
+#include "simulator/planner.h"
+
+namespace navchat::agents {
+namespace {
+
+namespace F = torch::nn::functional;
+namespace fs = std::filesystem;
+using engine::MixSeed;
+
+double Seconds(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
+v1::Episode EpisodeProto(const sim::Episode& ep) {
+  v1::Episode out;
+  out.set_episode_id(ep.view.id);
+  out.set_scan(ep.view.scan);
+  out.set_target(ep.view.target);
+  return out;
+}
+
+v1::HistoryCondition ConditionOf(History h) {
+  switch (h) {
+    case History::kTarget: return v1::HISTORY_TARGET;
+    case History::kLastQa: return v1::HISTORY_LAST_QA;
+    case History::kAllQa: return v1::HISTORY_ALL;
+  }
+  return v1::HISTORY_ALL;
+}
+
+// The feature of the view an observation faces, [1, D] (zeros when the store lacks the viewpoint).
+void CopyFeature(const sim::FeatureStore& features, const sim::NavState& s, float* out) {
+  const int64_t D = features.dim();
+  absl::StatusOr<std::span<const float>> row = features.Get(s.scene().scan(), s.scene().viewpoint(s.viewpoint()).id);
+  if (row.ok()) {
+    std::memcpy(out, row->data() + static_cast<size_t>(s.view_index()) * D, D * sizeof(float));
+  } else {
+    std::memset(out, 0, D * sizeof(float));
+  }
+}
+
+}  // namespace
+
+struct RmmTrainer::Impl {
+  std::shared_ptr<const sim::World> world;
+  std::shared_ptr<const sim::FeatureStore> features;
+  std::vector<sim::Episode> train, val;
+  std::vector<SpeakerExample> speaker_examples;
+  std::shared_ptr<const Vocab> vocab;
+  Manifest navigator_manifest, speaker_manifest;
+  AnswerViews answer_views = AnswerViews::kPath;
+  bool afresh = false;
+  std::unique_ptr<torch::optim::Adam> navigator_opt;
+  std::unique_ptr<torch::optim::RMSprop> speaker_opt;
+  // In-process simulators (when no remote one was given): train and validation games.
+  std::unique_ptr<engine::LocalSimulator> train_local, val_local;
+  RmmSimulator train_sim, val_sim;
+  std::vector<std::vector<double>> to_goal;  // per training game, for the teacher
+};
+
+RmmTrainer::RmmTrainer(std::unique_ptr<Impl> impl, Navigator navigator, Speaker speaker, RmmOptions options)
+    : impl_(std::move(impl)), navigator_(std::move(navigator)), speaker_(std::move(speaker)), o_(std::move(options)) {}
+
+RmmTrainer::~RmmTrainer() = default;
+
+absl::StatusOr<std::unique_ptr<RmmTrainer>> RmmTrainer::Create(
+    std::shared_ptr<const sim::World> world, std::shared_ptr<const sim::FeatureStore> features,
+    std::vector<sim::Episode> train, std::vector<sim::Episode> val, std::vector<SpeakerExample> speaker_examples,
+    Navigator navigator, Manifest navigator_manifest, Speaker speaker, Manifest speaker_manifest, Vocab vocab,
+    RmmOptions o, std::optional<RmmSimulator> sim) {
+  if (navigator_manifest.kind != "navigator") {
+    return absl::InvalidArgumentError(absl::StrCat("navigator: a ", navigator_manifest.kind, " checkpoint"));
+  }
+  if (speaker_manifest.kind != "speaker") {
+    return absl::InvalidArgumentError(absl::StrCat("speaker: a ", speaker_manifest.kind, " checkpoint"));
+  }
+  for (const Manifest* m : {&navigator_manifest, &speaker_manifest}) {
+    if (m->sizes.feature != features->dim()) {
+      return absl::InvalidArgumentError(absl::StrCat(m->kind, ": trained on ", m->sizes.feature, "-d features (",
+                                                     m->feature_kind, "), these are ", features->dim(), "-d"));
+    }
+    if (m->sizes.vocab != vocab.size()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(m->kind, ": a vocabulary of ", m->sizes.vocab, " words, the trainer's has ", vocab.size()));
+    }
+  }
+  if (train.empty()) return absl::InvalidArgumentError("training games: none");
+  if (o.batch < 1 || o.iterations < 0 || o.checkpoint_every < 1 || o.val_every < 0) {
+    return absl::InvalidArgumentError("batch and checkpoint_every must be >= 1, iterations and val_every >= 0");
+  }
+  if (o.train_speaker && o.weights.speaker_ce != 0 && speaker_examples.empty()) {
+    return absl::InvalidArgumentError("speaker data: no question-answer pairs for the speaker's cross-entropy");
+  }
+  auto impl = std::make_unique<Impl>();
+  impl->world = world;
+  impl->features = features;
+  absl::StatusOr<AnswerViews> views = ParseAnswerViews(speaker_manifest.answer_views);
+  if (!views.ok()) return views.status();
+  if (absl::Status st = CheckAnswerViews(*views, *features); !st.ok()) return st;
+  impl->answer_views = *views;
+  impl->afresh = navigator_manifest.examples == "exchange";
+  for (const sim::Episode& ep : train) {
+    const sim::Scene* scene = world->Find(ep.view.scan);
+    if (scene == nullptr) return absl::InvalidArgumentError(absl::StrCat("training game ", ep.view.id, ": scan ", ep.view.scan, " is not in the world"));
+    if (ep.goal.end_viewpoints.empty()) {
+      return absl::InvalidArgumentError(absl::StrCat("training game ", ep.view.id, ": no goal viewpoints"));
+    }
+    impl->to_goal.push_back(sim::ForwardDistances(*scene, ep.goal.end_viewpoints));
+  }
+  impl->train = std::move(train);
+  impl->val = std::move(val);
+  impl->speaker_examples = std::move(speaker_examples);
+  impl->vocab = std::make_shared<const Vocab>(std::move(vocab));
+  impl->navigator_manifest = std::move(navigator_manifest);
+  impl->speaker_manifest = std::move(speaker_manifest);
+  impl->navigator_opt = std::make_unique<torch::optim::Adam>(
+      navigator->parameters(), torch::optim::AdamOptions(o.navigator_lr).weight_decay(o.navigator_weight_decay));
+  impl->speaker_opt =
+      std::make_unique<torch::optim::RMSprop>(speaker->parameters(), torch::optim::RMSpropOptions(o.speaker_lr));
+  if (sim) {
+    impl->train_sim = impl->val_sim = *sim;
+  } else {
+    impl->train_local = engine::MakeLocalSimulator(world, "train", impl->train);
+    impl->val_local = engine::MakeLocalSimulator(world, "val", impl->val);
+    impl->train_sim = {impl->train_local.get(), impl->train_local.get(), impl->train_local.get(), "guide"};
+    impl->val_sim = {impl->val_local.get(), impl->val_local.get(), impl->val_local.get(), "guide"};
+  }
+  o.game.set_rule(v1::BRANCH_RULE_PROGRESS);
+  o.game.set_history(ConditionOf(o.history));
+  return std::unique_ptr<RmmTrainer>(new RmmTrainer(std::move(impl), std::move(navigator), std::move(speaker), std::move(o)));
+}
+
+std::vector<torch::Tensor> RmmTrainer::Parameters() {
+  std::vector<torch::Tensor> out = navigator_->parameters();
+  if (o_.train_speaker) {
+    for (const torch::Tensor& p : speaker_->parameters()) out.push_back(p);
+  }
+  return out;
+}
+
+std::vector<const sim::Episode*> RmmTrainer::Games(int iteration) const {
+  // Epochs of shuffled training games, each epoch's order from the seed: game k of iteration i is
+  // position (i-1)*batch + k of the concatenated epochs, found without replaying earlier iterations.
+  const size_t n = impl_->train.size();
+  std::vector<const sim::Episode*> out;
+  std::vector<size_t> order;
+  int64_t epoch = -1;
+  for (int k = 0; k < o_.batch; ++k) {
+    const int64_t at = static_cast<int64_t>(iteration - 1) * o_.batch + k;
+    if (at / static_cast<int64_t>(n) != epoch) {
+      epoch = at / static_cast<int64_t>(n);
+      order.resize(n);
+      std::iota(order.begin(), order.end(), 0);
+      std::mt19937_64 rng(MixSeed(o_.seed, {17, static_cast<uint64_t>(epoch)}));
+      std::shuffle(order.begin(), order.end(), rng);
+    }
+    out.push_back(&impl_->train[order[static_cast<size_t>(at % static_cast<int64_t>(n))]]);
+  }
+  return out;
+}
+
+uint64_t RmmTrainer::GameSeed(int iteration, int k) const {
+  return MixSeed(o_.seed, {19, static_cast<uint64_t>(iteration), static_cast<uint64_t>(k)});
+}
+
+absl::StatusOr<std::vector<v1::GameRecord>> RmmTrainer::Play(const std::vector<const sim::Episode*>& games,
+                                                              const v1::GameOptions& options,
+                                                              const std::vector<uint64_t>& seeds, bool validation) {
+  const RmmSimulator& sim = validation ? impl_->val_sim : impl_->train_sim;
+  LocalNavigator navigator(impl_->world,
+                           MakeLearnedNavigator(navigator_, impl_->vocab, o_.history, impl_->features, impl_->afresh,
+                                                o_.max_batch, o_.history_cache),
+                           MakeLearnedSpeaker(speaker_, *impl_->vocab, impl_->features, impl_->answer_views),
+                           sim.navigator, nullptr, AgentInfoFor("navigator", "rmm-trainer"));
+  LocalGuide guide(impl_->world, MakeLearnedSpeaker(speaker_, *impl_->vocab, impl_->features, impl_->answer_views),
+                   sim.guide, AgentInfoFor("guide", "rmm-trainer"));
+  const int n = std::max(1, options.branches()), r = options.rollouts() > 0 ? options.rollouts() : n;
+  // Every branch rollout of every game at once, so the batcher sees them together.
+  engine::Executor executor(static_cast<int>(games.size()) * std::max(n, n * n * r) + 4);
+  engine::GameEngine engine({sim.navigator, &navigator, &guide, sim.guide_name}, &executor);
+  std::vector<absl::StatusOr<v1::GameRecord>> results(games.size(), absl::InternalError("not played"));
+  std::vector<std::thread> threads;
+  for (size_t k = 0; k < games.size(); ++k) {
+    threads.emplace_back([&, k] {
+      v1::GameOptions o = options;
+      o.set_seed(seeds[k]);
+      results[k] = engine.Play(EpisodeProto(*games[k]), o, sim.evaluator);
+    });
+  }
+  for (std::thread& t : threads) t.join();
+  std::vector<v1::GameRecord> out;
+  for (size_t k = 0; k < games.size(); ++k) {
+    if (!results[k].ok()) {
+      return absl::Status(results[k].status().code(),
+                          absl::StrCat("game ", games[k]->view.id, ": ", results[k].status().message()));
+    }
+    if (!results[k]->score_error().empty()) {
+      return absl::FailedPreconditionError(
+          absl::StrCat("game ", games[k]->view.id, ": no score (", results[k]->score_error(), ")"));
+    }
+    out.push_back(*std::move(results[k]));
+  }
+  return out;
+}
+
+absl::StatusOr<GameLosses> RmmTrainer::Losses(const sim::Episode& ep, const v1::GameRecord& record) {
+  const Impl& m = *impl_;
+  const sim::Scene* scene = m.world->Find(ep.view.scan);
+  const size_t game = static_cast<size_t>(&ep - m.train.data());
+  if (scene == nullptr || game >= m.train.size()) {
+    return absl::InvalidArgumentError(absl::StrCat("game ", ep.view.id, ": not a training game"));
+  }
+  const int T = record.actions_size();
+  if (record.trajectory_size() != T + 1) {
+    return absl::InternalError(absl::StrCat("game ", ep.view.id, ": ", T, " actions, ", record.trajectory_size(),
+                                            " observations"));
+  }
+  std::vector<sim::Action> actions;
+  int moves = 0;
+  for (int t = 0; t < T; ++t) {
+    absl::StatusOr<sim::Action> a = engine::FromProto(record.actions(t));
+    if (!a.ok()) return a.status();
+    actions.push_back(*a);
+    moves += *a != sim::Action::kStop;
+  }
+  const bool stopped = T > 0 && actions.back() == sim::Action::kStop;
+  const v1::Score& score = record.score();
+  if (score.gp_per_point_size() != moves + 1) {
+    return absl::InternalError(absl::StrCat("game ", ep.view.id, ": the score has ", score.gp_per_point_size(),
+                                            " trajectory points for ", moves, " moves"));
+  }
+  // States along the trajectory (and the one reached, when the game ran out of actions).
+  std::vector<sim::NavState> states;
+  for (int t = 0; t <= T; ++t) {
+    if (t == T && stopped) break;
+    absl::StatusOr<sim::NavState> s = StateOf(*m.world, record.trajectory(t));
+    if (!s.ok()) return s.status();
+    states.push_back(*std::move(s));
+  }
+  // Segments: each exchange's dialogue holds from its nav_idx to the next exchange's.
+  struct Segment {
+    int from = 0, to = 0;
+    std::vector<Turn> dialogue;
+  };
+  std::vector<Segment> segments;
+  {
+    std::vector<Turn> dialogue;
+    int e = 0;
+    for (int from = 0; from < T;) {
+      while (e < record.exchanges_size() && record.exchanges(e).nav_idx() <= from) {
+        dialogue.push_back({true, record.exchanges(e).question()});
+        dialogue.push_back({false, record.exchanges(e).answer()});
+        ++e;
+      }
+      const int to = e < record.exchanges_size() ? std::min(T, record.exchanges(e).nav_idx()) : T;
+      segments.push_back({from, to, dialogue});
+      from = to;
+    }
+  }
+  GameLosses out;
+  out.steps = T;
+  out.reward = score.goal_progress();
+  out.ce = torch::zeros({});
+  out.actor = torch::zeros({});
+  out.critic = torch::zeros({});
+  if (T > 0) {
+    const int64_t S = static_cast<int64_t>(segments.size()), D = m.features->dim();
+    torch::Tensor history = torch::zeros({S, kHistoryLength}, torch::kInt64);
+    std::vector<int> segment_of(T + 1, 0);
+    for (int64_t s = 0; s < S; ++s) {
+      const std::vector<int> ids = m.vocab->EncodeHistory(segments[s].dialogue, ep.view.target, o_.history);
+      for (int64_t i = 0; i < kHistoryLength; ++i) history[s][i] = ids[i];
+      for (int t = segments[s].from; t < segments[s].to; ++t) segment_of[t] = static_cast<int>(s);
+    }
+    segment_of[T] = static_cast<int>(S - 1);
+    // The encoder runs to the longest history's last id, not the padded length (the context and its
+    // mask end there too; attention over padding is masked either way).
+    const int64_t real = std::max<int64_t>(1, history.ne(0).sum(1).max().item<int64_t>());
+    const NavigatorState encoded = navigator_->Encode(history.slice(1, 0, real));
+    // Chains of decoder steps: a navigator trained per exchange starts each exchange afresh (as it
+    // played: the agent resets at a new dialogue), another carries its state through the game.
+    struct Chain {
+      int from, to;  // actions [from, to), and the state after the last when it is the game's end
+    };
+    std::vector<Chain> chains;
+    if (m.afresh) {
+      for (const Segment& s : segments) chains.push_back({s.from, s.to});
+    } else {
+      chains.push_back({0, T});
+    }
+    const bool bootstrap = !stopped;  // the value of the state the game ended in
+    const int64_t R = static_cast<int64_t>(chains.size());
+    int longest = 0;
+    for (const Chain& c : chains) longest = std::max(longest, c.to - c.from + (c.to == T && bootstrap ? 1 : 0));
+    std::vector<int64_t> first_segment;
+    for (const Chain& c : chains) first_segment.push_back(segment_of[c.from]);
+    const torch::Tensor first = torch::tensor(first_segment, torch::kInt64);
+    NavigatorState state;
+    state.h = encoded.h.index_select(0, first);
+    state.c = encoded.c.index_select(0, first);
+    std::vector<torch::Tensor> values(T + 1), log_probs(T);
+    std::vector<int64_t> teacher(R);
+    for (int j = 0; j < longest; ++j) {
+      torch::Tensor feature = torch::zeros({R, D});
+      torch::Tensor forward_mask = torch::zeros({R, kNavActions}, torch::kBool);
+      std::vector<int64_t> prev(R, kStartAction), seg(R, 0), taken(R, 0);
+      std::vector<int> at(R, -1);
+      for (int64_t r = 0; r < R; ++r) {
+        const Chain& c = chains[r];
+        const int t = c.from + j;
+        const bool active = t < c.to || (t == T && bootstrap && c.to == T);
+        teacher[r] = -100;
+        seg[r] = segment_of[std::min(t, T)];
+        if (!active) continue;
+        at[r] = t;
+        prev[r] = j == 0 ? (m.afresh || t == 0 ? kStartAction : static_cast<int64_t>(actions[t - 1]))
+                         : static_cast<int64_t>(actions[t - 1]);
+        CopyFeature(*m.features, states[t], feature[r].data_ptr<float>());
+        if (states[t].Navigable().empty()) forward_mask[r][static_cast<int>(sim::Action::kForward)] = true;
+        if (t < T) {
+          teacher[r] = static_cast<int64_t>(TeacherAction(states[t], ep.goal.end_viewpoints, m.to_goal[game]));
+          taken[r] = static_cast<int64_t>(actions[t]);
+        }
+      }
+      const torch::Tensor segs = torch::tensor(seg, torch::kInt64);
+      state.ctx = encoded.ctx.index_select(0, segs);
+      state.mask = encoded.mask.index_select(0, segs);
+      const torch::Tensor logits =
+          navigator_->Step(state, torch::tensor(prev, torch::kInt64), feature).masked_fill(forward_mask, -1e9f);
+      const torch::Tensor log_p = torch::log_softmax(logits, 1);
+      const torch::Tensor v = navigator_->Critic(state.h.detach());
+      out.ce = out.ce + F::nll_loss(log_p, torch::tensor(teacher, torch::kInt64),
+                                    F::NLLLossFuncOptions().ignore_index(-100).reduction(torch::kSum));
+      const torch::Tensor chosen = log_p.gather(1, torch::tensor(taken, torch::kInt64).unsqueeze(1)).squeeze(1);
+      for (int64_t r = 0; r < R; ++r) {
+        if (at[r] < 0) continue;
+        values[at[r]] = v[r];
+        if (at[r] < T) log_probs[at[r]] = chosen[r];
+      }
+    }
+    if (stopped) values[T] = torch::zeros({});
+    for (int t = 0; t < T; ++t) {
+      // The goal progress of action t: the evaluator's GP at the trajectory point it reached, less the
+      // one before (a stop or a turn adds a point where the navigator stands; a stop none).
+      const int p = static_cast<int>(std::count_if(actions.begin(), actions.begin() + t,
+                                                   [](sim::Action a) { return a != sim::Action::kStop; }));
+      const double reward = actions[t] == sim::Action::kStop ? 0.0 : score.gp_per_point(p + 1) - score.gp_per_point(p);
+      const torch::Tensor advantage = reward + values[t + 1] - values[t];
+      out.actor = out.actor - advantage.detach() * log_probs[t];
+      out.critic = out.critic + 0.5 * advantage.pow(2);
+    }
+  }
+  // The speaker: at each branched question, the chosen branch's question and answer by its advantage,
+  // each utterance's mean log-probability a word; the mean over the game's branched questions.
+  std::vector<SpeakerExample> utterances;
+  std::vector<double> weights;
+  for (const v1::BranchChoice& choice : record.branch_choices()) {
+    if (choice.branches_size() == 0 || choice.chosen() < 0 || choice.chosen() >= choice.branches_size() ||
+        choice.exchange() >= record.exchanges_size()) {
+      continue;
+    }
+    double mean = 0;
+    for (const v1::Branch& b : choice.branches()) mean += b.value();
+    mean /= choice.branches_size();
+    const double advantage = choice.branches(choice.chosen()).value() - mean;
+    out.advantages.push_back(advantage);
+    if (advantage <= 0) continue;
+    const v1::Exchange& exchange = record.exchanges(choice.exchange());
+    absl::StatusOr<sim::NavState> s = StateOf(*m.world, record.trajectory(exchange.nav_idx()));
+    if (!s.ok()) return s.status();
+    SpeakerExample q, a;
+    SpeakerViews(*m.features, *scene, std::vector<int>{s->viewpoint()}, s->heading(), &q.img, &q.can);
+    std::vector<int> path = sim::PlannerPath(*scene, s->viewpoint(), ep.goal.end_viewpoints);
+    if (path.empty()) path.push_back(s->viewpoint());
+    GuideViews(*m.features, *scene, path, s->heading(), m.answer_views, &a.img, &a.can);
+    auto words = [&](SpeakerExample& e, std::vector<int64_t> prefix, const std::string& text) {
+      e.words = std::move(prefix);
+      e.scored_from = static_cast<int>(e.words.size());
+      for (int w : m.vocab->Words(text)) e.words.push_back(w);
+      e.words.push_back(kEos);
+      weights.push_back(advantage / static_cast<double>(e.words.size() - e.scored_from));
+    };
+    words(q, SpeakerPrefix(*m.vocab, ep.view.target, "", false), exchange.question());
+    words(a, SpeakerPrefix(*m.vocab, ep.view.target, exchange.question(), true), exchange.answer());
+    utterances.push_back(std::move(q));
+    utterances.push_back(std::move(a));
+  }
+  if (!utterances.empty()) {
+    std::vector<const SpeakerExample*> batch;
+    for (const SpeakerExample& e : utterances) batch.push_back(&e);
+    const torch::Tensor lp = SpeakerLogProbs(speaker_, batch);
+    out.speaker_pg = -(lp * torch::tensor(weights, torch::kDouble).to(torch::kFloat)).sum() /
+                     static_cast<double>(out.advantages.size());
+  }
+  return out;
+}
+
+absl::StatusOr<RmmLog> RmmTrainer::Iterate(int iteration, int rank, int world_size,
+                                           const std::function<void(std::vector<torch::Tensor>&)>& reduce) {
+  if (world_size < 1 || rank < 0 || rank >= world_size || o_.batch % world_size != 0) {
+    return absl::InvalidArgumentError(absl::StrCat("rank ", rank, " of ", world_size, ": the batch of ", o_.batch,
+                                                   " games must split evenly over the ranks"));
+  }
+  const std::vector<const sim::Episode*> all = Games(iteration);
+  std::vector<const sim::Episode*> mine;
+  std::vector<int> index;
+  for (int k = rank; k < static_cast<int>(all.size()); k += world_size) {
+    mine.push_back(all[k]);
+    index.push_back(k);
+  }
+  RmmLog log;
+  log.iteration = iteration;
+  log.games = static_cast<int>(mine.size());
+  const auto t0 = std::chrono::steady_clock::now();
+  // Each game its own seed (not the rank's share): played alike whichever rank plays it.
+  std::vector<uint64_t> seeds;
+  for (int k : index) seeds.push_back(GameSeed(iteration, k));
+  absl::StatusOr<std::vector<v1::GameRecord>> records = Play(mine, o_.game, seeds, false);
+  if (!records.ok()) return records.status();
+  log.play_seconds = Seconds(t0);
+  const auto t1 = std::chrono::steady_clock::now();
+  navigator_->train();
+  speaker_->train();
+  impl_->navigator_opt->zero_grad();
+  impl_->speaker_opt->zero_grad();
+  const double share = static_cast<double>(mine.size());
+  int advantages = 0;
+  for (size_t g = 0; g < mine.size(); ++g) {
+    const uint64_t seed = GameSeed(iteration, index[g]);
+    torch::manual_seed(MixSeed(seed, {23}));  // this game's dropout masks
+    const auto f0 = std::chrono::steady_clock::now();
+    absl::StatusOr<GameLosses> l = Losses(*mine[g], (*records)[g]);
+    if (!l.ok()) return l.status();
+    torch::Tensor total = o_.weights.ce * l->ce + o_.weights.actor * l->actor + o_.weights.critic * l->critic;
+    log.ce += l->ce.item<double>() / share;
+    log.actor += l->actor.item<double>() / share;
+    log.critic += l->critic.item<double>() / share;
+    log.reward += l->reward / share;
+    log.steps += l->steps;
+    for (double a : l->advantages) {
+      log.advantage += a;
+      ++advantages;
+    }
+    if (o_.train_speaker) {
+      if (o_.weights.speaker_ce != 0) {
+        std::mt19937_64 rng(MixSeed(seed, {29}));
+        std::vector<const SpeakerExample*> batch;
+        for (int k = 0; k < o_.speaker_examples; ++k) {
+          batch.push_back(&impl_->speaker_examples[rng() % impl_->speaker_examples.size()]);
+        }
+        const torch::Tensor ce = SpeakerLoss(speaker_, batch);
+        total = total + o_.weights.speaker_ce * ce;
+        log.speaker_ce += ce.item<double>() / share;
+      }
+      if (l->speaker_pg.defined() && o_.weights.speaker_pg != 0) {
+        total = total + o_.weights.speaker_pg * l->speaker_pg;
+        log.speaker_pg += l->speaker_pg.item<double>() / share;
+      }
+    }
+    log.loss += total.item<double>() / share;
+    log.forward_seconds += Seconds(f0);
+    const auto b0 = std::chrono::steady_clock::now();
+    (total / share).backward();
+    log.backward_seconds += Seconds(b0);
+  }
+  if (advantages > 0) log.advantage /= advantages;
+  std::vector<torch::Tensor> grads;
+  if (reduce) {
+    for (torch::Tensor& p : Parameters()) {
+      if (!p.grad().defined()) p.mutable_grad() = torch::zeros_like(p);
+      grads.push_back(p.grad());
+    }
+    reduce(grads);
+  }
+  impl_->navigator_opt->step();
+  if (o_.train_speaker) {
+    torch::nn::utils::clip_grad_norm_(speaker_->parameters(), 40.0);
+    impl_->speaker_opt->step();
+  }
+  log.learn_seconds = Seconds(t1);
+  log.games_per_second = log.games / std::max(1e-9, Seconds(t0));
+  return log;
+}
+
+absl::StatusOr<double> RmmTrainer::Validate() {
+  std::vector<const sim::Episode*> games;
+  for (const sim::Episode& ep : impl_->val) {
+    if (o_.val_games > 0 && static_cast<int>(games.size()) >= o_.val_games) break;
+    games.push_back(&ep);
+  }
+  if (games.empty()) return absl::FailedPreconditionError("validation: no games");
+  v1::GameOptions options = o_.game;
+  options.set_branches(1);
+  options.set_rollouts(1);
+  std::vector<uint64_t> seeds;
+  for (size_t k = 0; k < games.size(); ++k) seeds.push_back(MixSeed(o_.seed, {31, k}));
+  absl::StatusOr<std::vector<v1::GameRecord>> records = Play(games, options, seeds, true);
+  if (!records.ok()) return records.status();
+  double gp = 0;
+  for (const v1::GameRecord& r : *records) gp += r.score().goal_progress();
+  return gp / static_cast<double>(records->size());
+}
+
+namespace {
+
+const char* const kState = "rmm.json";
+
+}  // namespace
+
+absl::Status RmmTrainer::Save(int iteration) {
+  if (o_.out.empty()) return absl::OkStatus();
+  const fs::path out(o_.out), tmp = o_.out + absl::StrCat(".rmm-tmp-", ::getpid()), old = o_.out + absl::StrCat(".rmm-old-", ::getpid());
+  std::error_code ec;
+  fs::remove_all(tmp, ec);
+  Manifest nav = impl_->navigator_manifest;
+  nav.iterations = iteration;
+  nav.seed = o_.seed;
+  nav.history = std::string(HistoryName(o_.history));
+  nav.data = o_.data_description;
+  nav.commit.clear();
+  if (absl::Status st = SaveCheckpoint(tmp.string(), *navigator_, impl_->navigator_opt.get(), *impl_->vocab, nav); !st.ok()) {
+    return st;
+  }
+  Manifest spk = impl_->speaker_manifest;
+  spk.iterations = iteration;
+  spk.seed = o_.seed;
+  spk.data = o_.data_description;
+  spk.commit.clear();
+  if (absl::Status st = SaveCheckpoint((tmp / "speaker").string(), *speaker_, impl_->speaker_opt.get(), *impl_->vocab, spk);
+      !st.ok()) {
+    return st;
+  }
+  const nlohmann::json state = {{"iteration", iteration},
+                                {"seed", o_.seed},
+                                {"batch", o_.batch},
+                                {"branches", o_.game.branches()},
+                                {"history", std::string(HistoryName(o_.history))},
+                                {"weights", {{"ce", o_.weights.ce}, {"actor", o_.weights.actor}, {"critic", o_.weights.critic},
+                                             {"speaker_ce", o_.weights.speaker_ce}, {"speaker_pg", o_.weights.speaker_pg}}},
+                                {"train_speaker", o_.train_speaker},
+                                {"navigator_init", impl_->navigator_manifest.init},
+                                {"speaker_init", impl_->speaker_manifest.init}};
+  if (absl::Status st = sim::WriteFileAtomically((tmp / kState).string(), state.dump(1)); !st.ok()) return st;
+  // Files beside the checkpoint (the progress log, the curve) move with it.
+  if (fs::is_directory(out)) {
+    for (const fs::directory_entry& e : fs::directory_iterator(out, ec)) {
+      if (e.is_regular_file() && !fs::exists(tmp / e.path().filename())) fs::copy_file(e.path(), tmp / e.path().filename(), ec);
+    }
+    fs::rename(out, old, ec);
+  }
+  if (!ec) fs::rename(tmp, out, ec);
+  if (ec) return absl::PermissionDeniedError(absl::StrCat(o_.out, ": cannot move the checkpoint in place: ", ec.message()));
+  fs::remove_all(old, ec);
+  return absl::OkStatus();
+}
+
+absl::StatusOr<int> RmmTrainer::Restore() {
+  const std::string path = o_.out + "/" + kState;
+  if (o_.out.empty() || !fs::exists(path)) return 0;
+  absl::StatusOr<std::string> text = sim::json::ReadFile(path);
+  if (!text.ok()) return text.status();
+  const nlohmann::json j = nlohmann::json::parse(*text, nullptr, false);
+  if (j.is_discarded() || !j.is_object() || !j.contains("iteration") || !j["iteration"].is_number_integer()) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": not an RMM trainer's state (no iteration)"));
+  }
+  if (j.value("seed", uint64_t{0}) != o_.seed || j.value("batch", 0) != o_.batch ||
+      j.value("branches", 0) != o_.game.branches() || j.value("history", "") != HistoryName(o_.history)) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        path, ": the run was started with seed ", j.value("seed", uint64_t{0}), ", batch ", j.value("batch", 0), ", branches ",
+        j.value("branches", 0), ", history ", j.value("history", ""), "; resume it with the same"));
+  }
+  if (absl::Status st = LoadWeights(o_.out, *navigator_, impl_->navigator_opt.get()); !st.ok()) return st;
+  if (absl::Status st = LoadWeights(o_.out + "/speaker", *speaker_, impl_->speaker_opt.get()); !st.ok()) return st;
+  return j["iteration"].get<int>();
+}
+
+absl::Status RmmTrainer::Run(const std::function<void(const RmmLog&)>& log) {
+  int start = 0;
+  if (o_.resume) {
+    absl::StatusOr<int> restored = Restore();
+    if (!restored.ok()) return restored.status();
+    start = *restored;
+  }
+  // The progress log keeps the lines of the iterations the checkpoint holds.
+  const std::string progress = o_.out.empty() ? "" : o_.out + "/progress.jsonl";
+  if (!progress.empty()) {
+    std::string kept;
+    std::ifstream in(progress);
+    for (std::string line; std::getline(in, line);) {
+      const nlohmann::json j = nlohmann::json::parse(line, nullptr, false);
+      if (!j.is_discarded() && j.value("iteration", 0) <= start) kept += line + "\n";
+    }
+    std::error_code ec;
+    fs::create_directories(o_.out, ec);
+    if (absl::Status st = sim::WriteFileAtomically(progress, kept); !st.ok()) return st;
+  }
+  for (int it = start + 1; it <= o_.iterations; ++it) {
+    absl::StatusOr<RmmLog> l = Iterate(it);
+    if (!l.ok()) return absl::Status(l.status().code(), absl::StrCat("iteration ", it, ": ", l.status().message()));
+    if (o_.val_every > 0 && !impl_->val.empty() && (it % o_.val_every == 0 || it == o_.iterations)) {
+      absl::StatusOr<double> gp = Validate();
+      if (!gp.ok()) return gp.status();
+      l->val_gp = *gp;
+    }
+    if (!progress.empty()) {
+      nlohmann::json j = {{"iteration", l->iteration}, {"games", l->games}, {"loss", l->loss}, {"ce", l->ce},
+                          {"actor", l->actor}, {"critic", l->critic}, {"speaker_ce", l->speaker_ce},
+                          {"speaker_pg", l->speaker_pg}, {"reward", l->reward}, {"advantage", l->advantage},
+                          {"steps", l->steps}, {"play_s", l->play_seconds}, {"learn_s", l->learn_seconds},
+                          {"forward_s", l->forward_seconds}, {"backward_s", l->backward_seconds},
+                          {"games_per_s", l->games_per_second}};
+      if (l->val_gp) j["val_gp"] = *l->val_gp;
+      std::ofstream(progress, std::ios::app) << j.dump() << "\n";
+    }
+    if (log) log(*l);
+    if (it % o_.checkpoint_every == 0 || it == o_.iterations) {
+      if (absl::Status st = Save(it); !st.ok()) return st;
+    }
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace navchat::agents

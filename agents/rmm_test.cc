@@ -1,0 +1,231 @@
+// RMM training on a generated world: the RL term reaches the policy, the critic learns, a tiny game set
+// improves, a resumed run repeats an uninterrupted one, and bad checkpoints are refused up front.
+#include "agents/rmm.h"
+
+#include <filesystem>
+#include <iostream>
+
+#include <unistd.h>
+
+#include "absl/strings/str_cat.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "simulator/house_gen.h"
+
+namespace navchat::agents {
+namespace {
+
+using ::testing::HasSubstr;
+
+struct Fixture {
+  sim::GeneratedWorld gen = sim::GenerateWorld({.houses = 3, .seed = 41}).value();
+  std::shared_ptr<const sim::World> world = sim::LoadWorldFromFiles(gen.files).value();
+  std::shared_ptr<const sim::FeatureStore> features = sim::FeatureStore::Semantic(world);
+  std::vector<sim::Episode> episodes = sim::GeneratedEpisodes(gen, *world).value();
+  Vocab vocab = BuildVocab(episodes, 1);
+  ModelSizes sizes;
+  std::vector<SpeakerExample> speaker_examples;
+  Fixture() {
+    episodes.resize(std::min<size_t>(episodes.size(), 4));
+    sizes.vocab = vocab.size();
+    sizes.feature = features->dim();
+    // Small models: the tests are about the learning, not the capacity.
+    sizes.hidden = 128;
+    sizes.word_embedding = 64;
+    sizes.action_embedding = 16;
+    speaker_examples = SpeakerExamples(episodes, *world, *features, vocab, AnswerViews::kNavigatorThenPath).value();
+  }
+};
+const Fixture& W() {
+  static Fixture* f = new Fixture();
+  return *f;
+}
+
+RmmOptions SmallOptions() {
+  RmmOptions o;
+  o.batch = 2;
+  o.iterations = 4;
+  o.max_batch = 0;  // unbatched inference: bit-for-bit repeatable games
+  o.val_every = 0;
+  o.game.set_branches(2);
+  o.game.set_rollouts(1);
+  o.game.set_ask_every(3);
+  o.game.set_max_actions(12);
+  o.game.set_horizon_actions(3);
+  return o;
+}
+
+absl::StatusOr<std::unique_ptr<RmmTrainer>> MakeTrainer(const RmmOptions& o, uint64_t init_seed = 5,
+                                                        const std::string& nav_kind = "navigator") {
+  torch::manual_seed(init_seed);
+  Navigator nav(W().sizes);
+  Speaker speaker(W().sizes);
+  Manifest nm{nav_kind, W().sizes, "semantic", "all", "", 1, 0, "", "exchange", ""};
+  Manifest sm{"speaker", W().sizes, "semantic", "", "", 1, 0, "", "", "", "navigator+path"};
+  return RmmTrainer::Create(W().world, W().features, W().episodes, W().episodes, W().speaker_examples, nav, nm, speaker,
+                            sm, W().vocab, o);
+}
+
+std::string TempDir(absl::string_view name) {
+  const std::string dir = std::filesystem::temp_directory_path() / absl::StrCat("navchat-rmm-", name, "-", ::getpid());
+  std::filesystem::remove_all(dir);
+  return dir;
+}
+
+double GradNorm(const torch::Tensor& p) { return p.grad().defined() ? p.grad().norm().item<double>() : 0.0; }
+
+TEST(RmmTest, TheRlTermAloneReachesTheDecoderAndAttention) {
+  RmmOptions o = SmallOptions();
+  o.game.set_rollouts(2);  // a sampled rollout beside the argmax: branches that differ in progress
+  auto trainer = MakeTrainer(o);
+  ASSERT_TRUE(trainer.ok()) << trainer.status();
+  RmmTrainer& t = **trainer;
+  const std::vector<const sim::Episode*> games = t.Games(1);
+  auto records = t.Play({games[0]}, t.options().game, {t.GameSeed(1, 0)}, false);
+  ASSERT_TRUE(records.ok()) << records.status();
+  ASSERT_GT((*records)[0].actions_size(), 1);
+  ASSERT_GT((*records)[0].branch_choices_size(), 0);
+  t.navigator()->train();
+  auto losses = t.Losses(*games[0], (*records)[0]);
+  ASSERT_TRUE(losses.ok()) << losses.status();
+  EXPECT_EQ(losses->steps, (*records)[0].actions_size());
+  for (torch::Tensor& p : t.navigator()->parameters()) p.mutable_grad() = torch::Tensor();
+  losses->actor.backward();
+  Navigator& nav = t.navigator();
+  EXPECT_GT(GradNorm(nav->decoder->weight_ih), 0) << "actor term: decoder";
+  EXPECT_GT(GradNorm(nav->decoder_out->weight), 0) << "actor term: output layer";
+  EXPECT_GT(GradNorm(nav->attention->linear_in->weight), 0) << "actor term: attention";
+  EXPECT_GT(GradNorm(nav->attention->linear_out->weight), 0) << "actor term: attention";
+  EXPECT_GT(GradNorm(nav->encoder->named_parameters()["weight_hh_l0"]), 0) << "actor term: encoder";
+  // The critic learns its own head only: its loss reaches the critic, never the policy.
+  auto again = t.Losses(*games[0], (*records)[0]);
+  ASSERT_TRUE(again.ok());
+  for (torch::Tensor& p : t.navigator()->parameters()) p.mutable_grad() = torch::Tensor();
+  again->critic.backward();
+  double critic_grad = 0;
+  for (const torch::Tensor& p : nav->critic->parameters()) critic_grad += GradNorm(p);
+  EXPECT_GT(critic_grad, 0);
+  EXPECT_EQ(GradNorm(nav->decoder->weight_ih), 0);
+  // The speaker's policy gradient: the first game with a branch better than its siblings.
+  torch::Tensor pg;
+  for (int it = 1; it <= 4 && !pg.defined(); ++it) {
+    for (int k = 0; k < 2 && !pg.defined(); ++k) {
+      const sim::Episode* game = t.Games(it)[k];
+      auto r = t.Play({game}, t.options().game, {t.GameSeed(it, k)}, false);
+      ASSERT_TRUE(r.ok()) << r.status();
+      auto l = t.Losses(*game, (*r)[0]);
+      ASSERT_TRUE(l.ok()) << l.status();
+      pg = l->speaker_pg;
+    }
+  }
+  ASSERT_TRUE(pg.defined()) << "no branched question with an advantage in 8 games";
+  pg.backward();
+  EXPECT_GT(GradNorm(t.speaker()->projection->weight), 0);
+  EXPECT_GT(GradNorm(t.speaker()->lstm->named_parameters()["weight_ih_l0"]), 0);
+}
+
+TEST(RmmTest, TheCriticsValueLossFallsOnAFixedBatch) {
+  auto trainer = MakeTrainer(SmallOptions());
+  ASSERT_TRUE(trainer.ok()) << trainer.status();
+  RmmTrainer& t = **trainer;
+  const std::vector<const sim::Episode*> games = t.Games(1);
+  auto records = t.Play(games, t.options().game, {t.GameSeed(1, 0), t.GameSeed(1, 1)}, false);
+  ASSERT_TRUE(records.ok()) << records.status();
+  t.navigator()->eval();  // no dropout: the same batch gives the same loss
+  torch::optim::Adam critic_opt(t.navigator()->critic->parameters(), torch::optim::AdamOptions(1e-3));
+  auto loss = [&] {
+    torch::Tensor total = torch::zeros({});
+    for (size_t g = 0; g < games.size(); ++g) total = total + t.Losses(*games[g], (*records)[g]).value().critic;
+    return total;
+  };
+  const double first = loss().item<double>();
+  ASSERT_GT(first, 0);
+  for (int k = 0; k < 60; ++k) {
+    critic_opt.zero_grad();
+    torch::Tensor l = loss();
+    l.backward();
+    critic_opt.step();
+  }
+  EXPECT_LT(loss().item<double>(), 0.5 * first);
+}
+
+TEST(RmmTest, ATinyGameSetImprovesInGoalProgress) {
+  RmmOptions o = SmallOptions();
+  o.batch = 4;
+  o.iterations = 25;
+  o.navigator_lr = 2e-3;
+  o.train_speaker = false;
+  o.max_batch = 64;
+  o.game.set_branches(1);
+  o.game.set_max_actions(20);
+  o.val_games = 0;
+  auto trainer = MakeTrainer(o);
+  ASSERT_TRUE(trainer.ok()) << trainer.status();
+  RmmTrainer& t = **trainer;
+  auto before = t.Validate();
+  ASSERT_TRUE(before.ok()) << before.status();
+  ASSERT_TRUE(t.Run([](const RmmLog& l) {
+                 std::cerr << "iteration " << l.iteration << ": play " << l.play_seconds << " s, forward "
+                           << l.forward_seconds << " s, backward " << l.backward_seconds << " s, reward " << l.reward
+                           << " m\n";
+               }).ok());
+  auto after = t.Validate();
+  ASSERT_TRUE(after.ok()) << after.status();
+  EXPECT_GT(*after, *before + 1.0) << "goal progress before " << *before << " m, after " << *after << " m";
+}
+
+TEST(RmmTest, AResumedRunEndsWithTheParametersOfAnUninterruptedOne) {
+  RmmOptions o = SmallOptions();
+  o.checkpoint_every = 2;
+  o.out = TempDir("whole");
+  auto whole = MakeTrainer(o);
+  ASSERT_TRUE(whole.ok()) << whole.status();
+  ASSERT_TRUE((*whole)->Run(nullptr).ok());
+
+  RmmOptions first = o;
+  first.out = TempDir("parts");
+  first.iterations = 2;
+  auto part1 = MakeTrainer(first);
+  ASSERT_TRUE(part1.ok());
+  ASSERT_TRUE((*part1)->Run(nullptr).ok());
+  RmmOptions second = first;
+  second.iterations = 4;
+  second.resume = true;
+  auto part2 = MakeTrainer(second, /*init_seed=*/99);  // other initial weights: the checkpoint's must win
+  ASSERT_TRUE(part2.ok());
+  ASSERT_TRUE((*part2)->Run(nullptr).ok());
+
+  const std::vector<torch::Tensor> a = (*whole)->Parameters(), b = (*part2)->Parameters();
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t k = 0; k < a.size(); ++k) EXPECT_TRUE(torch::equal(a[k], b[k])) << "parameter " << k;
+  EXPECT_TRUE(std::filesystem::exists(second.out + "/speaker/model.pt"));
+  EXPECT_TRUE(std::filesystem::exists(second.out + "/progress.jsonl"));
+  // A resume with other settings is refused, naming the file.
+  RmmOptions other = second;
+  other.seed = 7;
+  auto mismatch = MakeTrainer(other);
+  ASSERT_TRUE(mismatch.ok());
+  const absl::Status st = (*mismatch)->Run(nullptr);
+  EXPECT_THAT(std::string(st.message()), HasSubstr("rmm.json"));
+  std::filesystem::remove_all(o.out);
+  std::filesystem::remove_all(first.out);
+}
+
+TEST(RmmTest, CheckpointsOfTheWrongKindAreRefusedBeforeTraining) {
+  auto wrong = MakeTrainer(SmallOptions(), 5, "speaker");
+  ASSERT_FALSE(wrong.ok());
+  EXPECT_THAT(std::string(wrong.status().message()), HasSubstr("navigator: a speaker checkpoint"));
+  ModelSizes other = W().sizes;
+  other.feature += 1;
+  Navigator nav(other);
+  Speaker speaker(W().sizes);
+  auto sizes = RmmTrainer::Create(W().world, W().features, W().episodes, {}, W().speaker_examples, nav,
+                                  {"navigator", other, "semantic", "all"}, speaker,
+                                  {"speaker", W().sizes, "semantic", "", "", 1, 0, "", "", "", "path"}, W().vocab,
+                                  SmallOptions());
+  ASSERT_FALSE(sizes.ok());
+  EXPECT_THAT(std::string(sizes.status().message()), HasSubstr("-d features"));
+}
+
+}  // namespace
+}  // namespace navchat::agents
