@@ -257,6 +257,11 @@ TEST(ModelsTest, TheSpeakerLearnsAnswersAndDecodesGreedilyAndBySampling) {
   torch::Generator rng = at::detail::createCPUGenerator(5);
   auto sampled = SpeakerGenerate(model, e.img, e.can, prefix, 9, 0.6, 40, &rng);
   EXPECT_EQ(sampled.size(), 9u);
+  // Greedy and samples in one batch: the first row is the greedy decode.
+  auto mixed = SpeakerGenerate(model, e.img, e.can, prefix, 3, 0.6, 40, &rng, /*first_greedy=*/true);
+  ASSERT_EQ(mixed.size(), 3u);
+  EXPECT_EQ(mixed[0].words, greedy[0].words);
+  EXPECT_NEAR(mixed[0].log_prob, greedy[0].log_prob, 1e-4);
   // BLEU of its greedy words against the examples' own: high on what it fitted, and each hypothesis is
   // the greedy decode of its context.
   const SpeakerBleuResult bleu = SpeakerBleu(model, F().vocab, few);

@@ -346,12 +346,11 @@ class LearnedSpeaker final : public SpeakerAgent {
  private:
   std::vector<Utterance> Decode(const std::vector<std::vector<float>>& img, const std::vector<std::vector<float>>& can,
                                 const std::vector<int64_t>& prefix, const SpeakOptions& o) {
-    std::vector<Decoded> out = SpeakerGenerate(model_, img, can, prefix, 1, 0.0, 40);
-    if (o.n > 1) {
-      torch::Generator rng = at::detail::createCPUGenerator(o.seed);
-      std::vector<Decoded> sampled = SpeakerGenerate(model_, img, can, prefix, o.n - 1, o.temperature, 40, &rng);
-      out.insert(out.end(), sampled.begin(), sampled.end());
-    }
+    // The greedy decode and the samples in one batch (one pass over the weights a word for all n).
+    torch::Generator rng = at::detail::createCPUGenerator(o.seed);
+    const std::vector<Decoded> out =
+        o.n > 1 ? SpeakerGenerate(model_, img, can, prefix, o.n, o.temperature, 40, &rng, /*first_greedy=*/true)
+                : SpeakerGenerate(model_, img, can, prefix, 1, 0.0, 40);
     std::vector<Utterance> result;
     for (const Decoded& d : out) {
       result.push_back({vocab_.DecodeWords(std::vector<int>(d.words.begin(), d.words.end())), d.log_prob});

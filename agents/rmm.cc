@@ -10,6 +10,7 @@
 #include <unistd.h>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "agents/learned_agents.h"
 #include "agents/local_agents.h"
 #include "agents/rollout.h"
@@ -190,9 +191,10 @@ absl::StatusOr<std::vector<v1::GameRecord>> RmmTrainer::Play(const std::vector<c
                                                               const v1::GameOptions& options,
                                                               const std::vector<uint64_t>& seeds, bool validation) {
   const RmmSimulator& sim = validation ? impl_->val_sim : impl_->train_sim;
-  LocalNavigator navigator(impl_->world,
-                           MakeLearnedNavigator(navigator_, impl_->vocab, o_.history, impl_->features, impl_->afresh,
-                                                o_.max_batch, o_.history_cache),
+  std::unique_ptr<NavigatorAgent> agent = MakeLearnedNavigator(navigator_, impl_->vocab, o_.history, impl_->features,
+                                                               impl_->afresh, o_.max_batch, o_.history_cache);
+  NavigatorAgent* agent_view = agent.get();
+  LocalNavigator navigator(impl_->world, std::move(agent),
                            MakeLearnedSpeaker(speaker_, *impl_->vocab, impl_->features, impl_->answer_views),
                            sim.navigator, nullptr, AgentInfoFor("navigator", "rmm-trainer"));
   LocalGuide guide(impl_->world, MakeLearnedSpeaker(speaker_, *impl_->vocab, impl_->features, impl_->answer_views),
@@ -211,6 +213,9 @@ absl::StatusOr<std::vector<v1::GameRecord>> RmmTrainer::Play(const std::vector<c
     });
   }
   for (std::thread& t : threads) t.join();
+  const engine::Usage& u = engine.usage();
+  last_usage_ = absl::StrFormat("questions %.1f s, answers %.1f s, rollouts %.1f s (summed over threads); %s",
+                                u.ask_us * 1e-6, u.guide_us * 1e-6, (u.navigator_us - u.ask_us) * 1e-6, agent_view->Usage());
   std::vector<v1::GameRecord> out;
   for (size_t k = 0; k < games.size(); ++k) {
     if (!results[k].ok()) {
@@ -441,6 +446,7 @@ absl::StatusOr<RmmLog> RmmTrainer::Iterate(int iteration, int rank, int world_si
   absl::StatusOr<std::vector<v1::GameRecord>> records = Play(mine, o_.game, seeds, false);
   if (!records.ok()) return records.status();
   log.play_seconds = Seconds(t0);
+  log.play_usage = last_usage_;
   const auto t1 = std::chrono::steady_clock::now();
   navigator_->train();
   speaker_->train();

@@ -77,6 +77,7 @@ struct RmmLog {
   int steps = 0;           // actions learned from
   double play_seconds = 0, learn_seconds = 0, games_per_second = 0;
   double forward_seconds = 0, backward_seconds = 0;  // of learn_seconds: the losses, their gradients
+  std::string play_usage;  // where the play's time went: port calls, the navigator's batcher
   std::optional<double> val_gp;  // every val_every iterations
 };
 
@@ -147,6 +148,7 @@ class RmmTrainer {
   Navigator navigator_;
   Speaker speaker_;
   RmmOptions o_;
+  std::string last_usage_;
 };
 
 }  // namespace navchat::agents

@@ -202,6 +202,7 @@ int RunRmm(RmmFlags& f) {
                         {"play_s", l.play_seconds}, {"learn_s", l.learn_seconds}};
     if (l.val_gp) j["val_gp"] = *l.val_gp;
     std::cout << j.dump() << std::endl;
+    std::cerr << "navchat-train: iteration " << l.iteration << " play: " << l.play_usage << '\n';
   });
   if (!st.ok()) return Fail(st);
   std::cout << nlohmann::json{{"done", f.out}}.dump() << std::endl;

@@ -371,7 +371,8 @@ torch::Tensor SpeakerLogProbs(Speaker& model, const std::vector<const SpeakerExa
 
 std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vector<float>>& img,
                                      const std::vector<std::vector<float>>& can, const std::vector<int64_t>& prefix,
-                                     int n, double temperature, int max_words, torch::Generator* rng) {
+                                     int n, double temperature, int max_words, torch::Generator* rng,
+                                     bool first_greedy) {
   torch::NoGradGuard no_grad;
   SpeakerExample e{img, can, {}, 0, false};
   const std::vector<const SpeakerExample*> one(static_cast<size_t>(n), &e);
@@ -392,6 +393,7 @@ std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vect
     } else {
       const torch::Tensor probs = torch::softmax(logits / temperature, 1);
       word = rng != nullptr ? torch::multinomial(probs, 1, false, *rng).squeeze(1) : torch::multinomial(probs, 1).squeeze(1);
+      if (first_greedy) word[0] = logits[0].argmax();
     }
     const auto* w = word.data_ptr<int64_t>();
     bool all = true;

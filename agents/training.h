@@ -102,10 +102,12 @@ struct Decoded {
   std::vector<int64_t> words;  // without the prefix, up to and without <EOS>
   double log_prob = 0;
 };
-// n decodes of one context: greedy when temperature <= 0, else sampled at that temperature.
+// n decodes of one context, as one batch: greedy when temperature <= 0, else sampled at that
+// temperature — all of them, or with `first_greedy` all but the first, which is the greedy decode.
 std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vector<float>>& img,
                                      const std::vector<std::vector<float>>& can, const std::vector<int64_t>& prefix,
-                                     int n, double temperature, int max_words, torch::Generator* rng = nullptr);
+                                     int n, double temperature, int max_words, torch::Generator* rng = nullptr,
+                                     bool first_greedy = false);
 
 // Corpus BLEU-4 (as `navchat bleu`) of the speaker's greedy questions and answers against the
 // examples' own (each from its context: the questioner's view; the guide's path and the question said).
