@@ -14,7 +14,7 @@ add_custom_target(navchat_build_info
           -DOUT=${CMAKE_CURRENT_BINARY_DIR}/build_info.cc -P ${CMAKE_CURRENT_SOURCE_DIR}/build_info.cmake
   BYPRODUCTS ${CMAKE_CURRENT_BINARY_DIR}/build_info.cc
   COMMENT "build_info.cc: the commit")
-add_library(navchat_agents models.cc registry.cc rmm.cc step_batcher.cc training.cc local_agents.cc rollout.cc
+add_library(navchat_agents distributed.cc models.cc registry.cc rmm.cc step_batcher.cc training.cc local_agents.cc rollout.cc
   ${CMAKE_CURRENT_BINARY_DIR}/build_info.cc)
 add_library(navchat::agents ALIAS navchat_agents)
 add_dependencies(navchat_agents navchat_build_info)
@@ -24,6 +24,8 @@ target_link_libraries(navchat_agents PUBLIC navchat::agents_core navchat::engine
 target_compile_options(navchat_agents PUBLIC -pthread)
 target_precompile_headers(navchat_agents PRIVATE <torch/torch.h>)
 set_source_files_properties(${CMAKE_CURRENT_BINARY_DIR}/build_info.cc rollout.cc local_agents.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+# c10d's Gloo process group (Debian's libtorch has it; its headers need libgloo-dev and this define).
+set_source_files_properties(distributed.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON COMPILE_DEFINITIONS USE_C10D_GLOO)
 
 add_executable(navchat-train train_main.cc)
 target_link_libraries(navchat-train PRIVATE navchat::agents CLI11::CLI11 nlohmann_json::nlohmann_json)
@@ -57,6 +59,8 @@ endforeach()
 add_executable(agents_rmm_test rmm_test.cc)
 target_link_libraries(agents_rmm_test PRIVATE navchat::agents GTest::gtest_main GTest::gmock)
 target_precompile_headers(agents_rmm_test REUSE_FROM navchat_agents)
+target_compile_definitions(agents_rmm_test PRIVATE NAVCHAT_TRAIN="$<TARGET_FILE:navchat-train>")
+add_dependencies(agents_rmm_test navchat-train)
 # One BLAS thread a caller: games run many inference threads at once, and OpenBLAS's own pool spins.
 gtest_discover_tests(agents_rmm_test DISCOVERY_TIMEOUT 120
   PROPERTIES TIMEOUT 600 ENVIRONMENT "OMP_NUM_THREADS=1;OPENBLAS_NUM_THREADS=1")

@@ -11,6 +11,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "agents/distributed.h"
 #include "agents/learned_agents.h"
 #include "agents/local_agents.h"
 #include "agents/rollout.h"
@@ -423,8 +424,29 @@ absl::StatusOr<GameLosses> RmmTrainer::Losses(const sim::Episode& ep, const v1::
   return out;
 }
 
+absl::StatusOr<std::vector<NavExample>> RmmTrainer::Examples(const sim::Episode& ep, const v1::GameRecord& record) const {
+  const sim::Scene* scene = impl_->world->Find(ep.view.scan);
+  if (scene == nullptr) return absl::InvalidArgumentError(absl::StrCat("game ", ep.view.id, ": scan not in the world"));
+  std::vector<NavExample> out;
+  std::vector<Turn> dialogue;
+  for (int e = 0; e < record.exchanges_size(); ++e) {
+    const v1::Exchange& x = record.exchanges(e);
+    dialogue.push_back({true, x.question()});
+    dialogue.push_back({false, x.answer()});
+    if (x.nav_idx() >= record.trajectory_size()) {
+      return absl::InternalError(absl::StrCat("game ", ep.view.id, ": exchange ", e, " after the trajectory's end"));
+    }
+    absl::StatusOr<sim::NavState> at = StateOf(*impl_->world, record.trajectory(x.nav_idx()));
+    if (!at.ok()) return at.status();
+    const std::vector<int> ids = impl_->vocab->EncodeHistory(dialogue, ep.view.target, o_.history);
+    out.push_back({absl::StrCat(ep.view.id, "@gen#", e), scene, at->viewpoint(), at->heading(), ep.goal.end_viewpoints,
+                   std::vector<int64_t>(ids.begin(), ids.end())});
+  }
+  return out;
+}
+
 absl::StatusOr<RmmLog> RmmTrainer::Iterate(int iteration, int rank, int world_size,
-                                           const std::function<void(std::vector<torch::Tensor>&)>& reduce) {
+                                           const std::function<absl::Status(std::vector<torch::Tensor>&)>& reduce) {
   if (world_size < 1 || rank < 0 || rank >= world_size || o_.batch % world_size != 0) {
     return absl::InvalidArgumentError(absl::StrCat("rank ", rank, " of ", world_size, ": the batch of ", o_.batch,
                                                    " games must split evenly over the ranks"));
@@ -499,7 +521,7 @@ absl::StatusOr<RmmLog> RmmTrainer::Iterate(int iteration, int rank, int world_si
       if (!p.grad().defined()) p.mutable_grad() = torch::zeros_like(p);
       grads.push_back(p.grad());
     }
-    reduce(grads);
+    if (absl::Status st = reduce(grads); !st.ok()) return st;
   }
   impl_->navigator_opt->step();
   if (o_.train_speaker) {
@@ -603,15 +625,27 @@ absl::StatusOr<int> RmmTrainer::Restore() {
   return j["iteration"].get<int>();
 }
 
-absl::Status RmmTrainer::Run(const std::function<void(const RmmLog&)>& log) {
+absl::Status RmmTrainer::Run(const std::function<void(const RmmLog&)>& log, DataParallel* dp) {
   int start = 0;
   if (o_.resume) {
     absl::StatusOr<int> restored = Restore();
     if (!restored.ok()) return restored.status();
     start = *restored;
   }
+  const int rank = dp != nullptr ? dp->rank() : 0, world_size = dp != nullptr ? dp->world_size() : 1;
+  if (dp != nullptr) {
+    // Every rank from rank 0's weights and iteration.
+    std::vector<torch::Tensor> state = Parameters();
+    torch::Tensor at = torch::full({1}, static_cast<float>(start));
+    state.push_back(at);
+    if (absl::Status st = dp->Broadcast(state); !st.ok()) return st;
+    if (at.item<float>() != static_cast<float>(start)) {
+      return absl::FailedPreconditionError(absl::StrCat("rank ", rank, " resumed at iteration ", start, ", rank 0 at ",
+                                                        at.item<float>(), ": the ranks must share --out"));
+    }
+  }
   // The progress log keeps the lines of the iterations the checkpoint holds.
-  const std::string progress = o_.out.empty() ? "" : o_.out + "/progress.jsonl";
+  const std::string progress = o_.out.empty() || rank != 0 ? "" : o_.out + "/progress.jsonl";
   if (!progress.empty()) {
     std::string kept;
     std::ifstream in(progress);
@@ -624,9 +658,11 @@ absl::Status RmmTrainer::Run(const std::function<void(const RmmLog&)>& log) {
     if (absl::Status st = sim::WriteFileAtomically(progress, kept); !st.ok()) return st;
   }
   for (int it = start + 1; it <= o_.iterations; ++it) {
-    absl::StatusOr<RmmLog> l = Iterate(it);
+    std::function<absl::Status(std::vector<torch::Tensor>&)> reduce;
+    if (dp != nullptr) reduce = [dp](std::vector<torch::Tensor>& grads) { return dp->Average(grads); };
+    absl::StatusOr<RmmLog> l = Iterate(it, rank, world_size, reduce);
     if (!l.ok()) return absl::Status(l.status().code(), absl::StrCat("iteration ", it, ": ", l.status().message()));
-    if (o_.val_every > 0 && !impl_->val.empty() && (it % o_.val_every == 0 || it == o_.iterations)) {
+    if (rank == 0 && o_.val_every > 0 && !impl_->val.empty() && (it % o_.val_every == 0 || it == o_.iterations)) {
       absl::StatusOr<double> gp = Validate();
       if (!gp.ok()) return gp.status();
       l->val_gp = *gp;
@@ -642,7 +678,7 @@ absl::Status RmmTrainer::Run(const std::function<void(const RmmLog&)>& log) {
       std::ofstream(progress, std::ios::app) << j.dump() << "\n";
     }
     if (log) log(*l);
-    if (it % o_.checkpoint_every == 0 || it == o_.iterations) {
+    if (rank == 0 && (it % o_.checkpoint_every == 0 || it == o_.iterations)) {
       if (absl::Status st = Save(it); !st.ok()) return st;
     }
   }

@@ -99,6 +99,8 @@ struct GameLosses {
   std::vector<double> advantages;      // per branched question
 };
 
+class DataParallel;
+
 class RmmTrainer {
  public:
   // `train` are the training games (with goals; the trainer's teacher reads them), `val` those
@@ -112,12 +114,15 @@ class RmmTrainer {
   ~RmmTrainer();
 
   // Runs to options.iterations from the start (or the checkpoint in options.out with resume),
-  // checkpointing every checkpoint_every iterations and at the end; `log` after each iteration.
-  absl::Status Run(const std::function<void(const RmmLog&)>& log);
+  // checkpointing every checkpoint_every iterations and at the end; `log` after each iteration. With
+  // `data_parallel`, this rank plays its share of each batch (game k on rank k mod world size), the
+  // gradients are averaged over the ranks, and rank 0 alone validates, logs progress and checkpoints
+  // (a resume reads --out on every rank: the ranks share it, and start from rank 0's weights).
+  absl::Status Run(const std::function<void(const RmmLog&)>& log, DataParallel* data_parallel = nullptr);
   // One iteration: plays games [rank share of] the batch, learns, steps the optimizers. With
   // `reduce`, gradients go through it after backward (data-parallel: all-reduce and average).
   absl::StatusOr<RmmLog> Iterate(int iteration, int rank = 0, int world_size = 1,
-                                 const std::function<void(std::vector<torch::Tensor>&)>& reduce = nullptr);
+                                 const std::function<absl::Status(std::vector<torch::Tensor>&)>& reduce = nullptr);
   // Mean goal progress of the validation games, greedy (N=1).
   absl::StatusOr<double> Validate();
 
@@ -128,6 +133,10 @@ class RmmTrainer {
                                                    const v1::GameOptions& options, const std::vector<uint64_t>& seeds,
                                                    bool validation);
   absl::StatusOr<GameLosses> Losses(const sim::Episode& episode, const v1::GameRecord& record);
+  // A played training game as navigator examples (the data-augmentation baseline's): for each of its
+  // exchanges, the history under the condition up to and including it, from where it was asked, the
+  // teacher supervising to the goal — as NavigatorExamples(kExchange) makes them from a recorded game.
+  absl::StatusOr<std::vector<NavExample>> Examples(const sim::Episode& episode, const v1::GameRecord& record) const;
   // The games of an iteration (all ranks), and the seed of game k of it.
   std::vector<const sim::Episode*> Games(int iteration) const;
   uint64_t GameSeed(int iteration, int k) const;

@@ -3,8 +3,12 @@
 #include "agents/rmm.h"
 
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
 #include <unistd.h>
 
 #include "absl/strings/str_cat.h"
@@ -225,6 +229,68 @@ TEST(RmmTest, CheckpointsOfTheWrongKindAreRefusedBeforeTraining) {
                                   SmallOptions());
   ASSERT_FALSE(sizes.ok());
   EXPECT_THAT(std::string(sizes.status().message()), HasSubstr("-d features"));
+}
+
+// Two ranks of navchat-train on loopback (c10d TCPStore + Gloo) against one process on the combined
+// batch: the same parameters after 3 iterations.
+int FreePort() {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  ::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof(a));
+  socklen_t n = sizeof(a);
+  ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &n);
+  ::close(fd);
+  return ntohs(a.sin_port);
+}
+
+TEST(RmmTest, TwoDataParallelRanksEqualOneProcessOnTheCombinedBatch) {
+  const std::string dir = TempDir("dp");
+  ASSERT_TRUE(sim::WriteGeneratedWorld(W().gen, dir + "/data").ok());
+  const Manifest nm{"navigator", W().sizes, "semantic", "all", "", 1, 0, "", "exchange", ""};
+  const Manifest sm{"speaker", W().sizes, "semantic", "", "", 1, 0, "", "", "", "navigator+path"};
+  torch::manual_seed(8);
+  Navigator nav(W().sizes);
+  Speaker speaker(W().sizes);
+  ASSERT_TRUE(SaveCheckpoint(dir + "/nav", *nav, nullptr, W().vocab, nm).ok());
+  ASSERT_TRUE(SaveCheckpoint(dir + "/speaker", *speaker, nullptr, W().vocab, sm).ok());
+  const std::string common = absl::StrCat(NAVCHAT_TRAIN, " rmm --data ", dir, "/data --navigator ", dir, "/nav --speaker ",
+                                          dir, "/speaker --iterations 3 --batch 4 --branches 2 --rollouts 1 --max-actions 10 "
+                                          "--ask-every 3 --max-batch 0 --val-every 0 --checkpoint-every 3");
+  const std::string env = "OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 ";
+  ASSERT_EQ(std::system((env + common + " --out " + dir + "/one > " + dir + "/one.log 2>&1").c_str()), 0)
+      << dir << "/one.log";
+  const int port = FreePort();
+  const std::string ranks = absl::StrCat(env, "MASTER_ADDR=127.0.0.1 MASTER_PORT=", port, " WORLD_SIZE=2 ");
+  const std::string both = absl::StrCat("(RANK=1 ", ranks, common, " --out ", dir, "/rank1 > ", dir, "/rank1.log 2>&1 & ",
+                                        "RANK=0 ", ranks, common, " --out ", dir, "/two > ", dir, "/rank0.log 2>&1; r0=$?; ",
+                                        "wait $!; r1=$?; exit $((r0 + r1)))");
+  ASSERT_EQ(std::system(("bash -c '" + both + "'").c_str()), 0) << dir << "/rank0.log, rank1.log";
+  EXPECT_FALSE(std::filesystem::exists(dir + "/rank1/manifest.json")) << "rank 1 writes no checkpoint";
+  Navigator a(W().sizes), b(W().sizes);
+  Speaker sa(W().sizes), sb(W().sizes);
+  ASSERT_TRUE(LoadWeights(dir + "/one", *a).ok());
+  ASSERT_TRUE(LoadWeights(dir + "/two", *b).ok());
+  ASSERT_TRUE(LoadWeights(dir + "/one/speaker", *sa).ok());
+  ASSERT_TRUE(LoadWeights(dir + "/two/speaker", *sb).ok());
+  const std::vector<torch::Tensor> pa = a->parameters(), pb = b->parameters(), qa = sa->parameters(), qb = sb->parameters();
+  double moved = 0;
+  for (size_t k = 0; k < pa.size(); ++k) {
+    EXPECT_TRUE(torch::allclose(pa[k], pb[k], 0, 1e-5)) << "navigator parameter " << k;
+    moved += (pa[k] - nav->parameters()[k]).abs().max().item<double>();
+  }
+  for (size_t k = 0; k < qa.size(); ++k) EXPECT_TRUE(torch::allclose(qa[k], qb[k], 0, 1e-5)) << "speaker parameter " << k;
+  EXPECT_GT(moved, 0) << "training changed nothing";
+  // A rank whose store is not there fails, naming it, before training.
+  const std::string lonely = absl::StrCat(env, "MASTER_ADDR=127.0.0.1 MASTER_PORT=", FreePort(),
+                                          " WORLD_SIZE=2 RANK=1 timeout 120 ", common, " --rendezvous-timeout 3 --out ", dir, "/x > ", dir,
+                                          "/lonely.log 2>&1");
+  EXPECT_NE(std::system(lonely.c_str()), 0);
+  std::ifstream log(dir + "/lonely.log");
+  const std::string text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
+  EXPECT_THAT(text, HasSubstr("cannot reach the store at 127.0.0.1:"));
+  std::filesystem::remove_all(dir);
 }
 
 }  // namespace

@@ -1,11 +1,17 @@
 // navchat-train (also `navchat train`): pretrains the navigator or the speaker on CVDN-format episodes.
 // One JSON line per log interval; the checkpoint folder is rewritten at each (atomically).
+#include <chrono>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 
 #include "CLI/CLI.hpp"
+#include "absl/container/flat_hash_map.h"
+#include "absl/container/flat_hash_set.h"
+#include "engine/game.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "agents/distributed.h"
 #include "agents/models.h"
 #include "agents/rmm.h"
 #include "agents/training.h"
@@ -18,6 +24,7 @@ namespace {
 using navchat::agents::History;
 namespace agents = navchat::agents;
 namespace sim = navchat::sim;
+namespace v1 = navchat::v1;
 
 int Fail(const absl::Status& st) {
   std::cerr << "navchat-train: " << st.message() << '\n';
@@ -103,6 +110,9 @@ int RunBleu(const std::string& data, const std::string& speaker, const std::vect
 
 struct RmmFlags {
   std::string data, navigator, speaker, out, features_tsv, val_file, history_name;
+  std::string master_addr;
+  int master_port = -1, rank = -1, world_size = -1;
+  double rendezvous_timeout = 300;
   std::vector<std::string> episode_files, speaker_files;
   int branches = 3;
   agents::RmmOptions options;
@@ -119,8 +129,18 @@ absl::StatusOr<std::vector<sim::Episode>> LoadAll(const std::vector<std::string>
   return out;
 }
 
-// `rmm`: self-play fine-tuning of a pretrained navigator and speaker (agents/rmm.h).
-int RunRmm(RmmFlags& f) {
+// What `rmm` and `da` start from: the pretrained pair, checked against each other, and the data.
+struct SelfPlay {
+  std::shared_ptr<const sim::World> world;
+  std::shared_ptr<const sim::FeatureStore> features;
+  agents::Manifest navigator_manifest, speaker_manifest;
+  std::unique_ptr<agents::Vocab> vocab;
+  History history = History::kAllQa;
+  std::vector<sim::Episode> train, val;
+  std::vector<agents::SpeakerExample> speaker_examples;
+};
+
+absl::StatusOr<SelfPlay> LoadSelfPlay(RmmFlags& f) {
   auto checkpoint = [](const std::string& flag, const std::string& dir,
                        const std::string& kind) -> absl::StatusOr<agents::Manifest> {
     absl::StatusOr<agents::Manifest> m = agents::ReadManifest(dir);
@@ -130,70 +150,107 @@ int RunRmm(RmmFlags& f) {
     }
     return m;
   };
+  SelfPlay p;
   absl::StatusOr<agents::Manifest> nav_m = checkpoint("--navigator", f.navigator, "navigator");
-  if (!nav_m.ok()) return Fail(nav_m.status());
+  if (!nav_m.ok()) return nav_m.status();
   absl::StatusOr<agents::Manifest> spk_m = checkpoint("--speaker", f.speaker, "speaker");
-  if (!spk_m.ok()) return Fail(spk_m.status());
+  if (!spk_m.ok()) return spk_m.status();
   absl::StatusOr<agents::Vocab> vocab = agents::Vocab::Load(f.navigator + "/vocab.txt");
-  if (!vocab.ok()) return Fail(vocab.status());
+  if (!vocab.ok()) return vocab.status();
   absl::StatusOr<agents::Vocab> spk_vocab = agents::Vocab::Load(f.speaker + "/vocab.txt");
-  if (!spk_vocab.ok()) return Fail(spk_vocab.status());
+  if (!spk_vocab.ok()) return spk_vocab.status();
   if (vocab->tokens() != spk_vocab->tokens()) {
-    return Fail(absl::InvalidArgumentError(absl::StrCat(
+    return absl::InvalidArgumentError(absl::StrCat(
         "--navigator ", f.navigator, " (", vocab->size(), " words) and --speaker ", f.speaker, " (", spk_vocab->size(),
-        " words) have different vocabularies: pretrain both with the same --vocab")));
+        " words) have different vocabularies: pretrain both with the same --vocab"));
   }
   if (f.history_name.empty()) f.history_name = nav_m->history;
   absl::StatusOr<History> history = agents::ParseHistory(f.history_name);
-  if (!history.ok()) return Fail(absl::InvalidArgumentError(absl::StrCat("--history: ", history.status().message())));
+  if (!history.ok()) return absl::InvalidArgumentError(absl::StrCat("--history: ", history.status().message()));
   if (f.history_name != nav_m->history) {
-    return Fail(absl::InvalidArgumentError(absl::StrCat("--history ", f.history_name, ": --navigator ", f.navigator,
-                                                        " was pretrained under ", nav_m->history)));
+    return absl::InvalidArgumentError(absl::StrCat("--history ", f.history_name, ": --navigator ", f.navigator,
+                                                   " was pretrained under ", nav_m->history));
   }
   absl::StatusOr<std::shared_ptr<const sim::World>> world =
       sim::LoadWorld({.connectivity_dir = f.data + "/matterport/connectivity", .annotations_dir = f.data + "/cvdn"});
-  if (!world.ok()) return Fail(world.status());
+  if (!world.ok()) return world.status();
   absl::StatusOr<std::unique_ptr<sim::FeatureStore>> loaded = Features(*world, f.features_tsv);
-  if (!loaded.ok()) return Fail(loaded.status());
+  if (!loaded.ok()) return loaded.status();
   std::shared_ptr<const sim::FeatureStore> features = *std::move(loaded);
   for (const auto& [flag, m] : {std::pair{"--navigator", &*nav_m}, std::pair{"--speaker", &*spk_m}}) {
     if (m->sizes.feature != features->dim()) {
-      return Fail(absl::InvalidArgumentError(absl::StrCat(flag, ": trained on ", m->sizes.feature, "-d ", m->feature_kind,
-                                                          " features, these are ", features->dim(), "-d ",
-                                                          features->kind())));
+      return absl::InvalidArgumentError(absl::StrCat(flag, ": trained on ", m->sizes.feature, "-d ", m->feature_kind,
+                                                     " features, these are ", features->dim(), "-d ", features->kind()));
     }
   }
   absl::StatusOr<agents::AnswerViews> views = agents::CheckpointAnswerViews(f.speaker, *spk_m, features.get());
-  if (!views.ok()) return Fail(views.status());
+  if (!views.ok()) return views.status();
   if (f.episode_files.empty()) f.episode_files.push_back(f.data + "/cvdn/train.json");
   if (f.speaker_files.empty()) f.speaker_files = f.episode_files;
   if (f.val_file.empty() && std::filesystem::exists(f.data + "/cvdn/val_seen.json")) f.val_file = f.data + "/cvdn/val_seen.json";
   absl::StatusOr<std::vector<sim::Episode>> train = LoadAll(f.episode_files, **world);
-  if (!train.ok()) return Fail(train.status());
+  if (!train.ok()) return train.status();
   absl::StatusOr<std::vector<sim::Episode>> val =
       f.val_file.empty() ? std::vector<sim::Episode>{} : LoadAll({f.val_file}, **world);
-  if (!val.ok()) return Fail(val.status());
+  if (!val.ok()) return val.status();
   absl::StatusOr<std::vector<sim::Episode>> speaker_eps = LoadAll(f.speaker_files, **world);
-  if (!speaker_eps.ok()) return Fail(speaker_eps.status());
+  if (!speaker_eps.ok()) return speaker_eps.status();
   absl::StatusOr<std::vector<agents::SpeakerExample>> speaker_examples =
       agents::SpeakerExamples(*speaker_eps, **world, *features, *vocab, *views);
-  if (!speaker_examples.ok()) return Fail(speaker_examples.status());
-  agents::Navigator navigator(nav_m->sizes);
-  if (absl::Status st = agents::LoadWeights(f.navigator, *navigator); !st.ok()) return Fail(st);
-  agents::Speaker speaker(spk_m->sizes);
-  if (absl::Status st = agents::LoadWeights(f.speaker, *speaker); !st.ok()) return Fail(st);
+  if (!speaker_examples.ok()) return speaker_examples.status();
   nav_m->init = f.navigator;
   spk_m->init = f.speaker;
+  p.world = *world;
+  p.features = features;
+  p.navigator_manifest = *nav_m;
+  p.speaker_manifest = *spk_m;
+  p.vocab = std::make_unique<agents::Vocab>(*std::move(vocab));
+  p.history = *history;
+  p.train = *std::move(train);
+  p.val = *std::move(val);
+  p.speaker_examples = *std::move(speaker_examples);
+  return p;
+}
+
+absl::StatusOr<std::unique_ptr<agents::RmmTrainer>> MakeTrainer(RmmFlags& f, SelfPlay& p) {
+  agents::Navigator navigator(p.navigator_manifest.sizes);
+  if (absl::Status st = agents::LoadWeights(f.navigator, *navigator); !st.ok()) return st;
+  agents::Speaker speaker(p.speaker_manifest.sizes);
+  if (absl::Status st = agents::LoadWeights(f.speaker, *speaker); !st.ok()) return st;
   f.options.out = f.out;
-  f.options.history = *history;
+  f.options.history = p.history;
   f.options.game.set_branches(f.branches);
   f.options.train_speaker = !f.no_speaker;
-  f.options.data_description = absl::StrCat(f.data, ": ", absl::StrJoin(f.episode_files, ", "), " (RMM)");
-  std::cerr << "navchat-train: RMM on " << train->size() << " games, validating on " << val->size() << ", "
-            << speaker_examples->size() << " speaker examples\n";
-  absl::StatusOr<std::unique_ptr<agents::RmmTrainer>> trainer = agents::RmmTrainer::Create(
-      *world, features, *std::move(train), *std::move(val), *std::move(speaker_examples), std::move(navigator), *nav_m,
-      std::move(speaker), *spk_m, *std::move(vocab), f.options);
+  f.options.data_description = absl::StrCat(f.data, ": ", absl::StrJoin(f.episode_files, ", "));
+  return agents::RmmTrainer::Create(p.world, p.features, p.train, p.val, p.speaker_examples, std::move(navigator),
+                                    p.navigator_manifest, std::move(speaker), p.speaker_manifest, *p.vocab, f.options);
+}
+
+// `rmm`: self-play fine-tuning of a pretrained navigator and speaker (agents/rmm.h).
+int RunRmm(RmmFlags& f) {
+  // Data-parallel when a world of more than one is asked for (torchrun's variables or the flags);
+  // joined before the data loads, so a rank that cannot reach the store fails at once.
+  absl::StatusOr<agents::DistributedOptions> dist =
+      agents::DistributedFromEnvironment(f.master_addr, f.master_port, f.rank, f.world_size);
+  if (!dist.ok()) return Fail(dist.status());
+  dist->rendezvous_timeout = std::chrono::milliseconds(static_cast<int64_t>(f.rendezvous_timeout * 1000));
+  std::unique_ptr<agents::DataParallel> dp;
+  if (dist->world_size > 1) {
+    if (f.options.batch % dist->world_size != 0) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat("--batch ", f.options.batch, ": must split evenly over ",
+                                                          dist->world_size, " ranks")));
+    }
+    absl::StatusOr<std::unique_ptr<agents::DataParallel>> joined = agents::DataParallel::Connect(*dist);
+    if (!joined.ok()) return Fail(joined.status());
+    dp = *std::move(joined);
+    std::cerr << "navchat-train: rank " << dp->rank() << " of " << dp->world_size() << " joined at "
+              << dist->master_addr << ":" << dist->master_port << "\n";
+  }
+  absl::StatusOr<SelfPlay> p = LoadSelfPlay(f);
+  if (!p.ok()) return Fail(p.status());
+  std::cerr << "navchat-train: RMM on " << p->train.size() << " games, validating on " << p->val.size() << ", "
+            << p->speaker_examples.size() << " speaker examples\n";
+  absl::StatusOr<std::unique_ptr<agents::RmmTrainer>> trainer = MakeTrainer(f, *p);
   if (!trainer.ok()) return Fail(trainer.status());
   absl::Status st = (*trainer)->Run([](const agents::RmmLog& l) {
     nlohmann::json j = {{"iteration", l.iteration}, {"loss", l.loss}, {"ce", l.ce}, {"actor", l.actor},
@@ -203,12 +260,140 @@ int RunRmm(RmmFlags& f) {
     if (l.val_gp) j["val_gp"] = *l.val_gp;
     std::cout << j.dump() << std::endl;
     std::cerr << "navchat-train: iteration " << l.iteration << " play: " << l.play_usage << '\n';
-  });
+  }, dp.get());
   if (!st.ok()) return Fail(st);
   std::cout << nlohmann::json{{"done", f.out}}.dump() << std::endl;
   return 0;
 }
 
+struct DaFlags {
+  int rollouts = 3, games = 0, chunk = 16, log_every = 100;
+  double lambda = 0.1;
+};
+
+// `da`: the data-augmentation baseline (paper §4): each training game played with the speaker's
+// dialogue and `rollouts` rollouts at each question (one argmax, the rest sampled), the best by the
+// simulator's goal progress kept; its exchanges become navigator examples, trained on for one epoch
+// with loss lambda·generated + (1 − lambda)·original. The generated examples are kept in OUT.games.jsonl
+// (one line a game), so an interrupted run goes on where it stopped.
+int RunDa(RmmFlags& f, const DaFlags& d) {
+  absl::StatusOr<SelfPlay> p = LoadSelfPlay(f);
+  if (!p.ok()) return Fail(p.status());
+  f.branches = 1;
+  f.no_speaker = true;
+  f.options.game.set_rollouts(d.rollouts);
+  absl::StatusOr<std::unique_ptr<agents::RmmTrainer>> made = MakeTrainer(f, *p);
+  if (!made.ok()) return Fail(made.status());
+  agents::RmmTrainer& trainer = **made;
+  std::vector<const sim::Episode*> games;
+  for (const sim::Episode& ep : p->train) {
+    if (d.games > 0 && static_cast<int>(games.size()) >= d.games) break;
+    games.push_back(&ep);
+  }
+  absl::flat_hash_map<std::string, const sim::Episode*> by_id;
+  for (const sim::Episode* ep : games) by_id[ep->view.id] = ep;
+  const std::string games_file = f.out + ".games.jsonl";
+  std::vector<agents::NavExample> generated;
+  absl::flat_hash_set<std::string> done;
+  auto add = [&](const nlohmann::json& j) -> absl::Status {
+    auto it = by_id.find(j.value("game", ""));
+    if (it == by_id.end()) return absl::OkStatus();  // not among this run's games
+    const sim::Scene* scene = p->world->Find(it->second->view.scan);
+    for (const nlohmann::json& e : j.at("examples")) {
+      const std::optional<int> start = scene->Find(e.at("start").get<std::string>());
+      if (!start) return absl::InvalidArgumentError(absl::StrCat(games_file, ": game ", it->first, ": unknown start"));
+      std::vector<int64_t> history = e.at("history").get<std::vector<int64_t>>();  // without its padding
+      if (history.size() > static_cast<size_t>(agents::kHistoryLength)) {
+        return absl::InvalidArgumentError(absl::StrCat(games_file, ": game ", it->first, ": a history of ", history.size(), " ids"));
+      }
+      history.resize(agents::kHistoryLength, 0);
+      generated.push_back({e.at("id").get<std::string>(), scene, *start, e.at("heading").get<double>(),
+                           it->second->goal.end_viewpoints, std::move(history)});
+    }
+    done.insert(it->first);
+    return absl::OkStatus();
+  };
+  if (f.options.resume) {
+    std::ifstream in(games_file);
+    int line_no = 0;
+    for (std::string line; std::getline(in, line);) {
+      ++line_no;
+      const nlohmann::json j = nlohmann::json::parse(line, nullptr, false);
+      if (j.is_discarded()) continue;  // a line cut short by an interruption
+      try {
+        if (absl::Status st = add(j); !st.ok()) return Fail(st);
+      } catch (const std::exception& e) {
+        return Fail(absl::InvalidArgumentError(absl::StrCat(games_file, ":", line_no, ": ", e.what())));
+      }
+    }
+  } else {
+    std::ofstream(games_file, std::ios::trunc);
+  }
+  std::vector<const sim::Episode*> todo;
+  for (const sim::Episode* ep : games) {
+    if (!done.contains(ep->view.id)) todo.push_back(ep);
+  }
+  std::cerr << "navchat-train: DA: " << games.size() << " games (" << done.size() << " generated before), "
+            << d.rollouts << " rollouts a question, lambda " << d.lambda << "\n";
+  v1::GameOptions options = trainer.options().game;
+  options.set_branches(1);
+  options.set_rollouts(d.rollouts);
+  const auto t0 = std::chrono::steady_clock::now();
+  for (size_t from = 0; from < todo.size(); from += static_cast<size_t>(d.chunk)) {
+    const std::vector<const sim::Episode*> chunk(todo.begin() + from,
+                                                 todo.begin() + std::min(todo.size(), from + static_cast<size_t>(d.chunk)));
+    std::vector<uint64_t> seeds;
+    for (const sim::Episode* ep : chunk) seeds.push_back(navchat::engine::MixSeed(f.options.seed, {37, std::hash<std::string>{}(ep->view.id)}));
+    absl::StatusOr<std::vector<v1::GameRecord>> records = trainer.Play(chunk, options, seeds, false);
+    if (!records.ok()) return Fail(records.status());
+    std::ofstream out(games_file, std::ios::app);
+    for (size_t k = 0; k < chunk.size(); ++k) {
+      absl::StatusOr<std::vector<agents::NavExample>> ex = trainer.Examples(*chunk[k], (*records)[k]);
+      if (!ex.ok()) return Fail(ex.status());
+      nlohmann::json j = {{"game", chunk[k]->view.id}, {"gp", (*records)[k].score().goal_progress()},
+                          {"examples", nlohmann::json::array()}};
+      for (const agents::NavExample& e : *ex) {
+        j["examples"].push_back({{"id", e.id}, {"start", e.scene->viewpoint(e.start).id}, {"heading", e.heading},
+                                 {"history", std::vector<int64_t>(e.history.begin(),
+                                                                  std::find(e.history.begin(), e.history.end(), 0))}});
+      }
+      out << j.dump() << '\n';
+      generated.insert(generated.end(), ex->begin(), ex->end());
+    }
+    out.flush();
+    std::cout << nlohmann::json{{"generated_games", from + chunk.size()}, {"of", todo.size()},
+                                {"examples", generated.size()},
+                                {"seconds", std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count()}}
+                     .dump()
+              << std::endl;
+  }
+  if (generated.empty()) return Fail(absl::FailedPreconditionError("DA: the games generated no exchanges"));
+  const std::vector<agents::NavExample> original =
+      agents::NavigatorExamples(p->train, *p->world, *p->vocab, p->history, agents::ExampleStarts::kExchange);
+  agents::TrainOptions t;
+  t.batch = f.options.batch;
+  t.iterations = static_cast<int>((generated.size() + t.batch - 1) / t.batch);  // one epoch
+  t.learning_rate = f.options.navigator_lr;
+  t.seed = f.options.seed;
+  t.log_every = d.log_every;
+  t.out = f.out;
+  t.resume = f.options.resume;
+  t.examples = p->navigator_manifest.examples;
+  t.init = f.navigator;
+  t.data_description = absl::StrCat(f.data, ": ", absl::StrJoin(f.episode_files, ", "), " + DA (", generated.size(),
+                                    " generated exchanges, lambda ", d.lambda, ")");
+  std::cerr << "navchat-train: DA: " << generated.size() << " generated and " << original.size()
+            << " original examples, " << t.iterations << " iterations\n";
+  absl::StatusOr<double> loss = agents::TrainNavigatorMixed(
+      trainer.navigator(), *p->vocab, *p->features, generated, original, d.lambda, t, p->history,
+      [](const agents::TrainLog& l) {
+        std::cout << nlohmann::json{{"iteration", l.iteration}, {"loss", l.loss}, {"examples_per_s", l.examples_per_second}}.dump()
+                  << std::endl;
+      });
+  if (!loss.ok()) return Fail(loss.status());
+  std::cout << nlohmann::json{{"done", f.out}, {"loss", *loss}}.dump() << std::endl;
+  return 0;
+}
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -240,6 +425,7 @@ int main(int argc, char** argv) {
   bleu->add_option("--episodes", bleu_files, "CVDN or NDH files whose exchanges to speak")->required();
   bleu->add_option("--features", bleu_features, "precomputed-feature TSV (default: semantic features)");
   RmmFlags rf;
+  int max_actions = 0, ask_every = 0, rollouts = 0;
   auto* rmm = app.add_subcommand("rmm", "RMM: self-play with branch rollouts, A2C + CE for the navigator, CE + policy "
                                         "gradient for the speaker (from pretrained checkpoints)");
   rmm->add_option("--data", rf.data, "data root (matterport/connectivity, cvdn/)")->required();
@@ -267,11 +453,45 @@ int main(int argc, char** argv) {
   rmm->add_option("--speaker-ce-weight", rf.options.weights.speaker_ce)->capture_default_str();
   rmm->add_option("--speaker-pg-weight", rf.options.weights.speaker_pg)->capture_default_str();
   rmm->add_flag("--no-speaker", rf.no_speaker, "keep the speaker fixed (navigator only)");
+  rmm->add_option("--max-actions", max_actions, "actions a game (0: the engine's 80)");
+  rmm->add_option("--ask-every", ask_every, "actions between questions (0: the engine's 4)");
+  rmm->add_option("--rollouts", rollouts, "action rollouts a question-answer pair (0: N)");
   rmm->add_option("--max-batch", rf.options.max_batch, "rows a batched decoder step or encoding holds (<= 1: none)")
       ->capture_default_str();
   rmm->add_flag("--resume", rf.options.resume, "continue the run in --out from its last checkpoint");
+  rmm->add_option("--master-addr", rf.master_addr, "data-parallel: the rendezvous host (default $MASTER_ADDR, 127.0.0.1)");
+  rmm->add_option("--master-port", rf.master_port, "data-parallel: its port (default $MASTER_PORT, 29500)");
+  rmm->add_option("--rank", rf.rank, "data-parallel: this process's rank (default $RANK, 0)");
+  rmm->add_option("--world-size", rf.world_size, "data-parallel: how many ranks (default $WORLD_SIZE, 1)");
+  rmm->add_option("--rendezvous-timeout", rf.rendezvous_timeout, "data-parallel: seconds to wait for the store and the "
+                  "other ranks")->capture_default_str();
+  RmmFlags df;
+  DaFlags da_flags;
+  auto* da = app.add_subcommand("da", "the data-augmentation baseline: games with the speaker's dialogue, the best of "
+                                      "--rollouts by goal progress, one epoch of lambda*generated + (1-lambda)*original");
+  da->add_option("--data", df.data, "data root (matterport/connectivity, cvdn/)")->required();
+  da->add_option("--navigator", df.navigator, "pretrained navigator checkpoint (the one trained on)")->required();
+  da->add_option("--speaker", df.speaker, "pretrained speaker checkpoint (questioner and guide)")->required();
+  da->add_option("--out", df.out, "the navigator checkpoint (generated examples in OUT.games.jsonl)")->required();
+  da->add_option("--history", df.history_name, "target | last-qa | all (default: the navigator's own)");
+  da->add_option("--episodes", df.episode_files, "training games (default DATA/cvdn/train.json)");
+  da->add_option("--features", df.features_tsv, "precomputed-feature TSV (default: semantic features)");
+  da->add_option("--rollouts", da_flags.rollouts, "rollouts a question (one argmax, the rest sampled)")->capture_default_str();
+  da->add_option("--lambda", da_flags.lambda, "weight of the generated examples' loss")->capture_default_str();
+  da->add_option("--games", da_flags.games, "the first K training games (0: all)")->capture_default_str();
+  da->add_option("--batch", df.options.batch)->capture_default_str();
+  da->add_option("--lr", df.options.navigator_lr)->capture_default_str();
+  da->add_option("--seed", df.options.seed)->capture_default_str();
+  da->add_option("--log-every", da_flags.log_every)->capture_default_str();
+  da->add_flag("--resume", df.options.resume, "keep the games generated before and the last checkpoint");
   CLI11_PARSE(app, argc, argv);
-  if (*rmm) return RunRmm(rf);
+  if (*rmm) {
+    rf.options.game.set_max_actions(max_actions);
+    rf.options.game.set_ask_every(ask_every);
+    rf.options.game.set_rollouts(rollouts);
+    return RunRmm(rf);
+  }
+  if (*da) return RunDa(df, da_flags);
   if (*bleu) return RunBleu(bleu_data, bleu_speaker, bleu_files, bleu_features);
   Common& c = *navigator ? nav : spk;
 

@@ -553,7 +553,8 @@ template <typename Example, typename Step>
 absl::StatusOr<double> Loop(torch::nn::Module& model, torch::optim::Optimizer& optimizer, const Vocab& vocab,
                             const std::vector<Example>& examples, const TrainOptions& o, Manifest manifest,
                             const std::function<void(const TrainLog&)>& log, Step step,
-                            const std::function<void()>& after_backward = nullptr) {
+                            const std::function<void()>& after_backward = nullptr,
+                            const std::function<void(int)>& on_start = nullptr) {
   if (examples.empty()) return absl::InvalidArgumentError("training data: no examples");
   if (o.batch < 1 || o.iterations < 0 || o.log_every < 1) {
     return absl::InvalidArgumentError("batch and log_every must be >= 1, iterations >= 0");
@@ -570,6 +571,7 @@ absl::StatusOr<double> Loop(torch::nn::Module& model, torch::optim::Optimizer& o
   }
   Batcher batcher(examples.size(), o.seed);
   batcher.Skip(static_cast<size_t>(start), static_cast<size_t>(o.batch));
+  if (on_start) on_start(start);
   double window = 0, last = 0;
   int in_window = 0;
   auto t0 = std::chrono::steady_clock::now();
@@ -613,6 +615,29 @@ absl::StatusOr<double> TrainNavigator(Navigator& model, const Vocab& vocab, cons
   return Loop(*model, optimizer, vocab, examples, o, m, log, [&](const std::vector<const NavExample*>& batch) {
     return Rollout(model, features, batch, o.feedback, o.max_steps, /*with_loss=*/true, &rng).loss;
   });
+}
+
+absl::StatusOr<double> TrainNavigatorMixed(Navigator& model, const Vocab& vocab, const sim::FeatureStore& features,
+                                           const std::vector<NavExample>& generated,
+                                           const std::vector<NavExample>& original, double lambda,
+                                           const TrainOptions& o, History history,
+                                           const std::function<void(const TrainLog&)>& log) {
+  if (lambda < 0 || lambda > 1) return absl::InvalidArgumentError(absl::StrCat("lambda ", lambda, ": expected 0..1"));
+  if (original.empty()) return absl::InvalidArgumentError("original data: no examples");
+  torch::manual_seed(o.seed);
+  torch::Generator rng = at::detail::createCPUGenerator(o.seed);
+  torch::optim::Adam optimizer(model->parameters(), torch::optim::AdamOptions(o.learning_rate).weight_decay(o.weight_decay));
+  Manifest m{"navigator", model->sizes, features.kind(), std::string(HistoryName(history)), o.data_description, o.seed,
+             0, "", o.examples, o.init};
+  // The original batches follow their own shuffled order, from the same seed (so a resume finds them).
+  auto originals = std::make_shared<Batcher>(original.size(), o.seed + 1);
+  return Loop(*model, optimizer, vocab, generated, o, m, log, [&](const std::vector<const NavExample*>& batch) {
+    std::vector<const NavExample*> human;
+    for (size_t k : originals->Next(batch.size())) human.push_back(&original[k]);
+    const torch::Tensor gen = Rollout(model, features, batch, o.feedback, o.max_steps, /*with_loss=*/true, &rng).loss;
+    const torch::Tensor orig = Rollout(model, features, human, o.feedback, o.max_steps, /*with_loss=*/true, &rng).loss;
+    return lambda * gen + (1 - lambda) * orig;
+  }, nullptr, [&](int start) { originals->Skip(static_cast<size_t>(start), static_cast<size_t>(o.batch)); });
 }
 
 absl::StatusOr<double> TrainSpeaker(Speaker& model, const Vocab& vocab, const std::vector<SpeakerExample>& examples,

@@ -147,6 +147,14 @@ struct TrainLog {
 absl::StatusOr<double> TrainNavigator(Navigator& model, const Vocab& vocab, const sim::FeatureStore& features,
                                       const std::vector<NavExample>& examples, const TrainOptions& options,
                                       History history, const std::function<void(const TrainLog&)>& log);
+// The data-augmentation baseline's training (paper §4): one pass over `generated` in batches, each
+// batch's loss lambda·CE(generated batch) + (1 − lambda)·CE(a batch of `original`), as TrainNavigator
+// otherwise (iterations: options.iterations; checkpoints, resume and logs alike).
+absl::StatusOr<double> TrainNavigatorMixed(Navigator& model, const Vocab& vocab, const sim::FeatureStore& features,
+                                           const std::vector<NavExample>& generated,
+                                           const std::vector<NavExample>& original, double lambda,
+                                           const TrainOptions& options, History history,
+                                           const std::function<void(const TrainLog&)>& log);
 absl::StatusOr<double> TrainSpeaker(Speaker& model, const Vocab& vocab, const std::vector<SpeakerExample>& examples,
                                     const TrainOptions& options, const std::string& feature_kind,
                                     const std::function<void(const TrainLog&)>& log);
