@@ -368,6 +368,7 @@ absl::StatusOr<GameLosses> RmmTrainer::Losses(const sim::Episode& ep, const v1::
       }
     }
     if (stopped) values[T] = torch::zeros({});
+    for (const torch::Tensor& lp : log_probs) out.log_probs.push_back(lp.item<double>());
     for (int t = 0; t < T; ++t) {
       // The goal progress of action t: the evaluator's GP at the trajectory point it reached, less the
       // one before (a stop or a turn adds a point where the navigator stands; a stop none).
@@ -376,7 +377,10 @@ absl::StatusOr<GameLosses> RmmTrainer::Losses(const sim::Episode& ep, const v1::
       const double reward = actions[t] == sim::Action::kStop ? 0.0 : score.gp_per_point(p + 1) - score.gp_per_point(p);
       const torch::Tensor advantage = reward + values[t + 1] - values[t];
       out.actor = out.actor - advantage.detach() * log_probs[t];
-      out.critic = out.critic + 0.5 * advantage.pow(2);
+      // ½A² with A's bootstrap V(I_{t+1}) a target (the TD(0) semi-gradient): the residual gradient
+      // through V(I_{t+1}) too let an untrained critic's values drift negative, which rewards stopping.
+      const torch::Tensor td = reward + values[t + 1].detach() - values[t];
+      out.critic = out.critic + 0.5 * td.pow(2);
     }
   }
   // The speaker: at each branched question, the chosen branch's question and answer by its advantage,
@@ -482,7 +486,9 @@ absl::StatusOr<RmmLog> RmmTrainer::Iterate(int iteration, int rank, int world_si
     const auto f0 = std::chrono::steady_clock::now();
     absl::StatusOr<GameLosses> l = Losses(*mine[g], (*records)[g]);
     if (!l.ok()) return l.status();
-    torch::Tensor total = o_.weights.ce * l->ce + o_.weights.actor * l->actor + o_.weights.critic * l->critic;
+    // The actor waits for the critic: its first critic_warmup iterations learn the values only.
+    const double actor = iteration > o_.critic_warmup ? o_.weights.actor : 0.0;
+    torch::Tensor total = o_.weights.ce * l->ce + actor * l->actor + o_.weights.critic * l->critic;
     log.ce += l->ce.item<double>() / share;
     log.actor += l->actor.item<double>() / share;
     log.critic += l->critic.item<double>() / share;

@@ -3,7 +3,8 @@
 // in-process core by default, or a running navchat-sim — with branch rollouts chosen by the
 // simulator's own goal progress. Then, on the followed trajectory, with gradients:
 //   navigator: ce·J_CE + actor·(−Σ_t A_t log π(a_t)) + critic·½ Σ_t A_t²,
-//     A_t = r_{t+1} + V(I_{t+1}) − V(I_t) (A constant in the actor term), r_{t+1} the goal progress of
+//     A_t = r_{t+1} + V(I_{t+1}) − V(I_t) (A constant in the actor term; in the critic term V(I_{t+1}) is
+//     the target, the TD(0) semi-gradient; the actor term starts after critic_warmup iterations), r_{t+1} the goal progress of
 //     action t (the evaluator's per-point GP of the game's score), V the critic on the decoder state
 //     (the critic trains its own head: the state is detached into it), V = 0 after a stop and the
 //     critic's value of the state reached when the game ran out of actions; J_CE the cross-entropy
@@ -56,6 +57,7 @@ struct RmmOptions {
   double navigator_lr = 1e-4, navigator_weight_decay = 5e-4;  // Adam, as pretraining
   double speaker_lr = 1e-4;                                   // RMSprop, clip 40, as pretraining
   bool train_speaker = true;
+  int critic_warmup = 5;     // iterations that train the critic (and CE) before the actor term starts
   int speaker_examples = 1;  // CE examples a game
   int checkpoint_every = 10;
   int val_every = 10;        // 0: never
@@ -97,6 +99,7 @@ struct GameLosses {
   int steps = 0;
   double reward = 0;                   // the game's goal progress
   std::vector<double> advantages;      // per branched question
+  std::vector<double> log_probs;       // log π(a_t) of each action as replayed (the policy as it played)
 };
 
 class DataParallel;

@@ -51,6 +51,7 @@ RmmOptions SmallOptions() {
   o.iterations = 4;
   o.max_batch = 0;  // unbatched inference: bit-for-bit repeatable games
   o.val_every = 0;
+  o.critic_warmup = 1;
   o.game.set_branches(2);
   o.game.set_rollouts(1);
   o.game.set_ask_every(3);
@@ -126,6 +127,43 @@ TEST(RmmTest, TheRlTermAloneReachesTheDecoderAndAttention) {
   pg.backward();
   EXPECT_GT(GradNorm(t.speaker()->projection->weight), 0);
   EXPECT_GT(GradNorm(t.speaker()->lstm->named_parameters()["weight_ih_l0"]), 0);
+}
+
+TEST(RmmTest, TheReplayedTrajectoryHasThePoliciesOwnLogProbabilities) {
+  // Learning replays the followed trajectory with gradients: without dropout it must be the policy
+  // that played it, action for action (each exchange's chosen branch recorded its log-probabilities).
+  for (const char* examples : {"exchange", ""}) {  // afresh at each exchange, or one state through the game
+    RmmOptions o = SmallOptions();
+    torch::manual_seed(5);
+    Navigator nav(W().sizes);
+    Speaker speaker(W().sizes);
+    Manifest nm{"navigator", W().sizes, "semantic", "all", "", 1, 0, "", examples, ""};
+    Manifest sm{"speaker", W().sizes, "semantic", "", "", 1, 0, "", "", "", "navigator+path"};
+    auto trainer = RmmTrainer::Create(W().world, W().features, W().episodes, {}, W().speaker_examples, nav, nm, speaker,
+                                      sm, W().vocab, o);
+    ASSERT_TRUE(trainer.ok()) << trainer.status();
+    RmmTrainer& t = **trainer;
+    int compared = 0;
+    for (int it = 1; it <= 6 && compared < 10; ++it) {
+      for (int k = 0; k < 2; ++k) {
+        const sim::Episode* game = t.Games(it)[k];
+        auto r = t.Play({game}, o.game, {t.GameSeed(it, k)}, false);
+        ASSERT_TRUE(r.ok()) << r.status();
+        t.navigator()->eval();
+        auto l = t.Losses(*game, (*r)[0]);
+        ASSERT_TRUE(l.ok()) << l.status();
+        ASSERT_EQ(static_cast<int>(l->log_probs.size()), (*r)[0].actions_size());
+        for (const v1::BranchChoice& c : (*r)[0].branch_choices()) {
+          const v1::Branch& b = c.branches(c.chosen());
+          const int at = (*r)[0].exchanges(c.exchange()).nav_idx();
+          for (int a = 0; a < c.adopted_actions(); ++a, ++compared) {
+            EXPECT_NEAR(l->log_probs[at + a], b.log_probs(a), 1e-4) << examples << ": action " << at + a;
+          }
+        }
+      }
+    }
+    EXPECT_GE(compared, 10) << examples;
+  }
 }
 
 TEST(RmmTest, TheCriticsValueLossFallsOnAFixedBatch) {

@@ -450,6 +450,8 @@ int main(int argc, char** argv) {
   rmm->add_option("--ce-weight", rf.options.weights.ce)->capture_default_str();
   rmm->add_option("--actor-weight", rf.options.weights.actor)->capture_default_str();
   rmm->add_option("--critic-weight", rf.options.weights.critic)->capture_default_str();
+  rmm->add_option("--critic-warmup", rf.options.critic_warmup, "iterations that train the critic before the actor term")
+      ->capture_default_str();
   rmm->add_option("--speaker-ce-weight", rf.options.weights.speaker_ce)->capture_default_str();
   rmm->add_option("--speaker-pg-weight", rf.options.weights.speaker_pg)->capture_default_str();
   rmm->add_flag("--no-speaker", rf.no_speaker, "keep the speaker fixed (navigator only)");

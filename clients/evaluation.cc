@@ -12,11 +12,8 @@
 #include <sstream>
 #include <thread>
 
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
-
 #include "absl/container/flat_hash_map.h"
+#include "clients/plot.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
@@ -98,50 +95,12 @@ class GameLog {
 std::string Fixed(double x, int digits = 2) { return absl::StrFormat("%.*f", digits, x); }
 
 absl::Status WritePlot(const std::string& path, const EvalSummary& summary) {
-  const int W = 720, H = 440, left = 70, right = 170, top = 30, bottom = 60;
-  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
-  size_t k_max = 1;
-  double lo = 0, hi = 1;
+  std::vector<PlotSeries> series;
   for (const ConditionSummary& c : summary.conditions) {
-    k_max = std::max(k_max, c.gp_per_question.size());
-    for (double g : c.gp_per_question) {
-      lo = std::min(lo, g);
-      hi = std::max(hi, g);
-    }
+    series.push_back({HistoryConditionName(c.history), {}, c.gp_per_question});
   }
-  auto X = [&](double k) { return left + static_cast<int>((W - left - right) * (k_max <= 1 ? 0 : (k - 1) / (k_max - 1.0))); };
-  auto Y = [&](double g) { return top + static_cast<int>((H - top - bottom) * (hi - g) / (hi - lo)); };
-  cv::line(img, {left, Y(lo)}, {left, Y(hi)}, cv::Scalar(0, 0, 0));
-  cv::line(img, {left, Y(0)}, {W - right, Y(0)}, cv::Scalar(0, 0, 0));
-  for (size_t k = 1; k <= k_max; k += std::max<size_t>(1, k_max / 10)) {
-    cv::putText(img, std::to_string(k), {X(static_cast<double>(k)) - 5, H - bottom + 20}, cv::FONT_HERSHEY_SIMPLEX, 0.4,
-                cv::Scalar(0, 0, 0));
-  }
-  for (int i = 0; i <= 4; ++i) {
-    const double g = lo + (hi - lo) * i / 4;
-    cv::putText(img, Fixed(g, 1), {10, Y(g) + 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0));
-  }
-  cv::putText(img, "question", {W / 2 - 60, H - 15}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0));
-  cv::putText(img, absl::StrCat("goal progress (m), ", summary.split, ", N=", summary.branches), {left, 20},
-              cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0));
-  const cv::Scalar colours[] = {{200, 80, 30}, {40, 160, 40}, {30, 30, 200}, {140, 0, 140}};
-  int legend = 0;
-  for (const ConditionSummary& c : summary.conditions) {
-    const cv::Scalar colour = colours[legend % 4];
-    for (size_t k = 1; k < c.gp_per_question.size(); ++k) {
-      cv::line(img, {X(static_cast<double>(k)), Y(c.gp_per_question[k - 1])},
-               {X(static_cast<double>(k + 1)), Y(c.gp_per_question[k])}, colour, 2, cv::LINE_AA);
-    }
-    for (size_t k = 0; k < c.gp_per_question.size(); ++k) {
-      cv::circle(img, {X(static_cast<double>(k + 1)), Y(c.gp_per_question[k])}, 3, colour, cv::FILLED, cv::LINE_AA);
-    }
-    cv::putText(img, HistoryConditionName(c.history), {W - right + 20, top + 20 + 20 * legend}, cv::FONT_HERSHEY_SIMPLEX,
-                0.5, colour, 1, cv::LINE_AA);
-    ++legend;
-  }
-  std::vector<uchar> png;
-  if (!cv::imencode(".png", img, png)) return absl::InternalError(absl::StrCat(path, ": PNG encoding failed"));
-  return sim::WriteFileAtomically(path, absl::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+  return WriteLinePlot(path, absl::StrCat("goal progress (m), ", summary.split, ", N=", summary.branches), "question",
+                       series);
 }
 
 json OptionsJson(const v1::GameOptions& o) {

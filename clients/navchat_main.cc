@@ -1,4 +1,5 @@
 // navchat: the command line. Every subcommand prints JSON, one object per line.
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cstdio>
@@ -22,6 +23,7 @@
 #include "clients/launcher.h"
 #include "clients/map_render.h"
 #include "clients/play_commands.h"
+#include "clients/plot.h"
 #include "simulator/bleu.h"
 #include "simulator/house_gen.h"
 #include "simulator/json_util.h"
@@ -225,6 +227,40 @@ absl::StatusOr<std::vector<std::vector<std::string>>> ReadSentences(const std::s
   std::string line;
   while (std::getline(in, line)) out.push_back(sim::SplitSentence(line));
   return out;
+}
+
+int RunPlot(const std::string& series_path, const std::string& progress, const std::string& title,
+            const std::string& xlabel, const std::string& out) {
+  if (series_path.empty() == progress.empty()) return Fail(absl::InvalidArgumentError("plot: give --series or --progress"));
+  if (!progress.empty()) {
+    if (absl::Status st = clients::WriteTrainingCurve(progress, out); !st.ok()) return Fail(st);
+    Print({{"written", out}});
+    return 0;
+  }
+  absl::StatusOr<std::string> text = sim::json::ReadFile(series_path);
+  if (!text.ok()) return Fail(text.status());
+  const json j = json::parse(*text, nullptr, false);
+  if (j.is_discarded() || !j.is_object()) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat(series_path, ": not a JSON object of series")));
+  }
+  std::vector<clients::PlotSeries> series;
+  try {
+    for (const auto& [name, v] : j.items()) {
+      clients::PlotSeries s{name};
+      if (v.is_array()) {
+        s.y = v.get<std::vector<double>>();
+      } else {
+        s.x = v.at("x").get<std::vector<double>>();
+        s.y = v.at("y").get<std::vector<double>>();
+      }
+      series.push_back(std::move(s));
+    }
+  } catch (const std::exception& e) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat(series_path, ": ", e.what())));
+  }
+  if (absl::Status st = clients::WriteLinePlot(out, title, xlabel, series); !st.ok()) return Fail(st);
+  Print({{"written", out}, {"series", series.size()}});
+  return 0;
 }
 
 int RunBleu(const std::string& hyp_path, const std::string& ref_path) {
@@ -501,6 +537,15 @@ int Main(int argc, char** argv) {
   bleu->add_option("--hypotheses", bleu_hyp, "one sentence per line")->required();
   bleu->add_option("--references", bleu_ref, "one sentence per line")->required();
 
+  std::string plot_series, plot_progress, plot_out, plot_title, plot_xlabel = "x";
+  auto* plot = app.add_subcommand("plot", "Line charts as PNG: --series FILE ({\"name\": [y...] or {\"x\": [...], "
+                                          "\"y\": [...]}}) or an RMM run's --progress (its training curve)");
+  plot->add_option("--series", plot_series, "JSON object of named series");
+  plot->add_option("--progress", plot_progress, "an RMM run's progress.jsonl");
+  plot->add_option("--title", plot_title);
+  plot->add_option("--xlabel", plot_xlabel)->capture_default_str();
+  plot->add_option("--out", plot_out, "PNG file")->required();
+
   std::string sample_out;
   auto* sample = app.add_subcommand("sample", "Write the built-in sample world as data files");
   sample->add_option("--out", sample_out)->required();
@@ -567,6 +612,7 @@ int Main(int argc, char** argv) {
   if (*walk) return RunWalk(walk_data, walk_scan, walk_viewpoint, walk_heading, walk_elevation, walk_actions);
   if (*score) return RunScore(score_data, score_episodes, score_results, score_goal);
   if (*bleu) return RunBleu(bleu_hyp, bleu_ref);
+  if (*plot) return RunPlot(plot_series, plot_progress, plot_title, plot_xlabel, plot_out);
   if (*sample) {
     absl::Status st = sim::WriteSampleWorld(sample_out);
     if (!st.ok()) return Fail(st);
@@ -586,9 +632,40 @@ int RunTrain(int argc, char** argv) {
   for (int k = 1; k < argc; ++k) args.push_back(argv[k]);
   args.push_back(nullptr);
   args[0] = const_cast<char*>(path.c_str());
-  execvp(path.c_str(), args.data());
-  std::cerr << "navchat: cannot run navchat-train (looked beside navchat, in the build tree and on PATH)\n";
-  return 1;
+  std::string out;
+  for (int k = 2; k + 1 < argc; ++k) {
+    if (std::string(argv[k]) == "--out") out = argv[k + 1];
+  }
+  const bool watch = argc > 2 && std::string(argv[2]) == "rmm" && !out.empty();
+  if (!watch) {
+    execvp(path.c_str(), args.data());
+    std::cerr << "navchat: cannot run navchat-train (looked beside navchat, in the build tree and on PATH)\n";
+    return 1;
+  }
+  // An RMM run: its training curve OUT/curve.png redrawn from OUT/progress.jsonl as it grows.
+  const pid_t child = fork();
+  if (child == 0) {
+    execvp(path.c_str(), args.data());
+    std::cerr << "navchat: cannot run navchat-train (looked beside navchat, in the build tree and on PATH)\n";
+    _exit(127);
+  }
+  if (child < 0) return 1;
+  const std::string progress = out + "/progress.jsonl";
+  std::filesystem::file_time_type drawn{};
+  auto redraw = [&] {
+    std::error_code ec;
+    const auto t = std::filesystem::last_write_time(progress, ec);
+    if (ec || t == drawn) return;
+    drawn = t;
+    (void)navchat::clients::WriteTrainingCurve(progress, out + "/curve.png");
+  };
+  int status = 0;
+  for (int ticks = 1; waitpid(child, &status, WNOHANG) == 0; ++ticks) {
+    usleep(100000);
+    if (ticks % 50 == 0) redraw();  // every 5 s
+  }
+  redraw();
+  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
 }
 
 int main(int argc, char** argv) {
