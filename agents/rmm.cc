@@ -369,17 +369,26 @@ absl::StatusOr<GameLosses> RmmTrainer::Losses(const sim::Episode& ep, const v1::
     }
     if (stopped) values[T] = torch::zeros({});
     for (const torch::Tensor& lp : log_probs) out.log_probs.push_back(lp.item<double>());
+    // The goal progress of each action: the evaluator's GP at the trajectory point it reached, less the
+    // one before (a turn adds a point where the navigator stands; a stop none).
+    std::vector<double> rewards(T, 0.0);
+    for (int t = 0, p = 0; t < T; ++t) {
+      if (actions[t] == sim::Action::kStop) continue;
+      rewards[t] = score.gp_per_point(p + 1) - score.gp_per_point(p);
+      ++p;
+    }
+    // k-step advantages (the paper's "k-step TD error"): A_t = r_{t+1} + ... + r_{t+k} + V(I_{t+k}) − V(I_t),
+    // cut at the game's end; k = 1 is the one-step form.
+    const int k = o_.td_steps > 0 ? o_.td_steps : T;
     for (int t = 0; t < T; ++t) {
-      // The goal progress of action t: the evaluator's GP at the trajectory point it reached, less the
-      // one before (a stop or a turn adds a point where the navigator stands; a stop none).
-      const int p = static_cast<int>(std::count_if(actions.begin(), actions.begin() + t,
-                                                   [](sim::Action a) { return a != sim::Action::kStop; }));
-      const double reward = actions[t] == sim::Action::kStop ? 0.0 : score.gp_per_point(p + 1) - score.gp_per_point(p);
-      const torch::Tensor advantage = reward + values[t + 1] - values[t];
+      const int end = std::min(T, t + k);
+      double ret = 0;
+      for (int i = t; i < end; ++i) ret += rewards[i];
+      const torch::Tensor advantage = ret + values[end] - values[t];
       out.actor = out.actor - advantage.detach() * log_probs[t];
-      // ½A² with A's bootstrap V(I_{t+1}) a target (the TD(0) semi-gradient): the residual gradient
-      // through V(I_{t+1}) too let an untrained critic's values drift negative, which rewards stopping.
-      const torch::Tensor td = reward + values[t + 1].detach() - values[t];
+      // The critic's target is the bootstrapped return (V(I_{t+k}) detached: the semi-gradient); the
+      // residual gradient through it let an untrained critic's values drift negative.
+      const torch::Tensor td = ret + values[end].detach() - values[t];
       out.critic = out.critic + 0.5 * td.pow(2);
     }
   }
@@ -662,6 +671,12 @@ absl::Status RmmTrainer::Run(const std::function<void(const RmmLog&)>& log, Data
     std::error_code ec;
     fs::create_directories(o_.out, ec);
     if (absl::Status st = sim::WriteFileAtomically(progress, kept); !st.ok()) return st;
+  }
+  if (start == 0 && rank == 0 && o_.val_every > 0 && !impl_->val.empty() && !progress.empty()) {
+    // Where the run starts from: the pretrained pair's validation GP, as iteration 0.
+    absl::StatusOr<double> gp = Validate();
+    if (!gp.ok()) return gp.status();
+    std::ofstream(progress, std::ios::app) << nlohmann::json{{"iteration", 0}, {"val_gp", *gp}}.dump() << "\n";
   }
   for (int it = start + 1; it <= o_.iterations; ++it) {
     std::function<absl::Status(std::vector<torch::Tensor>&)> reduce;

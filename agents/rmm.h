@@ -2,9 +2,10 @@
 // trained, every game played by the one game engine (engine/game.h) over a simulator port — the
 // in-process core by default, or a running navchat-sim — with branch rollouts chosen by the
 // simulator's own goal progress. Then, on the followed trajectory, with gradients:
-//   navigator: ce·J_CE + actor·(−Σ_t A_t log π(a_t)) + critic·½ Σ_t A_t²,
-//     A_t = r_{t+1} + V(I_{t+1}) − V(I_t) (A constant in the actor term; in the critic term V(I_{t+1}) is
-//     the target, the TD(0) semi-gradient; the actor term starts after critic_warmup iterations), r_{t+1} the goal progress of
+//   navigator: ce·J_CE + actor·(−Σ_t A_t log π(a_t)) + critic·½ Σ_t A_t², with the paper's k-step
+//     advantage A_t = r_{t+1} + … + r_{t+k} + V(I_{t+k}) − V(I_t) (k = td_steps; k = 1 is
+//     r_{t+1} + V(I_{t+1}) − V(I_t)), A a constant in the actor term and V(I_{t+k}) the target in the critic
+//     term (the semi-gradient); the actor term starts after critic_warmup iterations; r_{t+1} the goal progress of
 //     action t (the evaluator's per-point GP of the game's score), V the critic on the decoder state
 //     (the critic trains its own head: the state is detached into it), V = 0 after a stop and the
 //     critic's value of the state reached when the game ran out of actions; J_CE the cross-entropy
@@ -58,6 +59,7 @@ struct RmmOptions {
   double speaker_lr = 1e-4;                                   // RMSprop, clip 40, as pretraining
   bool train_speaker = true;
   int critic_warmup = 5;     // iterations that train the critic (and CE) before the actor term starts
+  int td_steps = 20;         // k of the k-step advantage (1: one step; 0: to the game's end)
   int speaker_examples = 1;  // CE examples a game
   int checkpoint_every = 10;
   int val_every = 10;        // 0: never

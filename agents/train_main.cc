@@ -9,6 +9,8 @@
 #include "absl/container/flat_hash_map.h"
 #include "absl/container/flat_hash_set.h"
 #include "engine/game.h"
+#include "engine/grpc_ports.h"
+#include "rpc/channel.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "agents/distributed.h"
@@ -25,6 +27,7 @@ using navchat::agents::History;
 namespace agents = navchat::agents;
 namespace sim = navchat::sim;
 namespace v1 = navchat::v1;
+namespace engine = navchat::engine;
 
 int Fail(const absl::Status& st) {
   std::cerr << "navchat-train: " << st.message() << '\n';
@@ -112,6 +115,7 @@ struct RmmFlags {
   std::string data, navigator, speaker, out, features_tsv, val_file, history_name;
   std::string master_addr;
   int master_port = -1, rank = -1, world_size = -1;
+  std::string sim, sim_tokens, guide_name = "guide";
   double rendezvous_timeout = 300;
   std::vector<std::string> episode_files, speaker_files;
   int branches = 3;
@@ -212,6 +216,42 @@ absl::StatusOr<SelfPlay> LoadSelfPlay(RmmFlags& f) {
   return p;
 }
 
+// The games on a running navchat-sim (--sim): its navigator, guide and evaluator credentials from
+// --sim-tokens (navchat up's tokens.json). Checked before training: the server answers, and holds the
+// first training game and the first validation game (the ids of the --data files).
+absl::StatusOr<agents::RmmSimulator> RemoteSimulator(const RmmFlags& f, const SelfPlay& p) {
+  static std::vector<std::unique_ptr<navchat::engine::GrpcSimulator>> ports;  // live as long as the process
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> channel = navchat::rpc::MakeChannel(f.sim);
+  if (!channel.ok()) return channel.status();
+  agents::RmmSimulator out;
+  out.guide_name = f.guide_name;
+  std::vector<engine::SimulatorPort**> slots = {&out.navigator, &out.guide, &out.evaluator};
+  const char* roles[] = {"navigator", "guide", "evaluator"};
+  for (int k = 0; k < 3; ++k) {
+    absl::StatusOr<std::string> token = navchat::rpc::ReadCredential("", f.sim_tokens, roles[k]);
+    if (!token.ok()) return absl::InvalidArgumentError(absl::StrCat("--sim-tokens: ", token.status().message()));
+    ports.push_back(std::make_unique<navchat::engine::GrpcSimulator>(*channel, *token));
+    *slots[k] = ports.back().get();
+  }
+  navchat::engine::GrpcSimulator probe(*channel, *navchat::rpc::ReadCredential("", f.sim_tokens, "navigator"),
+                                       absl::Seconds(15));
+  for (const std::vector<sim::Episode>* games : {&p.train, &p.val}) {
+    if (games->empty()) continue;
+    const std::string& id = games->front().view.id;
+    absl::StatusOr<v1::Observation> o = probe.Start(id, f.guide_name);
+    if (!o.ok()) {
+      const bool away = o.status().code() == absl::StatusCode::kDeadlineExceeded ||
+                        o.status().code() == absl::StatusCode::kUnavailable;
+      return absl::Status(o.status().code(),
+                          away ? absl::StrCat("--sim ", f.sim, ": not reachable in 15 s (", o.status().message(), ")")
+                               : absl::StrCat("--sim ", f.sim, ": game ", id, " of ",
+                                              games == &p.train ? "--episodes" : "--val", ": ", o.status().message()));
+    }
+    (void)probe.Close({o->session_id()});
+  }
+  return out;
+}
+
 absl::StatusOr<std::unique_ptr<agents::RmmTrainer>> MakeTrainer(RmmFlags& f, SelfPlay& p) {
   agents::Navigator navigator(p.navigator_manifest.sizes);
   if (absl::Status st = agents::LoadWeights(f.navigator, *navigator); !st.ok()) return st;
@@ -222,8 +262,15 @@ absl::StatusOr<std::unique_ptr<agents::RmmTrainer>> MakeTrainer(RmmFlags& f, Sel
   f.options.game.set_branches(f.branches);
   f.options.train_speaker = !f.no_speaker;
   f.options.data_description = absl::StrCat(f.data, ": ", absl::StrJoin(f.episode_files, ", "));
+  std::optional<agents::RmmSimulator> remote;
+  if (!f.sim.empty()) {
+    absl::StatusOr<agents::RmmSimulator> r = RemoteSimulator(f, p);
+    if (!r.ok()) return r.status();
+    remote = *r;
+  }
   return agents::RmmTrainer::Create(p.world, p.features, p.train, p.val, p.speaker_examples, std::move(navigator),
-                                    p.navigator_manifest, std::move(speaker), p.speaker_manifest, *p.vocab, f.options);
+                                    p.navigator_manifest, std::move(speaker), p.speaker_manifest, *p.vocab, f.options,
+                                    remote);
 }
 
 // `rmm`: self-play fine-tuning of a pretrained navigator and speaker (agents/rmm.h).
@@ -450,6 +497,8 @@ int main(int argc, char** argv) {
   rmm->add_option("--ce-weight", rf.options.weights.ce)->capture_default_str();
   rmm->add_option("--actor-weight", rf.options.weights.actor)->capture_default_str();
   rmm->add_option("--critic-weight", rf.options.weights.critic)->capture_default_str();
+  rmm->add_option("--td-steps", rf.options.td_steps, "k of the k-step advantage (1: one step, 0: to the game's end)")
+      ->capture_default_str();
   rmm->add_option("--critic-warmup", rf.options.critic_warmup, "iterations that train the critic before the actor term")
       ->capture_default_str();
   rmm->add_option("--speaker-ce-weight", rf.options.weights.speaker_ce)->capture_default_str();
@@ -461,6 +510,10 @@ int main(int argc, char** argv) {
   rmm->add_option("--max-batch", rf.options.max_batch, "rows a batched decoder step or encoding holds (<= 1: none)")
       ->capture_default_str();
   rmm->add_flag("--resume", rf.options.resume, "continue the run in --out from its last checkpoint");
+  rmm->add_option("--sim", rf.sim, "play on a running navchat-sim (host:port) instead of in-process; it must hold "
+                                   "the --data files' games");
+  rmm->add_option("--sim-tokens", rf.sim_tokens, "its navigator, guide and evaluator credentials (navchat up's tokens.json)");
+  rmm->add_option("--guide-name", rf.guide_name, "the guide credential's name, which sessions name")->capture_default_str();
   rmm->add_option("--master-addr", rf.master_addr, "data-parallel: the rendezvous host (default $MASTER_ADDR, 127.0.0.1)");
   rmm->add_option("--master-port", rf.master_port, "data-parallel: its port (default $MASTER_PORT, 29500)");
   rmm->add_option("--rank", rf.rank, "data-parallel: this process's rank (default $RANK, 0)");
