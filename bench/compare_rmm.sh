@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The paper's comparison on the real houses (docs/evaluation.md#rmm-training): each MODEL — a navigator
+# The paper's comparison on the real houses (docs/evaluation.md#rmm-training-and-the-data-augmentation-baseline): each MODEL — a navigator
 # checkpoint and the speaker that asks and answers for it — played on a real split's scripted games,
 # one `navchat up` stack and one `navchat eval` each, into OUT/<split>~<model>~<guide>~N<n>~<condition>/:
 #   bench/compare_rmm.sh TRAIN_OUT OUT NAME=NAVIGATOR:SPEAKER ...

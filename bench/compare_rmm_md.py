@@ -43,43 +43,21 @@ def main():
                     counts.update(t.get("message", "").lower().split())
         words[("human", "human")] = counts
         print(f"\nhuman dialogue ({', '.join(human)}): vocabulary {len(counts)}")
-    try:
-        import cv2  # noqa: F401  (Debian's python3-opencv, when present)
-    except ImportError:
-        print("(no python3-opencv: figures skipped)", file=sys.stderr)
-        return
-    plot(os.path.join(out, "gp_per_question.png"), "goal progress (m) after each question, learned guide, N=1",
-         {f"{m} ({s})": v for (s, m), v in curves.items()}, "question")
-    plot(os.path.join(out, "word_frequency.png"), "log10 frequency of generated words by rank",
-         {f"{m} ({s})": [math.log10(c) for _, c in cnt.most_common(200)] for (s, m), cnt in words.items()}, "rank")
+    navchat = os.environ.get("NAVCHAT", "build/clients/navchat")
+    plot(navchat, os.path.join(out, "gp_per_question.png"), "goal progress (m) after each question, learned guide, N=1",
+         "question", {f"{m} ({s})": v for (s, m), v in curves.items()})
+    plot(navchat, os.path.join(out, "word_frequency.png"), "log10 frequency of the generated words by rank", "rank",
+         {f"{m} ({s})": [math.log10(c) for _, c in cnt.most_common(200)] for (s, m), cnt in words.items()})
 
 
-def plot(path, title, series, xlabel):
-    import cv2
-    import numpy as np
-    W, H, left, right, top, bottom = 760, 440, 60, 190, 40, 50
-    img = np.full((H, W, 3), 255, np.uint8)
-    vals = [v for s in series.values() for v in s]
-    if not vals:
-        return
-    lo, hi = min(0.0, min(vals)), max(vals) * 1.05 or 1.0
-    xmax = max(len(s) for s in series.values())
-    X = lambda k: int(left + (W - left - right) * (k / max(1, xmax - 1)))
-    Y = lambda v: int(H - bottom - (H - top - bottom) * (v - lo) / (hi - lo))
-    cv2.line(img, (left, Y(lo)), (left, Y(hi)), (0, 0, 0))
-    cv2.line(img, (left, Y(lo)), (W - right, Y(lo)), (0, 0, 0))
-    for k in range(5):
-        v = lo + (hi - lo) * k / 4
-        cv2.putText(img, f"{v:.1f}", (8, Y(v) + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0))
-    cv2.putText(img, title, (left, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0))
-    cv2.putText(img, xlabel, (W // 2 - 60, H - 15), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0))
-    colours = [(200, 80, 30), (40, 160, 40), (30, 30, 200), (140, 0, 140), (0, 140, 140), (90, 90, 90)]
-    for i, (name, s) in enumerate(series.items()):
-        c = colours[i % len(colours)]
-        for k in range(1, len(s)):
-            cv2.line(img, (X(k - 1), Y(s[k - 1])), (X(k), Y(s[k])), c, 2, cv2.LINE_AA)
-        cv2.putText(img, name, (W - right + 10, top + 20 + 20 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45, c, 1, cv2.LINE_AA)
-    cv2.imwrite(path, img)
+def plot(navchat, path, title, xlabel, series):
+    """Draws through `navchat plot` (OpenCV in C++; Debian's python3 has no cv2 here)."""
+    import subprocess
+    spec = path + ".json"
+    with open(spec, "w") as f:
+        json.dump(series, f)
+    subprocess.run([navchat, "plot", "--series", spec, "--title", title, "--xlabel", xlabel, "--out", path],
+                   check=True, stdout=subprocess.DEVNULL)
 
 
 if __name__ == "__main__":

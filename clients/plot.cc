@@ -20,7 +20,7 @@ double X(const PlotSeries& s, size_t k) { return s.x.empty() ? static_cast<doubl
 // Draws the series into `img`'s rectangle [x0, x0 + w) x [0, h).
 void Draw(cv::Mat& img, int x0, int w, int h, absl::string_view title, absl::string_view xlabel,
           const std::vector<PlotSeries>& series) {
-  const int left = x0 + 60, right = x0 + w - 150, top = 34, bottom = h - 50;
+  const int left = x0 + 60, right = x0 + w - 200, top = 34, bottom = h - 50;
   double xlo = 1e300, xhi = -1e300, ylo = 0, yhi = 1e-9;
   for (const PlotSeries& s : series) {
     for (size_t k = 0; k < s.y.size(); ++k) {
