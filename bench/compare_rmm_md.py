@@ -31,6 +31,22 @@ def main():
         if guide == "learned" and n == "N1":
             curves[(split, model)] = c.get("gp_per_question", [])
             words[(split, model)] = counts
+    # Runs on part of a split (N=3's first games): every model's N=1 GP on those same games, to compare.
+    gps = {}
+    for path in sorted(glob.glob(os.path.join(out, "*", "games.jsonl"))):
+        split, model, guide, n, cond = os.path.basename(os.path.dirname(path)).split("~")
+        for line in open(path):
+            g = json.loads(line)
+            if g.get("ok") and "score" in g.get("record", {}):
+                gps.setdefault((split, model, guide, n), {})[g["episode_id"]] = g["record"]["score"].get("goal_progress", 0)
+    for (split, model, guide, n), part in sorted(gps.items()):
+        if n == "N1":
+            continue
+        same = [f"{m} N1 {sum(v[e] for e in part) / len(part):.2f}" for (s2, m, g2, n2), v in sorted(gps.items())
+                if s2 == split and g2 == guide and n2 == "N1" and all(e in v for e in part)]
+        print(f"{split} {guide} guide, the {len(part)} games of {model} {n} ({sum(part.values()) / len(part):.2f} m): "
+              + ", ".join(same))
+    print()
     print("| split | model | guide | N | games | GP (m) | SR % | SPL % | BLEU Q | BLEU A | vocabulary |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
