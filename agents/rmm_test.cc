@@ -2,6 +2,7 @@
 // improves, a resumed run repeats an uninterrupted one, and bad checkpoints are refused up front.
 #include "agents/rmm.h"
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -251,6 +252,50 @@ TEST(RmmTest, AResumedRunEndsWithTheParametersOfAnUninterruptedOne) {
   EXPECT_THAT(std::string(st.message()), HasSubstr("rmm.json"));
   std::filesystem::remove_all(o.out);
   std::filesystem::remove_all(first.out);
+}
+
+TEST(RmmTest, DataAugmentationTurnsAPlayedGameIntoExamplesAndMixesTheLosses) {
+  RmmOptions o = SmallOptions();
+  o.game.set_branches(1);
+  o.game.set_rollouts(3);  // the baseline's: the best of three rollouts at each question
+  auto trainer = MakeTrainer(o);
+  ASSERT_TRUE(trainer.ok()) << trainer.status();
+  RmmTrainer& t = **trainer;
+  const sim::Episode* game = t.Games(1)[0];
+  auto r = t.Play({game}, o.game, {7}, false);
+  ASSERT_TRUE(r.ok()) << r.status();
+  auto examples = t.Examples(*game, (*r)[0]);
+  ASSERT_TRUE(examples.ok()) << examples.status();
+  ASSERT_EQ(static_cast<int>(examples->size()), (*r)[0].exchanges_size());
+  ASSERT_FALSE(examples->empty());
+  for (size_t e = 0; e < examples->size(); ++e) {
+    const NavExample& x = (*examples)[e];
+    const v1::Observation& at = (*r)[0].trajectory((*r)[0].exchanges(static_cast<int>(e)).nav_idx());
+    EXPECT_EQ(x.scene->viewpoint(x.start).id, at.viewpoint()) << "example " << e << " starts where it was asked";
+    EXPECT_EQ(x.goal, game->goal.end_viewpoints);
+    EXPECT_EQ(x.history.size(), static_cast<size_t>(kHistoryLength));
+  }
+  // Later examples hold more of the dialogue.
+  auto real = [](const NavExample& x) { return std::count_if(x.history.begin(), x.history.end(), [](int64_t id) { return id != 0; }); };
+  if (examples->size() > 1) EXPECT_GE(real(examples->back()), real(examples->front()));
+  const std::vector<NavExample> original =
+      NavigatorExamples(W().episodes, *W().world, W().vocab, History::kAllQa, ExampleStarts::kExchange);
+  TrainOptions train;
+  train.iterations = 3;
+  train.batch = 2;
+  train.log_every = 3;
+  train.out = TempDir("da");
+  EXPECT_FALSE(TrainNavigatorMixed(t.navigator(), W().vocab, *W().features, *examples, original, 1.5, train,
+                                   History::kAllQa, nullptr)
+                   .ok());
+  std::vector<TrainLog> logs;
+  auto loss = TrainNavigatorMixed(t.navigator(), W().vocab, *W().features, *examples, original, 0.1, train,
+                                  History::kAllQa, [&](const TrainLog& l) { logs.push_back(l); });
+  ASSERT_TRUE(loss.ok()) << loss.status();
+  EXPECT_TRUE(std::isfinite(*loss));
+  ASSERT_EQ(logs.size(), 1u);
+  EXPECT_TRUE(std::filesystem::exists(train.out + "/manifest.json"));
+  std::filesystem::remove_all(train.out);
 }
 
 TEST(RmmTest, CheckpointsOfTheWrongKindAreRefusedBeforeTraining) {
