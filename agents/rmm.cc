@@ -66,6 +66,15 @@ void CopyFeature(const sim::FeatureStore& features, const sim::NavState& s, floa
 
 }  // namespace
 
+std::string RmmLog::Json() const {
+  nlohmann::json j = {{"iteration", iteration}, {"games", games}, {"loss", loss}, {"ce", ce}, {"actor", actor},
+                      {"critic", critic}, {"speaker_ce", speaker_ce}, {"speaker_pg", speaker_pg}, {"reward", reward},
+                      {"advantage", advantage}, {"steps", steps}, {"play_s", play_seconds}, {"learn_s", learn_seconds},
+                      {"forward_s", forward_seconds}, {"backward_s", backward_seconds}, {"games_per_s", games_per_second}};
+  if (val_gp) j["val_gp"] = *val_gp;
+  return j.dump();
+}
+
 struct RmmTrainer::Impl {
   std::shared_ptr<const sim::World> world;
   std::shared_ptr<const sim::FeatureStore> features;
@@ -689,14 +698,7 @@ absl::Status RmmTrainer::Run(const std::function<void(const RmmLog&)>& log, Data
       l->val_gp = *gp;
     }
     if (!progress.empty()) {
-      nlohmann::json j = {{"iteration", l->iteration}, {"games", l->games}, {"loss", l->loss}, {"ce", l->ce},
-                          {"actor", l->actor}, {"critic", l->critic}, {"speaker_ce", l->speaker_ce},
-                          {"speaker_pg", l->speaker_pg}, {"reward", l->reward}, {"advantage", l->advantage},
-                          {"steps", l->steps}, {"play_s", l->play_seconds}, {"learn_s", l->learn_seconds},
-                          {"forward_s", l->forward_seconds}, {"backward_s", l->backward_seconds},
-                          {"games_per_s", l->games_per_second}};
-      if (l->val_gp) j["val_gp"] = *l->val_gp;
-      std::ofstream(progress, std::ios::app) << j.dump() << "\n";
+      std::ofstream(progress, std::ios::app) << l->Json() << "\n";
     }
     if (log) log(*l);
     if (rank == 0 && (it % o_.checkpoint_every == 0 || it == o_.iterations)) {

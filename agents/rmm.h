@@ -83,6 +83,7 @@ struct RmmLog {
   double forward_seconds = 0, backward_seconds = 0;  // of learn_seconds: the losses, their gradients
   std::string play_usage;  // where the play's time went: port calls, the navigator's batcher
   std::optional<double> val_gp;  // every val_every iterations
+  std::string Json() const;      // one line of progress.jsonl (without play_usage)
 };
 
 // Where the games are played: the ports of a simulator for navigators (sessions, forks), guides

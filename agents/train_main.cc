@@ -300,12 +300,7 @@ int RunRmm(RmmFlags& f) {
   absl::StatusOr<std::unique_ptr<agents::RmmTrainer>> trainer = MakeTrainer(f, *p);
   if (!trainer.ok()) return Fail(trainer.status());
   absl::Status st = (*trainer)->Run([](const agents::RmmLog& l) {
-    nlohmann::json j = {{"iteration", l.iteration}, {"loss", l.loss}, {"ce", l.ce}, {"actor", l.actor},
-                        {"critic", l.critic}, {"speaker_ce", l.speaker_ce}, {"speaker_pg", l.speaker_pg},
-                        {"reward", l.reward}, {"advantage", l.advantage}, {"games_per_s", l.games_per_second},
-                        {"play_s", l.play_seconds}, {"learn_s", l.learn_seconds}};
-    if (l.val_gp) j["val_gp"] = *l.val_gp;
-    std::cout << j.dump() << std::endl;
+    std::cout << l.Json() << std::endl;
     std::cerr << "navchat-train: iteration " << l.iteration << " play: " << l.play_usage << '\n';
   }, dp.get());
   if (!st.ok()) return Fail(st);
@@ -441,6 +436,20 @@ int RunDa(RmmFlags& f, const DaFlags& d) {
   std::cout << nlohmann::json{{"done", f.out}, {"loss", *loss}}.dump() << std::endl;
   return 0;
 }
+// The flags `rmm` and `da` share: the pretrained pair, the data, the run.
+void AddSelfPlayFlags(CLI::App* cmd, RmmFlags& f) {
+  cmd->add_option("--data", f.data, "data root (matterport/connectivity, cvdn/)")->required();
+  cmd->add_option("--navigator", f.navigator, "pretrained navigator checkpoint")->required();
+  cmd->add_option("--speaker", f.speaker, "pretrained speaker checkpoint (questioner and guide)")->required();
+  cmd->add_option("--history", f.history_name, "target | last-qa | all (default: the navigator's own)");
+  cmd->add_option("--episodes", f.episode_files, "training games (default DATA/cvdn/train.json)");
+  cmd->add_option("--features", f.features_tsv, "precomputed-feature TSV (default: semantic features)");
+  cmd->add_option("--batch", f.options.batch, "rmm: games an iteration; da: examples a batch")->capture_default_str();
+  cmd->add_option("--lr", f.options.navigator_lr, "navigator learning rate (Adam)")->capture_default_str();
+  cmd->add_option("--seed", f.options.seed)->capture_default_str();
+  cmd->add_flag("--resume", f.options.resume, "continue the run in --out from where it stopped");
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -475,24 +484,16 @@ int main(int argc, char** argv) {
   int max_actions = 0, ask_every = 0, rollouts = 0;
   auto* rmm = app.add_subcommand("rmm", "RMM: self-play with branch rollouts, A2C + CE for the navigator, CE + policy "
                                         "gradient for the speaker (from pretrained checkpoints)");
-  rmm->add_option("--data", rf.data, "data root (matterport/connectivity, cvdn/)")->required();
-  rmm->add_option("--navigator", rf.navigator, "pretrained navigator checkpoint")->required();
-  rmm->add_option("--speaker", rf.speaker, "pretrained speaker checkpoint (questioner and guide)")->required();
+  AddSelfPlayFlags(rmm, rf);
   rmm->add_option("--out", rf.out, "checkpoint folder: the navigator, the speaker in OUT/speaker")->required();
   rmm->add_option("--branches", rf.branches, "N: questions, answers each and rollouts each at every question")
       ->capture_default_str();
-  rmm->add_option("--history", rf.history_name, "target | last-qa | all (default: the navigator's own)");
-  rmm->add_option("--episodes", rf.episode_files, "training games (default DATA/cvdn/train.json)");
   rmm->add_option("--speaker-episodes", rf.speaker_files, "the speaker's cross-entropy dialogues (default --episodes)");
   rmm->add_option("--val", rf.val_file, "validation games (default DATA/cvdn/val_seen.json; never val_unseen or test)");
-  rmm->add_option("--features", rf.features_tsv, "precomputed-feature TSV (default: semantic features)");
   rmm->add_option("--iterations", rf.options.iterations)->capture_default_str();
-  rmm->add_option("--batch", rf.options.batch, "games an iteration")->capture_default_str();
-  rmm->add_option("--seed", rf.options.seed)->capture_default_str();
   rmm->add_option("--checkpoint-every", rf.options.checkpoint_every)->capture_default_str();
   rmm->add_option("--val-every", rf.options.val_every, "validation GP every K iterations (0: never)")->capture_default_str();
   rmm->add_option("--val-games", rf.options.val_games, "validation games played (0: all)")->capture_default_str();
-  rmm->add_option("--lr", rf.options.navigator_lr, "navigator learning rate (Adam)")->capture_default_str();
   rmm->add_option("--speaker-lr", rf.options.speaker_lr, "speaker learning rate (RMSprop)")->capture_default_str();
   rmm->add_option("--ce-weight", rf.options.weights.ce)->capture_default_str();
   rmm->add_option("--actor-weight", rf.options.weights.actor)->capture_default_str();
@@ -509,7 +510,6 @@ int main(int argc, char** argv) {
   rmm->add_option("--rollouts", rollouts, "action rollouts a question-answer pair (0: N)");
   rmm->add_option("--max-batch", rf.options.max_batch, "rows a batched decoder step or encoding holds (<= 1: none)")
       ->capture_default_str();
-  rmm->add_flag("--resume", rf.options.resume, "continue the run in --out from its last checkpoint");
   rmm->add_option("--sim", rf.sim, "play on a running navchat-sim (host:port) instead of in-process; it must hold "
                                    "the --data files' games");
   rmm->add_option("--sim-tokens", rf.sim_tokens, "its navigator, guide and evaluator credentials (navchat up's tokens.json)");
@@ -524,21 +524,12 @@ int main(int argc, char** argv) {
   DaFlags da_flags;
   auto* da = app.add_subcommand("da", "the data-augmentation baseline: games with the speaker's dialogue, the best of "
                                       "--rollouts by goal progress, one epoch of lambda*generated + (1-lambda)*original");
-  da->add_option("--data", df.data, "data root (matterport/connectivity, cvdn/)")->required();
-  da->add_option("--navigator", df.navigator, "pretrained navigator checkpoint (the one trained on)")->required();
-  da->add_option("--speaker", df.speaker, "pretrained speaker checkpoint (questioner and guide)")->required();
+  AddSelfPlayFlags(da, df);
   da->add_option("--out", df.out, "the navigator checkpoint (generated examples in OUT.games.jsonl)")->required();
-  da->add_option("--history", df.history_name, "target | last-qa | all (default: the navigator's own)");
-  da->add_option("--episodes", df.episode_files, "training games (default DATA/cvdn/train.json)");
-  da->add_option("--features", df.features_tsv, "precomputed-feature TSV (default: semantic features)");
   da->add_option("--rollouts", da_flags.rollouts, "rollouts a question (one argmax, the rest sampled)")->capture_default_str();
   da->add_option("--lambda", da_flags.lambda, "weight of the generated examples' loss")->capture_default_str();
   da->add_option("--games", da_flags.games, "the first K training games (0: all)")->capture_default_str();
-  da->add_option("--batch", df.options.batch)->capture_default_str();
-  da->add_option("--lr", df.options.navigator_lr)->capture_default_str();
-  da->add_option("--seed", df.options.seed)->capture_default_str();
   da->add_option("--log-every", da_flags.log_every)->capture_default_str();
-  da->add_flag("--resume", df.options.resume, "keep the games generated before and the last checkpoint");
   CLI11_PARSE(app, argc, argv);
   if (*rmm) {
     rf.options.game.set_max_actions(max_actions);

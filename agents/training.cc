@@ -630,14 +630,14 @@ absl::StatusOr<double> TrainNavigatorMixed(Navigator& model, const Vocab& vocab,
   Manifest m{"navigator", model->sizes, features.kind(), std::string(HistoryName(history)), o.data_description, o.seed,
              0, "", o.examples, o.init};
   // The original batches follow their own shuffled order, from the same seed (so a resume finds them).
-  auto originals = std::make_shared<Batcher>(original.size(), o.seed + 1);
+  Batcher originals(original.size(), o.seed + 1);
   return Loop(*model, optimizer, vocab, generated, o, m, log, [&](const std::vector<const NavExample*>& batch) {
     std::vector<const NavExample*> human;
-    for (size_t k : originals->Next(batch.size())) human.push_back(&original[k]);
+    for (size_t k : originals.Next(batch.size())) human.push_back(&original[k]);
     const torch::Tensor gen = Rollout(model, features, batch, o.feedback, o.max_steps, /*with_loss=*/true, &rng).loss;
     const torch::Tensor orig = Rollout(model, features, human, o.feedback, o.max_steps, /*with_loss=*/true, &rng).loss;
     return lambda * gen + (1 - lambda) * orig;
-  }, nullptr, [&](int start) { originals->Skip(static_cast<size_t>(start), static_cast<size_t>(o.batch)); });
+  }, nullptr, [&](int start) { originals.Skip(static_cast<size_t>(start), static_cast<size_t>(o.batch)); });
 }
 
 absl::StatusOr<double> TrainSpeaker(Speaker& model, const Vocab& vocab, const std::vector<SpeakerExample>& examples,
