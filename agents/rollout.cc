@@ -34,16 +34,6 @@ absl::StatusOr<T> Guarded(absl::string_view what, Body body) {
 
 }  // namespace
 
-absl::StatusOr<sim::NavState> StateOf(const sim::World& world, const v1::Observation& o) {
-  const sim::Scene* scene = world.Find(o.scan());
-  if (scene == nullptr) {
-    return absl::FailedPreconditionError(absl::StrCat("scan ", o.scan(), " is not in this agent's world (--data)"));
-  }
-  const std::optional<int> vp = scene->Find(o.viewpoint());
-  if (!vp) return absl::FailedPreconditionError(absl::StrCat("viewpoint ", o.viewpoint(), " is not in scan ", o.scan()));
-  return sim::NavState::Restore(scene, *vp, o.view_index() % sim::kHeadingSteps, o.view_index() / sim::kHeadingSteps,
-                                o.steps(), o.stopped());
-}
 
 absl::StatusOr<engine::RolloutResult> RunRollout(const NavigatorAgent& prototype, const sim::World& world,
                                                  engine::SimulatorPort& sim, engine::SimulatorPort* oracle,

@@ -9,14 +9,13 @@
 
 #include "absl/status/statusor.h"
 #include "agents/registry.h"
+#include "engine/convert.h"
 #include "engine/ports.h"
 #include "simulator/world.h"
 
 namespace navchat::agents {
 
-// The NavState an observation describes, in `world`; FailedPrecondition when the scan or viewpoint
-// is not in it.
-absl::StatusOr<sim::NavState> StateOf(const sim::World& world, const v1::Observation& observation);
+using engine::StateOf;  // engine/convert.h
 
 // Up to request.max_actions actions of a fresh clone of `prototype` on request.session, acting through
 // `sim`; fewer when it stops. An oracle agent (the teacher) follows the planner view read through

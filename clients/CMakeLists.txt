@@ -1,10 +1,18 @@
 # navchat::clients — the navchat command line and its user-facing clients: evaluation (runner and
 # writers over the game engine), replay, the launcher, maps. It reaches the services through the
 # engine's gRPC ports and rpc; simulator/ only for the offline data tools.
-add_library(navchat_clients map_render.cc evaluation.cc launcher.cc play_commands.cc plot.cc)
+# The play page (clients/human_page) compiled in as string constants.
+set(NAVCHAT_PAGE_CC ${CMAKE_CURRENT_BINARY_DIR}/human_page.cc)
+add_custom_command(OUTPUT ${NAVCHAT_PAGE_CC}
+  COMMAND ${CMAKE_COMMAND} -DDIR=${CMAKE_CURRENT_SOURCE_DIR}/human_page -DOUT=${NAVCHAT_PAGE_CC}
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/embed_page.cmake
+  DEPENDS human_page/index.html human_page/app.js human_page/app.css embed_page.cmake
+  COMMENT "human_page.cc: the play page")
+add_library(navchat_clients map_render.cc evaluation.cc launcher.cc play_commands.cc plot.cc
+  human.cc human_web.cc human_commands.cc ${NAVCHAT_PAGE_CC})
 add_library(navchat::clients ALIAS navchat_clients)
 target_link_libraries(navchat_clients PUBLIC navchat::engine navchat::rpc navchat::proto absl::statusor absl::time
-  PRIVATE ${OpenCV_LIBS} nlohmann_json::nlohmann_json CLI11::CLI11)
+  PRIVATE ${OpenCV_LIBS} nlohmann_json::nlohmann_json CLI11::CLI11 PkgConfig::httplib)
 target_include_directories(navchat_clients SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 
 add_executable(navchat navchat_main.cc)

@@ -191,15 +191,24 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
                                        "--questioner", o.questioner, "--oracle-token-file", admin_token};
   nav_args.insert(nav_args.end(), data.begin(), data.end());
   if (absl::Status st = spawn("navigator", nav_args); !st.ok()) return st;
-  std::vector<std::string> guide_args = {"--address", any, "--sim", sim, "--policy", o.guide_policy, "--token-file", guide_token};
-  guide_args.insert(guide_args.end(), data.begin(), data.end());
-  if (absl::Status st = spawn("guide", guide_args); !st.ok()) return st;
-  if (absl::Status st = spawn("coordinator", {"--address", any, "--sim", sim, "--navigator", stack->children_[1]->address(),
-                                               "--guide", stack->children_[2]->address(), "--navigator-token-file", nav_token,
-                                               "--guide-name", "guide"});
-      !st.ok()) {
-    return st;
+  if (o.human_guide.empty()) {
+    std::vector<std::string> guide_args = {"--address", any, "--sim", sim, "--policy", o.guide_policy, "--token-file", guide_token};
+    guide_args.insert(guide_args.end(), data.begin(), data.end());
+    if (absl::Status st = spawn("guide", guide_args); !st.ok()) return st;
+    stack->guide_address_ = stack->children_[2]->address();
+  } else {
+    stack->guide_address_ = o.human_guide;
   }
+  std::vector<std::string> coordinator_args = {"--address", any, "--sim", sim, "--navigator", stack->children_[1]->address(),
+                                               "--guide", stack->guide_address_, "--navigator-token-file", nav_token,
+                                               "--guide-name", "guide"};
+  if (!o.human_guide.empty()) coordinator_args.insert(coordinator_args.end(), {"--call-deadline-seconds", "900"});
+  if (absl::Status st = spawn("coordinator", coordinator_args); !st.ok()) return st;
+  const nlohmann::json addresses = {{"simulator", sim}, {"navigator", stack->children_[1]->address()},
+                                    {"guide", stack->guide_address_}, {"coordinator", stack->coordinator().address()},
+                                    {"human_guide", !o.human_guide.empty()}, {"data", o.data},
+                                    {"tokens", stack->tokens_file()}};
+  if (absl::Status st = sim::WriteFileAtomically(stack->stack_file(), addresses.dump(2) + "\n"); !st.ok()) return st;
   return stack;
 }
 

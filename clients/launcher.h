@@ -42,6 +42,9 @@ struct StackOptions {
   std::string host = "127.0.0.1";
   std::vector<std::string> hidden_splits;
   std::vector<std::string> episodes;  // SPLIT=FILE, more splits for the simulator
+  // Non-empty (HOST:PORT): a person is the guide, served there by `navchat human guide`; no guide agent
+  // is started and the coordinator's calls wait for people (15 minutes).
+  std::string human_guide;
 };
 
 struct Tokens {
@@ -57,13 +60,15 @@ class Stack {
   std::string tokens_file() const { return log_dir_ + "/tokens.json"; }
   const Child& simulator() const { return *children_[0]; }
   const Child& navigator() const { return *children_[1]; }
-  const Child& guide() const { return *children_[2]; }
-  const Child& coordinator() const { return *children_[3]; }
+  const std::string& guide_address() const { return guide_address_; }  // the agent's, or the person's
+  const Child& coordinator() const { return *children_.back(); }
+  // LOG_DIR/stack.json: the addresses, data root and tokens file (`navchat human --stack` reads it).
+  std::string stack_file() const { return log_dir_ + "/stack.json"; }
 
  private:
   std::vector<std::unique_ptr<Child>> children_;
   Tokens tokens_;
-  std::string log_dir_;
+  std::string log_dir_, guide_address_;
 };
 
 // A navchat binary: beside this executable, else in the build tree.

@@ -43,9 +43,15 @@ absl::StatusOr<std::string> RenderMapPng(const sim::Scene& scene, const MapOptio
   if (floor >= scene.num_floors()) {
     return absl::InvalidArgumentError(absl::StrCat("floor ", floor, ": scan ", scene.scan(), " has ", scene.num_floors()));
   }
+  std::vector<bool> kept(scene.num_viewpoints(), o.only.empty());
+  for (int v : o.only) {
+    if (absl::Status st = check(v, "only"); !st.ok()) return st;
+    kept[v] = true;
+  }
+  auto shown = [&](int v) { return kept[v] && scene.viewpoint(v).included && scene.viewpoint(v).floor == floor; };
   std::vector<int> on_floor;
   for (int v = 0; v < scene.num_viewpoints(); ++v) {
-    if (scene.viewpoint(v).included && scene.viewpoint(v).floor == floor) on_floor.push_back(v);
+    if (shown(v)) on_floor.push_back(v);
   }
   if (on_floor.empty()) return absl::InvalidArgumentError(absl::StrCat("floor ", floor, " has no viewpoints"));
   double x0 = 1e300, y0 = 1e300, x1 = -1e300, y1 = -1e300;
@@ -65,7 +71,7 @@ absl::StatusOr<std::string> RenderMapPng(const sim::Scene& scene, const MapOptio
   auto hull_of = [&](const std::vector<int>& vps) {
     std::vector<cv::Point> pts, hull;
     for (int v : vps) {
-      if (scene.viewpoint(v).floor != floor) continue;
+      if (!shown(v)) continue;
       const cv::Point c = px(v);
       for (int k = 0; k < 8; ++k) {  // a padded octagon around each viewpoint
         pts.emplace_back(c.x + static_cast<int>(pad * std::cos(k * M_PI / 4)), c.y + static_cast<int>(pad * std::sin(k * M_PI / 4)));
@@ -87,8 +93,8 @@ absl::StatusOr<std::string> RenderMapPng(const sim::Scene& scene, const MapOptio
   }
   for (int v : on_floor) {
     for (int u : scene.Neighbors(v)) {
-      if (u > v && scene.viewpoint(u).floor == floor) cv::line(img, px(v), px(u), cv::Scalar(150, 150, 150), 1, cv::LINE_AA);
-      if (scene.viewpoint(u).floor != floor) {  // stairs
+      if (u > v && shown(u)) cv::line(img, px(v), px(u), cv::Scalar(150, 150, 150), 1, cv::LINE_AA);
+      if (scene.viewpoint(u).floor != floor && kept[u]) {  // stairs
         cv::drawMarker(img, px(v), cv::Scalar(0, 120, 200), cv::MARKER_TRIANGLE_UP, static_cast<int>(scale * 0.6), 2);
       }
     }
@@ -112,7 +118,7 @@ absl::StatusOr<std::string> RenderMapPng(const sim::Scene& scene, const MapOptio
   for (const sim::Room& room : scene.rooms()) {
     std::vector<int> here;
     for (int v : room.viewpoints) {
-      if (scene.viewpoint(v).floor == floor) here.push_back(v);
+      if (shown(v)) here.push_back(v);
     }
     if (here.empty() || room.category.empty()) continue;
     cv::Point c(0, 0);

@@ -19,6 +19,9 @@ struct MapOptions {
   std::vector<int> goal_viewpoints;   // the goal room
   std::vector<int> planner_path;      // the guide's next hops, the current viewpoint first
   double pixels_per_metre = 50;
+  // Non-empty: draw only these viewpoints, their edges and the parts of rooms they make (the map of
+  // what a navigator has visited); the floor's extent is theirs.
+  std::vector<int> only;
 };
 
 // PNG bytes; InvalidArgument naming the floor or viewpoint when out of range.

@@ -22,6 +22,7 @@
 #include "nlohmann/json.hpp"
 #include "clients/launcher.h"
 #include "clients/map_render.h"
+#include "clients/human_commands.h"
 #include "clients/play_commands.h"
 #include "clients/plot.h"
 #include "simulator/bleu.h"
@@ -596,6 +597,7 @@ int Main(int argc, char** argv) {
 
   std::function<int()> play_command;
   clients::AddPlayCommands(app, &play_command);
+  clients::AddHumanCommands(app, &play_command);
 
   CLI11_PARSE(app, argc, argv);
   if (play_command) return play_command();

@@ -375,6 +375,8 @@ struct UpFlags {
     cmd->add_option("--navigator-policy", stack.navigator_policy, "teacher | random | forward | learned:CKPT")->capture_default_str();
     cmd->add_option("--questioner", stack.questioner, "scripted | learned:CKPT")->capture_default_str();
     cmd->add_option("--guide-policy", stack.guide_policy, "scripted | learned:CKPT")->capture_default_str();
+    cmd->add_option("--human-guide", stack.human_guide,
+                    "HOST:PORT: a person is the guide (start `navchat human guide --stack LOG_DIR` there); no guide agent");
     cmd->add_option("--log-dir", stack.log_dir, "logs, credentials and tokens.json")->capture_default_str();
     cmd->add_option("--hidden-splits", stack.hidden_splits, "splits whose goals never leave the simulator")->delimiter(',');
     cmd->add_option("--episodes", stack.episodes, "SPLIT=FILE: another split for the simulator (CVDN or NDH), repeatable");
@@ -392,8 +394,8 @@ sigset_t BlockStop() {
 
 json Addresses(const Stack& s) {
   return {{"simulator", s.simulator().address()}, {"navigator", s.navigator().address()},
-          {"guide", s.guide().address()},         {"coordinator", s.coordinator().address()},
-          {"tokens", s.tokens_file()}};
+          {"guide", s.guide_address()},           {"coordinator", s.coordinator().address()},
+          {"tokens", s.tokens_file()},            {"stack", s.stack_file()}};
 }
 
 int RunUp(const UpFlags& f) {

@@ -18,6 +18,26 @@ absl::StatusOr<Speaker> ParseSpeaker(absl::string_view name, absl::string_view f
   return absl::InvalidArgumentError(absl::StrCat(field, ": '", name, "', expected navigator or guide"));
 }
 
+void AddTurns(const std::vector<Turn>& turns, google::protobuf::RepeatedPtrField<v1::DialogTurn>* out) {
+  for (const Turn& t : turns) {
+    v1::DialogTurn* d = out->Add();
+    d->set_speaker(SpeakerName(t.speaker));
+    d->set_message(t.text);
+    d->set_nav_idx(t.nav_idx);
+  }
+}
+
+absl::StatusOr<std::vector<Turn>> ParseTurns(const google::protobuf::RepeatedPtrField<v1::DialogTurn>& turns) {
+  std::vector<Turn> out;
+  for (int i = 0; i < turns.size(); ++i) {
+    const v1::DialogTurn& t = turns[i];
+    absl::StatusOr<Speaker> speaker = ParseSpeaker(t.speaker(), absl::StrCat("dialogue[", i, "].speaker"));
+    if (!speaker.ok()) return speaker.status();
+    out.push_back({*speaker, t.message(), t.nav_idx()});
+  }
+  return out;
+}
+
 v1::AskRequest ToProto(const AskRequest& r) {
   v1::AskRequest p;
   p.set_session_id(r.session);
@@ -41,30 +61,31 @@ v1::AnswerRequest ToProto(const AnswerRequest& r) {
   p.set_n(r.n);
   p.set_temperature(r.temperature);
   p.set_seed(r.seed);
+  AddTurns(r.dialogue, p.mutable_dialogue());
   return p;
 }
 
-AnswerRequest FromProto(const v1::AnswerRequest& p) {
-  return {p.session_id(), p.target(), p.question(), std::max(1, p.n()),
-          p.temperature() > 0 ? p.temperature() : 0.6, p.seed()};
+absl::StatusOr<AnswerRequest> FromProto(const v1::AnswerRequest& p) {
+  AnswerRequest r{p.session_id(), p.target(), p.question(), std::max(1, p.n()),
+                  p.temperature() > 0 ? p.temperature() : 0.6, p.seed()};
+  absl::StatusOr<std::vector<Turn>> turns = ParseTurns(p.dialogue());
+  if (!turns.ok()) return turns.status();
+  r.dialogue = *std::move(turns);
+  return r;
 }
 
 v1::RolloutRequest ToProto(const RolloutRequest& r) {
   v1::RolloutRequest p;
   p.set_session_id(r.session);
   p.set_target(r.target);
-  for (const Turn& t : r.dialogue) {
-    v1::DialogTurn* d = p.add_dialogue();
-    d->set_speaker(SpeakerName(t.speaker));
-    d->set_message(t.text);
-    d->set_nav_idx(t.nav_idx);
-  }
+  AddTurns(r.dialogue, p.mutable_dialogue());
   p.set_history(r.history);
   p.set_state(r.state);
   p.set_max_actions(r.max_actions);
   p.set_seed(r.seed);
   p.set_sample(r.sample);
   p.set_keep_state_after(r.keep_state_after);
+  p.set_questions_left(r.questions_left);
   return p;
 }
 
@@ -72,18 +93,16 @@ absl::StatusOr<RolloutRequest> FromProto(const v1::RolloutRequest& p) {
   RolloutRequest r;
   r.session = p.session_id();
   r.target = p.target();
-  for (int i = 0; i < p.dialogue_size(); ++i) {
-    const v1::DialogTurn& t = p.dialogue(i);
-    absl::StatusOr<Speaker> speaker = ParseSpeaker(t.speaker(), absl::StrCat("dialogue[", i, "].speaker"));
-    if (!speaker.ok()) return speaker.status();
-    r.dialogue.push_back({*speaker, t.message(), t.nav_idx()});
-  }
+  absl::StatusOr<std::vector<Turn>> turns = ParseTurns(p.dialogue());
+  if (!turns.ok()) return turns.status();
+  r.dialogue = *std::move(turns);
   r.history = p.history();
   r.state = p.state();
   r.max_actions = p.max_actions();
   r.sample = p.sample();
   r.seed = p.seed();
   r.keep_state_after = p.keep_state_after();
+  r.questions_left = p.questions_left();
   return r;
 }
 
@@ -95,6 +114,7 @@ v1::RolloutResponse ToProto(const RolloutResult& r) {
   p.set_state(r.state);
   p.set_kept_state(r.kept_state);
   p.set_stopped(r.stopped);
+  p.set_ask(r.ask);
   return p;
 }
 
@@ -106,6 +126,7 @@ RolloutResult FromProto(const v1::RolloutResponse& p) {
   r.state = p.state();
   r.kept_state = p.kept_state();
   r.stopped = p.stopped();
+  r.ask = p.ask();
   return r;
 }
 
@@ -121,6 +142,17 @@ std::vector<Utterance> FromProto(const google::protobuf::RepeatedPtrField<v1::Ut
   std::vector<Utterance> out;
   for (const v1::Utterance& u : utterances) out.push_back({u.text(), u.log_prob()});
   return out;
+}
+
+absl::StatusOr<sim::NavState> StateOf(const sim::World& world, const v1::Observation& o) {
+  const sim::Scene* scene = world.Find(o.scan());
+  if (scene == nullptr) {
+    return absl::FailedPreconditionError(absl::StrCat("scan ", o.scan(), " is not in this agent's world (--data)"));
+  }
+  const std::optional<int> vp = scene->Find(o.viewpoint());
+  if (!vp) return absl::FailedPreconditionError(absl::StrCat("viewpoint ", o.viewpoint(), " is not in scan ", o.scan()));
+  return sim::NavState::Restore(scene, *vp, o.view_index() % sim::kHeadingSteps, o.view_index() / sim::kHeadingSteps,
+                                o.steps(), o.stopped());
 }
 
 }  // namespace navchat::engine

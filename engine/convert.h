@@ -10,6 +10,8 @@
 #include "engine/ports.h"
 #include "navchat/v1/agents.pb.h"
 #include "server/convert.h"
+#include "simulator/nav_state.h"
+#include "simulator/world.h"
 
 namespace navchat::engine {
 
@@ -22,15 +24,25 @@ std::string SpeakerName(Speaker speaker);
 // InvalidArgument naming `field` for anything else.
 absl::StatusOr<Speaker> ParseSpeaker(absl::string_view name, absl::string_view field);
 
+// Dialogue turns; ParseTurns: InvalidArgument naming the turn ("dialogue[i].speaker") whose speaker
+// is unknown.
+void AddTurns(const std::vector<Turn>& turns, google::protobuf::RepeatedPtrField<v1::DialogTurn>* out);
+absl::StatusOr<std::vector<Turn>> ParseTurns(const google::protobuf::RepeatedPtrField<v1::DialogTurn>& turns);
+
 v1::AskRequest ToProto(const AskRequest& request);
 AskRequest FromProto(const v1::AskRequest& request);
 v1::AnswerRequest ToProto(const AnswerRequest& request);
-AnswerRequest FromProto(const v1::AnswerRequest& request);
+// InvalidArgument naming the dialogue turn whose speaker is unknown.
+absl::StatusOr<AnswerRequest> FromProto(const v1::AnswerRequest& request);
 v1::RolloutRequest ToProto(const RolloutRequest& request);
 // InvalidArgument naming the dialogue turn whose speaker is unknown.
 absl::StatusOr<RolloutRequest> FromProto(const v1::RolloutRequest& request);
 v1::RolloutResponse ToProto(const RolloutResult& result);
 RolloutResult FromProto(const v1::RolloutResponse& response);
+
+// The NavState an observation describes, in `world`; FailedPrecondition when the scan or viewpoint
+// is not in it.
+absl::StatusOr<sim::NavState> StateOf(const sim::World& world, const v1::Observation& observation);
 
 void ToProto(const std::vector<Utterance>& utterances, google::protobuf::RepeatedPtrField<v1::Utterance>* out);
 std::vector<Utterance> FromProto(const google::protobuf::RepeatedPtrField<v1::Utterance>& utterances);

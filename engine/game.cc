@@ -8,6 +8,7 @@
 #include <numeric>
 #include <stdexcept>
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "rpc/status.h"
 #include "absl/time/clock.h"
@@ -20,7 +21,7 @@ constexpr double kTie = 1e-5;
 
 // A navigator's answer the engine can use: one observation and log-probability per action, valid
 // actions, no more than asked for.
-absl::Status CheckRollout(const RolloutResult& r, int asked) {
+absl::Status CheckRollout(const RolloutResult& r, int asked, bool may_ask = false) {
   if (r.actions.size() != r.observations.size() || r.actions.size() != r.log_probs.size()) {
     return absl::InternalError(absl::StrCat("navigator Rollout: ", r.actions.size(), " actions, ", r.observations.size(),
                                             " observations, ", r.log_probs.size(), " log-probabilities"));
@@ -28,7 +29,10 @@ absl::Status CheckRollout(const RolloutResult& r, int asked) {
   if (static_cast<int>(r.actions.size()) > asked) {
     return absl::InternalError(absl::StrCat("navigator Rollout: ", r.actions.size(), " actions, asked for at most ", asked));
   }
-  if (r.actions.empty() && !r.stopped) return absl::InternalError("navigator Rollout: no action and no stop");
+  if (r.actions.empty() && !r.stopped && !(r.ask && may_ask)) {
+    return absl::InternalError(r.ask ? "navigator Rollout: no action, and asks with no question left"
+                                     : "navigator Rollout: no action and no stop");
+  }
   for (v1::Action a : r.actions) {
     if (a == v1::ACTION_UNSPECIFIED || !v1::Action_IsValid(a)) {
       return absl::InternalError(absl::StrCat("navigator Rollout: action ", static_cast<int>(a), " is not an action"));
@@ -78,6 +82,12 @@ class GameEngine::Game {
     session_ = started->session_id();
     *record_.add_trajectory() = *started;
     absl::Status st = Loop();
+    if (!st.ok() && st.code() == absl::StatusCode::kAborted && Abandoned()) {
+      // A player left: the game so far is the record, scored as it stands.
+      record_.set_end_reason("abandoned");
+      record_.set_abandoned(std::string(st.message()));
+      st = absl::OkStatus();
+    }
     if (st.ok()) st = Finish();
     CloseQuietly({session_});
     if (!st.ok()) return st;
@@ -102,6 +112,9 @@ class GameEngine::Game {
     }
     calls++;
     us += absl::ToInt64Microseconds(absl::Now() - start);
+    if (!absl::StartsWith(what, "simulator") && StatusOf(result).code() == absl::StatusCode::kAborted) {
+      abandoned_ = true;
+    }
     if constexpr (std::is_same_v<decltype(result), absl::Status>) {
       return rpc::Annotate(result, what);
     } else {
@@ -109,6 +122,11 @@ class GameEngine::Game {
       return result;
     }
   }
+  static absl::Status StatusOf(const absl::Status& s) { return s; }
+  template <typename T>
+  static absl::Status StatusOf(const absl::StatusOr<T>& s) { return s.status(); }
+  bool Abandoned() const { return abandoned_.load(); }
+
   template <typename F>
   auto Sim(absl::string_view rpc, F f) -> decltype(f()) {
     Usage& u = e_->usage_;
@@ -161,10 +179,12 @@ class GameEngine::Game {
       RolloutRequest req = Request(session_, dialogue_, k, exchanges);
       absl::StatusOr<RolloutResult> out = Nav("Rollout", [&] { return e_->ports_.navigator->Rollout(req); });
       if (!out.ok()) return out.status();
-      if (absl::Status st = CheckRollout(*out, k); !st.ok()) return st;
+      const bool may_ask = exchanges < o_.max_exchanges();
+      if (absl::Status st = CheckRollout(*out, k, may_ask); !st.ok()) return st;
       Adopt(*out, static_cast<int>(out->actions.size()));
       state_ = out->state;
       since_question += static_cast<int>(out->actions.size());
+      if (out->ask && may_ask && !stopped_) since_question = o_.ask_every();
     }
     if (stopped_) record_.set_end_reason("stopped");
     return absl::OkStatus();
@@ -179,6 +199,7 @@ class GameEngine::Game {
     req.state = state_;
     req.max_actions = k;
     req.seed = MixSeed(o_.seed(), {3, static_cast<uint64_t>(exchange), static_cast<uint64_t>(actions_)});
+    req.questions_left = std::max(0, o_.max_exchanges() - exchange);
     return req;
   }
 
@@ -371,7 +392,8 @@ class GameEngine::Game {
 
   absl::StatusOr<std::vector<Utterance>> Answer(const std::string& question, int n, int exchange, int question_index) {
     AnswerRequest req{session_, episode_.target(), question.empty() ? "?" : question, n, o_.temperature(),
-                      MixSeed(o_.seed(), {2, static_cast<uint64_t>(exchange), static_cast<uint64_t>(question_index)})};
+                      MixSeed(o_.seed(), {2, static_cast<uint64_t>(exchange), static_cast<uint64_t>(question_index)}),
+                      dialogue_};
     Usage& u = e_->usage_;
     auto out = Count("guide Answer", u.guide_calls, u.guide_us, [&] { return e_->ports_.guide->Answer(req); });
     if (out.ok() && out->empty()) return absl::InternalError("guide Answer: no answer");
@@ -429,6 +451,7 @@ class GameEngine::Game {
   int actions_ = 0;
   bool stopped_ = false;
   std::atomic<int> calls_{0};
+  std::atomic<bool> abandoned_{false};  // a navigator or guide port answered ABORTED
 };
 
 absl::StatusOr<v1::GameRecord> GameEngine::Play(const v1::Episode& episode, const v1::GameOptions& options,

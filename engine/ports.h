@@ -47,6 +47,9 @@ struct Utterance {
   double log_prob = 0;  // the sequence's log-probability; 0 for scripted speakers
 };
 
+// A navigator or guide port answers ABORTED when its player left (a person quit, or an idle seat
+// timed out): the game ends there, recorded with end_reason "abandoned", never as a failed call.
+
 // n utterances: the first greedy, the others sampled at `temperature` from `seed`.
 struct AskRequest {
   std::string session;
@@ -63,6 +66,7 @@ struct AnswerRequest {
   int n = 1;
   double temperature = 0.6;
   uint64_t seed = 1;
+  std::vector<Turn> dialogue;  // the exchanges before this question (a person reads them)
 };
 
 struct RolloutRequest {
@@ -75,6 +79,7 @@ struct RolloutRequest {
   bool sample = false;              // sample each action from the policy (no temperature), else argmax
   uint64_t seed = 1;                // of the samples
   int keep_state_after = 0;         // > 0: also return the state after that many actions
+  int questions_left = 0;           // questions the game may still ask (a person may ask one now)
 };
 struct RolloutResult {
   std::vector<v1::Action> actions;
@@ -83,6 +88,9 @@ struct RolloutResult {
   std::string state;                         // hand back on the next call
   std::string kept_state;                    // after keep_state_after actions (when asked and reached)
   bool stopped = false;
+  // The navigator asks now, before more actions (a person chose to): the next question comes next,
+  // not after the usual spacing. Only while questions are left.
+  bool ask = false;
 };
 
 class NavigatorPort {

@@ -30,6 +30,21 @@ grpc::Status CheckText(absl::string_view field, const std::string& text, const A
   return grpc::Status::OK;
 }
 
+grpc::Status CheckDialogue(absl::string_view rpc, const google::protobuf::RepeatedPtrField<v1::DialogTurn>& dialogue,
+                           const AgentLimits& limits) {
+  if (dialogue.size() > limits.max_turns) {
+    return {grpc::StatusCode::RESOURCE_EXHAUSTED,
+            absl::StrCat(rpc, ": dialogue: ", dialogue.size(), " turns, at most ", limits.max_turns)};
+  }
+  for (int i = 0; i < dialogue.size(); ++i) {
+    if (grpc::Status st = CheckText(absl::StrCat(rpc, ": dialogue[", i, "].message"), dialogue[i].message(), limits, false);
+        !st.ok()) {
+      return st;
+    }
+  }
+  return grpc::Status::OK;
+}
+
 grpc::Status CheckCount(absl::string_view rpc, int n, const AgentLimits& limits) {
   if (n < 0 || n > limits.max_utterances) {
     return Invalid(absl::StrCat(rpc, ": n = ", n, ", expected 0..", limits.max_utterances));
@@ -77,17 +92,7 @@ grpc::Status NavigatorService::Rollout(grpc::ServerContext* context, const v1::R
     return Invalid(absl::StrCat("Rollout: keep_state_after = ", request->keep_state_after(), ", expected 0..max_actions"));
   }
   if (grpc::Status st = CheckText("Rollout: target", request->target(), limits, true); !st.ok()) return st;
-  if (request->dialogue_size() > limits.max_turns) {
-    return {grpc::StatusCode::RESOURCE_EXHAUSTED,
-            absl::StrCat("Rollout: dialogue: ", request->dialogue_size(), " turns, at most ", limits.max_turns)};
-  }
-  for (int i = 0; i < request->dialogue_size(); ++i) {
-    if (grpc::Status st = CheckText(absl::StrCat("Rollout: dialogue[", i, "].message"), request->dialogue(i).message(),
-                                    limits, false);
-        !st.ok()) {
-      return st;
-    }
-  }
+  if (grpc::Status st = CheckDialogue("Rollout", request->dialogue(), limits); !st.ok()) return st;
   if (!v1::HistoryCondition_IsValid(request->history())) {
     return Invalid(absl::StrCat("Rollout: history: ", static_cast<int>(request->history()), " is not a condition"));
   }
@@ -124,13 +129,16 @@ grpc::Status GuideService::Answer(grpc::ServerContext* context, const v1::Answer
   if (grpc::Status st = CheckText("Answer: question", request->question(), limits, true); !st.ok()) return st;
   if (grpc::Status st = CheckText("Answer: target", request->target(), limits, true); !st.ok()) return st;
   if (grpc::Status st = CheckCount("Answer", request->n(), limits); !st.ok()) return st;
+  if (grpc::Status st = CheckDialogue("Answer", request->dialogue(), limits); !st.ok()) return st;
+  absl::StatusOr<engine::AnswerRequest> req = engine::FromProto(*request);
+  if (!req.ok()) return Failed("Answer", req.status());
   absl::StatusOr<std::string> token = CallerToken(context, "Answer");
   if (!token.ok()) return rpc::ToGrpc(token.status());
   // The caller must be able to see the session itself (its owner, or an admin).
   engine::GrpcSimulator caller(simulator_, *token, limits.sim_deadline);
   engine::GrpcSimulator own(simulator_, options_.token, limits.sim_deadline);
   absl::StatusOr<std::vector<engine::Utterance>> answers =
-      RunAnswer(*guide_, *world_, caller, own, engine::FromProto(*request));
+      RunAnswer(*guide_, *world_, caller, own, *req);
   if (!answers.ok()) return Failed("Answer", answers.status());
   engine::ToProto(*answers, response->mutable_answers());
   return grpc::Status::OK;

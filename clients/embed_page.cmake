@@ -1,0 +1,11 @@
+# Writes OUT: the play page's files (DIR/index.html, app.js, app.css) as C++ string constants.
+set(content "// Generated from clients/human_page by embed_page.cmake.\nnamespace navchat::clients::human {\n")
+foreach(pair "kPageHtml;index.html" "kPageJs;app.js" "kPageCss;app.css")
+  list(GET pair 0 name)
+  list(GET pair 1 file)
+  file(READ ${DIR}/${file} text)
+  string(APPEND content "extern const char ${name}[];\nconst char ${name}[] = R\"navchat_page(${text})navchat_page\";\n")
+endforeach()
+string(APPEND content "}  // namespace navchat::clients::human\n")
+file(WRITE ${OUT}.tmp "${content}")
+file(RENAME ${OUT}.tmp ${OUT})

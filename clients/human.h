@@ -1,0 +1,191 @@
+// People as players: a person in the navigator's or the guide's seat, as one more implementation of the
+// engine's navigator and guide ports (engine/ports.h), so a person's game is played, recorded and scored
+// by the same GameEngine as an agent's. What a person is shown comes from the public scene (rooms,
+// objects, doors, stairs: what the agents' features are made of) and, for the guide only, the planner
+// view read with the guide's credential. A seat is where the person sits: a terminal (TerminalSeat) or a
+// web page (human_web.h). A seat whose person leaves (Ctrl-C, end of input, an idle timeout) answers
+// ABORTED, and the engine records the game as abandoned.
+//
+// A person gives one question or one answer: games with a person in a seat are N = 1 (docs/human.md).
+#ifndef NAVCHAT_CLIENTS_HUMAN_H_
+#define NAVCHAT_CLIENTS_HUMAN_H_
+
+#include <atomic>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "absl/synchronization/mutex.h"
+#include "engine/ports.h"
+#include "grpcpp/grpcpp.h"
+#include "navchat/v1/agents.grpc.pb.h"
+#include "simulator/episode.h"
+#include "simulator/nav_state.h"
+#include "simulator/world.h"
+
+namespace navchat::clients::human {
+
+inline constexpr int kMaxUtteranceBytes = 500;  // a person's question or answer
+
+// A neighbour the navigator can move to, and the actions that take it there from the current view.
+struct Move {
+  std::string direction;  // "ahead", "ahead right", ..., relative to where the navigator faces
+  double distance = 0;    // metres
+  std::string room;       // the room it is in ("kitchen", "room")
+  bool door = false;      // in another room than the navigator's
+  int climb = 0;          // +1 up the stairs, -1 down, 0 level
+  std::vector<sim::Action> actions;  // turns, then forward
+};
+
+// What is seen in one direction: the other rooms in sight there and their objects.
+struct Sight {
+  std::string direction;  // "ahead", "right", "behind", "left"
+  std::vector<std::string> rooms, objects;
+};
+
+// The navigator's seat: only public data (no goal, no planner, no viewpoint ids).
+struct NavigatorView {
+  std::string target;
+  std::string room;                  // where the navigator stands
+  std::vector<std::string> objects;  // in that room
+  int floor = 0, floors = 1;
+  std::string facing;                // "level", "looking up", "looking down"
+  std::vector<Sight> around;
+  std::vector<Move> moves;           // every navigable neighbour, nearest first
+  std::vector<engine::Turn> dialogue;
+  int actions = 0, actions_left = 0, questions_left = 0;
+};
+NavigatorView DescribeNavigatorView(const sim::NavState& state, const std::string& target,
+                                    std::vector<engine::Turn> dialogue);
+
+// The guide's seat: the navigator's place and the planner view's next hops, in words.
+struct GuideView {
+  std::string target, question;
+  std::vector<engine::Turn> dialogue;
+  std::string room;                  // where the navigator stands
+  std::vector<std::string> steps;    // "Turn right and go 2.3 m into the hallway (door)."
+  std::string goal;                  // "The kitchen at the end of step 3 is the goal room." or ""
+  bool reachable = true;             // false: no goal room reachable from here
+  std::vector<int> path;             // the planner view's viewpoints (for the guide's map)
+};
+// `path`: the planner view (the navigator's viewpoint first; empty when no goal is reachable); the path
+// ends in the goal room when it is shorter than the planner's reach.
+GuideView DescribeGuideView(const sim::NavState& state, const std::vector<int>& path, const engine::AnswerRequest& request);
+
+// Lines for an 80-column terminal.
+std::vector<std::string> NavigatorLines(const NavigatorView& view);
+std::vector<std::string> GuideLines(const GuideView& view);
+
+// What a person in the navigator's seat does next.
+struct Choice {
+  enum Kind { kAction, kMove, kAsk, kStop } kind = kStop;
+  sim::Action action = sim::Action::kStop;  // kAction
+  int move = 0;                             // kMove: index into NavigatorView::moves
+};
+
+// Where a person sits. Each call blocks until the person has answered; ABORTED when they left.
+class Seat {
+ public:
+  virtual ~Seat() = default;
+  // The navigator's seat.
+  virtual absl::StatusOr<std::string> Question(const NavigatorView& view) = 0;
+  virtual absl::StatusOr<Choice> Choose(const NavigatorView& view, const std::string& note) = 0;
+  // The guide's seat.
+  virtual absl::StatusOr<std::string> Answer(const GuideView& view) = 0;
+};
+
+// A person's utterance as the game takes it: control characters dropped, white space collapsed, at
+// most kMaxUtteranceBytes (cut at a UTF-8 boundary); InvalidArgument when nothing is left.
+absl::StatusOr<std::string> CleanUtterance(const std::string& text);
+
+// The navigator port a person plays (N = 1: one question an Ask). Moves and turns act on the session
+// through `sim` (not owned), the navigator's own credential.
+class HumanNavigator final : public engine::NavigatorPort {
+ public:
+  HumanNavigator(std::shared_ptr<const sim::World> world, engine::SimulatorPort* sim, Seat* seat, std::string name);
+  absl::StatusOr<v1::AgentInfo> Describe() override;
+  absl::StatusOr<std::vector<engine::Utterance>> Ask(const engine::AskRequest& request) override;
+  absl::StatusOr<engine::RolloutResult> Rollout(const engine::RolloutRequest& request) override;
+
+ private:
+  std::shared_ptr<const sim::World> world_;
+  engine::SimulatorPort* sim_;
+  Seat* seat_;
+  std::string name_;
+  absl::Mutex mu_;
+  std::vector<engine::Turn> dialogue_ ABSL_GUARDED_BY(mu_);  // the last Rollout's, shown with questions
+};
+
+// The guide port a person plays (N = 1). The session is observed through `caller` (who must be able to
+// see it) and the planner view read through `guide_view` (the guide's credential), as an agent guide does.
+class HumanGuide final : public engine::GuidePort {
+ public:
+  HumanGuide(std::shared_ptr<const sim::World> world, engine::SimulatorPort* caller, engine::SimulatorPort* guide_view,
+             Seat* seat, std::string name);
+  absl::StatusOr<v1::AgentInfo> Describe() override;
+  absl::StatusOr<std::vector<engine::Utterance>> Answer(const engine::AnswerRequest& request) override;
+
+ private:
+  std::shared_ptr<const sim::World> world_;
+  engine::SimulatorPort* caller_;
+  engine::SimulatorPort* guide_view_;
+  Seat* seat_;
+  std::string name_;
+};
+
+// A person at a terminal: reads lines from `in_fd`, writes to `out`. Leave() (from a signal watcher)
+// makes the waiting read, and every later one, answer ABORTED. One prompt at a time.
+class TerminalSeat final : public Seat {
+ public:
+  TerminalSeat(int in_fd, std::FILE* out);
+  ~TerminalSeat() override;
+  absl::StatusOr<std::string> Question(const NavigatorView& view) override;
+  absl::StatusOr<Choice> Choose(const NavigatorView& view, const std::string& note) override;
+  absl::StatusOr<std::string> Answer(const GuideView& view) override;
+  void Leave(const std::string& why);
+  void Print(const std::string& text);  // a line (or lines) between prompts
+
+ private:
+  absl::StatusOr<std::string> ReadLine(const std::string& prompt);
+  absl::StatusOr<std::string> ReadUtterance(const std::string& prompt);
+  int in_fd_;
+  std::FILE* out_;
+  int wake_[2] = {-1, -1};  // Leave() writes to wake_[1]
+  std::string buffer_;
+  absl::Mutex mu_;  // one prompt at a time
+  std::atomic<bool> left_{false};
+  std::string why_;
+};
+
+// The Guide service a person answers for (`navchat human guide`): the agent guide server's checks
+// (bounded request, the caller's credential must see the session), then the person's one answer.
+class HumanGuideService final : public v1::Guide::Service {
+ public:
+  HumanGuideService(std::shared_ptr<const sim::World> world, std::shared_ptr<grpc::Channel> simulator,
+                    std::string guide_token, Seat* seat, std::string name);
+  grpc::Status Describe(grpc::ServerContext*, const v1::DescribeRequest*, v1::AgentInfo*) override;
+  grpc::Status Answer(grpc::ServerContext*, const v1::AnswerRequest*, v1::AnswerResponse*) override;
+
+ private:
+  std::shared_ptr<const sim::World> world_;
+  std::shared_ptr<grpc::Channel> simulator_;
+  std::string guide_token_;
+  Seat* seat_;
+  std::string name_;
+};
+
+// Appends `record` to a games log as navchat eval writes one ({"history", "episode_id", "ok", "record"}):
+// one write, then fsync, so a crash leaves whole lines only. An empty path writes nothing.
+absl::Status AppendRecordLine(const std::string& path, const v1::GameRecord& record);
+
+// CVDN-format games (the data's train.json shape) from game records: dialog_history with nav_idx into
+// nav_steps, nav_steps (the viewpoints visited), planner_nav_steps (the shortest path from the start to
+// the goal room), end_panos, target, start_pano, scan, idx. Each record's episode is looked up in
+// `episodes` for its goal; InvalidArgument naming the record (line) whose episode or scan is unknown.
+absl::StatusOr<std::string> ExportCvdn(const std::vector<v1::GameRecord>& records,
+                                       const std::vector<sim::Episode>& episodes, const sim::World& world);
+
+}  // namespace navchat::clients::human
+
+#endif  // NAVCHAT_CLIENTS_HUMAN_H_

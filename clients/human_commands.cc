@@ -1,0 +1,435 @@
+#include "clients/human_commands.h"
+
+#include <fcntl.h>
+#include <pthread.h>
+#include <signal.h>
+#include <unistd.h>
+
+#include <fstream>
+#include <iostream>
+#include <thread>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "clients/human.h"
+#include "clients/human_web.h"
+#include "engine/executor.h"
+#include "engine/game.h"
+#include "engine/grpc_ports.h"
+#include "engine/options.h"
+#include "google/protobuf/util/json_util.h"
+#include "nlohmann/json.hpp"
+#include "rpc/channel.h"
+#include "rpc/serve.h"
+#include "rpc/status.h"
+#include "simulator/episode.h"
+#include "simulator/json_util.h"
+#include "simulator/metrics.h"
+#include "simulator/sample_world.h"
+#include "simulator/world.h"
+
+namespace navchat::clients {
+namespace {
+
+using json = nlohmann::json;
+
+int Fail(const absl::Status& status) {
+  std::cerr << "navchat human: " << status.message() << '\n';
+  return 1;
+}
+
+// Where the services are: flags, or `navchat up`'s LOG_DIR/stack.json.
+struct Services {
+  std::string stack, sim, navigator, guide, coordinator, tokens, data, listen;
+  bool human_guide = false;
+  void Add(CLI::App* cmd, bool agents) {
+    cmd->add_option("--stack", stack, "navchat up's log directory: addresses, data and tokens from its stack.json");
+    cmd->add_option("--sim", sim, "the simulator (else from --stack)");
+    if (agents) {
+      cmd->add_option("--navigator", navigator, "the navigator agent (else from --stack)");
+      cmd->add_option("--guide", guide, "the guide agent (else from --stack)");
+    }
+    cmd->add_option("--token-file", tokens, "navchat up's tokens.json (else from --stack)");
+    cmd->add_option("--data", data, "the simulator's data root (else from --stack; default: the built-in sample)");
+  }
+  absl::Status Resolve() {
+    if (stack.empty()) return absl::OkStatus();
+    const std::string file = stack + "/stack.json";
+    absl::StatusOr<std::string> text = rpc::ReadTextFile(file);
+    if (!text.ok()) return absl::NotFoundError(absl::StrCat("--stack: ", file, ": cannot read (is navchat up running there?)"));
+    json j = json::parse(*text, nullptr, false);
+    if (!j.is_object()) return absl::InvalidArgumentError(absl::StrCat(file, ": not a JSON object"));
+    auto take = [&](std::string& field, const char* key) {
+      if (field.empty() && j.contains(key) && j[key].is_string()) field = j[key].get<std::string>();
+    };
+    take(sim, "simulator");
+    take(navigator, "navigator");
+    take(guide, "guide");
+    take(coordinator, "coordinator");
+    take(tokens, "tokens");
+    take(data, "data");
+    human_guide = j.value("human_guide", false);
+    return absl::OkStatus();
+  }
+  absl::StatusOr<std::string> Token(const std::string& role) const {
+    if (tokens.empty()) return absl::InvalidArgumentError("--token-file (or --stack): navchat up's tokens.json");
+    absl::StatusOr<std::string> t = rpc::ReadCredential("", tokens, role);
+    if (!t.ok()) return t.status();
+    if (t->empty()) return absl::InvalidArgumentError(absl::StrCat(tokens, ": no '", role, "' token"));
+    return t;
+  }
+  absl::StatusOr<std::shared_ptr<const sim::World>> World() const {
+    if (data.empty()) return sim::LoadWorldFromFiles(sim::SampleWorldFiles().world);
+    return sim::LoadWorld({.connectivity_dir = data + "/matterport/connectivity", .annotations_dir = data + "/cvdn"});
+  }
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> Channel(const std::string& address, const char* flag) const {
+    if (address.empty()) return absl::InvalidArgumentError(absl::StrCat(flag, ": no address (give it, or --stack)"));
+    return rpc::MakeChannel(address);
+  }
+};
+
+struct GameFlags {
+  std::vector<std::string> episodes;
+  std::string split, history = "all", log;
+  int games = 1, max_actions = 0, ask_every = 0;
+  void Add(CLI::App* cmd) {
+    cmd->add_option("--episode", episodes, "episode ids to play, in order (repeatable); default: the first --games of --split");
+    cmd->add_option("--split", split, "with no --episode: the split to take episodes from (default: any)");
+    cmd->add_option("--games", games, "with no --episode: how many")->capture_default_str();
+    cmd->add_option("--history", history, "the navigator's dialogue condition: target | last-qa | all")->capture_default_str();
+    cmd->add_option("--max-actions", max_actions, "actions per game (0: the engine's 80)");
+    cmd->add_option("--ask-every", ask_every, "questions every K actions (0: 4 for an agent navigator; a person asks when they choose)");
+    cmd->add_option("--log", log, "append every game's record here (JSON lines, navchat eval's games.jsonl shape)");
+  }
+  absl::StatusOr<v1::GameOptions> Options() const {
+    v1::GameOptions o;
+    absl::StatusOr<v1::HistoryCondition> h = engine::ParseHistoryCondition(history);
+    if (!h.ok()) return absl::InvalidArgumentError(absl::StrCat("--history: ", h.status().message()));
+    o.set_history(*h);
+    o.set_branches(1);
+    o.set_rollouts(1);
+    o.set_max_actions(max_actions);
+    o.set_ask_every(ask_every);
+    return o;
+  }
+  // The episodes to play, from a listing.
+  absl::StatusOr<std::vector<v1::Episode>> Pick(const std::vector<v1::Episode>& listed) const {
+    std::vector<v1::Episode> out;
+    for (const std::string& id : episodes) {
+      auto it = std::find_if(listed.begin(), listed.end(), [&](const v1::Episode& e) { return e.episode_id() == id; });
+      if (it == listed.end()) return absl::NotFoundError(absl::StrCat("--episode ", id, ": not on the simulator"));
+      out.push_back(*it);
+    }
+    if (episodes.empty()) {
+      for (const v1::Episode& e : listed) {
+        if (static_cast<int>(out.size()) >= games) break;
+        if (split.empty() || e.split() == split) out.push_back(e);
+      }
+      if (out.empty()) return absl::NotFoundError(absl::StrCat("--split ", split, ": no episodes"));
+    }
+    return out;
+  }
+};
+
+std::string Summary(const v1::GameRecord& r) {
+  std::string s = absl::StrCat("Game over (", r.episode_id(), "): ", r.end_reason());
+  if (!r.abandoned().empty()) absl::StrAppend(&s, " — ", r.abandoned());
+  absl::StrAppend(&s, "; ", r.actions_size(), " actions, ", r.exchanges_size(), " questions.");
+  if (r.has_score()) {
+    absl::StrAppend(&s, " Goal progress ", absl::StrFormat("%.1f", r.score().goal_progress()), " m, ",
+                    r.score().success() ? "success." : "not in the goal room.");
+  }
+  return s;
+}
+
+sigset_t StopSignals() {
+  sigset_t s;
+  sigemptyset(&s);
+  sigaddset(&s, SIGINT);
+  sigaddset(&s, SIGTERM);
+  return s;
+}
+
+// Ctrl-C (or SIGTERM) makes the seat's person leave: the game in play ends as abandoned.
+std::thread WatchSignals(human::TerminalSeat* seat, std::atomic<bool>* interrupted) {
+  return std::thread([seat, interrupted] {
+    sigset_t s = StopSignals();
+    int sig = 0;
+    sigwait(&s, &sig);
+    interrupted->store(true);
+    seat->Leave(sig == SIGINT ? "Ctrl-C" : "SIGTERM");
+  });
+}
+
+// The signal watcher thread blocks in sigwait; wake it when the program ends on its own.
+void EndWatcher(std::thread& watcher, const std::atomic<bool>& interrupted) {
+  if (!interrupted.load()) pthread_kill(watcher.native_handle(), SIGTERM);
+  watcher.join();
+}
+
+struct GuideFlags {
+  Services s;
+  GameFlags g;
+  std::string listen;
+  bool serve_only = false;
+};
+
+int RunGuide(GuideFlags f) {
+  const sigset_t stop = StopSignals();
+  pthread_sigmask(SIG_BLOCK, &stop, nullptr);
+  if (absl::Status st = f.s.Resolve(); !st.ok()) return Fail(st);
+  if (f.listen.empty() && f.s.human_guide) f.listen = f.s.guide;  // navchat up --human-guide's address
+  if (f.listen.empty()) return Fail(absl::InvalidArgumentError("--listen: where the guide service listens (or --stack of navchat up --human-guide)"));
+  absl::StatusOr<std::shared_ptr<const sim::World>> world = f.s.World();
+  if (!world.ok()) return Fail(world.status());
+  absl::StatusOr<std::string> guide_token = f.s.Token("guide");
+  if (!guide_token.ok()) return Fail(guide_token.status());
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> sim = f.s.Channel(f.s.sim, "--sim");
+  if (!sim.ok()) return Fail(sim.status());
+  absl::StatusOr<v1::GameOptions> options = f.g.Options();
+  if (!options.ok()) return Fail(options.status());
+
+  human::TerminalSeat seat(STDIN_FILENO, stdout);
+  human::HumanGuideService service(*world, *sim, *guide_token, &seat, "terminal");
+  rpc::ListenOptions listen;
+  listen.address = f.listen;
+  int port = 0;
+  absl::StatusOr<std::unique_ptr<grpc::Server>> server = rpc::StartGrpcServer(listen, {&service}, &port);
+  if (!server.ok()) return Fail(server.status());
+  std::atomic<bool> interrupted{false};
+  std::thread watcher = WatchSignals(&seat, &interrupted);
+  std::cerr << "navchat human guide: serving the Guide service on " << f.listen << "\n";
+  int rc = 0;
+  if (f.serve_only || f.s.coordinator.empty()) {
+    seat.Print("You are the guide. Waiting for a navigator's question (Ctrl-C ends)...");
+    watcher.join();  // until Ctrl-C
+  } else {
+    // Play the games through the coordinator, which calls this guide.
+    absl::StatusOr<std::shared_ptr<grpc::Channel>> channel = f.s.Channel(f.s.coordinator, "--coordinator");
+    absl::StatusOr<std::string> caller = f.s.Token("evaluator");
+    if (!caller.ok()) caller = f.s.Token("navigator");
+    if (!channel.ok() || !caller.ok()) return Fail(!channel.ok() ? channel.status() : caller.status());
+    auto stub = v1::Coordinator::NewStub(*channel);
+    absl::StatusOr<std::vector<v1::Episode>> listed = engine::ListAllEpisodes(stub.get(), *caller, "");
+    absl::StatusOr<std::vector<v1::Episode>> todo = listed.ok() ? f.g.Pick(*listed) : listed;
+    if (!todo.ok()) {
+      rc = Fail(todo.status());
+    } else {
+      for (const v1::Episode& ep : *todo) {
+        if (interrupted.load()) break;
+        seat.Print(absl::StrCat("Game ", ep.episode_id(), ": the navigator looks for the ", ep.target(),
+                                ". Waiting for its first question..."));
+        v1::PlayGameRequest req;
+        req.set_episode_id(ep.episode_id());
+        *req.mutable_options() = *options;
+        grpc::ClientContext context;
+        rpc::PrepareCall(&context, *caller, absl::Hours(2));
+        v1::GameRecord record;
+        const grpc::Status st = stub->PlayGame(&context, req, &record);
+        if (!st.ok()) {
+          rc = Fail(rpc::FromGrpc(st, "coordinator PlayGame"));
+          break;
+        }
+        seat.Print(Summary(record));
+        if (absl::Status w = human::AppendRecordLine(f.g.log, record); !w.ok()) rc = Fail(w);
+      }
+    }
+    EndWatcher(watcher, interrupted);
+  }
+  (*server)->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(2));
+  return rc;
+}
+
+int RunNavigator(Services s, GameFlags g) {
+  const sigset_t stop = StopSignals();
+  pthread_sigmask(SIG_BLOCK, &stop, nullptr);
+  if (absl::Status st = s.Resolve(); !st.ok()) return Fail(st);
+  absl::StatusOr<std::shared_ptr<const sim::World>> world = s.World();
+  if (!world.ok()) return Fail(world.status());
+  absl::StatusOr<std::string> nav_token = s.Token("navigator");
+  if (!nav_token.ok()) return Fail(nav_token.status());
+  absl::StatusOr<std::string> eval_token = s.Token("evaluator");  // optional: the score at the end
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> sim = s.Channel(s.sim, "--sim");
+  if (!sim.ok()) return Fail(sim.status());
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> guide_channel = s.Channel(s.guide, "--guide");
+  if (!guide_channel.ok()) return Fail(guide_channel.status());
+  absl::StatusOr<v1::GameOptions> options = g.Options();
+  if (!options.ok()) return Fail(options.status());
+  if (options->ask_every() == 0) options->set_ask_every(options->max_actions() > 0 ? options->max_actions() : 80);
+
+  engine::GrpcSimulator owner(*sim, *nav_token, absl::Seconds(60));
+  std::unique_ptr<engine::GrpcSimulator> scorer;
+  if (eval_token.ok()) scorer = std::make_unique<engine::GrpcSimulator>(*sim, *eval_token, absl::Seconds(60));
+  human::TerminalSeat seat(STDIN_FILENO, stdout);
+  human::HumanNavigator nav(*world, &owner, &seat, "terminal");
+  engine::GrpcGuide guide(*guide_channel, *nav_token, absl::Minutes(15));
+  engine::Executor executor(1);
+  engine::GameEngine engine({&owner, &nav, &guide, "guide"}, &executor);
+  auto stub = v1::Simulator::NewStub(*sim);
+  absl::StatusOr<std::vector<v1::Episode>> listed = engine::ListAllEpisodes(stub.get(), *nav_token, "");
+  absl::StatusOr<std::vector<v1::Episode>> todo = listed.ok() ? g.Pick(*listed) : listed;
+  if (!todo.ok()) return Fail(todo.status());
+  std::atomic<bool> interrupted{false};
+  std::thread watcher = WatchSignals(&seat, &interrupted);
+  int rc = 0;
+  for (const v1::Episode& ep : *todo) {
+    if (interrupted.load()) break;
+    seat.Print(absl::StrCat("Game ", ep.episode_id(), " (", ep.scan(), "). Ask your first question."));
+    absl::StatusOr<v1::GameRecord> record = engine.Play(ep, *options, scorer.get());
+    if (!record.ok()) {
+      rc = Fail(record.status());
+      break;
+    }
+    seat.Print(Summary(*record));
+    if (absl::Status w = human::AppendRecordLine(g.log, *record); !w.ok()) rc = Fail(w);
+  }
+  EndWatcher(watcher, interrupted);
+  return rc;
+}
+
+struct WebFlags {
+  Services s;
+  GameFlags g;
+  std::string listen = "127.0.0.1:8080";
+  double idle_seconds = 300;
+  int max_games = 8;
+};
+
+int RunWeb(WebFlags f) {
+  const sigset_t stop = StopSignals();
+  pthread_sigmask(SIG_BLOCK, &stop, nullptr);
+  if (absl::Status st = f.s.Resolve(); !st.ok()) return Fail(st);
+  human::WebOptions o;
+  const size_t colon = f.listen.rfind(':');
+  if (colon == std::string::npos || !absl::SimpleAtoi(f.listen.substr(colon + 1), &o.port)) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat("--listen '", f.listen, "': expected HOST:PORT")));
+  }
+  o.host = f.listen.substr(0, colon);
+  absl::StatusOr<std::shared_ptr<const sim::World>> world = f.s.World();
+  if (!world.ok()) return Fail(world.status());
+  o.world = *world;
+  for (auto [role, out] : {std::pair{"navigator", &o.navigator_token}, std::pair{"guide", &o.guide_token}}) {
+    absl::StatusOr<std::string> t = f.s.Token(role);
+    if (!t.ok()) return Fail(t.status());
+    *out = *t;
+  }
+  if (absl::StatusOr<std::string> t = f.s.Token("evaluator"); t.ok()) o.evaluator_token = *t;
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> sim = f.s.Channel(f.s.sim, "--sim");
+  if (!sim.ok()) return Fail(sim.status());
+  o.simulator = *sim;
+  if (!f.s.navigator.empty()) o.navigator = *rpc::MakeChannel(f.s.navigator);
+  if (!f.s.guide.empty() && !f.s.human_guide) o.guide = *rpc::MakeChannel(f.s.guide);
+  absl::StatusOr<v1::GameOptions> options = f.g.Options();
+  if (!options.ok()) return Fail(options.status());
+  o.game = *options;
+  o.log_path = f.g.log;
+  o.idle = absl::Seconds(f.idle_seconds);
+  o.max_games = f.max_games;
+  absl::StatusOr<std::unique_ptr<human::WebServer>> server = human::WebServer::Start(o);
+  if (!server.ok()) return Fail(server.status());
+  const std::string base = absl::StrCat("http://", o.host, ":", (*server)->port());
+  std::cout << json{{"listening", absl::StrCat(o.host, ":", (*server)->port())},
+                    {"host", absl::StrCat(base, "/?host=", (*server)->host_token())}}
+                   .dump()
+            << std::endl;
+  std::cerr << "navchat human web: open the host link to create games; Ctrl-C stops\n";
+  int sig = 0;
+  sigwait(&stop, &sig);
+  std::cerr << "navchat human web: stopping (games in play end as abandoned)\n";
+  (*server)->Stop();
+  return 0;
+}
+
+struct ExportFlags {
+  std::string log, out, data;
+  std::vector<std::string> episodes;
+};
+
+int RunExport(const ExportFlags& f) {
+  absl::StatusOr<std::shared_ptr<const sim::World>> world =
+      f.data.empty() ? sim::LoadWorldFromFiles(sim::SampleWorldFiles().world)
+                     : sim::LoadWorld({.connectivity_dir = f.data + "/matterport/connectivity", .annotations_dir = f.data + "/cvdn"});
+  if (!world.ok()) return Fail(world.status());
+  std::vector<sim::Episode> episodes;
+  std::vector<std::string> files = f.episodes;
+  if (files.empty() && !f.data.empty()) {
+    for (const char* split : {"train", "val_seen", "val_unseen", "test"}) {
+      const std::string file = absl::StrCat(f.data, "/cvdn/", split, ".json");
+      if (std::ifstream(file).good()) files.push_back(file);
+    }
+  }
+  if (files.empty()) {
+    absl::StatusOr<std::vector<sim::Episode>> eps =
+        sim::ParseEpisodes(sim::SampleWorldFiles().episodes_json, "built-in sample games", **world);
+    if (!eps.ok()) return Fail(eps.status());
+    episodes = *std::move(eps);
+  }
+  for (const std::string& file : files) {
+    absl::StatusOr<std::vector<sim::Episode>> eps = sim::LoadEpisodes(file, **world);
+    if (!eps.ok()) return Fail(eps.status());
+    episodes.insert(episodes.end(), eps->begin(), eps->end());
+  }
+  std::ifstream in(f.log);
+  if (!in) return Fail(absl::NotFoundError(absl::StrCat("--log ", f.log, ": cannot read")));
+  std::vector<v1::GameRecord> records;
+  std::string line;
+  int n = 0;
+  while (std::getline(in, line)) {
+    ++n;
+    if (line.empty()) continue;
+    json j = json::parse(line, nullptr, false);
+    if (!j.is_object()) return Fail(absl::InvalidArgumentError(absl::StrCat(f.log, ":", n, ": not a JSON object")));
+    if (!j.value("ok", false)) continue;
+    v1::GameRecord r;
+    if (!j.contains("record") || !google::protobuf::util::JsonStringToMessage(j["record"].dump(), &r).ok()) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat(f.log, ":", n, ": record: not a GameRecord")));
+    }
+    records.push_back(std::move(r));
+  }
+  absl::StatusOr<std::string> text = human::ExportCvdn(records, episodes, **world);
+  if (!text.ok()) return Fail(absl::InvalidArgumentError(absl::StrCat(f.log, ": ", text.status().message())));
+  if (absl::Status st = sim::WriteFileAtomically(f.out, *text); !st.ok()) return Fail(st);
+  std::cout << json{{"games", records.size()}, {"out", f.out}}.dump() << std::endl;
+  return 0;
+}
+
+}  // namespace
+
+void AddHumanCommands(CLI::App& app, std::function<int()>* run) {
+  auto* human = app.add_subcommand("human", "A person as the guide or the navigator: terminal, web page, export (docs/human.md)");
+  human->require_subcommand(1);
+
+  auto guide = std::make_shared<GuideFlags>();
+  auto* guide_cmd = human->add_subcommand("guide", "Serve the Guide service and answer each question at this terminal");
+  guide->s.Add(guide_cmd, false);
+  guide->g.Add(guide_cmd);
+  guide_cmd->add_option("--listen", guide->listen, "HOST:PORT of the Guide service (else navchat up --human-guide's)");
+  guide_cmd->add_option("--coordinator", guide->s.coordinator, "play games through it (else from --stack); none: only serve");
+  guide_cmd->add_flag("--serve-only", guide->serve_only, "only serve: another client plays the games");
+  guide_cmd->callback([guide, run] { *run = [guide] { return RunGuide(*guide); }; });
+
+  auto nav = std::make_shared<std::pair<Services, GameFlags>>();
+  auto* nav_cmd = human->add_subcommand("navigator", "Play the navigator at this terminal against a guide (agent or person)");
+  nav->first.Add(nav_cmd, true);
+  nav->second.Add(nav_cmd);
+  nav_cmd->callback([nav, run] { *run = [nav] { return RunNavigator(nav->first, nav->second); }; });
+
+  auto web = std::make_shared<WebFlags>();
+  auto* web_cmd = human->add_subcommand("web", "Serve the play page: both seats, people and agents, several games at once");
+  web->s.Add(web_cmd, true);
+  web->g.Add(web_cmd);
+  web_cmd->add_option("--listen", web->listen, "HOST:PORT of the page")->capture_default_str();
+  web_cmd->add_option("--idle-seconds", web->idle_seconds, "a prompt unanswered this long ends the game as abandoned")->capture_default_str();
+  web_cmd->add_option("--max-games", web->max_games, "games running at once")->capture_default_str();
+  web_cmd->callback([web, run] { *run = [web] { return RunWeb(*web); }; });
+
+  auto exp = std::make_shared<ExportFlags>();
+  auto* exp_cmd = human->add_subcommand("export", "Game records (a --log of human games) as CVDN-format games");
+  exp_cmd->add_option("--log", exp->log, "JSON lines of game records")->required();
+  exp_cmd->add_option("--out", exp->out, "the CVDN-format JSON list to write")->required();
+  exp_cmd->add_option("--data", exp->data, "the data root the games were played on (default: the built-in sample)");
+  exp_cmd->add_option("--episodes", exp->episodes, "episode files holding the games' goals (default: DATA/cvdn/*.json)");
+  exp_cmd->callback([exp, run] { *run = [exp] { return RunExport(*exp); }; });
+}
+
+}  // namespace navchat::clients

@@ -1,0 +1,601 @@
+#include "clients/human_web.h"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <deque>
+#include <map>
+#include <thread>
+
+#include "absl/container/flat_hash_map.h"
+#include "absl/strings/str_cat.h"
+#include "absl/synchronization/mutex.h"
+#include "clients/human.h"
+#include "clients/launcher.h"
+#include "clients/map_render.h"
+#include "engine/executor.h"
+#include "engine/game.h"
+#include "engine/grpc_ports.h"
+#include "nlohmann/json.hpp"
+#include "rpc/status.h"
+#include "simulator/nav_state.h"
+#include "simulator/scripted.h"
+// Last: <resolv.h>, which httplib includes, defines _res, a name Eigen uses.
+#include <httplib.h>
+
+namespace navchat::clients::human {
+
+extern const char kPageHtml[];
+extern const char kPageJs[];
+extern const char kPageCss[];
+
+namespace {
+
+using json = nlohmann::json;
+
+enum SeatIndex { kNavigatorSeat = 0, kGuideSeat = 1 };
+const char* SeatName(int seat) { return seat == kNavigatorSeat ? "navigator" : "guide"; }
+
+json DialogueJson(const std::vector<engine::Turn>& dialogue) {
+  json out = json::array();
+  for (const engine::Turn& t : dialogue) {
+    out.push_back({{"speaker", t.speaker == engine::Speaker::kNavigator ? "navigator" : "guide"}, {"text", t.text}});
+  }
+  return out;
+}
+
+// The navigator's view: words only (no viewpoint ids, nothing of the goal).
+json ViewJson(const NavigatorView& v) {
+  json around = json::array(), moves = json::array();
+  for (const Sight& s : v.around) around.push_back({{"direction", s.direction}, {"rooms", s.rooms}, {"objects", s.objects}});
+  for (size_t i = 0; i < v.moves.size(); ++i) {
+    const Move& m = v.moves[i];
+    moves.push_back({{"n", i + 1}, {"direction", m.direction}, {"distance", std::round(m.distance * 10) / 10},
+                     {"room", m.room}, {"door", m.door}, {"climb", m.climb}, {"actions", m.actions.size()}});
+  }
+  return {{"room", v.room},       {"objects", v.objects}, {"floor", v.floor + 1},
+          {"floors", v.floors},   {"facing", v.facing},   {"around", around},
+          {"moves", moves},       {"actions", v.actions}, {"actions_left", v.actions_left},
+          {"questions_left", v.questions_left}};
+}
+
+json ViewJson(const GuideView& g) {
+  return {{"room", g.room}, {"steps", g.steps}, {"goal", g.goal}, {"reachable", g.reachable}, {"question", g.question}};
+}
+
+// What a game's two seats and the page share, under one mutex.
+struct Board {
+  absl::Mutex mu;
+  int64_t version ABSL_GUARDED_BY(mu) = 1;
+  std::vector<int> trajectory ABSL_GUARDED_BY(mu);    // the session's viewpoints (maps)
+  std::vector<int> planner_path ABSL_GUARDED_BY(mu);  // the last planner view the guide seat was shown
+  std::vector<engine::Turn> dialogue ABSL_GUARDED_BY(mu);
+  std::string pending_question ABSL_GUARDED_BY(mu);
+  bool ended ABSL_GUARDED_BY(mu) = false;
+  json end ABSL_GUARDED_BY(mu);
+  bool leaving ABSL_GUARDED_BY(mu) = false;  // the server is stopping
+  struct Prompt {
+    int64_t id = 0;
+    std::string kind;  // "question", "move", "answer"; empty: none
+    json view;
+    std::string note;
+    bool replied = false;
+    json reply;
+  };
+  Prompt prompt[2] ABSL_GUARDED_BY(mu);
+  int64_t next_prompt ABSL_GUARDED_BY(mu) = 1;
+
+  void Changed() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu) { ++version; }
+};
+
+// A person's seat on the page: each prompt waits for POST /api/act, at most `idle`.
+class WebSeat final : public Seat {
+ public:
+  WebSeat(Board* board, int seat, absl::Duration idle) : board_(board), seat_(seat), idle_(idle) {}
+
+  absl::StatusOr<std::string> Question(const NavigatorView& view) override {
+    absl::StatusOr<json> reply = Post("question", ViewJson(view), "");
+    if (!reply.ok()) return reply.status();
+    return (*reply)["text"].get<std::string>();
+  }
+  absl::StatusOr<Choice> Choose(const NavigatorView& view, const std::string& note) override {
+    absl::StatusOr<json> reply = Post("move", ViewJson(view), note);
+    if (!reply.ok()) return reply.status();
+    const json& r = *reply;
+    if (r.contains("move")) return Choice{Choice::kMove, sim::Action::kStop, r["move"].get<int>() - 1};
+    if (r.contains("ask")) return Choice{Choice::kAsk};
+    if (r.contains("stop")) return Choice{Choice::kStop};
+    absl::StatusOr<sim::Action> a = sim::ParseAction(r["action"].get<std::string>());
+    return Choice{Choice::kAction, *a};
+  }
+  absl::StatusOr<std::string> Answer(const GuideView& view) override {
+    {
+      absl::MutexLock lock(&board_->mu);
+      board_->planner_path = view.path;
+    }
+    absl::StatusOr<json> reply = Post("answer", ViewJson(view), "");
+    if (!reply.ok()) return reply.status();
+    return (*reply)["text"].get<std::string>();
+  }
+
+ private:
+  absl::StatusOr<json> Post(const std::string& kind, json view, const std::string& note) {
+    Board& b = *board_;
+    absl::MutexLock lock(&b.mu);
+    Board::Prompt& p = b.prompt[seat_];
+    p = {b.next_prompt++, kind, std::move(view), note, false, json()};
+    b.Changed();
+    auto answered = [&]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(b.mu) { return p.replied || b.leaving; };
+    const bool in_time = b.mu.AwaitWithTimeout(absl::Condition(&answered), idle_);
+    json reply = p.reply;
+    const bool replied = p.replied;
+    p = Board::Prompt{};
+    b.Changed();
+    if (replied) return reply;
+    if (b.leaving) return absl::AbortedError(absl::StrCat("the ", SeatName(seat_), " left: the server stopped"));
+    (void)in_time;
+    return absl::AbortedError(absl::StrCat("the ", SeatName(seat_), "'s seat was idle for ",
+                                           absl::ToInt64Seconds(idle_), " s"));
+  }
+
+  Board* board_;
+  int seat_;
+  absl::Duration idle_;
+};
+
+// The simulator as the game sees it, the session's viewpoints copied onto the board for the maps.
+class WatchedSimulator final : public engine::SimulatorPort {
+ public:
+  WatchedSimulator(engine::SimulatorPort* inner, Board* board, const sim::Scene* scene)
+      : inner_(inner), board_(board), scene_(scene) {}
+  absl::StatusOr<v1::Observation> Start(const std::string& episode_id, const std::string& guide) override {
+    return Saw(inner_->Start(episode_id, guide));
+  }
+  absl::StatusOr<v1::Observation> Observe(const std::string& session) override { return inner_->Observe(session); }
+  absl::StatusOr<v1::Observation> Act(const std::string& session, v1::Action action) override {
+    return Saw(inner_->Act(session, action));
+  }
+  absl::StatusOr<std::vector<v1::Observation>> Fork(const std::string& session, int count) override {
+    return absl::FailedPreconditionError("Fork: games with a person are N = 1");
+  }
+  absl::Status Close(const std::vector<std::string>& sessions) override { return inner_->Close(sessions); }
+  absl::StatusOr<v1::PlannerViewResponse> PlannerView(const std::string& session) override {
+    return inner_->PlannerView(session);
+  }
+  absl::StatusOr<v1::Score> Score(const std::string& session) override { return inner_->Score(session); }
+
+ private:
+  absl::StatusOr<v1::Observation> Saw(absl::StatusOr<v1::Observation> obs) {
+    if (obs.ok()) {
+      if (std::optional<int> v = scene_->Find(obs->viewpoint())) {
+        absl::MutexLock lock(&board_->mu);
+        if (board_->trajectory.empty() || board_->trajectory.back() != *v) board_->trajectory.push_back(*v);
+        board_->Changed();
+      }
+    }
+    return obs;
+  }
+  engine::SimulatorPort* inner_;
+  Board* board_;
+  const sim::Scene* scene_;
+};
+
+// Agent or person, the dialogue copied onto the board as it happens.
+class WatchedNavigator final : public engine::NavigatorPort {
+ public:
+  WatchedNavigator(engine::NavigatorPort* inner, Board* board) : inner_(inner), board_(board) {}
+  absl::StatusOr<v1::AgentInfo> Describe() override { return inner_->Describe(); }
+  absl::StatusOr<std::vector<engine::Utterance>> Ask(const engine::AskRequest& request) override {
+    auto out = inner_->Ask(request);
+    if (out.ok() && !out->empty()) {
+      absl::MutexLock lock(&board_->mu);
+      board_->pending_question = (*out)[0].text;
+      board_->Changed();
+    }
+    return out;
+  }
+  absl::StatusOr<engine::RolloutResult> Rollout(const engine::RolloutRequest& request) override {
+    return inner_->Rollout(request);
+  }
+
+ private:
+  engine::NavigatorPort* inner_;
+  Board* board_;
+};
+
+class WatchedGuide final : public engine::GuidePort {
+ public:
+  WatchedGuide(engine::GuidePort* inner, Board* board) : inner_(inner), board_(board) {}
+  absl::StatusOr<v1::AgentInfo> Describe() override { return inner_->Describe(); }
+  absl::StatusOr<std::vector<engine::Utterance>> Answer(const engine::AnswerRequest& request) override {
+    auto out = inner_->Answer(request);
+    if (out.ok() && !out->empty()) {
+      absl::MutexLock lock(&board_->mu);
+      board_->dialogue.push_back({engine::Speaker::kNavigator, request.question, 0});
+      board_->dialogue.push_back({engine::Speaker::kGuide, (*out)[0].text, 0});
+      board_->pending_question.clear();
+      board_->Changed();
+    }
+    return out;
+  }
+
+ private:
+  engine::GuidePort* inner_;
+  Board* board_;
+};
+
+struct Game {
+  std::string id;
+  v1::Episode episode;
+  const sim::Scene* scene = nullptr;
+  Board board;
+  std::unique_ptr<WebSeat> seats[2];  // null: an agent plays it
+  std::string tokens[2];
+  std::string players[2];             // "person" or the agent's policy
+  std::thread thread;
+  bool running = true;                // guarded by the server's mutex
+};
+
+}  // namespace
+
+struct WebServer::Impl {
+  WebOptions o;
+  std::string host_token = RandomToken();
+  httplib::Server http;
+  std::thread listener;
+  int port = 0;
+  engine::Executor executor{2};
+  absl::Mutex mu;
+  std::map<std::string, std::unique_ptr<Game>> games ABSL_GUARDED_BY(mu);
+  std::deque<std::string> order ABSL_GUARDED_BY(mu);  // game ids, oldest first
+  absl::flat_hash_map<std::string, std::pair<Game*, int>> seats ABSL_GUARDED_BY(mu);  // token -> (game, seat)
+  int next_game ABSL_GUARDED_BY(mu) = 1;
+  absl::Mutex log_mu;
+  bool stopped = false;
+
+  static void Error(httplib::Response& res, int status, const std::string& message) {
+    res.status = status;
+    res.set_content(json{{"error", message}}.dump(), "application/json");
+  }
+  static void Json(httplib::Response& res, const json& j) {
+    res.set_header("Cache-Control", "no-store");
+    res.set_content(j.dump(), "application/json");
+  }
+
+  bool Host(const httplib::Request& req, httplib::Response& res) {
+    if (req.get_param_value("host") != host_token) {
+      Error(res, 403, "host: not this server's host token (use the host link navchat human web printed)");
+      return false;
+    }
+    return true;
+  }
+  // The game and seat a seat token opens; 403 otherwise.
+  std::pair<Game*, int> Seat(const httplib::Request& req, httplib::Response& res) {
+    absl::MutexLock lock(&mu);
+    auto it = seats.find(req.get_param_value("seat"));
+    if (it == seats.end()) {
+      Error(res, 403, "seat: no game has this seat token");
+      return {nullptr, 0};
+    }
+    return it->second;
+  }
+
+  json SeatState(Game& g, int seat) {
+    absl::MutexLock lock(&g.board.mu);
+    const Board& b = g.board;
+    const Board::Prompt& p = b.prompt[seat];
+    const int other = 1 - seat;
+    std::string status;
+    if (b.ended) {
+      status = "ended";
+    } else if (!p.kind.empty()) {
+      status = "your turn";
+    } else {
+      status = absl::StrCat("waiting for the ", SeatName(other), g.seats[other] ? " (a person)" : " (an agent)");
+    }
+    json prompt = nullptr;
+    if (!p.kind.empty()) prompt = {{"id", p.id}, {"kind", p.kind}, {"view", p.view}, {"note", p.note}};
+    return {{"game", g.id},
+            {"seat", SeatName(seat)},
+            {"other", g.seats[other] ? "person" : g.players[other]},
+            {"version", b.version},
+            {"target", sim::ObjectWords(g.episode.target())},
+            {"status", status},
+            {"dialogue", DialogueJson(b.dialogue)},
+            {"pending_question", b.pending_question},
+            {"prompt", prompt},
+            {"end", b.ended ? b.end : json(nullptr)}};
+  }
+
+  void Routes() {
+    http.Get("/", [](const httplib::Request&, httplib::Response& res) {
+      res.set_header("Content-Security-Policy", "default-src 'self'; img-src 'self'; object-src 'none'; base-uri 'none'");
+      res.set_header("X-Content-Type-Options", "nosniff");
+      res.set_content(kPageHtml, "text/html; charset=utf-8");
+    });
+    http.Get("/app.js", [](const httplib::Request&, httplib::Response& res) {
+      res.set_content(kPageJs, "text/javascript; charset=utf-8");
+    });
+    http.Get("/app.css", [](const httplib::Request&, httplib::Response& res) {
+      res.set_content(kPageCss, "text/css; charset=utf-8");
+    });
+    http.Get("/api/state", [this](const httplib::Request& req, httplib::Response& res) {
+      auto [g, seat] = Seat(req, res);
+      if (g == nullptr) return;
+      int64_t since = 0;
+      if (req.has_param("since") && !absl::SimpleAtoi(req.get_param_value("since"), &since)) {
+        return Error(res, 400, "since: not a number");
+      }
+      {
+        absl::MutexLock lock(&g->board.mu);
+        auto changed = [&]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(g->board.mu) { return g->board.version > since || g->board.leaving; };
+        g->board.mu.AwaitWithTimeout(absl::Condition(&changed), absl::Seconds(20));
+      }
+      Json(res, SeatState(*g, seat));
+    });
+    http.Post("/api/act", [this](const httplib::Request& req, httplib::Response& res) {
+      auto [g, seat] = Seat(req, res);
+      if (g == nullptr) return;
+      json body = json::parse(req.body, nullptr, false);
+      if (!body.is_object()) return Error(res, 400, "body: not a JSON object");
+      absl::MutexLock lock(&g->board.mu);
+      Board::Prompt& p = g->board.prompt[seat];
+      if (p.kind.empty() || p.replied) return Error(res, 409, "not your turn");
+      if (!body.contains("prompt") || !body["prompt"].is_number_integer() || body["prompt"].get<int64_t>() != p.id) {
+        return Error(res, 409, "prompt: not the one waiting (reload the page)");
+      }
+      json reply;
+      if (p.kind == "question" || p.kind == "answer") {
+        if (!body.contains("text") || !body["text"].is_string()) return Error(res, 400, "text: missing");
+        absl::StatusOr<std::string> text = CleanUtterance(body["text"].get<std::string>());
+        if (!text.ok()) return Error(res, 400, absl::StrCat("text: ", text.status().message()));
+        reply = {{"text", *text}};
+      } else if (body.contains("move") && body["move"].is_number_integer()) {
+        const int n = body["move"].get<int>();
+        if (n < 1 || n > static_cast<int>(p.view["moves"].size())) return Error(res, 400, "move: no such move");
+        reply = {{"move", n}};
+      } else if (body.contains("action") && body["action"].is_string()) {
+        absl::StatusOr<sim::Action> a = sim::ParseAction(body["action"].get<std::string>());
+        if (!a.ok() || *a == sim::Action::kStop) return Error(res, 400, "action: left, right, up, down or forward");
+        reply = {{"action", body["action"]}};
+      } else if (body.value("ask", false)) {
+        reply = {{"ask", true}};
+      } else if (body.value("stop", false)) {
+        reply = {{"stop", true}};
+      } else {
+        return Error(res, 400, "body: a move, action, ask or stop");
+      }
+      p.replied = true;
+      p.reply = reply;
+      Json(res, {{"ok", true}});
+    });
+    http.Get("/api/map.png", [this](const httplib::Request& req, httplib::Response& res) {
+      auto [g, seat] = Seat(req, res);
+      if (g == nullptr) return;
+      MapOptions m;
+      {
+        absl::MutexLock lock(&g->board.mu);
+        m.trajectory = g->board.trajectory;
+        if (seat == kGuideSeat && !g->board.ended) m.planner_path = g->board.planner_path;
+      }
+      if (m.trajectory.empty()) return Error(res, 404, "no position yet");
+      m.start = m.trajectory.front();
+      m.floor = g->scene->viewpoint(m.trajectory.back()).floor;
+      if (seat == kNavigatorSeat) m.only = m.trajectory;  // what the navigator has visited
+      m.pixels_per_metre = 40;
+      absl::StatusOr<std::string> png = RenderMapPng(*g->scene, m);
+      if (!png.ok()) return Error(res, 500, std::string(png.status().message()));
+      res.set_header("Cache-Control", "no-store");
+      res.set_content(*png, "image/png");
+    });
+    http.Get("/api/episodes", [this](const httplib::Request& req, httplib::Response& res) {
+      if (!Host(req, res)) return;
+      absl::StatusOr<std::vector<v1::Episode>> eps = Episodes();
+      if (!eps.ok()) return Error(res, 502, std::string(eps.status().message()));
+      json out = json::array();
+      for (const v1::Episode& e : *eps) {
+        out.push_back({{"id", e.episode_id()}, {"split", e.split()}, {"scan", e.scan()}, {"target", e.target()}});
+      }
+      Json(res, out);
+    });
+    http.Get("/api/games", [this](const httplib::Request& req, httplib::Response& res) {
+      if (!Host(req, res)) return;
+      json out = json::array();
+      absl::MutexLock lock(&mu);
+      for (const std::string& id : order) {
+        Game& g = *games[id];
+        json links = json::object();
+        for (int s : {0, 1}) {
+          if (g.seats[s]) links[SeatName(s)] = absl::StrCat("/?seat=", g.tokens[s]);
+        }
+        out.push_back({{"game", g.id}, {"episode", g.episode.episode_id()}, {"running", g.running},
+                       {"navigator", g.players[0]}, {"guide", g.players[1]}, {"links", links}});
+      }
+      Json(res, out);
+    });
+    http.Post("/api/games", [this](const httplib::Request& req, httplib::Response& res) {
+      if (!Host(req, res)) return;
+      json body = json::parse(req.body, nullptr, false);
+      if (!body.is_object() || !body.contains("episode") || !body["episode"].is_string()) {
+        return Error(res, 400, "body: {\"episode\": ID, \"navigator\": \"person\"|\"agent\", \"guide\": ...}");
+      }
+      bool person[2];
+      for (int s : {0, 1}) {
+        const std::string who = body.value(SeatName(s), "person");
+        if (who != "person" && who != "agent") return Error(res, 400, absl::StrCat(SeatName(s), ": person or agent"));
+        person[s] = who == "person";
+      }
+      absl::StatusOr<json> created = Create(body["episode"].get<std::string>(), person);
+      if (!created.ok()) {
+        const int code = created.status().code() == absl::StatusCode::kResourceExhausted ? 429
+                         : created.status().code() == absl::StatusCode::kNotFound ? 404 : 400;
+        return Error(res, code, std::string(created.status().message()));
+      }
+      Json(res, *created);
+    });
+  }
+
+  absl::StatusOr<std::vector<v1::Episode>> Episodes() {
+    auto stub = v1::Simulator::NewStub(o.simulator);
+    return engine::ListAllEpisodes(stub.get(), o.navigator_token, "");
+  }
+
+  absl::StatusOr<json> Create(const std::string& episode_id, const bool person[2]) {
+    if (!person[0] && !person[1]) return absl::InvalidArgumentError("a game here has at least one person");
+    if (!person[0] && o.navigator == nullptr) return absl::InvalidArgumentError("navigator: no --navigator agent to play it");
+    if (!person[1] && o.guide == nullptr) return absl::InvalidArgumentError("guide: no --guide agent to play it");
+    absl::StatusOr<std::vector<v1::Episode>> eps = Episodes();
+    if (!eps.ok()) return eps.status();
+    const v1::Episode* ep = nullptr;
+    for (const v1::Episode& e : *eps) {
+      if (e.episode_id() == episode_id) ep = &e;
+    }
+    if (ep == nullptr) return absl::NotFoundError(absl::StrCat("episode: '", episode_id, "' is not on the simulator"));
+    const sim::Scene* scene = o.world->Find(ep->scan());
+    if (scene == nullptr) return absl::NotFoundError(absl::StrCat("episode: scan ", ep->scan(), " is not in --data"));
+    absl::MutexLock lock(&mu);
+    int running = 0;
+    for (const auto& [id, g] : games) running += g->running ? 1 : 0;
+    if (running >= o.max_games) {
+      return absl::ResourceExhaustedError(absl::StrCat(running, " games are running, at most ", o.max_games));
+    }
+    auto game = std::make_unique<Game>();
+    Game& g = *game;
+    g.id = absl::StrCat("g", next_game++);
+    g.episode = *ep;
+    g.scene = scene;
+    json links = json::object();
+    for (int s : {0, 1}) {
+      if (person[s]) {
+        g.seats[s] = std::make_unique<WebSeat>(&g.board, s, o.idle);
+        g.tokens[s] = RandomToken();
+        seats[g.tokens[s]] = {&g, s};
+        links[SeatName(s)] = absl::StrCat("/?seat=", g.tokens[s]);
+        g.players[s] = "person";
+      } else {
+        g.players[s] = "agent";
+      }
+    }
+    g.thread = std::thread([this, &g] { Play(g); });
+    order.push_back(g.id);
+    games[g.id] = std::move(game);
+    // Keep the 256 latest games (finished ones are dropped first).
+    while (order.size() > 256) {
+      auto it = std::find_if(order.begin(), order.end(), [&](const std::string& id) { return !games[id]->running; });
+      if (it == order.end()) break;
+      Game& old = *games[*it];
+      if (old.thread.joinable()) old.thread.join();
+      for (int s : {0, 1}) seats.erase(old.tokens[s]);
+      games.erase(*it);
+      order.erase(it);
+    }
+    return json{{"game", g.id}, {"links", links}};
+  }
+
+  void Play(Game& g) {
+    engine::GrpcSimulator owner(o.simulator, o.navigator_token, o.agent_deadline);
+    engine::GrpcSimulator guide_view(o.simulator, o.guide_token, o.agent_deadline);
+    WatchedSimulator sim(&owner, &g.board, g.scene);
+    std::unique_ptr<engine::NavigatorPort> nav;
+    std::unique_ptr<engine::GuidePort> guide;
+    if (g.seats[kNavigatorSeat]) {
+      nav = std::make_unique<HumanNavigator>(o.world, &sim, g.seats[kNavigatorSeat].get(), "web");
+    } else {
+      nav = std::make_unique<engine::GrpcNavigator>(o.navigator, o.navigator_token, o.agent_deadline);
+    }
+    if (g.seats[kGuideSeat]) {
+      guide = std::make_unique<HumanGuide>(o.world, &owner, &guide_view, g.seats[kGuideSeat].get(), "web");
+    } else {
+      guide = std::make_unique<engine::GrpcGuide>(o.guide, o.navigator_token, o.agent_deadline);
+    }
+    WatchedNavigator watched_nav(nav.get(), &g.board);
+    WatchedGuide watched_guide(guide.get(), &g.board);
+    engine::GameEngine engine({&sim, &watched_nav, &watched_guide, o.guide_name}, &executor);
+    v1::GameOptions options = o.game;
+    options.set_branches(1);
+    options.set_rollouts(1);
+    // A person navigator asks when they choose (the first question still comes first).
+    if (g.seats[kNavigatorSeat] && options.ask_every() == 0) options.set_ask_every(options.max_actions() > 0 ? options.max_actions() : 80);
+    std::unique_ptr<engine::GrpcSimulator> scorer;
+    if (!o.evaluator_token.empty()) scorer = std::make_unique<engine::GrpcSimulator>(o.simulator, o.evaluator_token, o.agent_deadline);
+    absl::StatusOr<v1::GameRecord> record = engine.Play(g.episode, options, scorer.get());
+    json end;
+    if (record.ok()) {
+      end = {{"reason", record->end_reason()}, {"actions", record->actions_size()}, {"exchanges", record->exchanges_size()}};
+      if (!record->abandoned().empty()) end["abandoned"] = record->abandoned();
+      if (record->has_score()) {
+        end["score"] = {{"goal_progress", record->score().goal_progress()}, {"success", record->score().success()}};
+      }
+      WriteRecord(*record);
+    } else {
+      end = {{"reason", "error"}, {"error", std::string(record.status().message())}};
+    }
+    {
+      absl::MutexLock lock(&g.board.mu);
+      g.board.ended = true;
+      g.board.end = end;
+      g.board.Changed();
+    }
+    absl::MutexLock lock(&mu);
+    g.running = false;
+  }
+
+  void WriteRecord(const v1::GameRecord& record) {
+    absl::MutexLock lock(&log_mu);
+    if (absl::Status st = AppendRecordLine(o.log_path, record); !st.ok()) {
+      std::fprintf(stderr, "navchat human web: %s\n", std::string(st.message()).c_str());
+    }
+  }
+
+};
+
+WebServer::WebServer(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+WebServer::~WebServer() { Stop(); }
+
+absl::StatusOr<std::unique_ptr<WebServer>> WebServer::Start(WebOptions options) {
+  if (options.world == nullptr || options.simulator == nullptr) return absl::InvalidArgumentError("a world and a simulator");
+  auto impl = std::make_unique<Impl>();
+  impl->o = std::move(options);
+  Impl& i = *impl;
+  i.http.new_task_queue = [] { return new httplib::ThreadPool(48); };
+  i.http.set_payload_max_length(16 * 1024);
+  i.http.set_read_timeout(30, 0);
+  i.http.set_write_timeout(30, 0);
+  i.Routes();
+  if (i.o.port == 0) {
+    i.port = i.http.bind_to_any_port(i.o.host);
+  } else {
+    i.port = i.http.bind_to_port(i.o.host, i.o.port) ? i.o.port : -1;
+  }
+  if (i.port <= 0) {
+    return absl::UnavailableError(absl::StrCat("--listen ", i.o.host, ":", i.o.port, ": cannot listen there (in use?)"));
+  }
+  i.listener = std::thread([&i] { i.http.listen_after_bind(); });
+  return std::unique_ptr<WebServer>(new WebServer(std::move(impl)));
+}
+
+void WebServer::Stop() {
+  Impl& i = *impl_;
+  if (i.stopped) return;
+  i.stopped = true;
+  std::vector<Game*> all;
+  {
+    absl::MutexLock lock(&i.mu);
+    for (auto& [id, g] : i.games) all.push_back(g.get());
+  }
+  for (Game* g : all) {
+    absl::MutexLock lock(&g->board.mu);
+    g->board.leaving = true;
+  }
+  for (Game* g : all) {
+    if (g->thread.joinable()) g->thread.join();
+  }
+  i.http.stop();
+  if (i.listener.joinable()) i.listener.join();
+}
+
+int WebServer::port() const { return impl_->port; }
+const std::string& WebServer::host_token() const { return impl_->host_token; }
+
+}  // namespace navchat::clients::human
