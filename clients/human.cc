@@ -487,7 +487,10 @@ absl::StatusOr<std::string> TerminalSeat::ReadLine(const std::string& prompt) {
       buffer_.erase(0, nl + 1);
       return line;
     }
-    if (left_) return absl::AbortedError(absl::StrCat("the person left (", why_, ")"));
+    if (left_) {
+      std::fputc('\n', out_);
+      return absl::AbortedError(absl::StrCat("the person left (", why_, ")"));
+    }
     pollfd fds[2] = {{in_fd_, POLLIN, 0}, {wake_[0], POLLIN, 0}};
     if (::poll(fds, wake_[0] >= 0 ? 2 : 1, -1) < 0) {
       if (errno == EINTR) continue;
@@ -499,7 +502,6 @@ absl::StatusOr<std::string> TerminalSeat::ReadLine(const std::string& prompt) {
     if (n < 0 && errno == EINTR) continue;
     if (n <= 0) {
       Leave("end of input");
-      std::fputc('\n', out_);
       continue;
     }
     buffer_.append(chunk, static_cast<size_t>(n));

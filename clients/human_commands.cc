@@ -5,12 +5,14 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <fstream>
 #include <iostream>
 #include <thread>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/time/clock.h"
 #include "clients/human.h"
 #include "clients/human_web.h"
 #include "engine/executor.h"
@@ -142,29 +144,35 @@ std::string Summary(const v1::GameRecord& r) {
   return s;
 }
 
-sigset_t StopSignals() {
-  sigset_t s;
-  sigemptyset(&s);
-  sigaddset(&s, SIGINT);
-  sigaddset(&s, SIGTERM);
-  return s;
+// Ctrl-C (or SIGTERM) makes the seat's person leave: the game in play ends as abandoned, is recorded,
+// and the command ends. A handler rather than sigwait, so no thread can be killed by the signal.
+std::atomic<bool> g_interrupted{false};
+int g_wake_fd = -1;
+
+void OnStopSignal(int sig) {
+  g_interrupted.store(true);
+  if (g_wake_fd >= 0) {
+    const char c = sig == SIGINT ? 'i' : 't';
+    (void)!::write(g_wake_fd, &c, 1);
+  }
 }
 
-// Ctrl-C (or SIGTERM) makes the seat's person leave: the game in play ends as abandoned.
-std::thread WatchSignals(human::TerminalSeat* seat, std::atomic<bool>* interrupted) {
-  return std::thread([seat, interrupted] {
-    sigset_t s = StopSignals();
-    int sig = 0;
-    sigwait(&s, &sig);
-    interrupted->store(true);
-    seat->Leave(sig == SIGINT ? "Ctrl-C" : "SIGTERM");
-  });
-}
-
-// The signal watcher thread blocks in sigwait; wake it when the program ends on its own.
-void EndWatcher(std::thread& watcher, const std::atomic<bool>& interrupted) {
-  if (!interrupted.load()) pthread_kill(watcher.native_handle(), SIGTERM);
-  watcher.join();
+void LeaveOnSignal(human::TerminalSeat* seat) {
+  int fds[2];
+  if (::pipe(fds) != 0) return;
+  g_wake_fd = fds[1];
+  struct sigaction sa {};
+  sa.sa_handler = OnStopSignal;
+  sigemptyset(&sa.sa_mask);
+  sa.sa_flags = SA_RESTART;
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
+  std::thread([seat, fd = fds[0]] {
+    char c = 0;
+    while (::read(fd, &c, 1) < 0 && errno == EINTR) {
+    }
+    seat->Leave(c == 'i' ? "Ctrl-C" : "SIGTERM");
+  }).detach();
 }
 
 struct GuideFlags {
@@ -175,8 +183,6 @@ struct GuideFlags {
 };
 
 int RunGuide(GuideFlags f) {
-  const sigset_t stop = StopSignals();
-  pthread_sigmask(SIG_BLOCK, &stop, nullptr);
   if (absl::Status st = f.s.Resolve(); !st.ok()) return Fail(st);
   if (f.listen.empty() && f.s.human_guide) f.listen = f.s.guide;  // navchat up --human-guide's address
   if (f.listen.empty()) return Fail(absl::InvalidArgumentError("--listen: where the guide service listens (or --stack of navchat up --human-guide)"));
@@ -196,13 +202,13 @@ int RunGuide(GuideFlags f) {
   int port = 0;
   absl::StatusOr<std::unique_ptr<grpc::Server>> server = rpc::StartGrpcServer(listen, {&service}, &port);
   if (!server.ok()) return Fail(server.status());
-  std::atomic<bool> interrupted{false};
-  std::thread watcher = WatchSignals(&seat, &interrupted);
+  const std::atomic<bool>& interrupted = g_interrupted;
+  LeaveOnSignal(&seat);
   std::cerr << "navchat human guide: serving the Guide service on " << f.listen << "\n";
   int rc = 0;
   if (f.serve_only || f.s.coordinator.empty()) {
     seat.Print("You are the guide. Waiting for a navigator's question (Ctrl-C ends)...");
-    watcher.join();  // until Ctrl-C
+    while (!interrupted.load()) absl::SleepFor(absl::Milliseconds(100));  // until Ctrl-C
   } else {
     // Play the games through the coordinator, which calls this guide.
     absl::StatusOr<std::shared_ptr<grpc::Channel>> channel = f.s.Channel(f.s.coordinator, "--coordinator");
@@ -234,15 +240,12 @@ int RunGuide(GuideFlags f) {
         if (absl::Status w = human::AppendRecordLine(f.g.log, record); !w.ok()) rc = Fail(w);
       }
     }
-    EndWatcher(watcher, interrupted);
   }
   (*server)->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(2));
   return rc;
 }
 
 int RunNavigator(Services s, GameFlags g) {
-  const sigset_t stop = StopSignals();
-  pthread_sigmask(SIG_BLOCK, &stop, nullptr);
   if (absl::Status st = s.Resolve(); !st.ok()) return Fail(st);
   absl::StatusOr<std::shared_ptr<const sim::World>> world = s.World();
   if (!world.ok()) return Fail(world.status());
@@ -269,8 +272,8 @@ int RunNavigator(Services s, GameFlags g) {
   absl::StatusOr<std::vector<v1::Episode>> listed = engine::ListAllEpisodes(stub.get(), *nav_token, "");
   absl::StatusOr<std::vector<v1::Episode>> todo = listed.ok() ? g.Pick(*listed) : listed;
   if (!todo.ok()) return Fail(todo.status());
-  std::atomic<bool> interrupted{false};
-  std::thread watcher = WatchSignals(&seat, &interrupted);
+  const std::atomic<bool>& interrupted = g_interrupted;
+  LeaveOnSignal(&seat);
   int rc = 0;
   for (const v1::Episode& ep : *todo) {
     if (interrupted.load()) break;
@@ -283,7 +286,6 @@ int RunNavigator(Services s, GameFlags g) {
     seat.Print(Summary(*record));
     if (absl::Status w = human::AppendRecordLine(g.log, *record); !w.ok()) rc = Fail(w);
   }
-  EndWatcher(watcher, interrupted);
   return rc;
 }
 
@@ -296,7 +298,10 @@ struct WebFlags {
 };
 
 int RunWeb(WebFlags f) {
-  const sigset_t stop = StopSignals();
+  sigset_t stop;
+  sigemptyset(&stop);
+  sigaddset(&stop, SIGINT);
+  sigaddset(&stop, SIGTERM);
   pthread_sigmask(SIG_BLOCK, &stop, nullptr);
   if (absl::Status st = f.s.Resolve(); !st.ok()) return Fail(st);
   human::WebOptions o;
