@@ -9,13 +9,21 @@ packages=(
   libopencv-dev libgoogle-glog-dev libspdlog-dev libcpp-httplib-dev
   libtorch-dev libopenblas0-pthread libgloo-dev
   python3-nltk python3-networkx python3-grpcio python3-protobuf
+  chromium tmux nodejs
 )
+# The play page's browser test drives Chromium with playwright-core (npm; pinned in its package-lock).
+browser_tests() {
+  local dir
+  dir="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/tests/browser"
+  [ -d "$dir/node_modules/playwright-core" ] || (cd "$dir" && npm ci --no-audit --no-fund --loglevel=error)
+}
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
 done
 if [ ${#missing[@]} -eq 0 ]; then
   echo "install-deps: all ${#packages[@]} packages present"
+  browser_tests
   exit 0
 fi
 SUDO=""
@@ -23,3 +31,4 @@ SUDO=""
 export DEBIAN_FRONTEND=noninteractive
 $SUDO apt-get update -qq
 $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+browser_tests

@@ -89,7 +89,8 @@ class FakeNavigator final : public NavigatorPort {
     absl::StatusOr<v1::Observation> obs = sim_->Observe(r.session);
     if (!obs.ok()) return obs.status();
     RolloutResult out;
-    for (int k = 0; k < r.max_actions; ++k) {
+    const int max_actions = ask_each ? 1 : r.max_actions;
+    for (int k = 0; k < max_actions; ++k) {
       const Step s = policy_(r, k, *obs);
       obs = sim_->Act(r.session, s.action);
       if (!obs.ok()) return obs.status();
@@ -100,6 +101,7 @@ class FakeNavigator final : public NavigatorPort {
       if (obs->stopped()) break;
     }
     out.stopped = obs->stopped();
+    out.ask = ask_each && r.questions_left > 0;
     out.state = absl::StrCat(before + static_cast<int>(out.actions.size()));
     if (malformed) out.observations.clear();
     return out;
@@ -111,6 +113,7 @@ class FakeNavigator final : public NavigatorPort {
   int fail_at = 0;  // fail that Rollout call (1-based)
   bool malformed = false;  // answer with actions but no observations
   bool throws = false;     // throw from Rollout
+  bool ask_each = false;   // one action a Rollout, then ask (as a person may)
   std::vector<AskRequest> asks;
   std::vector<RolloutRequest> rollouts;
 
@@ -132,12 +135,14 @@ class FakeGuide final : public GuidePort {
     std::lock_guard<std::mutex> lock(mu_);
     answers.push_back(r);
     if (fail) return absl::InternalError("guide down");
+    if (abort_at > 0 && static_cast<int>(answers.size()) == abort_at) return absl::AbortedError("the person left");
     std::vector<Utterance> out;
     for (int i = 0; i < r.n; ++i) out.push_back({absl::StrCat("a", i), 0});
     return out;
   }
   std::vector<AnswerRequest> answers;
   bool fail = false;
+  int abort_at = 0;  // answer ABORTED at that call (1-based): the player left
 
  private:
   std::mutex mu_;
@@ -207,6 +212,46 @@ TEST(GameEngineTest, AStopEndsTheGame) {
   EXPECT_EQ(r->end_reason(), "stopped");
   EXPECT_EQ(r->actions_size(), 7);
   EXPECT_EQ(r->actions(6), v1::ACTION_STOP);
+}
+
+TEST(GameEngineTest, ANavigatorThatAsksGetsTheNextQuestionAtOnceWhileQuestionsAreLeft) {
+  Table t;
+  t.navigator.ask_each = true;
+  v1::GameOptions o;
+  o.set_ask_every(50);
+  o.set_max_actions(9);
+  o.set_max_exchanges(5);
+  auto r = t.Play(o);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_THAT(NavIdx(*r), ElementsAre(0, 1, 2, 3, 4));  // asked after every action, until none were left
+  EXPECT_EQ(r->actions_size(), 9);
+  std::vector<int> left;
+  for (const RolloutRequest& q : t.navigator.Requests()) left.push_back(q.questions_left);
+  EXPECT_THAT(left, ElementsAre(4, 3, 2, 1, 0, 0, 0, 0, 0));
+}
+
+TEST(GameEngineTest, APlayerWhoLeavesEndsTheGameAsAbandonedWithTheRecordSoFar) {
+  Table t;
+  t.guide.abort_at = 2;
+  v1::GameOptions o;
+  o.set_ask_every(3);
+  auto r = t.Play(o);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->end_reason(), "abandoned");
+  EXPECT_THAT(r->abandoned(), HasSubstr("guide Answer: the person left"));
+  EXPECT_EQ(r->exchanges_size(), 1);
+  EXPECT_EQ(r->actions_size(), 3);
+  EXPECT_TRUE(r->has_score());  // scored as it stands
+  EXPECT_EQ(t.core->num_sessions(), 0);
+  // The guide was handed the dialogue before each question.
+  ASSERT_EQ(t.guide.answers.size(), 2u);
+  EXPECT_TRUE(t.guide.answers[0].dialogue.empty());
+  ASSERT_EQ(t.guide.answers[1].dialogue.size(), 2u);
+  EXPECT_EQ(t.guide.answers[1].dialogue[1].text, "a0");
+  // Any other failure still fails the game.
+  t.guide.abort_at = 0;
+  t.guide.fail = true;
+  EXPECT_FALSE(t.Play(o).ok());
 }
 
 TEST(GameEngineTest, RmmBranchesAreNTimesNTimesNForksWithOneArgmaxAndSampledRollouts) {

@@ -41,3 +41,18 @@ gtest_discover_tests(agent_service_test DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT
 
 # The folders' layers: who may include whom (docs/architecture.md).
 add_test(NAME LayersTest COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_layers.py ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
+
+# People as players: the terminal clients through tmux, the play page in headless Chromium.
+foreach(case guide navigator ctrl-c)
+  string(REPLACE "ctrl-c" "CtrlC" name ${case})
+  string(SUBSTRING ${name} 0 1 first)
+  string(TOUPPER ${first} first)
+  string(REGEX REPLACE "^." ${first} name ${name})
+  add_test(NAME HumanTerminal${name}
+    COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/human_terminal_test.py --bin ${PROJECT_BINARY_DIR} ${case})
+  set_tests_properties(HumanTerminal${name} PROPERTIES TIMEOUT 300)
+endforeach()
+add_test(NAME BrowserHumanWeb
+  COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/browser/human_web_test.mjs --bin ${PROJECT_BINARY_DIR}
+          --screenshots ${PROJECT_BINARY_DIR}/tests/screenshots)
+set_tests_properties(BrowserHumanWeb PROPERTIES TIMEOUT 300)
