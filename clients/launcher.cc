@@ -206,8 +206,9 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
   if (absl::Status st = spawn("coordinator", coordinator_args); !st.ok()) return st;
   const nlohmann::json addresses = {{"simulator", sim}, {"navigator", stack->children_[1]->address()},
                                     {"guide", stack->guide_address_}, {"coordinator", stack->coordinator().address()},
-                                    {"human_guide", !o.human_guide.empty()}, {"data", o.data},
-                                    {"tokens", stack->tokens_file()}};
+                                    {"human_guide", !o.human_guide.empty()},
+                                    {"data", o.data.empty() ? "" : std::filesystem::absolute(o.data).string()},
+                                    {"tokens", std::filesystem::absolute(stack->tokens_file()).string()}};
   if (absl::Status st = sim::WriteFileAtomically(stack->stack_file(), addresses.dump(2) + "\n"); !st.ok()) return st;
   return stack;
 }

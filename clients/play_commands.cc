@@ -406,6 +406,9 @@ int RunUp(const UpFlags& f) {
   out["logs"] = f.stack.log_dir;
   std::cout << out.dump() << std::endl;
   std::cerr << "navchat up: serving; Ctrl-C stops everything\n";
+  if (!f.stack.human_guide.empty()) {
+    std::cerr << "navchat up: the guide is a person: run `navchat human guide --stack " << f.stack.log_dir << "`\n";
+  }
   int signal = 0;
   sigwait(&stop, &signal);
   std::cerr << "navchat up: stopping (coordinator, agents, simulator)\n";

@@ -7,7 +7,7 @@ set -euo pipefail
 BUILD=${BUILD:-build}
 DATA=${1:-world}                 # a generated world (navchat world generate --out world) or ../shared/data
 NAV_POLICY=${2:-teacher}         # teacher | random | forward | learned:CKPT
-GUIDE_POLICY=${3:-scripted}      # scripted | learned:CKPT
+GUIDE_POLICY=${3:-scripted}      # scripted | learned:CKPT | human (a person: navchat human guide, below)
 LOGS=${LOGS:-navchat-logs}
 SIM_PORT=${SIM_PORT:-50051} NAV_PORT=${NAV_PORT:-50052} GUIDE_PORT=${GUIDE_PORT:-50053} COORD_PORT=${COORD_PORT:-50054}
 mkdir -p "$LOGS" && chmod 700 "$LOGS"
@@ -45,10 +45,19 @@ start sim "$BUILD/server/navchat-sim" --address 127.0.0.1:$SIM_PORT --data "$DAT
   --credentials "$LOGS/credentials.json" --hidden-splits val_unseen,test
 start navigator "$BUILD/agents/navchat-navigator" --address 127.0.0.1:$NAV_PORT --sim 127.0.0.1:$SIM_PORT \
   --data "$DATA" --policy "$NAV_POLICY" --questioner scripted --oracle-token-file "$LOGS/admin.token"
-start guide "$BUILD/agents/navchat-guide" --address 127.0.0.1:$GUIDE_PORT --sim 127.0.0.1:$SIM_PORT \
-  --data "$DATA" --policy "$GUIDE_POLICY" --token-file "$LOGS/guide.token"
+DEADLINE=60
+if [ "$GUIDE_POLICY" = human ]; then
+  DEADLINE=900  # people answer in minutes
+else
+  start guide "$BUILD/agents/navchat-guide" --address 127.0.0.1:$GUIDE_PORT --sim 127.0.0.1:$SIM_PORT \
+    --data "$DATA" --policy "$GUIDE_POLICY" --token-file "$LOGS/guide.token"
+fi
 start coordinator "$BUILD/server/navchat-coordinator" --address 127.0.0.1:$COORD_PORT --sim 127.0.0.1:$SIM_PORT \
   --navigator 127.0.0.1:$NAV_PORT --guide 127.0.0.1:$GUIDE_PORT --navigator-token-file "$LOGS/navigator.token" \
-  --guide-name guide
+  --guide-name guide --call-deadline-seconds $DEADLINE
+if [ "$GUIDE_POLICY" = human ]; then
+  echo "the guide is you: $BUILD/clients/navchat human guide --listen 127.0.0.1:$GUIDE_PORT --sim 127.0.0.1:$SIM_PORT" \
+       "--token-file $LOGS/tokens.json --data $DATA --coordinator 127.0.0.1:$COORD_PORT"
+fi
 echo "evaluate with: $BUILD/clients/navchat eval --coordinator 127.0.0.1:$COORD_PORT --token-file $LOGS/tokens.json"
 wait -n  # until one stops (or Ctrl-C)
