@@ -17,3 +17,7 @@ target_include_directories(navchat_clients SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS}
 
 add_executable(navchat navchat_main.cc)
 target_link_libraries(navchat PRIVATE navchat::simulator navchat::clients CLI11::CLI11 nlohmann_json::nlohmann_json)
+
+add_executable(clients_human_test human_test.cc)
+target_link_libraries(clients_human_test PRIVATE navchat::clients navchat::simulator GTest::gtest_main GTest::gmock)
+gtest_discover_tests(clients_human_test DISCOVERY_TIMEOUT 60)

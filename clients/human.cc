@@ -115,6 +115,15 @@ std::string Metres(double d) { return absl::StrFormat("%.1f m", d); }
 void Wrapped(std::vector<std::string>& out, const std::string& text, int indent = 2, size_t width = 78) {
   std::string line(text.size() - absl::StripLeadingAsciiWhitespace(text).size(), ' ');  // the first line's indent
   for (absl::string_view word : absl::StrSplit(text, ' ', absl::SkipEmpty())) {
+    // A word longer than a line is cut into line-sized pieces.
+    while (word.size() > width - indent) {
+      if (!absl::StripLeadingAsciiWhitespace(line).empty()) out.push_back(line);
+      line = std::string(out.empty() ? 0 : indent, ' ');
+      const size_t room = width - line.size();
+      out.push_back(absl::StrCat(line, word.substr(0, room)));
+      word.remove_prefix(room);
+      line = std::string(indent, ' ');
+    }
     if (!absl::StripLeadingAsciiWhitespace(line).empty() && line.size() + 1 + word.size() > width) {
       out.push_back(line);
       line = std::string(indent, ' ');

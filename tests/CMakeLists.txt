@@ -43,11 +43,9 @@ gtest_discover_tests(agent_service_test DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT
 add_test(NAME LayersTest COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_layers.py ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 
 # People as players: the terminal clients through tmux, the play page in headless Chromium.
-foreach(case guide navigator ctrl-c)
-  string(REPLACE "ctrl-c" "CtrlC" name ${case})
-  string(SUBSTRING ${name} 0 1 first)
-  string(TOUPPER ${first} first)
-  string(REGEX REPLACE "^." ${first} name ${name})
+foreach(pair "Guide;guide" "Navigator;navigator" "CtrlC;ctrl-c")
+  list(GET pair 0 name)
+  list(GET pair 1 case)
   add_test(NAME HumanTerminal${name}
     COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/human_terminal_test.py --bin ${PROJECT_BINARY_DIR} ${case})
   set_tests_properties(HumanTerminal${name} PROPERTIES TIMEOUT 300)

@@ -1,0 +1,168 @@
+#include "clients/human.h"
+
+#include <algorithm>
+#include <set>
+
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "simulator/episode.h"
+#include "simulator/planner.h"
+#include "simulator/sample_world.h"
+
+namespace navchat::clients::human {
+namespace {
+
+using ::testing::HasSubstr;
+using ::testing::Not;
+
+std::shared_ptr<const sim::World> Sample() { return *sim::LoadWorldFromFiles(sim::SampleWorldFiles().world); }
+
+TEST(HumanViewsTest, EveryMovesActionsTakeTheNavigatorToThatNeighbour) {
+  std::shared_ptr<const sim::World> world = Sample();
+  int checked = 0;
+  for (const std::shared_ptr<const sim::Scene>& scene : world->scenes()) {
+    const std::string& scan = scene->scan();
+    for (int v = 0; v < scene->num_viewpoints(); ++v) {
+      if (!scene->viewpoint(v).included) continue;
+      for (int heading = 0; heading < sim::kHeadingSteps; heading += 5) {
+        absl::StatusOr<sim::NavState> s = sim::NavState::Start(scene.get(), v, heading * sim::kAngleStep);
+        ASSERT_TRUE(s.ok());
+        const NavigatorView view = DescribeNavigatorView(*s, "plant", {});
+        // A move for every neighbour that some view puts first for forward (the others no action reaches).
+        std::set<int> reachable;
+        for (int view_index = 0; view_index < sim::kNumViews; ++view_index) {
+          const auto nav = scene->Navigable(v, view_index);
+          if (!nav.empty()) reachable.insert(nav[0].viewpoint);
+        }
+        EXPECT_EQ(view.moves.size(), reachable.size()) << scan << " " << v;
+        for (const Move& m : view.moves) {
+          sim::NavState t = *s;
+          for (sim::Action a : m.actions) ASSERT_TRUE(t.Apply(a).ok());
+          EXPECT_TRUE(scene->Adjacent(v, t.viewpoint()));
+          EXPECT_EQ(m.actions.back(), sim::Action::kForward);
+          EXPECT_NEAR(m.distance, (scene->viewpoint(t.viewpoint()).position - scene->viewpoint(v).position).norm(), 1e-6);
+          ++checked;
+        }
+        // Distinct moves reach distinct neighbours.
+        std::vector<int> ends;
+        for (const Move& m : view.moves) {
+          sim::NavState t = *s;
+          for (sim::Action a : m.actions) (void)t.Apply(a);
+          ends.push_back(t.viewpoint());
+        }
+        std::sort(ends.begin(), ends.end());
+        EXPECT_EQ(std::unique(ends.begin(), ends.end()), ends.end());
+      }
+    }
+  }
+  EXPECT_GT(checked, 50);
+}
+
+TEST(HumanViewsTest, TheNavigatorsLinesFitEightyColumnsAndNameNoViewpoint) {
+  std::shared_ptr<const sim::World> world = Sample();
+  const sim::Scene& scene = *world->scenes().front();
+  for (int v = 0; v < scene.num_viewpoints(); ++v) {
+    absl::StatusOr<sim::NavState> s = sim::NavState::Start(&scene, v, 0);
+    if (!s.ok()) continue;
+    const std::vector<engine::Turn> dialogue = {
+        {engine::Speaker::kNavigator, std::string(300, 'q'), 0},
+        {engine::Speaker::kGuide, "go up the stairs, then along the hallway and into the second bedroom on the left", 0}};
+    for (const std::string& line : NavigatorLines(DescribeNavigatorView(*s, "plant", dialogue))) {
+      EXPECT_LE(line.size(), 80u) << line;
+      for (int u = 0; u < scene.num_viewpoints(); ++u) EXPECT_THAT(line, Not(HasSubstr(scene.viewpoint(u).id)));
+    }
+  }
+}
+
+TEST(HumanViewsTest, TheGuideSeesThePathInStepsAndTheGoalWhenItIsNear) {
+  std::shared_ptr<const sim::World> world = Sample();
+  absl::StatusOr<std::vector<sim::Episode>> eps = sim::ParseEpisodes(sim::SampleWorldFiles().episodes_json, "sample", *world);
+  ASSERT_TRUE(eps.ok());
+  const sim::Episode& ep = (*eps)[0];
+  const sim::Scene& scene = *world->Find(ep.view.scan);
+  absl::StatusOr<sim::NavState> s = sim::NavState::Start(&scene, ep.view.start_viewpoint, ep.view.start_heading);
+  ASSERT_TRUE(s.ok());
+  const std::vector<int> path = sim::PlannerPath(scene, s->viewpoint(), ep.goal.end_viewpoints);
+  ASSERT_GE(path.size(), 2u);
+  engine::AnswerRequest req;
+  req.target = "plant";
+  req.question = "where now?";
+  const GuideView g = DescribeGuideView(*s, path, req);
+  EXPECT_FALSE(g.steps.empty());
+  EXPECT_LE(g.steps.size(), path.size() - 1);
+  EXPECT_THAT(g.steps[0], HasSubstr(" m"));
+  // From a viewpoint in the goal room the path is that viewpoint alone.
+  absl::StatusOr<sim::NavState> in_goal = sim::NavState::Start(&scene, ep.goal.end_viewpoints[0], 0);
+  const GuideView there = DescribeGuideView(*in_goal, {ep.goal.end_viewpoints[0]}, req);
+  EXPECT_THAT(there.goal, HasSubstr("is in the goal room"));
+  EXPECT_TRUE(there.steps.empty());
+  EXPECT_THAT(DescribeGuideView(*s, {}, req).goal, HasSubstr("No goal room"));
+}
+
+TEST(HumanViewsTest, UtterancesAreCleanedAndBounded) {
+  EXPECT_EQ(*CleanUtterance("  go\tleft \n then\x01 right  "), "go left then right");
+  EXPECT_FALSE(CleanUtterance(" \t\n").ok());
+  const std::string long_text = std::string(kMaxUtteranceBytes - 1, 'a') + "\xc3\xa9" + "tail";  // é across the limit
+  const std::string cut = *CleanUtterance(long_text);
+  EXPECT_EQ(cut.size(), static_cast<size_t>(kMaxUtteranceBytes - 1));  // not inside the two-byte é
+  EXPECT_EQ(*CleanUtterance("<script>x</script>"), "<script>x</script>");  // text stays text; the page escapes
+}
+
+TEST(HumanViewsTest, AnExportedGameLoadsBackAsACvdnGameWithItsDialogueAndGoal) {
+  std::shared_ptr<const sim::World> world = Sample();
+  absl::StatusOr<std::vector<sim::Episode>> eps = sim::ParseEpisodes(sim::SampleWorldFiles().episodes_json, "sample", *world);
+  ASSERT_TRUE(eps.ok());
+  const sim::Episode& ep = (*eps)[0];
+  const sim::Scene& scene = *world->Find(ep.view.scan);
+  // A record: the start, a turn (same viewpoint), a move, then a stop; questions at actions 0 and 2.
+  absl::StatusOr<sim::NavState> s = sim::NavState::Start(&scene, ep.view.start_viewpoint, ep.view.start_heading);
+  ASSERT_TRUE(s.ok());
+  v1::GameRecord r;
+  r.set_episode_id(ep.view.id);
+  r.set_scan(ep.view.scan);
+  r.set_target(ep.view.target);
+  auto add = [&](const sim::NavState& st) {
+    v1::Observation* o = r.add_trajectory();
+    o->set_viewpoint(scene.viewpoint(st.viewpoint()).id);
+    o->set_heading(st.heading());
+  };
+  add(*s);
+  const NavigatorView view = DescribeNavigatorView(*s, "plant", {});
+  ASSERT_FALSE(view.moves.empty());
+  sim::NavState t = *s;
+  for (sim::Action a : view.moves[0].actions) {
+    ASSERT_TRUE(t.Apply(a).ok());
+    add(t);
+  }
+  const int moved_at = r.trajectory_size() - 1;
+  auto* x = r.add_exchanges();
+  x->set_nav_idx(0);
+  x->set_question("where?");
+  x->set_answer("left");
+  x = r.add_exchanges();
+  x->set_nav_idx(moved_at);
+  x->set_question("now?");
+  x->set_answer("stop");
+  r.set_end_reason("stopped");
+  absl::StatusOr<std::string> text = ExportCvdn({r}, *eps, *world);
+  ASSERT_TRUE(text.ok()) << text.status();
+  absl::StatusOr<std::vector<sim::Episode>> back = sim::ParseEpisodes(*text, "export", *world);
+  ASSERT_TRUE(back.ok()) << back.status();
+  ASSERT_EQ(back->size(), 1u);
+  const sim::Episode& b = (*back)[0];
+  EXPECT_EQ(b.goal.player_path, (std::vector<int>{s->viewpoint(), t.viewpoint()}));
+  EXPECT_EQ(b.goal.end_viewpoints, ep.goal.end_viewpoints);
+  EXPECT_EQ(b.view.target, ep.view.target);
+  EXPECT_NEAR(b.view.start_heading, ep.view.start_heading, 1e-9);
+  ASSERT_EQ(b.goal.reference_dialog.size(), 4u);
+  EXPECT_EQ(b.goal.reference_dialog[2].message, "now?");
+  EXPECT_EQ(b.goal.reference_dialog[2].nav_idx, 1);  // after the move: nav_steps[1]
+  EXPECT_EQ(b.goal.reference_dialog[1].speaker, sim::Speaker::kGuide);
+  EXPECT_FALSE(b.goal.planner_path.empty());
+  // A record of an episode the files do not hold is refused, naming it.
+  r.set_episode_id("nope");
+  EXPECT_THAT(std::string(ExportCvdn({r}, *eps, *world).status().message()), HasSubstr("record 1 (episode 'nope')"));
+}
+
+}  // namespace
+}  // namespace navchat::clients::human
