@@ -118,18 +118,10 @@ absl::StatusOr<std::vector<engine::Utterance>> RunAnswer(SpeakerAgent& guide, co
                                                          engine::SimulatorPort& caller, engine::SimulatorPort& guide_view,
                                                          const engine::AnswerRequest& request) {
   return Guarded<std::vector<engine::Utterance>>("Answer", [&]() -> absl::StatusOr<std::vector<engine::Utterance>> {
-    absl::StatusOr<v1::Observation> obs = caller.Observe(request.session);
-    if (!obs.ok()) return rpc::Annotate(obs.status(), "the caller's session: simulator");
-    absl::StatusOr<v1::PlannerViewResponse> view = guide_view.PlannerView(request.session);
-    if (!view.ok()) return rpc::Annotate(view.status(), "the guide's planner view: simulator");
-    absl::StatusOr<sim::NavState> state = StateOf(world, *obs);
-    if (!state.ok()) return state.status();
-    std::vector<int> path;
-    for (const std::string& id : view->path()) {
-      const std::optional<int> v = state->scene().Find(id);
-      if (!v) return absl::InternalError(absl::StrCat("planner view viewpoint ", id, " not in the scene"));
-      path.push_back(*v);
-    }
+    absl::StatusOr<engine::GuideSituation> at = engine::ObserveForGuide(world, caller, guide_view, request.session);
+    if (!at.ok()) return at.status();
+    const sim::NavState* state = &at->state;
+    std::vector<int>& path = at->path;
     // No reachable goal: the guide answers from where the navigator stands, knowing of no goal.
     std::vector<int> ends;
     if (path.empty()) {

@@ -362,6 +362,7 @@ absl::StatusOr<std::vector<engine::Utterance>> HumanNavigator::Ask(const engine:
   view.actions = obs->steps();
   absl::StatusOr<std::string> q = seat_->Question(view);
   if (!q.ok()) return q.status();
+  seat_->Waiting("the guide's answer");
   return std::vector<engine::Utterance>{{*q, 0}};
 }
 
@@ -443,20 +444,11 @@ absl::StatusOr<std::vector<engine::Utterance>> HumanGuide::Answer(const engine::
     return absl::InvalidArgumentError(
         absl::StrCat("Answer: n = ", request.n, ": a person gives one answer (play N = 1 with a person as the guide)"));
   }
-  absl::StatusOr<v1::Observation> obs = caller_->Observe(request.session);
-  if (!obs.ok()) return rpc::Annotate(obs.status(), "the caller's session: simulator");
-  absl::StatusOr<v1::PlannerViewResponse> planner = guide_view_->PlannerView(request.session);
-  if (!planner.ok()) return rpc::Annotate(planner.status(), "the guide's planner view: simulator");
-  absl::StatusOr<sim::NavState> state = engine::StateOf(*world_, *obs);
-  if (!state.ok()) return state.status();
-  std::vector<int> path;
-  for (const std::string& id : planner->path()) {
-    const std::optional<int> v = state->scene().Find(id);
-    if (!v) return absl::InternalError(absl::StrCat("planner view viewpoint ", id, " is not in the scene"));
-    path.push_back(*v);
-  }
-  absl::StatusOr<std::string> a = seat_->Answer(DescribeGuideView(*state, path, request));
+  absl::StatusOr<engine::GuideSituation> at = engine::ObserveForGuide(*world_, *caller_, *guide_view_, request.session);
+  if (!at.ok()) return at.status();
+  absl::StatusOr<std::string> a = seat_->Answer(DescribeGuideView(at->state, at->path, request));
   if (!a.ok()) return a.status();
+  seat_->Waiting("the navigator's next question");
   return std::vector<engine::Utterance>{{*a, 0}};
 }
 
@@ -480,6 +472,8 @@ void TerminalSeat::Leave(const std::string& why) {
     (void)!::write(wake_[1], &c, 1);
   }
 }
+
+void TerminalSeat::Waiting(const std::string& what) { Print(absl::StrCat("(Waiting for ", what, "...)")); }
 
 void TerminalSeat::Print(const std::string& text) {
   std::fputs(text.c_str(), out_);

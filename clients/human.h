@@ -93,6 +93,8 @@ class Seat {
   virtual absl::StatusOr<Choice> Choose(const NavigatorView& view, const std::string& note) = 0;
   // The guide's seat.
   virtual absl::StatusOr<std::string> Answer(const GuideView& view) = 0;
+  // The person waits for the other player (shown as waiting, not as a failure).
+  virtual void Waiting(const std::string& what) { (void)what; }
 };
 
 // A person's utterance as the game takes it: control characters dropped, white space collapsed, at
@@ -143,6 +145,7 @@ class TerminalSeat final : public Seat {
   absl::StatusOr<std::string> Question(const NavigatorView& view) override;
   absl::StatusOr<Choice> Choose(const NavigatorView& view, const std::string& note) override;
   absl::StatusOr<std::string> Answer(const GuideView& view) override;
+  void Waiting(const std::string& what) override;
   void Leave(const std::string& why);
   void Print(const std::string& text);  // a line (or lines) between prompts
 

@@ -1,6 +1,7 @@
 #include "engine/convert.h"
 
 #include "absl/strings/str_cat.h"
+#include "rpc/status.h"
 
 namespace navchat::engine {
 
@@ -153,6 +154,23 @@ absl::StatusOr<sim::NavState> StateOf(const sim::World& world, const v1::Observa
   if (!vp) return absl::FailedPreconditionError(absl::StrCat("viewpoint ", o.viewpoint(), " is not in scan ", o.scan()));
   return sim::NavState::Restore(scene, *vp, o.view_index() % sim::kHeadingSteps, o.view_index() / sim::kHeadingSteps,
                                 o.steps(), o.stopped());
+}
+
+absl::StatusOr<GuideSituation> ObserveForGuide(const sim::World& world, SimulatorPort& caller, SimulatorPort& guide_view,
+                                               const std::string& session) {
+  absl::StatusOr<v1::Observation> obs = caller.Observe(session);
+  if (!obs.ok()) return rpc::Annotate(obs.status(), "the caller's session: simulator");
+  absl::StatusOr<v1::PlannerViewResponse> view = guide_view.PlannerView(session);
+  if (!view.ok()) return rpc::Annotate(view.status(), "the guide's planner view: simulator");
+  absl::StatusOr<sim::NavState> state = StateOf(world, *obs);
+  if (!state.ok()) return state.status();
+  GuideSituation out{*state, {}};
+  for (const std::string& id : view->path()) {
+    const std::optional<int> v = state->scene().Find(id);
+    if (!v) return absl::InternalError(absl::StrCat("planner view viewpoint ", id, " is not in the scene"));
+    out.path.push_back(*v);
+  }
+  return out;
 }
 
 }  // namespace navchat::engine

@@ -44,6 +44,17 @@ RolloutResult FromProto(const v1::RolloutResponse& response);
 // is not in it.
 absl::StatusOr<sim::NavState> StateOf(const sim::World& world, const v1::Observation& observation);
 
+// What a guide answers from: the navigator's state, observed through `caller` (so the caller must be
+// able to see the session), and the planner view's path read through `guide_view` (the guide's
+// credential) as viewpoint indices, the navigator's first; empty when no goal is reachable. Errors
+// name which of the two reads failed.
+struct GuideSituation {
+  sim::NavState state;
+  std::vector<int> path;
+};
+absl::StatusOr<GuideSituation> ObserveForGuide(const sim::World& world, SimulatorPort& caller, SimulatorPort& guide_view,
+                                               const std::string& session);
+
 void ToProto(const std::vector<Utterance>& utterances, google::protobuf::RepeatedPtrField<v1::Utterance>* out);
 std::vector<Utterance> FromProto(const google::protobuf::RepeatedPtrField<v1::Utterance>& utterances);
 

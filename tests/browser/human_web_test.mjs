@@ -25,6 +25,7 @@ fs.mkdirSync(shots, {recursive: true});
 const navchat = path.join(bin, 'clients', 'navchat');
 const tmp = fs.mkdtempSync(path.join(os.tmpdir(), 'navchat-web-'));
 const children = [];
+let browser = null;
 
 function start(argv) {
   const child = spawn(navchat, argv, {stdio: ['ignore', 'pipe', 'pipe']});
@@ -63,7 +64,7 @@ try {
   const base = hostLink.slice(0, hostLink.indexOf('/?'));
   const host = new URL(hostLink).searchParams.get('host');
 
-  const browser = await chromium.launch({executablePath: '/usr/bin/chromium', args: ['--no-sandbox']});
+  browser = await chromium.launch({executablePath: '/usr/bin/chromium', args: ['--no-sandbox']});
   const context = await browser.newContext({viewport: {width: 1200, height: 900}});
 
   // --- The host page creates a game: an agent navigator, a person guide.
@@ -166,7 +167,6 @@ try {
   assert.equal((await api(base, 'GET', `/api/games?host=${seatA}`)).status, 403, 'a seat token is not the host token');
   assert.equal((await api(base, 'POST', `/api/act?seat=${seatA}`, {prompt: -1, text: 'x'})).status, 409);
   ok('two games at once do not mix; a seat token opens that seat only');
-  await browser.close();
 
   // --- An idle seat ends its game as abandoned, and the record is written.
   const idleWeb = await start(['human', 'web', '--stack', path.join(tmp, 'logs'), '--listen', '127.0.0.1:0',
@@ -200,6 +200,7 @@ try {
   console.log(`${passed} passed, 1 failed`);
   process.exitCode = 1;
 } finally {
+  if (browser) await browser.close().catch(() => {});
   for (const c of children.reverse()) c.kill('SIGINT');
   await new Promise(r => setTimeout(r, 1500));
   for (const c of children) { try { c.kill('SIGKILL'); } catch {} }
