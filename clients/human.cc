@@ -591,7 +591,7 @@ grpc::Status HumanGuideService::Answer(grpc::ServerContext* context, const v1::A
   engine::GrpcSimulator own(simulator_, guide_token_, absl::Seconds(20));
   HumanGuide guide(world_, &caller, &own, seat_, name_);
   absl::StatusOr<std::vector<engine::Utterance>> answers = guide.Answer(*req);
-  if (!answers.ok()) return rpc::ToGrpc(rpc::Annotate(answers.status(), "Answer"));
+  if (!answers.ok()) return rpc::ToGrpc(answers.status());  // the caller names the RPC
   engine::ToProto(*answers, response->mutable_answers());
   return grpc::Status::OK;
 }

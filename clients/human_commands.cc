@@ -216,7 +216,7 @@ int RunGuide(GuideFlags f) {
     if (!caller.ok()) caller = f.s.Token("navigator");
     if (!channel.ok() || !caller.ok()) return Fail(!channel.ok() ? channel.status() : caller.status());
     auto stub = v1::Coordinator::NewStub(*channel);
-    absl::StatusOr<std::vector<v1::Episode>> listed = engine::ListAllEpisodes(stub.get(), *caller, "");
+    absl::StatusOr<std::vector<v1::Episode>> listed = engine::ListAllEpisodes(stub.get(), *caller, f.g.split);
     absl::StatusOr<std::vector<v1::Episode>> todo = listed.ok() ? f.g.Pick(*listed) : listed;
     if (!todo.ok()) {
       rc = Fail(todo.status());
@@ -269,7 +269,7 @@ int RunNavigator(Services s, GameFlags g) {
   engine::Executor executor(1);
   engine::GameEngine engine({&owner, &nav, &guide, "guide"}, &executor);
   auto stub = v1::Simulator::NewStub(*sim);
-  absl::StatusOr<std::vector<v1::Episode>> listed = engine::ListAllEpisodes(stub.get(), *nav_token, "");
+  absl::StatusOr<std::vector<v1::Episode>> listed = engine::ListAllEpisodes(stub.get(), *nav_token, g.split);
   absl::StatusOr<std::vector<v1::Episode>> todo = listed.ok() ? g.Pick(*listed) : listed;
   if (!todo.ok()) return Fail(todo.status());
   const std::atomic<bool>& interrupted = g_interrupted;
