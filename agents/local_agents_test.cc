@@ -125,7 +125,9 @@ TEST(LocalAgentsTest, ALearnedNavigatorPlaysRmmWithSampledRolloutsReproducibly) 
 class NoGoal final : public engine::SimulatorPort {
  public:
   explicit NoGoal(engine::SimulatorPort* inner) : inner_(inner) {}
-  absl::StatusOr<v1::Observation> Start(const std::string& e, const std::string& g) override { return inner_->Start(e, g); }
+  absl::StatusOr<v1::Observation> Start(const std::string& e, const std::string& g, const std::string& r) override {
+    return inner_->Start(e, g, r);
+  }
   absl::StatusOr<v1::Observation> Observe(const std::string& s) override { return inner_->Observe(s); }
   absl::StatusOr<v1::Observation> Act(const std::string& s, v1::Action a) override { return inner_->Act(s, a); }
   absl::StatusOr<std::vector<v1::Observation>> Fork(const std::string& s, int n) override { return inner_->Fork(s, n); }
@@ -141,7 +143,7 @@ TEST(LocalAgentsTest, WithNoReachableGoalTheTeacherStopsAndTheGuideStillAnswers)
   auto core = W().Core();
   engine::LocalSimulator sim(core, {"admin", server::Role::kAdmin});
   NoGoal none(&sim);
-  auto obs = sim.Start(W().Episode(0).episode_id(), "guide");
+  auto obs = sim.Start(W().Episode(0).episode_id(), "guide", "");
   ASSERT_TRUE(obs.ok());
   engine::RolloutRequest req;
   req.session = obs->session_id();
@@ -153,7 +155,7 @@ TEST(LocalAgentsTest, WithNoReachableGoalTheTeacherStopsAndTheGuideStillAnswers)
   ASSERT_EQ(out->actions.size(), 1u);
   EXPECT_EQ(out->actions[0], v1::ACTION_STOP);
   auto guide = MakeSpeaker("scripted", W().features).value();
-  auto obs2 = sim.Start(W().Episode(0).episode_id(), "guide");
+  auto obs2 = sim.Start(W().Episode(0).episode_id(), "guide", "");
   auto answers = RunAnswer(*guide, *W().world, sim, none, {obs2->session_id(), req.target, "where now?", 2, 0.6, 1});
   ASSERT_TRUE(answers.ok()) << answers.status();
   EXPECT_EQ(answers->size(), 2u);
@@ -164,7 +166,7 @@ TEST(LocalAgentsTest, ARolloutKeepsTheStateAfterTheAskedActions) {
   auto core = W().Core();
   engine::LocalSimulator sim(core, {"admin", server::Role::kAdmin});
   auto nav = MakeNavigator("learned:" + W().dir + "/nav", W().features).value();
-  auto a = sim.Start(W().Episode(1).episode_id(), "guide").value();
+  auto a = sim.Start(W().Episode(1).episode_id(), "guide", "").value();
   engine::RolloutRequest req;
   req.session = a.session_id();
   req.target = W().Episode(1).target();
@@ -174,7 +176,7 @@ TEST(LocalAgentsTest, ARolloutKeepsTheStateAfterTheAskedActions) {
   ASSERT_TRUE(five.ok()) << five.status();
   ASSERT_GE(five->actions.size(), 3u) << "the untrained navigator stopped early: pick another episode";
   // Three actions alone end in the kept state.
-  auto b = sim.Start(W().Episode(1).episode_id(), "guide").value();
+  auto b = sim.Start(W().Episode(1).episode_id(), "guide", "").value();
   req.session = b.session_id();
   req.max_actions = 3;
   req.keep_state_after = 0;
@@ -200,7 +202,7 @@ TEST(LocalAgentsTest, APerExchangeNavigatorStartsEachExchangeAfresh) {
     req.dialogue = {{engine::Speaker::kNavigator, "where is it?", 0}, {engine::Speaker::kGuide, "turn left", 0}};
     req.history = v1::HISTORY_ALL;
     req.max_actions = 3;
-    req.session = sim.Start(W().Episode(2).episode_id(), "guide").value().session_id();
+    req.session = sim.Start(W().Episode(2).episode_id(), "guide", "").value().session_id();
     auto first = RunRollout(*nav, *W().world, sim, nullptr, req);
     ASSERT_TRUE(first.ok()) << first.status();
     ASSERT_EQ(first->actions.size(), 3u) << "the untrained navigator stopped early: pick another episode";
@@ -213,7 +215,7 @@ TEST(LocalAgentsTest, APerExchangeNavigatorStartsEachExchangeAfresh) {
     engine::RolloutRequest whole = req;
     whole.state.clear();
     whole.max_actions = 5;
-    whole.session = sim.Start(W().Episode(2).episode_id(), "guide").value().session_id();
+    whole.session = sim.Start(W().Episode(2).episode_id(), "guide", "").value().session_id();
     auto five = RunRollout(*nav, *W().world, sim, nullptr, whole);
     ASSERT_TRUE(five.ok());
     std::vector<double> pieces = first->log_probs;
@@ -252,7 +254,7 @@ TEST(LocalAgentsTest, CachedHistoryEncodingsGiveTheSameRollouts) {
     req.max_actions = 6;
     std::vector<engine::RolloutResult> outs;
     for (NavigatorAgent* nav : {plain.get(), cached.get(), cached.get()}) {  // the second cached one hits
-      req.session = sim.Start(W().Episode(k).episode_id(), "guide").value().session_id();
+      req.session = sim.Start(W().Episode(k).episode_id(), "guide", "").value().session_id();
       auto out = RunRollout(*nav, *W().world, sim, nullptr, req);
       ASSERT_TRUE(out.ok()) << out.status();
       outs.push_back(*out);
@@ -287,7 +289,7 @@ TEST(LocalAgentsTest, DialoguesEncodedFromTheirEncodedPrefixesGiveTheSameRollout
     req.dialogue.push_back({engine::Speaker::kGuide, answer, 0});
     std::vector<engine::RolloutResult> outs;
     for (NavigatorAgent* nav : {plain.get(), pieces.get()}) {
-      req.session = sim.Start(W().Episode(0).episode_id(), "guide").value().session_id();
+      req.session = sim.Start(W().Episode(0).episode_id(), "guide", "").value().session_id();
       auto out = RunRollout(*nav, *W().world, sim, nullptr, req);
       ASSERT_TRUE(out.ok()) << out.status();
       outs.push_back(*out);

@@ -238,7 +238,7 @@ absl::StatusOr<agents::RmmSimulator> RemoteSimulator(const RmmFlags& f, const Se
   for (const std::vector<sim::Episode>* games : {&p.train, &p.val}) {
     if (games->empty()) continue;
     const std::string& id = games->front().view.id;
-    absl::StatusOr<v1::Observation> o = probe.Start(id, f.guide_name);
+    absl::StatusOr<v1::Observation> o = probe.Start(id, f.guide_name, "");
     if (!o.ok()) {
       const bool away = o.status().code() == absl::StatusCode::kDeadlineExceeded ||
                         o.status().code() == absl::StatusCode::kUnavailable;

@@ -20,6 +20,7 @@
 #include "google/protobuf/util/json_util.h"
 #include "nlohmann/json.hpp"
 #include "engine/options.h"
+#include "rpc/status.h"
 #include "simulator/metrics.h"
 
 namespace navchat::clients {
@@ -180,9 +181,20 @@ absl::StatusOr<EvalSummary> Evaluate(const std::vector<v1::Episode>& all_episode
                << "] " << f << "/" << total << (failed ? absl::StrCat("  failed ", failed.load()) : "") << std::flush;
     };
     show();
+    std::string run;
+    if (config.create_run && !config.split.empty() && !todo.empty()) {
+      absl::StatusOr<std::string> created = config.create_run(config.split, normalized->max_actions());
+      if (created.ok()) {
+        run = *created;
+      } else if (created.status().code() != absl::StatusCode::kPermissionDenied &&
+                 created.status().code() != absl::StatusCode::kUnauthenticated) {
+        return rpc::Annotate(created.status(), absl::StrCat(HistoryConditionName(h), ": CreateRun"));
+      }
+    }
     auto worker = [&] {
       for (size_t i; (i = next++) < todo.size();) {
         v1::GameOptions options = config.game;
+        options.set_run_id(run);
         options.set_history(h);
         absl::StatusOr<v1::GameRecord> record = play(*todo[i], options);
         json line = {{"history", HistoryConditionName(h)}, {"episode_id", todo[i]->episode_id()}, {"ok", record.ok()}};

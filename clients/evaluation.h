@@ -27,6 +27,10 @@ struct EvalConfig {
   int limit = 0;              // the first `limit` episodes; 0: all
   int parallel = 1;           // games in flight at once
   bool progress_bar = true;
+  // Creates an evaluation run of a split (the simulator's CreateRun under the caller's credential);
+  // each condition's games play in a run of their own, so a hidden split's games can be scored (once
+  // each). Unset, or refused for want of the evaluator role: games play in no run.
+  std::function<absl::StatusOr<std::string>(const std::string& split, int max_actions)> create_run;
 };
 
 using engine::ConditionSummary;

@@ -149,8 +149,9 @@ class WatchedSimulator final : public engine::SimulatorPort {
  public:
   WatchedSimulator(engine::SimulatorPort* inner, Board* board, const sim::Scene* scene)
       : inner_(inner), board_(board), scene_(scene) {}
-  absl::StatusOr<v1::Observation> Start(const std::string& episode_id, const std::string& guide) override {
-    return Saw(inner_->Start(episode_id, guide));
+  absl::StatusOr<v1::Observation> Start(const std::string& episode_id, const std::string& guide,
+                                        const std::string& run) override {
+    return Saw(inner_->Start(episode_id, guide, run));
   }
   absl::StatusOr<v1::Observation> Observe(const std::string& session) override { return inner_->Observe(session); }
   absl::StatusOr<v1::Observation> Act(const std::string& session, v1::Action action) override {

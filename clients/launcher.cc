@@ -148,7 +148,7 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
   std::filesystem::create_directories(o.log_dir, ec);
   if (ec) return absl::PermissionDeniedError(absl::StrCat(o.log_dir, ": cannot create: ", ec.message()));
   Tokens& t = stack->tokens_;
-  t = {RandomToken(), RandomToken(), RandomToken(), RandomToken()};
+  t = {RandomToken(), RandomToken(), RandomToken(), RandomToken(), RandomToken()};
   const std::string tokens_json = nlohmann::json{{"navigator", t.navigator}, {"guide", t.guide},
                                                  {"evaluator", t.evaluator}, {"admin", t.admin}}.dump(2);
   if (absl::Status st = sim::WriteFileAtomically(stack->tokens_file(), tokens_json + "\n"); !st.ok()) return st;
@@ -159,6 +159,7 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
                              {{{"name", "coordinator"}, {"role", "navigator"}, {"token", t.navigator}},
                               {{"name", "guide"}, {"role", "guide"}, {"token", t.guide}, {"trusted", true}},
                               {{"name", "eval"}, {"role", "evaluator"}, {"token", t.evaluator}},
+                              {{"name", "oracle"}, {"role", "guide"}, {"token", t.oracle}, {"oracle", true}},
                               {{"name", "admin"}, {"role", "admin"}, {"token", t.admin}}}}};
   if (absl::Status st = sim::WriteFileAtomically(creds, c.dump(2) + "\n"); !st.ok()) return st;
   ::chmod(creds.c_str(), 0600);
@@ -168,8 +169,8 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
     return st;
   };
   const std::string guide_token = o.log_dir + "/guide.token", nav_token = o.log_dir + "/navigator.token",
-                    admin_token = o.log_dir + "/admin.token";
-  for (absl::Status st : {write_token(guide_token, t.guide), write_token(nav_token, t.navigator), write_token(admin_token, t.admin)}) {
+                    oracle_token = o.log_dir + "/oracle.token";
+  for (absl::Status st : {write_token(guide_token, t.guide), write_token(nav_token, t.navigator), write_token(oracle_token, t.oracle)}) {
     if (!st.ok()) return st;
   }
   const std::string any = absl::StrCat(o.host, ":0");
@@ -188,7 +189,10 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
   if (absl::Status st = spawn("sim", sim_args); !st.ok()) return st;
   const std::string sim = stack->children_[0]->address();
   std::vector<std::string> nav_args = {"--address", any, "--sim", sim, "--policy", o.navigator_policy,
-                                       "--questioner", o.questioner, "--oracle-token-file", admin_token};
+                                       "--questioner", o.questioner};
+  // Least privilege: only the teacher (an oracle baseline) gets a planner-view credential, and that one
+  // reads no hidden split; no agent gets the admin credential.
+  if (o.navigator_policy == "teacher") nav_args.insert(nav_args.end(), {"--oracle-token-file", oracle_token});
   nav_args.insert(nav_args.end(), data.begin(), data.end());
   if (absl::Status st = spawn("navigator", nav_args); !st.ok()) return st;
   if (o.human_guide.empty()) {

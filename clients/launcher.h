@@ -49,6 +49,7 @@ struct StackOptions {
 
 struct Tokens {
   std::string navigator, guide, evaluator, admin;
+  std::string oracle;  // the teacher's planner-view credential (never on hidden splits)
 };
 
 class Stack {

@@ -72,9 +72,24 @@ struct Target {
   }
 };
 
+// An evaluation run of `split` through a Simulator or Coordinator stub, under `token`.
+template <typename Stub>
+absl::StatusOr<std::string> CreateRun(Stub* stub, const std::string& token, const std::string& split, int max_actions) {
+  v1::CreateRunRequest req;
+  req.set_split(split);
+  req.set_max_actions(max_actions);
+  grpc::ClientContext context;
+  rpc::PrepareCall(&context, token, absl::Seconds(30));
+  v1::Run run;
+  const grpc::Status st = stub->CreateRun(&context, req, &run);
+  if (!st.ok()) return rpc::FromGrpc(st, "CreateRun");
+  return run.run_id();
+}
+
 struct Player {
   std::function<absl::StatusOr<v1::GameRecord>(const v1::Episode&, const v1::GameOptions&)> play;
   std::function<absl::StatusOr<std::vector<v1::Episode>>(const std::string&)> episodes;
+  std::function<absl::StatusOr<std::string>(const std::string& split, int max_actions)> create_run;
   std::shared_ptr<void> keep;
   std::function<json()> usage;  // direct play only: calls and time per service
 };
@@ -113,6 +128,7 @@ absl::StatusOr<Player> Connect(const Target& t) {
       return record;
     };
     p.episodes = [stub, tok](const std::string& split) { return engine::ListAllEpisodes(stub.get(), tok, split); };
+    p.create_run = [stub, tok](const std::string& split, int max_actions) { return CreateRun(stub.get(), tok, split, max_actions); };
     p.keep = stub;
     return p;
   }
@@ -141,6 +157,9 @@ absl::StatusOr<Player> Connect(const Target& t) {
   const std::string tok = *token;
   p.play = [d](const v1::Episode& ep, const v1::GameOptions& o) { return d->engine->Play(ep, o, d->scorer.get()); };
   p.episodes = [sim_stub, tok](const std::string& split) { return engine::ListAllEpisodes(sim_stub.get(), tok, split); };
+  p.create_run = [sim_stub, tok](const std::string& split, int max_actions) {
+    return CreateRun(sim_stub.get(), tok, split, max_actions);
+  };
   p.keep = d;
   p.usage = [d] {
     const engine::Usage& u = d->engine->usage();
@@ -301,6 +320,7 @@ int RunEval(const EvalFlags& f, Player* given = nullptr) {
   if (!f.references.empty()) {
     if (absl::Status st = AddReferences(f.references, &*episodes); !st.ok()) return Fail(st);
   }
+  config.create_run = connected->create_run;
   absl::StatusOr<EvalSummary> summary = Evaluate(*episodes, config, connected->play, std::cerr);
   if (!summary.ok()) return Fail(summary.status());
   if (absl::Status st = WriteMaps(f); !st.ok()) return Fail(st);
@@ -338,7 +358,12 @@ int RunReplay(const Target& target, const std::string& log, const std::string& e
   if (!episodes.ok()) return Fail(episodes.status());
   auto ep = std::find_if(episodes->begin(), episodes->end(), [&](const v1::Episode& e) { return e.episode_id() == episode; });
   if (ep == episodes->end()) return Fail(absl::NotFoundError(absl::StrCat("episode ", episode, ": not on the simulator")));
-  absl::StatusOr<v1::GameRecord> again = p->play(*ep, logged->options());
+  // A replay is no evaluation: it plays in no run. A game of an evaluation run cannot be scored again
+  // (a hidden split's episode is scored once a run), so its score is not compared.
+  const bool in_run = !logged->options().run_id().empty();
+  v1::GameOptions options = logged->options();
+  options.clear_run_id();
+  absl::StatusOr<v1::GameRecord> again = p->play(*ep, options);
   if (!again.ok()) return Fail(again.status());
   // Everything the game decided; session ids, call counts and how many branches overlapped in time
   // differ between runs by nature.
@@ -352,6 +377,11 @@ int RunReplay(const Target& target, const std::string& log, const std::string& e
   diff.IgnoreField(v1::Observation::descriptor()->FindFieldByName("session_id"));
   diff.IgnoreField(v1::GameRecord::descriptor()->FindFieldByName("calls"));
   diff.IgnoreField(v1::BranchChoice::descriptor()->FindFieldByName("concurrent"));  // timing, not a decision
+  diff.IgnoreField(v1::GameOptions::descriptor()->FindFieldByName("run_id"));
+  if (in_run) {
+    diff.IgnoreField(v1::GameRecord::descriptor()->FindFieldByName("score"));
+    diff.IgnoreField(v1::GameRecord::descriptor()->FindFieldByName("score_error"));
+  }
   std::string full;
   diff.ReportDifferencesToString(&full);
   const bool same = diff.Compare(*logged, *again);
@@ -359,7 +389,7 @@ int RunReplay(const Target& target, const std::string& log, const std::string& e
   for (absl::string_view l : absl::StrSplit(full, '\n')) {
     if (!l.empty() && !absl::StartsWith(l, "ignored:")) absl::StrAppend(&report, l, "\n");
   }
-  std::cout << json{{"episode_id", episode}, {"identical", same}, {"actions", again->actions_size()},
+  std::cout << json{{"episode_id", episode}, {"identical", same}, {"score_compared", !in_run}, {"actions", again->actions_size()},
                     {"exchanges", again->exchanges_size()}, {"differences", report}}.dump()
             << std::endl;
   if (!same && logged->agents().navigator().model_version() != again->agents().navigator().model_version()) {

@@ -12,15 +12,16 @@ LOGS=${LOGS:-navchat-logs}
 SIM_PORT=${SIM_PORT:-50051} NAV_PORT=${NAV_PORT:-50052} GUIDE_PORT=${GUIDE_PORT:-50053} COORD_PORT=${COORD_PORT:-50054}
 mkdir -p "$LOGS" && chmod 700 "$LOGS"
 token() { head -c 32 /dev/urandom | od -An -tx1 | tr -d ' \n'; }
-NAV=$(token) GUIDE=$(token) EVAL=$(token) ADMIN=$(token)
+NAV=$(token) GUIDE=$(token) EVAL=$(token) ADMIN=$(token) ORACLE=$(token)
 printf '%s\n' "$NAV" > "$LOGS/navigator.token"; printf '%s\n' "$GUIDE" > "$LOGS/guide.token"
-printf '%s\n' "$ADMIN" > "$LOGS/admin.token"
+printf '%s\n' "$ORACLE" > "$LOGS/oracle.token"
 printf '{"navigator": "%s", "guide": "%s", "evaluator": "%s", "admin": "%s"}\n' "$NAV" "$GUIDE" "$EVAL" "$ADMIN" > "$LOGS/tokens.json"
 cat > "$LOGS/credentials.json" <<JSON
 {"credentials": [
   {"name": "coordinator", "role": "navigator", "token": "$NAV"},
   {"name": "guide", "role": "guide", "token": "$GUIDE", "trusted": true},
   {"name": "eval", "role": "evaluator", "token": "$EVAL"},
+  {"name": "oracle", "role": "guide", "token": "$ORACLE", "oracle": true},
   {"name": "admin", "role": "admin", "token": "$ADMIN"}]}
 JSON
 chmod 600 "$LOGS"/*.json "$LOGS"/*.token
@@ -44,7 +45,8 @@ start() {
 start sim "$BUILD/server/navchat-sim" --address 127.0.0.1:$SIM_PORT --data "$DATA" \
   --credentials "$LOGS/credentials.json" --hidden-splits val_unseen,test
 start navigator "$BUILD/agents/navchat-navigator" --address 127.0.0.1:$NAV_PORT --sim 127.0.0.1:$SIM_PORT \
-  --data "$DATA" --policy "$NAV_POLICY" --questioner scripted --oracle-token-file "$LOGS/admin.token"
+  --data "$DATA" --policy "$NAV_POLICY" --questioner scripted \
+  $([ "$NAV_POLICY" = teacher ] && echo --oracle-token-file "$LOGS/oracle.token")  # least privilege: no admin token
 DEADLINE=60
 if [ "$GUIDE_POLICY" = human ]; then
   DEADLINE=900  # people answer in minutes

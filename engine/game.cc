@@ -77,7 +77,7 @@ class GameEngine::Game {
     record_.set_target(episode_.target());
     *record_.mutable_options() = o_;
     absl::StatusOr<v1::Observation> started =
-        Sim("StartSession", [&] { return e_->ports_.simulator->Start(episode_.episode_id(), e_->ports_.guide_name); });
+        Sim("StartSession", [&] { return e_->ports_.simulator->Start(episode_.episode_id(), e_->ports_.guide_name, o_.run_id()); });
     if (!started.ok()) return started.status();
     session_ = started->session_id();
     *record_.add_trajectory() = *started;
@@ -340,7 +340,9 @@ class GameEngine::Game {
     const Pair& p = pairs[best / r];
     AddExchange(p.question, p.answer);
     const int taken = static_cast<int>(won.actions.size());
-    if (taken <= keep) {
+    // In an evaluation run the game's own (root) session carries on, since only it can be scored on a
+    // hidden split: the winner's actions are replayed on it. Otherwise the winner's fork carries on.
+    if (taken <= keep && o_.run_id().empty()) {
       // The winner's fork carries on; the others and the session they were forked from close.
       std::vector<std::string> losers = {session_};
       for (int b = 0; b < count; ++b) {
@@ -353,12 +355,15 @@ class GameEngine::Game {
       choice->set_adopted_actions(taken);
       return taken;
     }
-    // The winner looked further ahead than the game goes: its first `keep` actions are replayed on
-    // the session it was forked from (moves are deterministic), with the state it had there.
+    // The winner looked further ahead than the game goes (or the game is in a run): its first `keep`
+    // actions are replayed on the session it was forked from (moves are deterministic), with the state
+    // it had there.
     CloseQuietly(ids);
+    const int replay = std::min(keep, taken);
+    const std::string& state_after = taken <= keep ? won.state : won.kept_state;
     RolloutResult replayed;
-    replayed.state = won.kept_state;
-    for (int k = 0; k < keep; ++k) {
+    replayed.state = state_after;
+    for (int k = 0; k < replay; ++k) {
       absl::StatusOr<v1::Observation> o = Sim("Act", [&] { return e_->ports_.simulator->Act(session_, won.actions[k]); });
       if (!o.ok()) return o.status();
       if (o->viewpoint() != won.observations[k].viewpoint() || o->view_index() != won.observations[k].view_index()) {
@@ -369,10 +374,10 @@ class GameEngine::Game {
       replayed.log_probs.push_back(won.log_probs[k]);
       replayed.observations.push_back(*std::move(o));
     }
-    Adopt(replayed, keep);
-    state_ = won.kept_state;
-    choice->set_adopted_actions(keep);
-    return keep;
+    Adopt(replayed, replay);
+    state_ = state_after;
+    choice->set_adopted_actions(replay);
+    return replay;
   }
 
   absl::StatusOr<std::vector<Utterance>> Ask(int n, int exchange) {
@@ -427,7 +432,9 @@ class GameEngine::Game {
     if (s.ok()) {
       *record_.mutable_score() = *s;
     } else if (s.status().code() == absl::StatusCode::kPermissionDenied ||
-               s.status().code() == absl::StatusCode::kUnauthenticated) {
+               s.status().code() == absl::StatusCode::kUnauthenticated ||
+               s.status().code() == absl::StatusCode::kFailedPrecondition ||  // a hidden split's session not ended
+               s.status().code() == absl::StatusCode::kAlreadyExists) {       // ... or its episode already scored
       record_.set_score_error(std::string(s.status().message()));
     } else {
       return s.status();

@@ -9,8 +9,9 @@ namespace navchat::engine {
 GrpcSimulator::GrpcSimulator(std::shared_ptr<grpc::Channel> channel, std::string token, absl::Duration deadline)
     : client_(std::move(channel), std::move(token), deadline) {}
 
-absl::StatusOr<v1::Observation> GrpcSimulator::Start(const std::string& episode_id, const std::string& guide) {
-  return client_.Start(episode_id, guide);
+absl::StatusOr<v1::Observation> GrpcSimulator::Start(const std::string& episode_id, const std::string& guide,
+                                                     const std::string& run) {
+  return client_.Start(episode_id, guide, run);
 }
 absl::StatusOr<v1::Observation> GrpcSimulator::Observe(const std::string& session) { return client_.Observe(session); }
 absl::StatusOr<v1::Observation> GrpcSimulator::Act(const std::string& session, v1::Action action) {

@@ -20,7 +20,8 @@ namespace navchat::engine {
 class GrpcSimulator final : public SimulatorPort {
  public:
   GrpcSimulator(std::shared_ptr<grpc::Channel> channel, std::string token, absl::Duration deadline = absl::Seconds(60));
-  absl::StatusOr<v1::Observation> Start(const std::string& episode_id, const std::string& guide) override;
+  absl::StatusOr<v1::Observation> Start(const std::string& episode_id, const std::string& guide,
+                                        const std::string& run) override;
   absl::StatusOr<v1::Observation> Observe(const std::string& session) override;
   absl::StatusOr<v1::Observation> Act(const std::string& session, v1::Action action) override;
   absl::StatusOr<std::vector<v1::Observation>> Fork(const std::string& session, int count) override;

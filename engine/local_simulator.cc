@@ -15,8 +15,9 @@ absl::StatusOr<v1::Observation> View(const absl::StatusOr<server::SessionView>& 
 LocalSimulator::LocalSimulator(std::shared_ptr<server::SimulatorCore> core, server::Principal who)
     : core_(std::move(core)), who_(std::move(who)) {}
 
-absl::StatusOr<v1::Observation> LocalSimulator::Start(const std::string& episode_id, const std::string& guide) {
-  return View(core_->Start(who_, episode_id, guide));
+absl::StatusOr<v1::Observation> LocalSimulator::Start(const std::string& episode_id, const std::string& guide,
+                                                      const std::string& run) {
+  return View(core_->Start(who_, episode_id, guide, run));
 }
 
 absl::StatusOr<v1::Observation> LocalSimulator::Observe(const std::string& session) {

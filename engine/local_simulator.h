@@ -15,7 +15,8 @@ class LocalSimulator final : public SimulatorPort {
  public:
   LocalSimulator(std::shared_ptr<server::SimulatorCore> core, server::Principal who);
 
-  absl::StatusOr<v1::Observation> Start(const std::string& episode_id, const std::string& guide) override;
+  absl::StatusOr<v1::Observation> Start(const std::string& episode_id, const std::string& guide,
+                                        const std::string& run) override;
   absl::StatusOr<v1::Observation> Observe(const std::string& session) override;
   absl::StatusOr<v1::Observation> Act(const std::string& session, v1::Action action) override;
   absl::StatusOr<std::vector<v1::Observation>> Fork(const std::string& session, int count) override;

@@ -21,7 +21,9 @@ class SimulatorPort {
  public:
   virtual ~SimulatorPort() = default;
   // A new session at the episode's start; `guide` names the guide that may read its planner view.
-  virtual absl::StatusOr<v1::Observation> Start(const std::string& episode_id, const std::string& guide) = 0;
+  // `run`: the evaluation run the session belongs to (empty: none).
+  virtual absl::StatusOr<v1::Observation> Start(const std::string& episode_id, const std::string& guide,
+                                                const std::string& run) = 0;
   virtual absl::StatusOr<v1::Observation> Observe(const std::string& session) = 0;
   virtual absl::StatusOr<v1::Observation> Act(const std::string& session, v1::Action action) = 0;
   // `count` independent copies.

@@ -52,7 +52,13 @@ absl::StatusOr<Authenticator> Authenticator::FromJson(absl::string_view text, ab
     }
     absl::StatusOr<Role> role = ParseRole(c["role"].get<std::string>());
     if (!role.ok()) return absl::InvalidArgumentError(absl::StrCat(where, ".role: ", role.status().message()));
-    Principal p{c["name"].get<std::string>(), *role, c.value("trusted", false)};
+    Principal p{c["name"].get<std::string>(), *role, c.value("trusted", false), c.value("oracle", false)};
+    if ((p.trusted || p.oracle) && p.role != Role::kGuide) {
+      return absl::InvalidArgumentError(absl::StrCat(where, ": trusted and oracle are for guide credentials"));
+    }
+    if (p.trusted && p.oracle) {
+      return absl::InvalidArgumentError(absl::StrCat(where, ": an oracle credential cannot be trusted (hidden splits)"));
+    }
     absl::Status st = auth.Add(c["token"].get<std::string>(), std::move(p), where);
     if (!st.ok()) return st;
   }
@@ -65,15 +71,21 @@ absl::StatusOr<Authenticator> Authenticator::FromSpecs(const std::vector<std::st
     std::vector<std::string> parts = absl::StrSplit(specs[i], absl::MaxSplits(':', 2));
     const std::string where = absl::StrCat("--credential[", i, "]");
     if (parts.size() != 3) return absl::InvalidArgumentError(absl::StrCat(where, ": expected role:name:token"));
-    bool trusted = false;
+    bool trusted = false, oracle = false;
     std::string role_name = parts[0];
     if (absl::EndsWith(role_name, "+trusted")) {
       trusted = true;
       role_name.resize(role_name.size() - 8);
+    } else if (absl::EndsWith(role_name, "+oracle")) {
+      oracle = true;
+      role_name.resize(role_name.size() - 7);
     }
     absl::StatusOr<Role> role = ParseRole(role_name);
     if (!role.ok()) return absl::InvalidArgumentError(absl::StrCat(where, ": ", role.status().message()));
-    absl::Status st = auth.Add(parts[2], Principal{parts[1], *role, trusted}, where);
+    if ((trusted || oracle) && *role != Role::kGuide) {
+      return absl::InvalidArgumentError(absl::StrCat(where, ": +trusted and +oracle are for guide credentials"));
+    }
+    absl::Status st = auth.Add(parts[2], Principal{parts[1], *role, trusted, oracle}, where);
     if (!st.ok()) return st;
   }
   return auth;

@@ -20,13 +20,17 @@ struct Principal {
   std::string name;
   Role role = Role::kNavigator;
   bool trusted = false;  // a guide allowed to read planner views of hidden splits
+  // A guide credential for an oracle baseline (the teacher navigator): reads the planner view of any
+  // session, but never on a hidden split.
+  bool oracle = false;
 };
 
 class Authenticator {
  public:
-  // JSON: {"credentials": [{"name": "nav1", "role": "navigator", "token": "...", "trusted": false}]}.
+  // JSON: {"credentials": [{"name": "nav1", "role": "navigator", "token": "...", "trusted": false,
+  // "oracle": false}]}; trusted and oracle are for guides, and not both.
   static absl::StatusOr<Authenticator> FromJson(absl::string_view json_text, absl::string_view source);
-  // "role:name:token" entries (flags).
+  // "role:name:token" entries (flags); role may end in +trusted or +oracle (guides).
   static absl::StatusOr<Authenticator> FromSpecs(const std::vector<std::string>& specs);
 
   // Unauthenticated for a missing or unknown token.

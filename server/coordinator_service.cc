@@ -76,4 +76,13 @@ grpc::Status CoordinatorService::ListEpisodes(grpc::ServerContext* context, cons
   return sim_->ListEpisodes(&forward, *request, response);
 }
 
+grpc::Status CoordinatorService::CreateRun(grpc::ServerContext* context, const v1::CreateRunRequest* request,
+                                           v1::Run* response) {
+  absl::StatusOr<std::string> token = CallerToken(context);
+  if (!token.ok()) return rpc::ToGrpc(token.status());
+  grpc::ClientContext forward;
+  rpc::PrepareCall(&forward, *token, absl::Seconds(30));
+  return sim_->CreateRun(&forward, *request, response);
+}
+
 }  // namespace navchat::server

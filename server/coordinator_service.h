@@ -35,6 +35,7 @@ class CoordinatorService final : public v1::Coordinator::Service {
   grpc::Status Describe(grpc::ServerContext*, const v1::DescribeRequest*, v1::CoordinatorInfo*) override;
   grpc::Status PlayGame(grpc::ServerContext*, const v1::PlayGameRequest*, v1::GameRecord*) override;
   grpc::Status ListEpisodes(grpc::ServerContext*, const v1::ListEpisodesRequest*, v1::ListEpisodesResponse*) override;
+  grpc::Status CreateRun(grpc::ServerContext*, const v1::CreateRunRequest*, v1::Run*) override;
 
  private:
   absl::StatusOr<v1::Episode> FindEpisode(const std::string& id);

@@ -48,9 +48,13 @@ int main(int argc, char** argv) {
   app.add_option("--episodes", episode_specs, "SPLIT=FILE (CVDN or NDH), repeatable");
   app.add_option("--hidden-splits", hidden, "splits whose goals never leave the server")->delimiter(',');
   app.add_option("--credentials", credentials_file, "JSON credentials file (docs/protocol.md)");
-  app.add_option("--credential", credential_specs, "ROLE:NAME:TOKEN, repeatable (ROLE may end in +trusted)");
+  app.add_option("--credential", credential_specs, "ROLE:NAME:TOKEN, repeatable (a guide ROLE may end in +trusted or +oracle)");
   app.add_option("--max-sessions", core_options.max_sessions)->capture_default_str();
   app.add_option("--max-sessions-per-credential", core_options.max_sessions_per_principal)->capture_default_str();
+  app.add_option("--max-runs-per-credential", core_options.max_runs_per_principal,
+                 "evaluation runs (CreateRun) an evaluator may create: how often it may score a hidden split")
+      ->capture_default_str();
+  app.add_option("--audit-log", core_options.audit_log, "append every run created and every hidden-split score (JSON lines)");
   app.add_option("--max-batch", core_options.max_batch)->capture_default_str();
   app.add_option("--max-fork", core_options.max_fork)->capture_default_str();
   app.add_option("--idle-seconds", idle_seconds)->capture_default_str();

@@ -70,6 +70,8 @@ std::string TokenSigner::Sign(const SessionSnapshot& s, absl::Time issued, absl:
   t.set_elevation_level(s.elevation_level);
   t.set_steps(s.steps);
   t.set_stopped(s.stopped);
+  t.set_run(s.run);
+  t.set_fork(!s.root);
   t.set_issued_unix(absl::ToUnixSeconds(issued));
   t.set_expires_unix(absl::ToUnixSeconds(expires));
   const std::string payload = absl::StrCat(kPrefix, ".", absl::WebSafeBase64Escape(t.SerializeAsString()));
@@ -108,6 +110,8 @@ absl::StatusOr<SessionSnapshot> TokenSigner::Verify(absl::string_view token, abs
   s.elevation_level = t.elevation_level();
   s.steps = t.steps();
   s.stopped = t.stopped();
+  s.run = t.run();
+  s.root = !t.fork();
   return s;
 }
 

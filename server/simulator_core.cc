@@ -1,5 +1,8 @@
 #include "server/simulator_core.h"
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <random>
 
@@ -7,6 +10,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
+#include "nlohmann/json.hpp"
 #include "simulator/planner.h"
 
 namespace navchat::server {
@@ -171,8 +175,48 @@ int SimulatorCore::num_sessions() const {
   return static_cast<int>(sessions_.size());
 }
 
+void SimulatorCore::Audit(const std::string& json_line) {
+  if (options_.audit_log.empty()) return;
+  const std::string line = json_line + "\n";
+  const int fd = ::open(options_.audit_log.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0600);
+  if (fd < 0) return;
+  (void)!::write(fd, line.data(), line.size());
+  ::fsync(fd);
+  ::close(fd);
+}
+
+absl::StatusOr<RunInfo> SimulatorCore::CreateRun(const Principal& who, const std::string& split, int max_actions) {
+  if (absl::Status st = CheckRole(who, {Role::kEvaluator}, "CreateRun"); !st.ok()) return st;
+  if (max_actions < 0 || max_actions > 80) {
+    return absl::InvalidArgumentError(absl::StrCat("CreateRun: max_actions = ", max_actions, ", expected 0..80"));
+  }
+  bool hidden = false, known = false;
+  {
+    absl::MutexLock lock(&data_mu_);
+    for (const Split& sp : splits_) {
+      if (sp.name == split) known = true, hidden = sp.hidden;
+    }
+  }
+  if (!known) return absl::NotFoundError(absl::StrCat("CreateRun: split '", split, "' is not loaded"));
+  absl::MutexLock lock(&mu_);
+  int& made = runs_per_principal_[who.name];
+  if (made >= options_.max_runs_per_principal) {
+    return absl::ResourceExhaustedError(absl::StrCat("CreateRun: '", who.name, "' has created its limit of ",
+                                                     options_.max_runs_per_principal, " evaluation runs"));
+  }
+  ++made;
+  Run run;
+  run.info = {absl::StrCat("run-", NewId()), split, who.name, options_.clock(), max_actions > 0 ? max_actions : 80, hidden};
+  const RunInfo info = run.info;
+  runs_.emplace(info.id, std::move(run));
+  Audit(nlohmann::json{{"event", "run"}, {"time", absl::FormatTime(info.created)}, {"run", info.id},
+                       {"evaluator", info.evaluator}, {"split", split}, {"hidden", hidden}, {"max_actions", info.max_actions}}
+            .dump());
+  return info;
+}
+
 absl::StatusOr<SessionView> SimulatorCore::Start(const Principal& who, const std::string& episode_id,
-                                                 const std::string& guide) {
+                                                 const std::string& guide, const std::string& run) {
   if (absl::Status st = CheckRole(who, {Role::kNavigator}, "StartSession"); !st.ok()) return st;
   absl::StatusOr<EpisodeRef> ref = FindEpisode(episode_id);
   if (!ref.ok()) return ref.status();
@@ -180,8 +224,16 @@ absl::StatusOr<SessionView> SimulatorCore::Start(const Principal& who, const std
   const sim::Scene* scene = world_->Find(ep.view.scan);
   absl::StatusOr<sim::NavState> state = sim::NavState::Start(scene, ep.view.start_viewpoint, ep.view.start_heading);
   if (!state.ok()) return state.status();
-  Session s{*ref, *state, {ep.view.start_viewpoint}, who.name, guide, options_.clock()};
+  Session s{*ref, *state, {ep.view.start_viewpoint}, who.name, guide, options_.clock(), run, true};
   absl::MutexLock lock(&mu_);
+  if (!run.empty()) {
+    auto it = runs_.find(run);
+    if (it == runs_.end()) return absl::NotFoundError(absl::StrCat("run_id: no evaluation run '", run, "' on this server"));
+    if (it->second.info.split != *ref->split) {
+      return absl::InvalidArgumentError(absl::StrCat("run_id: run '", run, "' is of split '", it->second.info.split,
+                                                     "', episode '", episode_id, "' of '", *ref->split, "'"));
+    }
+  }
   absl::StatusOr<std::string> id = InsertLocked(std::move(s));
   if (!id.ok()) return id.status();
   ++counters_.started;
@@ -205,6 +257,13 @@ absl::StatusOr<SessionView> SimulatorCore::Act(const Principal& who, const std::
   absl::StatusOr<Session*> s = FindLocked(id);
   if (!s.ok()) return s.status();
   if (absl::Status st = CheckOwner(who, **s, id); !st.ok()) return st;
+  if (!(*s)->run.empty()) {
+    auto run = runs_.find((*s)->run);
+    if (run != runs_.end() && (*s)->state.steps() >= run->second.info.max_actions && !(*s)->state.stopped()) {
+      return absl::FailedPreconditionError(absl::StrCat("session '", id, "': the run's limit of ",
+                                                        run->second.info.max_actions, " actions is reached"));
+    }
+  }
   if (absl::Status st = (*s)->state.Apply(action); !st.ok()) {
     return absl::Status(st.code(), absl::StrCat("session '", id, "': ", st.message()));
   }
@@ -228,7 +287,8 @@ absl::StatusOr<std::vector<SessionView>> SimulatorCore::Fork(const Principal& wh
                                                      options_.max_sessions, " in all, ",
                                                      options_.max_sessions_per_principal, " per credential)"));
   }
-  const Session original = **s;  // copy: inserting may rehash and move the original
+  Session original = **s;  // copy: inserting may rehash and move the original
+  original.root = false;   // a fork is never scored on a hidden split
   std::vector<SessionView> out;
   for (int k = 0; k < count; ++k) {
     absl::StatusOr<std::string> copy = InsertLocked(original);
@@ -271,7 +331,12 @@ absl::StatusOr<PlannerResult> SimulatorCore::Planner(const Principal& who, const
   absl::StatusOr<Session*> s = FindLocked(id);
   if (!s.ok()) return s.status();
   const Session& session = **s;
-  if (who.role != Role::kAdmin) {
+  if (who.oracle) {  // an oracle baseline: any session, never a hidden split
+    if (session.ref.hidden) {
+      return absl::PermissionDeniedError(absl::StrCat("session '", id, "' is on hidden split '", *session.ref.split,
+                                                      "': an oracle credential never reads its planner view"));
+    }
+  } else if (who.role != Role::kAdmin) {
     if (session.guide.empty() || session.guide != who.name) {
       return absl::PermissionDeniedError(absl::StrCat("guide '", who.name, "' is not attached to session '", id, "'"));
     }
@@ -299,8 +364,43 @@ absl::StatusOr<sim::ItemScore> SimulatorCore::Score(const Principal& who, const 
   absl::StatusOr<Session*> s = FindLocked(id);
   if (!s.ok()) return s.status();
   const Session& session = **s;
-  return sim::ScoreTrajectory(session.state.scene(), *session.ref.episode, session.trajectory,
-                              sim::GoalKind::kEndViewpoints);
+  if (!session.ref.hidden) {
+    return sim::ScoreTrajectory(session.state.scene(), *session.ref.episode, session.trajectory,
+                                sim::GoalKind::kEndViewpoints);
+  }
+  // A hidden split: once per episode of an evaluation run, from an ended root session of it.
+  const std::string where = absl::StrCat("Score: session '", id, "' of hidden split '", *session.ref.split, "'");
+  if (session.run.empty()) {
+    return absl::PermissionDeniedError(
+        absl::StrCat(where, ": scores only within an evaluation run (CreateRun, then StartSession with its run_id)"));
+  }
+  auto run = runs_.find(session.run);
+  if (run == runs_.end()) return absl::FailedPreconditionError(absl::StrCat(where, ": its run is not on this server"));
+  Run& r = run->second;
+  if (r.info.evaluator != who.name) {
+    return absl::PermissionDeniedError(absl::StrCat(where, ": its run belongs to another evaluator"));
+  }
+  if (!session.root) return absl::PermissionDeniedError(absl::StrCat(where, ": a fork is never scored"));
+  if (!session.state.stopped() && session.state.steps() < r.info.max_actions) {
+    return absl::FailedPreconditionError(
+        absl::StrCat(where, ": not ended (stop, or the run's ", r.info.max_actions, " actions)"));
+  }
+  const std::string& episode = *session.ref.id;
+  if (r.scored.contains(episode)) {
+    return absl::AlreadyExistsError(absl::StrCat(where, ": episode '", episode, "' was already scored in run '",
+                                                 r.info.id, "'"));
+  }
+  absl::StatusOr<sim::ItemScore> scored = sim::ScoreTrajectory(session.state.scene(), *session.ref.episode,
+                                                                session.trajectory, sim::GoalKind::kEndViewpoints);
+  if (!scored.ok()) return scored.status();
+  const sim::ItemScore& score = *scored;
+  r.scored.insert(episode);
+  Audit(nlohmann::json{{"event", "score"}, {"time", absl::FormatTime(options_.clock())}, {"run", r.info.id},
+                       {"evaluator", who.name}, {"episode", episode}, {"session", id},
+                       {"goal_progress", score.goal_progress}, {"success", score.success}, {"nav_error", score.nav_error},
+                       {"spl", score.spl}}
+            .dump());
+  return score;
 }
 
 absl::StatusOr<SessionSnapshot> SimulatorCore::Export(const Principal& who, const std::string& id, bool close) {
@@ -322,6 +422,8 @@ absl::StatusOr<SessionSnapshot> SimulatorCore::Export(const Principal& who, cons
   snap.elevation_level = s.state.elevation_level();
   snap.steps = s.state.steps();
   snap.stopped = s.state.stopped();
+  snap.run = s.run;
+  snap.root = s.root;
   if (close) {
     EraseLocked(id);
     ++counters_.closed;
@@ -354,7 +456,7 @@ absl::StatusOr<SessionView> SimulatorCore::Resume(const Principal& who, const Se
     return *v;
   };
   Session s{*ref, sim::NavState::Start(scene, ref->episode->view.start_viewpoint, 0.0).value(), {}, snap.owner,
-            snap.guide, options_.clock()};
+            snap.guide, options_.clock(), snap.run, snap.root};
   for (const std::string& vp : snap.trajectory) {
     absl::StatusOr<int> v = index(vp);
     if (!v.ok()) return v.status();

@@ -31,6 +31,8 @@ struct CoreOptions {
   int max_batch = 4096;     // ActBatch items, Close ids
   int max_fork = 64;        // copies per Fork
   int max_page_size = 1000;
+  int max_runs_per_principal = 20;  // evaluation runs an evaluator may create (a leaderboard's limit)
+  std::string audit_log;            // JSON lines: every run created and every hidden-split score; empty: none
   std::vector<std::string> hidden_splits;  // planner views only for trusted guides; scores only
   std::function<absl::Time()> clock = [] { return absl::Now(); };
 };
@@ -59,6 +61,17 @@ struct SessionSnapshot {
   int elevation_level = 1;
   int steps = 0;
   bool stopped = false;
+  std::string run;    // the evaluation run it belongs to, if any
+  bool root = true;   // false for a fork (or a fork's resumption)
+};
+
+// An evaluation run (CreateRun): an evaluator's one scoring of a split. On a hidden split a session is
+// scored only within a run, from a root session of the run, after it has ended, once per episode.
+struct RunInfo {
+  std::string id, split, evaluator;
+  absl::Time created;
+  int max_actions = 80;
+  bool hidden = false;
 };
 
 // Monotonic counters for /metrics.
@@ -88,7 +101,12 @@ class SimulatorCore {
   };
   absl::StatusOr<EpisodePage> ListEpisodes(const std::string& split, int offset, int page_size) const;
 
-  absl::StatusOr<SessionView> Start(const Principal& who, const std::string& episode_id, const std::string& guide);
+  // Evaluator: a new evaluation run of `split` whose sessions act at most `max_actions` times.
+  // ResourceExhausted past max_runs_per_principal.
+  absl::StatusOr<RunInfo> CreateRun(const Principal& who, const std::string& split, int max_actions);
+  // `run`: empty, or a run of the episode's split the session belongs to.
+  absl::StatusOr<SessionView> Start(const Principal& who, const std::string& episode_id, const std::string& guide,
+                                    const std::string& run = "");
   absl::StatusOr<SessionView> Observe(const Principal& who, const std::string& id);
   absl::StatusOr<SessionView> Act(const Principal& who, const std::string& id, sim::Action action);
   absl::StatusOr<std::vector<SessionView>> Fork(const Principal& who, const std::string& id, int count);
@@ -130,7 +148,14 @@ class SimulatorCore {
     std::string owner;
     std::string guide;
     absl::Time last_used;
+    std::string run;    // its evaluation run, if any
+    bool root = true;   // false for forks
   };
+  struct Run {
+    RunInfo info;
+    absl::flat_hash_set<std::string> scored;  // episode ids
+  };
+  void Audit(const std::string& json_line) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);  // appends to audit_log
 
   absl::Status CheckRole(const Principal& who, std::initializer_list<Role> roles, absl::string_view what) const;
   // The session if it exists and has not expired. Caller holds mu_.
@@ -156,6 +181,8 @@ class SimulatorCore {
   mutable absl::Mutex mu_;
   absl::flat_hash_map<std::string, Session> sessions_ ABSL_GUARDED_BY(mu_);
   absl::flat_hash_map<std::string, int> per_owner_ ABSL_GUARDED_BY(mu_);
+  absl::flat_hash_map<std::string, Run> runs_ ABSL_GUARDED_BY(mu_);
+  absl::flat_hash_map<std::string, int> runs_per_principal_ ABSL_GUARDED_BY(mu_);
 };
 
 }  // namespace navchat::server

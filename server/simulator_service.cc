@@ -24,12 +24,12 @@ grpc::Status Refused(const absl::Status& status) { return rpc::ToGrpc(status); }
 // The order of MethodNames().
 enum SimulatorService::Method : int {
   kListScenes, kListEpisodes, kStartSession, kObserve, kAct, kActBatch, kFork, kClose, kPlannerView, kScore,
-  kPlay, kExportSession, kResumeSession, kLoadEpisodes,
+  kPlay, kExportSession, kResumeSession, kLoadEpisodes, kCreateRun,
 };
 
 std::vector<std::string> SimulatorService::MethodNames() {
   return {"ListScenes", "ListEpisodes", "StartSession", "Observe", "Act", "ActBatch", "Fork", "Close",
-          "PlannerView", "Score", "Play", "ExportSession", "ResumeSession", "LoadEpisodes"};
+          "PlannerView", "Score", "Play", "ExportSession", "ResumeSession", "LoadEpisodes", "CreateRun"};
 }
 
 absl::StatusOr<Principal> SimulatorService::Caller(const grpc::ServerContext* context) const {
@@ -125,7 +125,7 @@ grpc::Status SimulatorService::ListEpisodes(grpc::ServerContext* context, const 
   }
 
 NAVCHAT_VIEW_RPC(StartSession, StartSessionRequest, StartSessionResponse,
-                 core_->Start(who, request->episode_id(), request->guide()))
+                 core_->Start(who, request->episode_id(), request->guide(), request->run_id()))
 NAVCHAT_VIEW_RPC(Observe, ObserveRequest, ObserveResponse, core_->Observe(who, request->session_id()))
 NAVCHAT_VIEW_RPC(Act, ActRequest, ActResponse, ActOn(who, request->session_id(), request->action()))
 NAVCHAT_VIEW_RPC(ResumeSession, ResumeSessionRequest, ResumeSessionResponse, Resume(who, request->token()))
@@ -239,6 +239,21 @@ grpc::Status SimulatorService::Score(grpc::ServerContext* context, const v1::Sco
     absl::StatusOr<sim::ItemScore> s = core_->Score(who, request->session_id());
     if (!s.ok()) return Refused(s.status());
     ToProto(*s, response->mutable_score());
+    return grpc::Status::OK;
+  });
+}
+
+grpc::Status SimulatorService::CreateRun(grpc::ServerContext* context, const v1::CreateRunRequest* request,
+                                         v1::Run* response) {
+  return Handle(kCreateRun, context, [&](const Principal& who) {
+    absl::StatusOr<RunInfo> run = core_->CreateRun(who, request->split(), request->max_actions());
+    if (!run.ok()) return Refused(run.status());
+    response->set_run_id(run->id);
+    response->set_split(run->split);
+    response->set_evaluator(run->evaluator);
+    response->set_created_unix(absl::ToUnixSeconds(run->created));
+    response->set_max_actions(run->max_actions);
+    response->set_hidden(run->hidden);
     return grpc::Status::OK;
   });
 }

@@ -36,6 +36,7 @@ class SimulatorService final : public navchat::v1::Simulator::Service {
   grpc::Status Close(grpc::ServerContext*, const v1::CloseRequest*, v1::CloseResponse*) override;
   grpc::Status PlannerView(grpc::ServerContext*, const v1::PlannerViewRequest*, v1::PlannerViewResponse*) override;
   grpc::Status Score(grpc::ServerContext*, const v1::ScoreRequest*, v1::ScoreResponse*) override;
+  grpc::Status CreateRun(grpc::ServerContext*, const v1::CreateRunRequest*, v1::Run*) override;
   grpc::Status Play(grpc::ServerContext*, grpc::ServerReaderWriter<v1::PlayResponse, v1::PlayRequest>*) override;
   grpc::Status ExportSession(grpc::ServerContext*, const v1::ExportSessionRequest*,
                              v1::ExportSessionResponse*) override;

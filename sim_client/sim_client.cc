@@ -82,10 +82,12 @@ absl::StatusOr<v1::ListEpisodesResponse> SimClient::ListEpisodes(const std::stri
   return r;
 }
 
-absl::StatusOr<v1::Observation> SimClient::Start(const std::string& episode_id, const std::string& guide) {
+absl::StatusOr<v1::Observation> SimClient::Start(const std::string& episode_id, const std::string& guide,
+                                                 const std::string& run) {
   v1::StartSessionRequest req;
   req.set_episode_id(episode_id);
   req.set_guide(guide);
+  req.set_run_id(run);
   NAVCHAT_RPC(StartSession, req, v1::StartSessionResponse);
   if (!r.ok()) return r.status();
   return r->observation();
@@ -144,6 +146,14 @@ absl::StatusOr<v1::Score> SimClient::Score(const std::string& session_id) {
   NAVCHAT_RPC(Score, req, v1::ScoreResponse);
   if (!r.ok()) return r.status();
   return r->score();
+}
+
+absl::StatusOr<v1::Run> SimClient::CreateRun(const std::string& split, int max_actions) {
+  v1::CreateRunRequest req;
+  req.set_split(split);
+  req.set_max_actions(max_actions);
+  NAVCHAT_RPC(CreateRun, req, v1::Run);
+  return r;
 }
 
 

@@ -40,7 +40,8 @@ class SimClient {
   absl::StatusOr<v1::ListScenesResponse> ListScenes();
   absl::StatusOr<v1::ListEpisodesResponse> ListEpisodes(const std::string& split, int page_size = 0,
                                                         const std::string& page_token = "");
-  absl::StatusOr<v1::Observation> Start(const std::string& episode_id, const std::string& guide = "");
+  absl::StatusOr<v1::Observation> Start(const std::string& episode_id, const std::string& guide = "",
+                                        const std::string& run = "");
   absl::StatusOr<v1::Observation> Observe(const std::string& session_id);
   absl::StatusOr<v1::Observation> Act(const std::string& session_id, v1::Action action);
   absl::StatusOr<v1::ActBatchResponse> ActBatch(const v1::ActBatchRequest& request);
@@ -48,6 +49,8 @@ class SimClient {
   absl::StatusOr<int> Close(const std::vector<std::string>& session_ids);
   absl::StatusOr<v1::PlannerViewResponse> PlannerView(const std::string& session_id, int hops = 0);
   absl::StatusOr<v1::Score> Score(const std::string& session_id);
+  // An evaluation run of `split` (evaluators); max_actions 0: 80.
+  absl::StatusOr<v1::Run> CreateRun(const std::string& split, int max_actions = 0);
   absl::StatusOr<v1::ExportSessionResponse> Export(const std::string& session_id, bool close = false);
   absl::StatusOr<v1::Observation> Resume(const std::string& token);
   absl::StatusOr<int> LoadEpisodes(const std::string& split, const std::string& json, bool hidden);

@@ -54,3 +54,6 @@ add_test(NAME BrowserHumanWeb
   COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/browser/human_web_test.mjs --bin ${PROJECT_BINARY_DIR}
           --screenshots ${PROJECT_BINARY_DIR}/tests/screenshots)
 set_tests_properties(BrowserHumanWeb PROPERTIES TIMEOUT 300)
+
+add_test(NAME LeastPrivilegeTest
+  COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/least_privilege_test.py --bin ${PROJECT_BINARY_DIR})

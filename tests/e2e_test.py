@@ -190,7 +190,10 @@ try:
                            "--navigator", nav2_addr, "--guide", "127.0.0.1:%d" % guide_port, "--navigator-token",
                            T["nav"], "--guide-name", "guide", log="navchat-coordinator-learned")
     coord2 = arpc.CoordinatorStub(grpc.insecure_channel(coord2_addr))
-    opts = apb.GameOptions(branches=3, max_actions=12, seed=5)
+    # A hidden split is scored only within an evaluation run (CreateRun), once an episode.
+    run = coord2.CreateRun(pb.CreateRunRequest(split="val_unseen", max_actions=12),
+                           metadata=[("authorization", "Bearer " + T["eval"])])
+    opts = apb.GameOptions(branches=3, max_actions=12, seed=5, run_id=run.run_id)
     rec = coord2.PlayGame(apb.PlayGameRequest(episode_id=episode, options=opts), metadata=[("authorization", "Bearer " + T["eval"])])
     choice = rec.branch_choices[0]
     values = [b.value for b in choice.branches]

@@ -22,6 +22,7 @@ inline constexpr char kGuide[] = "guide-token-1";
 inline constexpr char kTrustedGuide[] = "trusted-guide-token";
 inline constexpr char kEval[] = "evaluator-token-1";
 inline constexpr char kAdmin[] = "admin-token-1";
+inline constexpr char kOracle[] = "oracle-token-1";
 
 class SimServerTest : public ::testing::Test {
  protected:
@@ -45,6 +46,7 @@ class SimServerTest : public ::testing::Test {
                                                   absl::StrCat("guide:guide1:", kGuide),
                                                   absl::StrCat("guide+trusted:house-guide:", kTrustedGuide),
                                                   absl::StrCat("evaluator:eval:", kEval),
+                                                  absl::StrCat("guide+oracle:oracle1:", kOracle),
                                                   absl::StrCat("admin:root:", kAdmin)});
     ASSERT_TRUE(auth.ok()) << auth.status();
     auto core = std::make_unique<server::SimulatorCore>(*world, std::move(splits), options);

@@ -1,4 +1,7 @@
 // End-to-end tests of navchat-sim's service through a real gRPC server on loopback.
+#include <cstdio>
+#include <fstream>
+
 #include <algorithm>
 
 #include "tests/sim_server_fixture.h"
@@ -138,6 +141,118 @@ TEST_F(SimServerTest, EveryRoleViolationIsDenied) {
   // No credential, or a wrong one.
   auto anon = As("not-a-real-token");
   EXPECT_EQ(anon.ListScenes().status().code(), absl::StatusCode::kUnauthenticated);
+}
+
+// The hidden split's scoring oracle is gone: every way around the run rules is refused.
+TEST_F(SimServerTest, AHiddenSplitIsScoredOnlyOnceAnEpisodeFromAnEndedRootSessionOfTheCallersRun) {
+  server::CoreOptions o;
+  o.max_runs_per_principal = 2;
+  o.audit_log = ::testing::TempDir() + "/audit.jsonl";
+  std::remove(o.audit_log.c_str());
+  Restart(o);
+  auto nav = As(kNav), guide = As(kTrustedGuide), eval = As(kEval), admin = As(kAdmin);
+  auto refused = [](const absl::Status& st, absl::StatusCode code, const std::string& text) {
+    EXPECT_EQ(st.code(), code) << st;
+    EXPECT_THAT(st.message(), HasSubstr(text)) << st;
+  };
+  refused(nav.CreateRun("test").status(), absl::StatusCode::kPermissionDenied, "CreateRun needs the evaluator role");
+  refused(eval.CreateRun("nope").status(), absl::StatusCode::kNotFound, "split 'nope' is not loaded");
+  auto run = eval.CreateRun("test");
+  ASSERT_TRUE(run.ok()) << run.status();
+  EXPECT_TRUE(run->hidden());
+  EXPECT_EQ(run->max_actions(), 80);
+  // No run: no score on the hidden split (the oracle the old Score was).
+  auto bare = nav.Start("test/0", "house-guide");
+  ASSERT_TRUE(bare.ok());
+  refused(eval.Score(bare->session_id()).status(), absl::StatusCode::kPermissionDenied, "only within an evaluation run");
+  refused(admin.Score(bare->session_id()).status(), absl::StatusCode::kPermissionDenied, "only within an evaluation run");
+  // A session of the run must be of its split.
+  refused(nav.Start("0", "house-guide", run->run_id()).status(), absl::StatusCode::kInvalidArgument, "is of split 'test'");
+  refused(nav.Start("test/0", "house-guide", "run-bogus").status(), absl::StatusCode::kNotFound, "no evaluation run");
+  auto root = nav.Start("test/0", "house-guide", run->run_id());
+  ASSERT_TRUE(root.ok()) << root.status();
+  // A live session: not yet.
+  refused(eval.Score(root->session_id()).status(), absl::StatusCode::kFailedPrecondition, "not ended");
+  auto forks = nav.Fork(root->session_id(), 1);
+  ASSERT_TRUE(forks.ok());
+  const std::string fork = (*forks)[0].session_id();
+  WalkToGoal(nav, guide, *root);
+  ASSERT_TRUE(nav.Act(root->session_id(), v1::ACTION_STOP).ok());
+  ASSERT_TRUE(nav.Act(fork, v1::ACTION_STOP).ok());
+  // A fork never, even ended.
+  refused(eval.Score(fork).status(), absl::StatusCode::kPermissionDenied, "a fork is never scored");
+  // Another credential's run: not this one's.
+  refused(admin.Score(root->session_id()).status(), absl::StatusCode::kPermissionDenied, "another evaluator");
+  auto score = eval.Score(root->session_id());
+  ASSERT_TRUE(score.ok()) << score.status();
+  EXPECT_TRUE(score->success());
+  // Twice: no.
+  refused(eval.Score(root->session_id()).status(), absl::StatusCode::kAlreadyExists, "already scored");
+  // Another root session of the same episode in the same run: no; in another run: once more.
+  auto again = nav.Start("test/0", "house-guide", run->run_id());
+  ASSERT_TRUE(nav.Act(again->session_id(), v1::ACTION_STOP).ok());
+  refused(eval.Score(again->session_id()).status(), absl::StatusCode::kAlreadyExists, "already scored");
+  auto run2 = eval.CreateRun("test");
+  ASSERT_TRUE(run2.ok());
+  auto other = nav.Start("test/0", "house-guide", run2->run_id());
+  ASSERT_TRUE(nav.Act(other->session_id(), v1::ACTION_STOP).ok());
+  EXPECT_TRUE(eval.Score(other->session_id()).ok());
+  // A session exported and resumed keeps its run and stays a fork if it was one.
+  auto token = nav.Export(fork, true);
+  ASSERT_TRUE(token.ok()) << token.status();
+  auto resumed = nav.Resume(token->token());
+  ASSERT_TRUE(resumed.ok()) << resumed.status();
+  refused(eval.Score(resumed->session_id()).status(), absl::StatusCode::kPermissionDenied, "a fork is never scored");
+  // Past the run limit.
+  refused(eval.CreateRun("test").status(), absl::StatusCode::kResourceExhausted, "limit of 2 evaluation runs");
+  // The action limit of a run ends its sessions: scored without a stop, no action past it.
+  auto short_run = As(kAdmin).CreateRun("test", 3);
+  ASSERT_TRUE(short_run.ok()) << short_run.status();
+  auto capped = nav.Start("test/1", "house-guide", short_run->run_id());
+  for (int i = 0; i < 3; ++i) ASSERT_TRUE(nav.Act(capped->session_id(), v1::ACTION_LEFT).ok());
+  refused(nav.Act(capped->session_id(), v1::ACTION_LEFT).status(), absl::StatusCode::kFailedPrecondition, "limit of 3 actions");
+  EXPECT_TRUE(admin.Score(capped->session_id()).ok());
+  // A non-hidden split scores as before (training's progress rule): any session, any time.
+  auto open = nav.Start("0", "house-guide");
+  auto open_fork = nav.Fork(open->session_id(), 1);
+  EXPECT_TRUE(eval.Score(open->session_id()).ok());
+  EXPECT_TRUE(eval.Score(open->session_id()).ok());
+  EXPECT_TRUE(eval.Score((*open_fork)[0].session_id()).ok());
+  // The audit log: three runs and three scores, who and which episode.
+  std::ifstream audit(o.audit_log);
+  std::string line, all;
+  int runs = 0, scores = 0;
+  while (std::getline(audit, line)) {
+    runs += line.find("\"event\":\"run\"") != std::string::npos;
+    scores += line.find("\"event\":\"score\"") != std::string::npos;
+    all += line;
+  }
+  EXPECT_EQ(runs, 3);
+  EXPECT_EQ(scores, 3);
+  EXPECT_THAT(all, HasSubstr("\"evaluator\":\"eval\""));
+  EXPECT_THAT(all, HasSubstr("\"episode\":\"test/0\""));
+}
+
+// The teacher's credential: the planner view of any session of a non-hidden split, of none on a hidden one,
+// and nothing else a guide or navigator may do.
+TEST_F(SimServerTest, AnOracleCredentialReadsPlannerViewsOfOpenSplitsOnly) {
+  auto nav = As(kNav), oracle = As(kOracle);
+  auto open = nav.Start("0", "guide1");  // attached to another guide
+  ASSERT_TRUE(open.ok());
+  EXPECT_TRUE(oracle.PlannerView(open->session_id()).ok());
+  auto hidden = nav.Start("test/0", "oracle1");  // even when the session names it
+  ASSERT_TRUE(hidden.ok());
+  auto st = oracle.PlannerView(hidden->session_id()).status();
+  EXPECT_EQ(st.code(), absl::StatusCode::kPermissionDenied);
+  EXPECT_THAT(st.message(), HasSubstr("an oracle credential never reads its planner view"));
+  EXPECT_EQ(oracle.Act(open->session_id(), v1::ACTION_LEFT).status().code(), absl::StatusCode::kPermissionDenied);
+  EXPECT_EQ(oracle.Score(open->session_id()).status().code(), absl::StatusCode::kPermissionDenied);
+  // Not for other roles, and not trusted at once.
+  EXPECT_FALSE(server::Authenticator::FromSpecs({"navigator+oracle:n:a-long-token"}).ok());
+  EXPECT_FALSE(server::Authenticator::FromJson(
+                   R"({"credentials": [{"name": "g", "role": "guide", "token": "a-long-token", "trusted": true, "oracle": true}]})",
+                   "creds.json")
+                   .ok());
 }
 
 TEST_F(SimServerTest, BadRequestsGetTheirCodeAndAClearMessage) {
