@@ -188,15 +188,17 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
   };
   if (absl::Status st = spawn("sim", sim_args); !st.ok()) return st;
   const std::string sim = stack->children_[0]->address();
+  // Every server checks its callers against the same credentials file.
   std::vector<std::string> nav_args = {"--address", any, "--sim", sim, "--policy", o.navigator_policy,
-                                       "--questioner", o.questioner};
+                                       "--questioner", o.questioner, "--credentials", creds};
   // Least privilege: only the teacher (an oracle baseline) gets a planner-view credential, and that one
   // reads no hidden split; no agent gets the admin credential.
   if (o.navigator_policy == "teacher") nav_args.insert(nav_args.end(), {"--oracle-token-file", oracle_token});
   nav_args.insert(nav_args.end(), data.begin(), data.end());
   if (absl::Status st = spawn("navigator", nav_args); !st.ok()) return st;
   if (o.human_guide.empty()) {
-    std::vector<std::string> guide_args = {"--address", any, "--sim", sim, "--policy", o.guide_policy, "--token-file", guide_token};
+    std::vector<std::string> guide_args = {"--address", any, "--sim", sim, "--policy", o.guide_policy, "--token-file", guide_token,
+                                           "--credentials", creds};
     guide_args.insert(guide_args.end(), data.begin(), data.end());
     if (absl::Status st = spawn("guide", guide_args); !st.ok()) return st;
     stack->guide_address_ = stack->children_[2]->address();
@@ -205,7 +207,7 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
   }
   std::vector<std::string> coordinator_args = {"--address", any, "--sim", sim, "--navigator", stack->children_[1]->address(),
                                                "--guide", stack->guide_address_, "--navigator-token-file", nav_token,
-                                               "--guide-name", "guide"};
+                                               "--guide-name", "guide", "--credentials", creds};
   if (!o.human_guide.empty()) coordinator_args.insert(coordinator_args.end(), {"--call-deadline-seconds", "900"});
   if (absl::Status st = spawn("coordinator", coordinator_args); !st.ok()) return st;
   const nlohmann::json addresses = {{"simulator", sim}, {"navigator", stack->children_[1]->address()},

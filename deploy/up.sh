@@ -45,18 +45,18 @@ start() {
 start sim "$BUILD/server/navchat-sim" --address 127.0.0.1:$SIM_PORT --data "$DATA" \
   --credentials "$LOGS/credentials.json" --hidden-splits val_unseen,test
 start navigator "$BUILD/agents/navchat-navigator" --address 127.0.0.1:$NAV_PORT --sim 127.0.0.1:$SIM_PORT \
-  --data "$DATA" --policy "$NAV_POLICY" --questioner scripted \
+  --data "$DATA" --policy "$NAV_POLICY" --questioner scripted --credentials "$LOGS/credentials.json" \
   $([ "$NAV_POLICY" = teacher ] && echo --oracle-token-file "$LOGS/oracle.token")  # least privilege: no admin token
 DEADLINE=60
 if [ "$GUIDE_POLICY" = human ]; then
   DEADLINE=900  # people answer in minutes
 else
   start guide "$BUILD/agents/navchat-guide" --address 127.0.0.1:$GUIDE_PORT --sim 127.0.0.1:$SIM_PORT \
-    --data "$DATA" --policy "$GUIDE_POLICY" --token-file "$LOGS/guide.token"
+    --data "$DATA" --policy "$GUIDE_POLICY" --token-file "$LOGS/guide.token" --credentials "$LOGS/credentials.json"
 fi
 start coordinator "$BUILD/server/navchat-coordinator" --address 127.0.0.1:$COORD_PORT --sim 127.0.0.1:$SIM_PORT \
   --navigator 127.0.0.1:$NAV_PORT --guide 127.0.0.1:$GUIDE_PORT --navigator-token-file "$LOGS/navigator.token" \
-  --guide-name guide --call-deadline-seconds $DEADLINE
+  --guide-name guide --call-deadline-seconds $DEADLINE --credentials "$LOGS/credentials.json"
 if [ "$GUIDE_POLICY" = human ]; then
   echo "the guide is you: $BUILD/clients/navchat human guide --listen 127.0.0.1:$GUIDE_PORT --sim 127.0.0.1:$SIM_PORT" \
        "--token-file $LOGS/tokens.json --data $DATA --coordinator 127.0.0.1:$COORD_PORT"

@@ -1,10 +1,10 @@
 # navchat::rpc — what every gRPC process shares: the status bridge, server start-up and signal-driven
 # shutdown, bearer tokens, channels (TLS, retry policy, wait-for-ready), credential files.
-add_library(navchat_rpc status.cc serve.cc channel.cc)
+add_library(navchat_rpc auth.cc status.cc serve.cc channel.cc)
 add_library(navchat::rpc ALIAS navchat_rpc)
 target_include_directories(navchat_rpc PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(navchat_rpc
-  PUBLIC absl::status absl::statusor absl::strings absl::time gRPC::grpc++ gRPC::grpc++_reflection
+  PUBLIC absl::status absl::statusor absl::strings absl::time absl::flat_hash_map gRPC::grpc++ gRPC::grpc++_reflection
   PRIVATE nlohmann_json::nlohmann_json spdlog::spdlog)
 
 add_executable(rpc_test status_test.cc channel_test.cc)

@@ -1,9 +1,9 @@
 # navchat::sim_core — the simulator's sessions, roles and limits, and the proto <-> domain conversions:
 # no gRPC service, no HTTP. The engine's in-process simulator runs on it.
-add_library(navchat_sim_core auth.cc convert.cc simulator_core.cc)
+add_library(navchat_sim_core convert.cc simulator_core.cc)
 add_library(navchat::sim_core ALIAS navchat_sim_core)
 target_link_libraries(navchat_sim_core
-  PUBLIC navchat::simulator navchat::proto absl::synchronization absl::time
+  PUBLIC navchat::simulator navchat::proto navchat::rpc absl::synchronization absl::time
   PRIVATE nlohmann_json::nlohmann_json)
 
 # navchat::server — navchat-sim's gRPC service, signed session tokens, /metrics.

@@ -1,46 +1,17 @@
-// Credentials and roles. A caller presents "authorization: Bearer <token>"; the token maps to a named
-// principal with one role. Loaded once; thread-safe to read.
+// Credentials and roles live in rpc/auth.h (the agent servers and the coordinator check callers too);
+// the simulator's code names them in its own namespace.
 #ifndef NAVCHAT_SERVER_AUTH_H_
 #define NAVCHAT_SERVER_AUTH_H_
 
-#include <string>
-#include <vector>
-
-#include "absl/container/flat_hash_map.h"
-#include "absl/status/statusor.h"
-#include "absl/strings/string_view.h"
+#include "rpc/auth.h"
 
 namespace navchat::server {
 
-enum class Role { kNavigator, kGuide, kEvaluator, kAdmin };
-absl::string_view RoleName(Role role);
-absl::StatusOr<Role> ParseRole(absl::string_view name);
-
-struct Principal {
-  std::string name;
-  Role role = Role::kNavigator;
-  bool trusted = false;  // a guide allowed to read planner views of hidden splits
-  // A guide credential for an oracle baseline (the teacher navigator): reads the planner view of any
-  // session, but never on a hidden split.
-  bool oracle = false;
-};
-
-class Authenticator {
- public:
-  // JSON: {"credentials": [{"name": "nav1", "role": "navigator", "token": "...", "trusted": false,
-  // "oracle": false}]}; trusted and oracle are for guides, and not both.
-  static absl::StatusOr<Authenticator> FromJson(absl::string_view json_text, absl::string_view source);
-  // "role:name:token" entries (flags); role may end in +trusted or +oracle (guides).
-  static absl::StatusOr<Authenticator> FromSpecs(const std::vector<std::string>& specs);
-
-  // Unauthenticated for a missing or unknown token.
-  absl::StatusOr<Principal> Authenticate(absl::string_view authorization_header) const;
-  size_t size() const { return by_token_.size(); }
-
- private:
-  absl::Status Add(std::string token, Principal principal, absl::string_view where);
-  absl::flat_hash_map<std::string, Principal> by_token_;
-};
+using rpc::Authenticator;
+using rpc::ParseRole;
+using rpc::Principal;
+using rpc::Role;
+using rpc::RoleName;
 
 }  // namespace navchat::server
 

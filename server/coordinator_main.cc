@@ -44,6 +44,9 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--tls-client-cert", tls.tls_cert_file, "PEM client certificate for upstreams that ask for one");
   app.add_option("--tls-client-key", tls.tls_key_file, "PEM key of --tls-client-cert");
+  std::string callers_file;
+  app.add_option("--credentials", callers_file,
+                 "the simulator's credentials file: check callers here too (PlayGame: navigator or evaluator)");
   app.add_option("--max-threads", listen.max_threads)->capture_default_str();
   app.add_option("--tls-cert", listen.tls_cert_file, "PEM certificate chain: serve TLS only");
   app.add_option("--tls-key", listen.tls_key_file, "PEM private key of --tls-cert");
@@ -69,6 +72,9 @@ int main(int argc, char** argv) {
   options.guide_name = guide_name;
   options.call_deadline = absl::Seconds(call_deadline_seconds);
   options.max_concurrency = max_concurrency;
+  absl::StatusOr<std::shared_ptr<const rpc::Authenticator>> callers = rpc::LoadCallers(callers_file);
+  if (!callers.ok()) return Fail(callers.status());
+  options.callers = *callers;
   navchat::server::CoordinatorService service(options);
   int port = 0;
   auto server = rpc::StartGrpcServer(listen, {&service}, &port);

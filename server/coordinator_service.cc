@@ -47,6 +47,9 @@ absl::StatusOr<v1::Episode> CoordinatorService::FindEpisode(const std::string& i
 
 grpc::Status CoordinatorService::PlayGame(grpc::ServerContext* context, const v1::PlayGameRequest* request,
                                           v1::GameRecord* response) {
+  if (auto who = rpc::AuthorizeCall(options_.callers.get(), context, "PlayGame", {rpc::Role::kNavigator, rpc::Role::kEvaluator}); !who.ok()) {
+    return rpc::ToGrpc(who.status());
+  }
   absl::StatusOr<std::string> token = CallerToken(context);
   if (!token.ok()) return rpc::ToGrpc(token.status());
   if (request->episode_id().empty()) return {grpc::StatusCode::INVALID_ARGUMENT, "PlayGame: episode_id: empty"};
@@ -69,6 +72,9 @@ grpc::Status CoordinatorService::PlayGame(grpc::ServerContext* context, const v1
 
 grpc::Status CoordinatorService::ListEpisodes(grpc::ServerContext* context, const v1::ListEpisodesRequest* request,
                                               v1::ListEpisodesResponse* response) {
+  if (auto who = rpc::AuthorizeCall(options_.callers.get(), context, "ListEpisodes", {rpc::Role::kNavigator, rpc::Role::kGuide, rpc::Role::kEvaluator}); !who.ok()) {
+    return rpc::ToGrpc(who.status());
+  }
   absl::StatusOr<std::string> token = CallerToken(context);
   if (!token.ok()) return rpc::ToGrpc(token.status());
   grpc::ClientContext forward;
@@ -78,6 +84,9 @@ grpc::Status CoordinatorService::ListEpisodes(grpc::ServerContext* context, cons
 
 grpc::Status CoordinatorService::CreateRun(grpc::ServerContext* context, const v1::CreateRunRequest* request,
                                            v1::Run* response) {
+  if (auto who = rpc::AuthorizeCall(options_.callers.get(), context, "CreateRun", {rpc::Role::kEvaluator}); !who.ok()) {
+    return rpc::ToGrpc(who.status());
+  }
   absl::StatusOr<std::string> token = CallerToken(context);
   if (!token.ok()) return rpc::ToGrpc(token.status());
   grpc::ClientContext forward;

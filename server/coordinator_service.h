@@ -14,6 +14,7 @@
 #include "absl/time/time.h"
 #include "engine/executor.h"
 #include "engine/game.h"
+#include "rpc/auth.h"
 #include "engine/grpc_ports.h"
 #include "grpcpp/grpcpp.h"
 #include "navchat/v1/agents.grpc.pb.h"
@@ -26,6 +27,9 @@ struct CoordinatorOptions {
   std::string guide_name = "guide";
   absl::Duration call_deadline = absl::Seconds(60);  // per simulator or agent call
   int max_concurrency = 32;     // branch rollouts and answers in flight, over all games
+  // Set: the coordinator checks its callers itself — PlayGame needs a navigator or evaluator, CreateRun
+  // an evaluator, ListEpisodes any credential (Describe is public); unset: the simulator alone checks them.
+  std::shared_ptr<const rpc::Authenticator> callers;
 };
 
 class CoordinatorService final : public v1::Coordinator::Service {

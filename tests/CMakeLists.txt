@@ -56,4 +56,5 @@ add_test(NAME BrowserHumanWeb
 set_tests_properties(BrowserHumanWeb PROPERTIES TIMEOUT 300)
 
 add_test(NAME LeastPrivilegeTest
-  COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/least_privilege_test.py --bin ${PROJECT_BINARY_DIR})
+  COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/least_privilege_test.py --bin ${PROJECT_BINARY_DIR}
+          --proto-dir ${PROJECT_SOURCE_DIR}/proto)

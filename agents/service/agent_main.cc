@@ -63,6 +63,9 @@ int main(int argc, char** argv) {
     app.add_option("--token", token, "this guide's simulator credential");
     app.add_option("--token-file", token_file, "the same, from a file");
   }
+  std::string callers_file;
+  app.add_option("--credentials", callers_file,
+                 "the simulator's credentials file: check callers here too (a navigator's for Ask, Rollout, Answer)");
   app.add_option("--torch-threads", torch_threads,
                  "LibTorch threads per operation; concurrent calls and batching give the parallelism")
       ->capture_default_str();
@@ -101,6 +104,8 @@ int main(int argc, char** argv) {
     if (!tsv.ok()) return Fail(tsv.status());
     features = *std::move(tsv);
   }
+  absl::StatusOr<std::shared_ptr<const navchat::rpc::Authenticator>> callers = navchat::rpc::LoadCallers(callers_file);
+  if (!callers.ok()) return Fail(callers.status());
   absl::StatusOr<std::shared_ptr<grpc::Channel>> channel = navchat::rpc::MakeChannel(sim_address, sim_tls);
   if (!channel.ok()) return Fail(channel.status());
 
@@ -114,12 +119,12 @@ int main(int argc, char** argv) {
     if (!asker.ok()) return Fail(asker.status());
     service = std::make_unique<agents::service::NavigatorService>(
         *world, *std::move(navigator), *std::move(asker), *channel,
-        agents::service::NavigatorService::Options{policy, questioner, *credential, limits});
+        agents::service::NavigatorService::Options{policy, questioner, *credential, limits, *callers});
   } else {
     auto guide = agents::MakeSpeaker(policy, features, seed);
     if (!guide.ok()) return Fail(guide.status());
     service = std::make_unique<agents::service::GuideService>(*world, *std::move(guide), *channel,
-                                                     agents::service::GuideService::Options{policy, *credential, limits});
+                                                     agents::service::GuideService::Options{policy, *credential, limits, *callers});
   }
   int port = 0;
   auto server = navchat::rpc::StartGrpcServer(listen, {service.get()}, &port);

@@ -72,6 +72,9 @@ grpc::Status NavigatorService::Ask(grpc::ServerContext* context, const v1::AskRe
   if (request->session_id().empty()) return Invalid("Ask: session_id: empty");
   if (grpc::Status st = CheckText("Ask: target", request->target(), limits, true); !st.ok()) return st;
   if (grpc::Status st = CheckCount("Ask", request->n(), limits); !st.ok()) return st;
+  if (auto who = rpc::AuthorizeCall(options_.callers.get(), context, "Ask", {rpc::Role::kNavigator}); !who.ok()) {
+    return rpc::ToGrpc(who.status());
+  }
   absl::StatusOr<std::string> token = CallerToken(context, "Ask");
   if (!token.ok()) return rpc::ToGrpc(token.status());
   engine::GrpcSimulator sim(simulator_, *token, limits.sim_deadline);
@@ -98,6 +101,9 @@ grpc::Status NavigatorService::Rollout(grpc::ServerContext* context, const v1::R
   }
   absl::StatusOr<engine::RolloutRequest> req = engine::FromProto(*request);
   if (!req.ok()) return Failed("Rollout", req.status());
+  if (auto who = rpc::AuthorizeCall(options_.callers.get(), context, "Rollout", {rpc::Role::kNavigator}); !who.ok()) {
+    return rpc::ToGrpc(who.status());
+  }
   absl::StatusOr<std::string> token = CallerToken(context, "Rollout");
   if (!token.ok()) return rpc::ToGrpc(token.status());
   engine::GrpcSimulator sim(simulator_, *token, limits.sim_deadline);
@@ -132,6 +138,9 @@ grpc::Status GuideService::Answer(grpc::ServerContext* context, const v1::Answer
   if (grpc::Status st = CheckDialogue("Answer", request->dialogue(), limits); !st.ok()) return st;
   absl::StatusOr<engine::AnswerRequest> req = engine::FromProto(*request);
   if (!req.ok()) return Failed("Answer", req.status());
+  if (auto who = rpc::AuthorizeCall(options_.callers.get(), context, "Answer", {rpc::Role::kNavigator}); !who.ok()) {
+    return rpc::ToGrpc(who.status());
+  }
   absl::StatusOr<std::string> token = CallerToken(context, "Answer");
   if (!token.ok()) return rpc::ToGrpc(token.status());
   // The caller must be able to see the session itself (its owner, or an admin).

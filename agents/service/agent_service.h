@@ -11,6 +11,7 @@
 #include <string>
 
 #include "agents/registry.h"
+#include "rpc/auth.h"
 #include "grpcpp/grpcpp.h"
 #include "navchat/v1/agents.grpc.pb.h"
 #include "simulator/world.h"
@@ -35,6 +36,9 @@ class NavigatorService final : public v1::Navigator::Service {
     // session names, or an admin). Empty: the teacher is refused.
     std::string oracle_token;
     AgentLimits limits;
+    // Set: callers must hold one of these credentials, a navigator's (or admin) for Ask and Rollout
+    // (Describe is public); unset: the simulator alone checks them. Shared, not copied.
+    std::shared_ptr<const rpc::Authenticator> callers;
   };
   NavigatorService(std::shared_ptr<const sim::World> world, std::unique_ptr<NavigatorAgent> navigator,
                    std::unique_ptr<SpeakerAgent> questioner, std::shared_ptr<grpc::Channel> simulator, Options options);
@@ -58,6 +62,7 @@ class GuideService final : public v1::Guide::Service {
     std::string policy;
     std::string token;  // the guide's own simulator credential
     AgentLimits limits;
+    std::shared_ptr<const rpc::Authenticator> callers;  // set: Answer needs a navigator (or admin) caller
   };
   GuideService(std::shared_ptr<const sim::World> world, std::unique_ptr<SpeakerAgent> guide,
                std::shared_ptr<grpc::Channel> simulator, Options options);

@@ -1,12 +1,16 @@
-#include "server/auth.h"
+#include "rpc/auth.h"
 
 #include "absl/status/status.h"
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
+#include "absl/strings/str_join.h"
+#include "grpcpp/server_context.h"
 #include "nlohmann/json.hpp"
+#include "rpc/channel.h"
+#include "rpc/serve.h"
 
-namespace navchat::server {
+namespace navchat::rpc {
 
 absl::string_view RoleName(Role role) {
   switch (role) {
@@ -100,4 +104,31 @@ absl::StatusOr<Principal> Authenticator::Authenticate(absl::string_view header) 
   return it->second;
 }
 
-}  // namespace navchat::server
+absl::StatusOr<std::shared_ptr<const Authenticator>> LoadCallers(const std::string& file) {
+  if (file.empty()) return std::shared_ptr<const Authenticator>();
+  absl::StatusOr<std::string> text = ReadTextFile(file);
+  if (!text.ok()) return text.status();
+  absl::StatusOr<Authenticator> auth = Authenticator::FromJson(*text, file);
+  if (!auth.ok()) return auth.status();
+  if (auth->size() == 0) return absl::InvalidArgumentError(absl::StrCat(file, ": no credentials"));
+  return std::make_shared<const Authenticator>(*std::move(auth));
+}
+
+absl::StatusOr<Principal> AuthorizeCall(const Authenticator* callers, const grpc::ServerContext* context,
+                                        absl::string_view rpc, std::initializer_list<Role> roles) {
+  if (callers == nullptr) return Principal{};
+  absl::StatusOr<std::string> token = BearerToken(context, rpc, "this server checks its callers (--credentials)");
+  if (!token.ok()) return token.status();
+  absl::StatusOr<Principal> who = callers->Authenticate(absl::StrCat("Bearer ", *token));
+  if (!who.ok()) return absl::UnauthenticatedError(absl::StrCat(rpc, ": ", who.status().message()));
+  if (who->role == Role::kAdmin) return who;
+  std::vector<std::string> names;
+  for (Role r : roles) {
+    if (who->role == r) return who;
+    names.emplace_back(RoleName(r));
+  }
+  return absl::PermissionDeniedError(absl::StrCat(rpc, " needs the ", absl::StrJoin(names, " or "), " role; '",
+                                                  who->name, "' is a ", RoleName(who->role)));
+}
+
+}  // namespace navchat::rpc
