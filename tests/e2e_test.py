@@ -82,15 +82,17 @@ try:
             {"name": "root", "role": "admin", "token": T["admin"]}]}, f)
     sim, sim_addr = serve(os.path.join(B, "server/navchat-sim"), "--address", "127.0.0.1:0", "--data", world,
                           "--credentials", creds, "--hidden-splits", "val_unseen,test")
-    _, nav_addr = serve(os.path.join(B, "agents/navchat-navigator"), "--address", "127.0.0.1:0", "--sim", sim_addr,
-                        "--data", world, "--policy", "teacher", "--oracle-token", T["admin"])
+    nav_args = [os.path.join(B, "agents/navchat-navigator"), "--address", "127.0.0.1:%d" % free_port(), "--sim", sim_addr,
+                "--data", world, "--policy", "teacher", "--oracle-token", T["admin"]]
+    navigator, nav_addr = serve(*nav_args)
     guide_port = free_port()
     guide_args = [os.path.join(B, "agents/navchat-guide"), "--address", "127.0.0.1:%d" % guide_port, "--sim", sim_addr,
                   "--data", world, "--policy", "scripted", "--token", T["guide"]]
     guide, guide_addr = serve(*guide_args)
-    _, coord_addr = serve(os.path.join(B, "server/navchat-coordinator"), "--address", "127.0.0.1:0", "--sim", sim_addr,
-                          "--navigator", nav_addr, "--guide", guide_addr, "--navigator-token", T["nav"],
-                          "--guide-name", "guide")
+    coord_args = [os.path.join(B, "server/navchat-coordinator"), "--address", "127.0.0.1:%d" % free_port(), "--sim",
+                  sim_addr, "--navigator", nav_addr, "--guide", guide_addr, "--navigator-token", T["nav"],
+                  "--guide-name", "guide"]
+    coordinator, coord_addr = serve(*coord_args)
 
     # 1. The teacher with the scripted guide reaches the goal, through the coordinator.
     ref = os.path.join(tmp, "ref")
@@ -155,6 +157,60 @@ try:
                  "with the guide killed and restarted the eval finishes every game (rc %d, %d lines)" % (ev.returncode, n_lines))
     checks.check(all(read_file(os.path.join(killed, f)) == read_file(os.path.join(ref, f))
                      for f in ("results_all.json", "results_target.json")),
+                 "and its results files equal the uninterrupted run's")
+
+    def started(log):
+        deadline = time.time() + 30
+        while time.time() < deadline and not (os.path.exists(log) and os.path.getsize(log) > 0):
+            time.sleep(0.005)
+
+    def whole_lines(path):
+        text = read_file(path)
+        return text == "" or text.endswith("\n") and all(json.loads(l) for l in text.splitlines())
+
+    # 4b. The navigator agent SIGKILLed mid-evaluation and restarted: no game lost, the same results.
+    killed = os.path.join(tmp, "navigator-killed")
+    ev = subprocess.Popen([NAVCHAT, "eval", "--coordinator", coord_addr, "--token", T["eval"], "--split", "val_unseen",
+                           "--history", "target,all", "--out", killed, "--quiet"], stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True)
+    started(os.path.join(killed, "games.jsonl"))
+    navigator.send_signal(signal.SIGKILL)
+    navigator.wait()
+    time.sleep(1.0)
+    navigator, _ = serve(*nav_args, log="navchat-navigator-restarted")
+    out, err = ev.communicate(timeout=180)
+    n_lines = len(read_file(os.path.join(killed, "games.jsonl")).splitlines())
+    if ev.returncode != 0:  # games in flight at the kill failed: --resume plays them again
+        r = navchat("eval", "--coordinator", coord_addr, "--token", T["eval"], "--split", "val_unseen",
+                    "--history", "target,all", "--out", killed, "--quiet", "--resume")
+        ev.returncode = r.returncode
+    ok_lines = [x for x in map(json.loads, read_file(os.path.join(killed, "games.jsonl")).splitlines()) if x["ok"]]
+    checks.check(ev.returncode == 0 and len(ok_lines) == 2 * games and whole_lines(os.path.join(killed, "games.jsonl")),
+                 "with the navigator SIGKILLed and restarted every game is played (%d lines at first)" % n_lines)
+    checks.check(all(read_file(os.path.join(killed, f)) == read_file(os.path.join(ref, f))
+                     for f in ("results_all.json", "results_target.json", "gps_all.csv")),
+                 "and its results files equal the uninterrupted run's")
+
+    # 4c. The coordinator SIGKILLed mid-evaluation and restarted: --resume plays what was lost, the same results.
+    killed = os.path.join(tmp, "coordinator-killed")
+    ev = subprocess.Popen([NAVCHAT, "eval", "--coordinator", coord_addr, "--token", T["eval"], "--split", "val_unseen",
+                           "--history", "target,all", "--out", killed, "--quiet", "--game-deadline-seconds", "20"],
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    started(os.path.join(killed, "games.jsonl"))
+    coordinator.send_signal(signal.SIGKILL)
+    coordinator.wait()
+    time.sleep(1.0)
+    coordinator, _ = serve(*coord_args, log="navchat-coordinator-restarted")
+    ev.communicate(timeout=180)
+    checks.check(whole_lines(os.path.join(killed, "games.jsonl")), "no results line is half-written after the kill")
+    r = navchat("eval", "--coordinator", coord_addr, "--token", T["eval"], "--split", "val_unseen",
+                "--history", "target,all", "--out", killed, "--quiet", "--resume")
+    ok_ids = [(x["history"], x["episode_id"]) for x in map(json.loads, read_file(os.path.join(killed, "games.jsonl")).splitlines())
+              if x["ok"]]
+    checks.check(r.returncode == 0 and len(ok_ids) == len(set(ok_ids)) == 2 * games,
+                 "with the coordinator SIGKILLed and restarted, --resume plays every game once")
+    checks.check(all(read_file(os.path.join(killed, f)) == read_file(os.path.join(ref, f))
+                     for f in ("results_all.json", "results_target.json", "gps_all.csv")),
                  "and its results files equal the uninterrupted run's")
 
     # 5. --resume after the eval itself is killed gives the same results files.
