@@ -175,14 +175,15 @@ int SimulatorCore::num_sessions() const {
   return static_cast<int>(sessions_.size());
 }
 
-void SimulatorCore::Audit(const std::string& json_line) {
-  if (options_.audit_log.empty()) return;
+absl::Status SimulatorCore::Audit(const std::string& json_line) {
+  if (options_.audit_log.empty()) return absl::OkStatus();
   const std::string line = json_line + "\n";
   const int fd = ::open(options_.audit_log.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0600);
-  if (fd < 0) return;
-  (void)!::write(fd, line.data(), line.size());
-  ::fsync(fd);
+  if (fd < 0) return absl::UnavailableError(absl::StrCat("--audit-log ", options_.audit_log, ": cannot open"));
+  const bool whole = ::write(fd, line.data(), line.size()) == static_cast<ssize_t>(line.size()) && ::fsync(fd) == 0;
   ::close(fd);
+  if (!whole) return absl::UnavailableError(absl::StrCat("--audit-log ", options_.audit_log, ": cannot write"));
+  return absl::OkStatus();
 }
 
 absl::StatusOr<RunInfo> SimulatorCore::CreateRun(const Principal& who, const std::string& split, int max_actions) {
@@ -208,10 +209,15 @@ absl::StatusOr<RunInfo> SimulatorCore::CreateRun(const Principal& who, const std
   Run run;
   run.info = {absl::StrCat("run-", NewId()), split, who.name, options_.clock(), max_actions > 0 ? max_actions : 80, hidden};
   const RunInfo info = run.info;
-  runs_.emplace(info.id, std::move(run));
-  Audit(nlohmann::json{{"event", "run"}, {"time", absl::FormatTime(info.created)}, {"run", info.id},
+  // Audited before it exists: an unaudited run is no run (fails closed).
+  if (absl::Status st = Audit(nlohmann::json{{"event", "run"}, {"time", absl::FormatTime(info.created)}, {"run", info.id},
                        {"evaluator", info.evaluator}, {"split", split}, {"hidden", hidden}, {"max_actions", info.max_actions}}
-            .dump());
+                             .dump());
+      !st.ok()) {
+    --made;
+    return st;
+  }
+  runs_.emplace(info.id, std::move(run));
   return info;
 }
 
@@ -259,7 +265,10 @@ absl::StatusOr<SessionView> SimulatorCore::Act(const Principal& who, const std::
   if (absl::Status st = CheckOwner(who, **s, id); !st.ok()) return st;
   if (!(*s)->run.empty()) {
     auto run = runs_.find((*s)->run);
-    if (run != runs_.end() && (*s)->state.steps() >= run->second.info.max_actions && !(*s)->state.stopped()) {
+    if (run == runs_.end()) {  // its limit cannot be checked here, so it does not move here
+      return absl::FailedPreconditionError(absl::StrCat("session '", id, "': its evaluation run is not on this server"));
+    }
+    if ((*s)->state.steps() >= run->second.info.max_actions && !(*s)->state.stopped()) {
       return absl::FailedPreconditionError(absl::StrCat("session '", id, "': the run's limit of ",
                                                         run->second.info.max_actions, " actions is reached"));
     }
@@ -394,12 +403,16 @@ absl::StatusOr<sim::ItemScore> SimulatorCore::Score(const Principal& who, const 
                                                                 session.trajectory, sim::GoalKind::kEndViewpoints);
   if (!scored.ok()) return scored.status();
   const sim::ItemScore& score = *scored;
-  r.scored.insert(episode);
-  Audit(nlohmann::json{{"event", "score"}, {"time", absl::FormatTime(options_.clock())}, {"run", r.info.id},
+  // Audited before it is given out: an unaudited score is not given (fails closed).
+  if (absl::Status st = Audit(nlohmann::json{{"event", "score"}, {"time", absl::FormatTime(options_.clock())}, {"run", r.info.id},
                        {"evaluator", who.name}, {"episode", episode}, {"session", id},
                        {"goal_progress", score.goal_progress}, {"success", score.success}, {"nav_error", score.nav_error},
                        {"spl", score.spl}}
-            .dump());
+                             .dump());
+      !st.ok()) {
+    return st;
+  }
+  r.scored.insert(episode);
   return score;
 }
 
@@ -472,6 +485,15 @@ absl::StatusOr<SessionView> SimulatorCore::Resume(const Principal& who, const Se
   if (!state.ok()) return absl::InvalidArgumentError(absl::StrCat("token: ", state.status().message()));
   s.state = *state;
   absl::MutexLock lock(&mu_);
+  if (!snap.run.empty()) {  // a run's session resumes only where its run (and action limit) is
+    auto run = runs_.find(snap.run);
+    if (run == runs_.end()) {
+      return absl::FailedPreconditionError(absl::StrCat("token: its evaluation run '", snap.run, "' is not on this server"));
+    }
+    if (run->second.info.split != *ref->split || snap.steps > run->second.info.max_actions) {
+      return absl::InvalidArgumentError("token: not a session of its evaluation run (split or action limit)");
+    }
+  }
   absl::StatusOr<std::string> id = InsertLocked(std::move(s));
   if (!id.ok()) return id.status();
   ++counters_.resumed;

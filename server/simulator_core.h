@@ -155,7 +155,8 @@ class SimulatorCore {
     RunInfo info;
     absl::flat_hash_set<std::string> scored;  // episode ids
   };
-  void Audit(const std::string& json_line) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);  // appends to audit_log
+  // Appends to audit_log (one write, fsync); Unavailable when it cannot, and the caller then refuses.
+  absl::Status Audit(const std::string& json_line) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 
   absl::Status CheckRole(const Principal& who, std::initializer_list<Role> roles, absl::string_view what) const;
   // The session if it exists and has not expired. Caller holds mu_.

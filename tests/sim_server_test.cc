@@ -203,6 +203,10 @@ TEST_F(SimServerTest, AHiddenSplitIsScoredOnlyOnceAnEpisodeFromAnEndedRootSessio
   auto resumed = nav.Resume(token->token());
   ASSERT_TRUE(resumed.ok()) << resumed.status();
   refused(eval.Score(resumed->session_id()).status(), absl::StatusCode::kPermissionDenied, "a fork is never scored");
+  // A run's session does not move to a server without its run (it could act past the limit there).
+  auto moving = nav.Start("test/1", "house-guide", run->run_id());
+  auto moved = nav.Export(moving->session_id(), false);
+  ASSERT_TRUE(moved.ok());
   // Past the run limit.
   refused(eval.CreateRun("test").status(), absl::StatusCode::kResourceExhausted, "limit of 2 evaluation runs");
   // The action limit of a run ends its sessions: scored without a stop, no action past it.
@@ -231,6 +235,14 @@ TEST_F(SimServerTest, AHiddenSplitIsScoredOnlyOnceAnEpisodeFromAnEndedRootSessio
   EXPECT_EQ(scores, 3);
   EXPECT_THAT(all, HasSubstr("\"evaluator\":\"eval\""));
   EXPECT_THAT(all, HasSubstr("\"episode\":\"test/0\""));
+  // A replica without the run (here: the server restarted) refuses to resume its session.
+  server::CoreOptions fresh;
+  Restart(fresh);
+  refused(As(kNav).Resume(moved->token()).status(), absl::StatusCode::kFailedPrecondition, "is not on this server");
+  // An audit log that cannot be written refuses the run rather than leave it unaudited.
+  fresh.audit_log = "/nonexistent-dir/audit.jsonl";
+  Restart(fresh);
+  refused(As(kEval).CreateRun("test").status(), absl::StatusCode::kUnavailable, "cannot open");
 }
 
 // The teacher's credential: the planner view of any session of a non-hidden split, of none on a hidden one,
