@@ -66,6 +66,25 @@ absl::Status ReadGames(const std::string& path, absl::flat_hash_map<std::string,
   return absl::OkStatus();
 }
 
+}  // namespace
+
+std::string GameLogLine(v1::HistoryCondition history, const std::string& episode_id,
+                        const absl::StatusOr<v1::GameRecord>& record) {
+  json line = {{"history", HistoryConditionName(history)}, {"episode_id", episode_id}, {"ok", record.ok()}};
+  if (record.ok()) {
+    std::string body;
+    google::protobuf::util::JsonPrintOptions o;
+    o.preserve_proto_field_names = true;
+    (void)google::protobuf::util::MessageToJsonString(*record, &body, o);
+    line["record"] = json::parse(body);
+  } else {
+    line["error"] = std::string(record.status().message());
+  }
+  return line.dump();
+}
+
+namespace {
+
 class GameLog {
  public:
   absl::Status Open(const std::string& path) {
@@ -78,8 +97,8 @@ class GameLog {
     if (fd_ >= 0) ::close(fd_);
   }
   // One whole line per write, synced, so a kill loses at most the game in flight.
-  absl::Status Append(const json& line) {
-    const std::string text = line.dump() + "\n";
+  absl::Status Append(const std::string& line) {
+    const std::string text = line + "\n";
     std::lock_guard<std::mutex> lock(mu_);
     if (::write(fd_, text.data(), text.size()) != static_cast<ssize_t>(text.size()) || ::fdatasync(fd_) != 0) {
       return absl::DataLossError(absl::StrCat(path_, ": write failed"));
@@ -197,17 +216,11 @@ absl::StatusOr<EvalSummary> Evaluate(const std::vector<v1::Episode>& all_episode
         options.set_run_id(run);
         options.set_history(h);
         absl::StatusOr<v1::GameRecord> record = play(*todo[i], options);
-        json line = {{"history", HistoryConditionName(h)}, {"episode_id", todo[i]->episode_id()}, {"ok", record.ok()}};
+        const std::string line = GameLogLine(h, todo[i]->episode_id(), record);
         std::lock_guard<std::mutex> lock(mu);
         if (record.ok()) {
-          std::string body;
-          google::protobuf::util::JsonPrintOptions o;
-          o.preserve_proto_field_names = true;
-          (void)google::protobuf::util::MessageToJsonString(*record, &body, o);
-          line["record"] = json::parse(body);
           done[Key(h, todo[i]->episode_id())] = *std::move(record);
         } else {
-          line["error"] = std::string(record.status().message());
           failures[Key(h, todo[i]->episode_id())] = std::string(record.status().message());
           ++failed;
         }

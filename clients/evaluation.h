@@ -51,6 +51,11 @@ using PlayGameFn = std::function<absl::StatusOr<v1::GameRecord>(const v1::Episod
 absl::StatusOr<EvalSummary> Evaluate(const std::vector<v1::Episode>& episodes, const EvalConfig& config,
                                      const PlayGameFn& play, std::ostream& progress);
 
+// One line of games.jsonl (no newline): {"history", "episode_id", "ok", and "record" or "error"}. Every
+// writer of game records uses it, so navchat replay, --resume and navchat human export read them all.
+std::string GameLogLine(v1::HistoryCondition history, const std::string& episode_id,
+                        const absl::StatusOr<v1::GameRecord>& record);
+
 // The paper's Table 2 layout: GP per conditioning, oracle-stopping GP, BLEU of questions and answers,
 // success, SPL.
 std::string FormatTable(const EvalSummary& summary);

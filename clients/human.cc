@@ -19,10 +19,9 @@
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
+#include "clients/evaluation.h"
 #include "engine/convert.h"
 #include "engine/grpc_ports.h"
-#include "engine/options.h"
-#include "google/protobuf/util/json_util.h"
 #include "nlohmann/json.hpp"
 #include "rpc/serve.h"
 #include "rpc/status.h"
@@ -465,8 +464,12 @@ TerminalSeat::~TerminalSeat() {
 }
 
 void TerminalSeat::Leave(const std::string& why) {
-  if (left_.exchange(true)) return;
-  why_ = why;
+  {
+    absl::MutexLock lock(&why_mu_);
+    if (left_) return;
+    why_ = why;
+    left_ = true;  // after why_: a reader that sees left_ sees why_
+  }
   if (wake_[1] >= 0) {
     const char c = 'x';
     (void)!::write(wake_[1], &c, 1);
@@ -492,6 +495,7 @@ absl::StatusOr<std::string> TerminalSeat::ReadLine(const std::string& prompt) {
     }
     if (left_) {
       std::fputc('\n', out_);
+      absl::MutexLock lock(&why_mu_);
       return absl::AbortedError(absl::StrCat("the person left (", why_, ")"));
     }
     pollfd fds[2] = {{in_fd_, POLLIN, 0}, {wake_[0], POLLIN, 0}};
@@ -600,15 +604,8 @@ grpc::Status HumanGuideService::Answer(grpc::ServerContext* context, const v1::A
 // "record"}), one write then fsync, so a crash leaves whole lines only.
 absl::Status AppendRecordLine(const std::string& path, const v1::GameRecord& record) {
   if (path.empty()) return absl::OkStatus();
-  std::string body;
-  google::protobuf::util::JsonPrintOptions p;
-  p.preserve_proto_field_names = true;
-  (void)google::protobuf::util::MessageToJsonString(record, &body, p);
-  const std::string line = nlohmann::json{{"history", engine::HistoryConditionName(record.options().history())},
-                                {"episode_id", record.episode_id()},
-                                {"ok", true},
-                                {"record", nlohmann::json::parse(body)}}
-                               .dump() + "\n";
+  const std::string line =
+      GameLogLine(record.options().history(), record.episode_id(), absl::StatusOr<v1::GameRecord>(record)) + "\n";
   const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
   if (fd < 0) return absl::PermissionDeniedError(absl::StrCat("--log ", path, ": cannot open for appending"));
   const bool whole = ::write(fd, line.data(), line.size()) == static_cast<ssize_t>(line.size());

@@ -158,7 +158,8 @@ class TerminalSeat final : public Seat {
   std::string buffer_;
   absl::Mutex mu_;  // one prompt at a time
   std::atomic<bool> left_{false};
-  std::string why_;
+  absl::Mutex why_mu_;
+  std::string why_ ABSL_GUARDED_BY(why_mu_);
 };
 
 // The Guide service a person answers for (`navchat human guide`): the agent guide server's checks

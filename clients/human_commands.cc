@@ -40,6 +40,12 @@ int Fail(const absl::Status& status) {
   return 1;
 }
 
+// A data root's world (`--data`), or the built-in sample for none.
+absl::StatusOr<std::shared_ptr<const sim::World>> WorldAt(const std::string& data) {
+  if (data.empty()) return sim::LoadWorldFromFiles(sim::SampleWorldFiles().world);
+  return sim::LoadWorld({.connectivity_dir = data + "/matterport/connectivity", .annotations_dir = data + "/cvdn"});
+}
+
 // Where the services are: flags, or `navchat up`'s LOG_DIR/stack.json.
 struct Services {
   std::string stack, sim, navigator, guide, coordinator, tokens, data, listen;
@@ -80,10 +86,7 @@ struct Services {
     if (t->empty()) return absl::InvalidArgumentError(absl::StrCat(tokens, ": no '", role, "' token"));
     return t;
   }
-  absl::StatusOr<std::shared_ptr<const sim::World>> World() const {
-    if (data.empty()) return sim::LoadWorldFromFiles(sim::SampleWorldFiles().world);
-    return sim::LoadWorld({.connectivity_dir = data + "/matterport/connectivity", .annotations_dir = data + "/cvdn"});
-  }
+  absl::StatusOr<std::shared_ptr<const sim::World>> World() const { return WorldAt(data); }
   absl::StatusOr<std::shared_ptr<grpc::Channel>> Channel(const std::string& address, const char* flag) const {
     if (address.empty()) return absl::InvalidArgumentError(absl::StrCat(flag, ": no address (give it, or --stack)"));
     return rpc::MakeChannel(address);
@@ -351,9 +354,7 @@ struct ExportFlags {
 };
 
 int RunExport(const ExportFlags& f) {
-  absl::StatusOr<std::shared_ptr<const sim::World>> world =
-      f.data.empty() ? sim::LoadWorldFromFiles(sim::SampleWorldFiles().world)
-                     : sim::LoadWorld({.connectivity_dir = f.data + "/matterport/connectivity", .annotations_dir = f.data + "/cvdn"});
+  absl::StatusOr<std::shared_ptr<const sim::World>> world = WorldAt(f.data);
   if (!world.ok()) return Fail(world.status());
   std::vector<sim::Episode> episodes;
   std::vector<std::string> files = f.episodes;

@@ -253,6 +253,8 @@ struct WebServer::Impl {
   absl::flat_hash_map<std::string, std::pair<Game*, int>> seats ABSL_GUARDED_BY(mu);  // token -> (game, seat)
   int next_game ABSL_GUARDED_BY(mu) = 1;
   absl::Mutex log_mu;
+  absl::Mutex episodes_mu;
+  absl::flat_hash_map<std::string, v1::Episode> episodes ABSL_GUARDED_BY(episodes_mu);  // FindEpisode's
   bool stopped = false;
 
   static void Error(httplib::Response& res, int status, const std::string& message) {
@@ -441,18 +443,26 @@ struct WebServer::Impl {
     auto stub = v1::Simulator::NewStub(o.simulator);
     return engine::ListAllEpisodes(stub.get(), o.navigator_token, "");
   }
+  // An episode by id: from the last listing, listed again only when it is not there (a new split).
+  absl::StatusOr<v1::Episode> FindEpisode(const std::string& id) {
+    {
+      absl::MutexLock lock(&episodes_mu);
+      if (auto it = episodes.find(id); it != episodes.end()) return it->second;
+    }
+    absl::StatusOr<std::vector<v1::Episode>> all = Episodes();
+    if (!all.ok()) return all.status();
+    absl::MutexLock lock(&episodes_mu);
+    for (v1::Episode& e : *all) episodes[e.episode_id()] = std::move(e);
+    if (auto it = episodes.find(id); it != episodes.end()) return it->second;
+    return absl::NotFoundError(absl::StrCat("episode: '", id, "' is not on the simulator"));
+  }
 
   absl::StatusOr<json> Create(const std::string& episode_id, const bool person[2]) {
     if (!person[0] && !person[1]) return absl::InvalidArgumentError("a game here has at least one person");
     if (!person[0] && o.navigator == nullptr) return absl::InvalidArgumentError("navigator: no --navigator agent to play it");
     if (!person[1] && o.guide == nullptr) return absl::InvalidArgumentError("guide: no --guide agent to play it");
-    absl::StatusOr<std::vector<v1::Episode>> eps = Episodes();
-    if (!eps.ok()) return eps.status();
-    const v1::Episode* ep = nullptr;
-    for (const v1::Episode& e : *eps) {
-      if (e.episode_id() == episode_id) ep = &e;
-    }
-    if (ep == nullptr) return absl::NotFoundError(absl::StrCat("episode: '", episode_id, "' is not on the simulator"));
+    absl::StatusOr<v1::Episode> ep = FindEpisode(episode_id);
+    if (!ep.ok()) return ep.status();
     const sim::Scene* scene = o.world->Find(ep->scan());
     if (scene == nullptr) return absl::NotFoundError(absl::StrCat("episode: scan ", ep->scan(), " is not in --data"));
     absl::MutexLock lock(&mu);
