@@ -11,6 +11,7 @@
 #include "engine/game.h"
 #include "engine/grpc_ports.h"
 #include "rpc/channel.h"
+#include "rpc/serve.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "agents/distributed.h"
@@ -531,6 +532,7 @@ int main(int argc, char** argv) {
   da->add_option("--games", da_flags.games, "the first K training games (0: all)")->capture_default_str();
   da->add_option("--log-every", da_flags.log_every)->capture_default_str();
   CLI11_PARSE(app, argc, argv);
+  if (navchat::rpc::CheckFlagsOnly("navchat-train")) return 0;
   if (*rmm) {
     rf.options.game.set_max_actions(max_actions);
     rf.options.game.set_ask_every(ask_every);

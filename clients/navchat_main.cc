@@ -34,6 +34,7 @@
 #include "simulator/metrics.h"
 #include "simulator/nav_state.h"
 #include "simulator/planner.h"
+#include "rpc/serve.h"
 #include "simulator/sample_world.h"
 #include "simulator/status_macros.h"
 #include "simulator/world.h"
@@ -600,6 +601,7 @@ int Main(int argc, char** argv) {
   clients::AddHumanCommands(app, &play_command);
 
   CLI11_PARSE(app, argc, argv);
+  if (navchat::rpc::CheckFlagsOnly("navchat")) return 0;
   if (play_command) return play_command();
   if (*generate) return RunWorldGenerate(gen, gen_out);
   if (*script_cmd) return RunWorldScript(script_data, script_out, script, ndh_held_out_every);

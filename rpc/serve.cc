@@ -1,6 +1,7 @@
 #include "rpc/serve.h"
 
 #include <csignal>
+#include <cstdlib>
 #include <iostream>
 #include <thread>
 
@@ -90,6 +91,13 @@ absl::StatusOr<std::string> BearerToken(const grpc::ServerContext* context, absl
     return absl::UnauthenticatedError(absl::StrCat(rpc, ": no \"authorization: Bearer <token>\": ", why));
   }
   return std::string(header.substr(7));
+}
+
+bool CheckFlagsOnly(absl::string_view program) {
+  const char* v = std::getenv("NAVCHAT_CHECK_FLAGS");
+  if (v == nullptr || *v == '\0' || absl::string_view(v) == "0") return false;
+  std::cout << "{\"flags\": \"ok\", \"program\": \"" << program << "\"}" << std::endl;
+  return true;
 }
 
 void BlockStopSignals() {

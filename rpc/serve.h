@@ -36,6 +36,11 @@ absl::StatusOr<std::unique_ptr<grpc::Server>> StartGrpcServer(const ListenOption
 // server needs it (`why`) when there is none.
 absl::StatusOr<std::string> BearerToken(const grpc::ServerContext* context, absl::string_view rpc, absl::string_view why);
 
+// The check-only mode of every navchat binary, for deploy manifests: call right after the flags parse.
+// True when the environment sets NAVCHAT_CHECK_FLAGS (not "0"): it has printed
+// {"flags": "ok", "program": PROGRAM} and the caller exits 0 without doing anything else.
+bool CheckFlagsOnly(absl::string_view program);
+
 // Call first in main(), before any thread starts: SIGTERM and SIGINT are then delivered to
 // WaitThenShutdown only.
 void BlockStopSignals();

@@ -54,6 +54,7 @@ int main(int argc, char** argv) {
   app.add_option("--log-level", log_level)->capture_default_str();
   app.set_config("--config", "", "a TOML/INI file of these flags (flag = value)");
   CLI11_PARSE(app, argc, argv);
+  if (navchat::rpc::CheckFlagsOnly("navchat-coordinator")) return 0;
   rpc::BlockStopSignals();
   spdlog::set_default_logger(spdlog::stderr_color_mt("navchat-coordinator"));
   spdlog::set_level(spdlog::level::from_str(log_level));

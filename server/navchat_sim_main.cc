@@ -77,6 +77,7 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.set_config("--config", "", "a TOML/INI file of these flags (flag = value)");
   CLI11_PARSE(app, argc, argv);
+  if (navchat::rpc::CheckFlagsOnly("navchat-sim")) return 0;
   navchat::rpc::BlockStopSignals();  // before any thread starts: only the stopper receives them
   // Debian's Abseil checks lock order on every Mutex operation unless told not to; the server's two
   // mutexes have a documented order (ABSL_ACQUIRED_BEFORE) that the tests exercise.

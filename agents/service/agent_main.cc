@@ -80,6 +80,7 @@ int main(int argc, char** argv) {
   app.add_option("--log-level", log_level)->capture_default_str();
   app.set_config("--config", "", "a TOML/INI file of these flags (flag = value)");
   CLI11_PARSE(app, argc, argv);
+  if (navchat::rpc::CheckFlagsOnly(absl::StrCat("navchat-", NAVCHAT_AGENT_ROLE))) return 0;
   navchat::rpc::BlockStopSignals();
   torch::set_num_threads(std::max(1, torch_threads));
   // OpenBLAS (Debian's pthread build) keeps a thread pool of its own for every GEMM; a server's many
