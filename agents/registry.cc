@@ -174,6 +174,29 @@ class LearnedNavigator final : public NavigatorAgent {
   std::unique_ptr<NavigatorAgent> Clone() const override {
     return std::make_unique<LearnedNavigator>(model_, vocab_, history_, features_, batcher_, cache_, afresh_);
   }
+  std::string MetricsText() const override {
+    std::string out;
+    auto counter = [&out](const char* name, const char* help, double value) {
+      absl::StrAppend(&out, "# HELP ", name, " ", help, "\n# TYPE ", name, " counter\n", name, " ",
+                      absl::StrFormat("%.17g", value), "\n");
+    };
+    if (batcher_) {
+      const StepBatcher::Usage u = batcher_->usage();
+      counter("navchat_step_batches_total", "Decoder-step batches run (rows / batches = mean batch size).",
+              static_cast<double>(u.step_batches));
+      counter("navchat_step_rows_total", "Decoder steps run in batches.", static_cast<double>(u.step_rows));
+      counter("navchat_step_seconds_total", "Seconds inside LibTorch for decoder steps.", u.step_seconds);
+      counter("navchat_encode_batches_total", "History-encoding batches run.", static_cast<double>(u.encode_batches));
+      counter("navchat_encode_rows_total", "Histories encoded in batches.", static_cast<double>(u.encode_rows));
+      counter("navchat_encode_seconds_total", "Seconds inside LibTorch for encodings.", u.encode_seconds);
+    }
+    if (cache_) {
+      counter("navchat_history_cache_hits_total", "Encoded histories found in the cache.", static_cast<double>(cache_->hits()));
+      counter("navchat_history_cache_misses_total", "Encoded histories not in the cache.",
+              static_cast<double>(cache_->misses()));
+    }
+    return out;
+  }
   std::string Usage() const override {
     std::string out;
     if (batcher_) {

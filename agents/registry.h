@@ -53,6 +53,8 @@ class NavigatorAgent {
   // What the agent's shared machinery (step batcher, history cache) did so far, in one line; empty
   // for rules. The agent server logs it when it stops.
   virtual std::string Usage() const { return ""; }
+  // The same as Prometheus text (counters of batches, rows, cache hits); empty for rules.
+  virtual std::string MetricsText() const { return ""; }
 };
 
 struct Utterance {

@@ -40,6 +40,7 @@ absl::StatusOr<engine::RolloutResult> RunRollout(const NavigatorAgent& prototype
                                                  const engine::RolloutRequest& request,
                                                  const std::function<bool()>& cancelled) {
   return Guarded<engine::RolloutResult>("Rollout", [&]() -> absl::StatusOr<engine::RolloutResult> {
+    sim.Remember(request.session, request.session_state);
     absl::StatusOr<v1::Observation> obs = sim.Observe(request.session);
     if (!obs.ok()) return rpc::Annotate(obs.status(), "simulator");
     if (obs->stopped()) return absl::FailedPreconditionError(absl::StrCat("session ", request.session, " has stopped"));
@@ -53,6 +54,7 @@ absl::StatusOr<engine::RolloutResult> RunRollout(const NavigatorAgent& prototype
     // The teacher's goal: the end of the planner view (the goal once it is within the view's hops, else
     // a node on the shortest path towards it), read again at every step; none when no goal is reachable.
     auto oracle_goal = [&]() -> absl::Status {
+      oracle->Remember(request.session, sim.StateOf(request.session));
       absl::StatusOr<v1::PlannerViewResponse> view = oracle->PlannerView(request.session);
       if (!view.ok()) return rpc::Annotate(view.status(), "the teacher's planner view");
       episode.goal.clear();
@@ -101,6 +103,7 @@ absl::StatusOr<engine::RolloutResult> RunRollout(const NavigatorAgent& prototype
 absl::StatusOr<std::vector<engine::Utterance>> RunAsk(SpeakerAgent& questioner, const sim::World& world,
                                                       engine::SimulatorPort& sim, const engine::AskRequest& request) {
   return Guarded<std::vector<engine::Utterance>>("Ask", [&]() -> absl::StatusOr<std::vector<engine::Utterance>> {
+    sim.Remember(request.session, request.session_state);
     absl::StatusOr<v1::Observation> obs = sim.Observe(request.session);
     if (!obs.ok()) return rpc::Annotate(obs.status(), "simulator");
     absl::StatusOr<sim::NavState> state = StateOf(world, *obs);
@@ -118,6 +121,8 @@ absl::StatusOr<std::vector<engine::Utterance>> RunAnswer(SpeakerAgent& guide, co
                                                          engine::SimulatorPort& caller, engine::SimulatorPort& guide_view,
                                                          const engine::AnswerRequest& request) {
   return Guarded<std::vector<engine::Utterance>>("Answer", [&]() -> absl::StatusOr<std::vector<engine::Utterance>> {
+    caller.Remember(request.session, request.session_state);
+    guide_view.Remember(request.session, request.session_state);
     absl::StatusOr<engine::GuideSituation> at = engine::ObserveForGuide(world, caller, guide_view, request.session);
     if (!at.ok()) return at.status();
     const sim::NavState* state = &at->state;

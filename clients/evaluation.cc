@@ -17,6 +17,9 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
+#include "absl/strings/str_split.h"
+#include "absl/strings/numbers.h"
+#include "simulator/json_util.h"
 #include "google/protobuf/util/json_util.h"
 #include "nlohmann/json.hpp"
 #include "engine/options.h"
@@ -144,19 +147,83 @@ json SummaryJson(const EvalSummary& s) {
           {"navigator", s.navigator}, {"guide", s.guide},       {"conditions", conditions}};
 }
 
+using GamesByKey = absl::flat_hash_map<std::string, v1::GameRecord>;
+
+json ProtoJson(const google::protobuf::Message& m) {
+  std::string body;
+  google::protobuf::util::JsonPrintOptions o;
+  o.preserve_proto_field_names = true;
+  (void)google::protobuf::util::MessageToJsonString(m, &body, o);
+  return json::parse(body);
+}
+
+// A condition's figures (the engine's aggregator) and its files, over `episodes` in split order.
+absl::StatusOr<ConditionSummary> WriteCondition(v1::HistoryCondition h, const std::vector<v1::Episode>& episodes,
+                                                const GamesByKey& done, const std::string& out_dir, EvalSummary* summary) {
+  ConditionSummary c = engine::Aggregate(h, episodes, [&](const v1::Episode& ep) -> const v1::GameRecord* {
+    auto it = done.find(Key(h, ep.episode_id()));
+    return it == done.end() ? nullptr : &it->second;
+  });
+  std::vector<sim::ResultEntry> results;
+  std::ostringstream csv;
+  for (const v1::Episode& ep : episodes) {
+    auto it = done.find(Key(h, ep.episode_id()));
+    if (it == done.end()) continue;
+    const v1::GameRecord& r = it->second;
+    if (summary->navigator.empty()) {
+      summary->navigator = r.agents().navigator().policy();
+      summary->guide = r.agents().guide().policy();
+    }
+    sim::ResultEntry entry{ep.episode_id(), {}};
+    for (const v1::Observation& o : r.trajectory()) entry.trajectory.push_back({o.viewpoint(), o.heading(), o.elevation()});
+    results.push_back(std::move(entry));
+    if (r.has_score()) {
+      csv << ep.episode_id();
+      for (double g : engine::GpAfterEachQuestion(r)) csv << "," << Fixed(g, 4);
+      csv << "\n";
+    }
+  }
+  const std::string name = HistoryConditionName(h);
+  if (absl::Status st = sim::WriteResults(absl::StrCat(out_dir, "/results_", name, ".json"), results); !st.ok()) {
+    return st;
+  }
+  if (absl::Status st = sim::WriteFileAtomically(absl::StrCat(out_dir, "/gps_", name, ".csv"),
+                                                 absl::StrCat("inst_idx,gp_after_question_1,...,gp_after_the_last (the final GP)\n", csv.str()));
+      !st.ok()) {
+    return st;
+  }
+  return c;
+}
+
+absl::Status WriteSummary(const EvalSummary& summary, const absl::flat_hash_map<std::string, std::string>& failures,
+                          const std::string& out_dir) {
+  if (absl::Status st = WritePlot(out_dir + "/gp_per_question.png", summary); !st.ok()) return st;
+  json s = SummaryJson(summary);
+  json failed = json::object();
+  for (const auto& [key, why] : failures) failed[key] = why;
+  s["failed_games"] = failed;
+  return sim::WriteFileAtomically(out_dir + "/summary.json", s.dump(2) + "\n");
+}
+
 }  // namespace
 
 absl::StatusOr<EvalSummary> Evaluate(const std::vector<v1::Episode>& all_episodes, const EvalConfig& config,
                                      const PlayGameFn& play, std::ostream& progress) {
   const absl::Time t0 = absl::Now();
-  std::vector<v1::Episode> episodes = all_episodes;
-  if (config.limit > 0 && static_cast<int>(episodes.size()) > config.limit) episodes.resize(config.limit);
-  if (episodes.empty()) return absl::NotFoundError(absl::StrCat("split '", config.split, "': no episodes"));
+  std::vector<v1::Episode> split_episodes = all_episodes;
+  if (config.limit > 0 && static_cast<int>(split_episodes.size()) > config.limit) split_episodes.resize(config.limit);
+  if (split_episodes.empty()) return absl::NotFoundError(absl::StrCat("split '", config.split, "': no episodes"));
+  if (config.shards < 1 || config.shard < 0 || config.shard >= config.shards) {
+    return absl::InvalidArgumentError(absl::StrCat("--shard ", config.shard, "/", config.shards, ": expected I/N with 0 <= I < N"));
+  }
+  // A shard plays every N-th episode of the split's order, from its index on.
+  std::vector<v1::Episode> episodes;
+  for (size_t k = config.shard; k < split_episodes.size(); k += config.shards) episodes.push_back(split_episodes[k]);
   std::error_code ec;
   fs::create_directories(config.out_dir, ec);
   if (ec) return absl::PermissionDeniedError(absl::StrCat(config.out_dir, ": cannot create: ", ec.message()));
   const std::string games_path = config.out_dir + "/games.jsonl";
-  absl::flat_hash_map<std::string, v1::GameRecord> done;
+  GamesByKey done;
   if (config.resume) {
     if (absl::Status st = ReadGames(games_path, &done); !st.ok()) return st;
   } else if (fs::exists(games_path) && fs::file_size(games_path) > 0) {
@@ -171,6 +238,22 @@ absl::StatusOr<EvalSummary> Evaluate(const std::vector<v1::Episode>& all_episode
   if (!normalized.ok()) return normalized.status();
   summary.game = *normalized;
   summary.branches = normalized->branches();
+  if (config.shards > 1) {
+    // What eval merge needs: which shard this is, and the whole (limited) split in order.
+    json shard = {{"shard", config.shard}, {"of", config.shards}, {"split", config.split},
+                  {"game", ProtoJson(summary.game)}, {"episodes", json::array()}};
+    for (const v1::Episode& ep : split_episodes) shard["episodes"].push_back(ProtoJson(ep));
+    const std::string path = config.out_dir + "/shard.json";
+    if (config.resume && fs::exists(path)) {
+      absl::StatusOr<std::string> earlier = sim::json::ReadFile(path);
+      if (!earlier.ok()) return earlier.status();
+      if (json::parse(*earlier, nullptr, false) != shard) {
+        return absl::FailedPreconditionError(absl::StrCat(path, ": the earlier run was another shard or split; give another --out"));
+      }
+    } else if (absl::Status st = sim::WriteFileAtomically(path, shard.dump() + "\n"); !st.ok()) {
+      return st;
+    }
+  }
   absl::flat_hash_map<std::string, std::string> failures;
   for (v1::HistoryCondition h : config.histories) {
     std::vector<const v1::Episode*> todo;
@@ -236,48 +319,111 @@ absl::StatusOr<EvalSummary> Evaluate(const std::vector<v1::Episode>& all_episode
     if (config.progress_bar && tty) progress << "\n";
     if (!write_error.ok()) return write_error;
 
-    // The condition's figures (the engine's aggregator) and its files, over the episodes in split order.
-    ConditionSummary c = engine::Aggregate(h, episodes, [&](const v1::Episode& ep) -> const v1::GameRecord* {
-      auto it = done.find(Key(h, ep.episode_id()));
-      return it == done.end() ? nullptr : &it->second;
-    });
-    std::vector<sim::ResultEntry> results;
-    std::ostringstream csv;
+    absl::StatusOr<ConditionSummary> c = WriteCondition(h, episodes, done, config.out_dir, &summary);
+    if (!c.ok()) return c.status();
+    summary.conditions.push_back(*std::move(c));
+  }
+  if (absl::Status st = WriteSummary(summary, failures, config.out_dir); !st.ok()) return st;
+  summary.seconds = absl::ToDoubleSeconds(absl::Now() - t0);
+  return summary;
+}
+
+absl::Status ParseShard(absl::string_view spec, int* shard, int* shards) {
+  std::vector<std::string> parts = absl::StrSplit(spec, '/');
+  int i = -1, n = 0;
+  if (parts.size() != 2 || !absl::SimpleAtoi(parts[0], &i) || !absl::SimpleAtoi(parts[1], &n) || n < 1 || i < 0 || i >= n) {
+    return absl::InvalidArgumentError(absl::StrCat("--shard '", spec, "': expected I/N with 0 <= I < N (e.g. 0/4)"));
+  }
+  *shard = i;
+  *shards = n;
+  return absl::OkStatus();
+}
+
+absl::StatusOr<EvalSummary> MergeShards(const std::vector<std::string>& dirs, const std::string& out_dir) {
+  if (dirs.empty()) return absl::InvalidArgumentError("eval merge: no shard folders");
+  std::vector<v1::Episode> episodes;
+  json first_shard, first_options;
+  std::vector<std::string> seen;
+  std::vector<v1::HistoryCondition> histories;
+  GamesByKey done;
+  EvalSummary summary;
+  for (const std::string& dir : dirs) {
+    absl::StatusOr<std::string> text = sim::json::ReadFile(dir + "/shard.json");
+    if (!text.ok()) return absl::NotFoundError(absl::StrCat(dir, "/shard.json: cannot read (not a folder of navchat eval --shard I/N)"));
+    json shard = json::parse(*text, nullptr, false);
+    absl::StatusOr<std::string> summary_text = sim::json::ReadFile(dir + "/summary.json");
+    if (!summary_text.ok()) return absl::NotFoundError(absl::StrCat(dir, "/summary.json: cannot read (did the shard finish?)"));
+    json s = json::parse(*summary_text, nullptr, false);
+    if (!shard.is_object() || !shard["of"].is_number_integer() || !shard["shard"].is_number_integer() || !s.is_object()) {
+      return absl::DataLossError(absl::StrCat(dir, ": shard.json or summary.json is not what navchat eval writes"));
+    }
+    const int i = shard["shard"].get<int>(), n = shard["of"].get<int>();
+    if (seen.empty()) {
+      first_shard = shard;
+      first_options = s["game_options"];
+      seen.resize(n);
+      for (const json& e : shard["episodes"]) {
+        v1::Episode ep;
+        if (!google::protobuf::util::JsonStringToMessage(e.dump(), &ep).ok()) {
+          return absl::DataLossError(absl::StrCat(dir, "/shard.json: episodes: not Episode messages"));
+        }
+        episodes.push_back(std::move(ep));
+      }
+      summary.split = shard.value("split", "");
+      summary.branches = s.value("branches", 1);
+      if (!google::protobuf::util::JsonStringToMessage(shard["game"].dump(), &summary.game).ok()) {
+        return absl::DataLossError(absl::StrCat(dir, "/shard.json: game: not GameOptions"));
+      }
+    } else if (n != first_shard["of"].get<int>() || shard["split"] != first_shard["split"] ||
+               shard["episodes"] != first_shard["episodes"] || shard["game"] != first_shard["game"]) {
+      return absl::InvalidArgumentError(absl::StrCat(dir, ": shard ", i, "/", n, " is not of the same sharded run as ",
+                                                     dirs[0], " (split, shard count or episodes differ)"));
+    } else if (s["game_options"] != first_options) {
+      return absl::InvalidArgumentError(absl::StrCat(dir, ": its game options differ from ", dirs[0], "'s"));
+    }
+    if (i < 0 || i >= static_cast<int>(seen.size())) return absl::DataLossError(absl::StrCat(dir, "/shard.json: shard ", i, " of ", n));
+    if (!seen[i].empty()) return absl::InvalidArgumentError(absl::StrCat("shard ", i, "/", n, " given twice: ", seen[i], " and ", dir));
+    seen[i] = dir;
+    std::vector<v1::HistoryCondition> these;
+    for (const json& c : s["conditions"]) {
+      absl::StatusOr<v1::HistoryCondition> h = ParseHistoryCondition(c.value("history", ""));
+      if (!h.ok()) return absl::DataLossError(absl::StrCat(dir, "/summary.json: ", h.status().message()));
+      these.push_back(*h);
+    }
+    if (histories.empty()) histories = these;
+    if (these != histories) return absl::InvalidArgumentError(absl::StrCat(dir, ": its --history conditions differ from ", dirs[0], "'s"));
+    if (absl::Status st = ReadGames(dir + "/games.jsonl", &done); !st.ok()) return st;
+  }
+  for (size_t i = 0; i < seen.size(); ++i) {
+    if (seen[i].empty()) return absl::InvalidArgumentError(absl::StrCat("shard ", i, "/", seen.size(), " is missing"));
+  }
+  std::error_code ec;
+  fs::create_directories(out_dir, ec);
+  if (ec) return absl::PermissionDeniedError(absl::StrCat(out_dir, ": cannot create: ", ec.message()));
+  for (const std::string& dir : dirs) {
+    if (fs::equivalent(dir, out_dir, ec)) return absl::InvalidArgumentError(absl::StrCat("--out ", out_dir, " is one of the shards"));
+  }
+  // games.jsonl: every finished game, by condition and in split order.
+  std::string lines;
+  absl::flat_hash_map<std::string, std::string> failures;
+  for (v1::HistoryCondition h : histories) {
     for (const v1::Episode& ep : episodes) {
       auto it = done.find(Key(h, ep.episode_id()));
-      if (it == done.end()) continue;
-      const v1::GameRecord& r = it->second;
-      if (summary.navigator.empty()) {
-        summary.navigator = r.agents().navigator().policy();
-        summary.guide = r.agents().guide().policy();
+      if (it == done.end()) {
+        failures[Key(h, ep.episode_id())] = "not played by its shard";
+        continue;
       }
-      sim::ResultEntry entry{ep.episode_id(), {}};
-      for (const v1::Observation& o : r.trajectory()) entry.trajectory.push_back({o.viewpoint(), o.heading(), o.elevation()});
-      results.push_back(std::move(entry));
-      if (r.has_score()) {
-        csv << ep.episode_id();
-        for (double g : engine::GpAfterEachQuestion(r)) csv << "," << Fixed(g, 4);
-        csv << "\n";
-      }
+      absl::StrAppend(&lines, GameLogLine(h, ep.episode_id(), it->second), "\n");
+      ++summary.played;
     }
-    const std::string name = HistoryConditionName(h);
-    if (absl::Status st = sim::WriteResults(absl::StrCat(config.out_dir, "/results_", name, ".json"), results); !st.ok()) {
-      return st;
-    }
-    if (absl::Status st = sim::WriteFileAtomically(absl::StrCat(config.out_dir, "/gps_", name, ".csv"),
-                                                   absl::StrCat("inst_idx,gp_after_question_1,...,gp_after_the_last (the final GP)\n", csv.str()));
-        !st.ok()) {
-      return st;
-    }
-    summary.conditions.push_back(std::move(c));
   }
-  if (absl::Status st = WritePlot(config.out_dir + "/gp_per_question.png", summary); !st.ok()) return st;
-  json s = SummaryJson(summary);
-  json failed = json::object();
-  for (const auto& [key, why] : failures) failed[key] = why;
-  s["failed_games"] = failed;
-  if (absl::Status st = sim::WriteFileAtomically(config.out_dir + "/summary.json", s.dump(2) + "\n"); !st.ok()) return st;
-  summary.seconds = absl::ToDoubleSeconds(absl::Now() - t0);
+  if (absl::Status st = sim::WriteFileAtomically(out_dir + "/games.jsonl", lines); !st.ok()) return st;
+  for (v1::HistoryCondition h : histories) {
+    absl::StatusOr<ConditionSummary> c = WriteCondition(h, episodes, done, out_dir, &summary);
+    if (!c.ok()) return c.status();
+    summary.conditions.push_back(*std::move(c));
+  }
+  if (absl::Status st = WriteSummary(summary, failures, out_dir); !st.ok()) return st;
   return summary;
 }
 

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
 #include "engine/aggregate.h"
 #include "navchat/v1/agents.pb.h"
 
@@ -26,6 +27,9 @@ struct EvalConfig {
   bool resume = false;        // keep the games already in out_dir/games.jsonl
   int limit = 0;              // the first `limit` episodes; 0: all
   int parallel = 1;           // games in flight at once
+  // Shard `shard` of `shards`: every shards-th episode of the (limited) split from index `shard` on; its
+  // out_dir also gets shard.json for MergeShards.
+  int shard = 0, shards = 1;
   bool progress_bar = true;
   // Creates an evaluation run of a split (the simulator's CreateRun under the caller's credential);
   // each condition's games play in a run of their own, so a hidden split's games can be scored (once
@@ -50,6 +54,14 @@ using PlayGameFn = std::function<absl::StatusOr<v1::GameRecord>(const v1::Episod
 
 absl::StatusOr<EvalSummary> Evaluate(const std::vector<v1::Episode>& episodes, const EvalConfig& config,
                                      const PlayGameFn& play, std::ostream& progress);
+
+// "I/N" (0 <= I < N); InvalidArgument naming the spec otherwise.
+absl::Status ParseShard(absl::string_view spec, int* shard, int* shards);
+
+// navchat eval merge: the shards' folders (every shard of one sharded run, once) joined into `out_dir`
+// as one unsharded run writes it: games.jsonl (by condition, in split order), results_*, gps_*, the plot
+// and summary.json. InvalidArgument naming a missing, repeated or foreign shard.
+absl::StatusOr<EvalSummary> MergeShards(const std::vector<std::string>& dirs, const std::string& out_dir);
 
 // One line of games.jsonl (no newline): {"history", "episode_id", "ok", and "record" or "error"}. Every
 // writer of game records uses it, so navchat replay, --resume and navchat human export read them all.

@@ -347,6 +347,7 @@ absl::StatusOr<std::vector<engine::Utterance>> HumanNavigator::Ask(const engine:
   if (request.n != 1) {
     return absl::InvalidArgumentError(absl::StrCat("Ask: n = ", request.n, ": a person asks one question (play N = 1)"));
   }
+  sim_->Remember(request.session, request.session_state);
   absl::StatusOr<v1::Observation> obs = sim_->Observe(request.session);
   if (!obs.ok()) return rpc::Annotate(obs.status(), "simulator");
   absl::StatusOr<sim::NavState> state = engine::StateOf(*world_, *obs);
@@ -370,6 +371,7 @@ absl::StatusOr<engine::RolloutResult> HumanNavigator::Rollout(const engine::Roll
     absl::MutexLock lock(&mu_);
     dialogue_ = request.dialogue;
   }
+  sim_->Remember(request.session, request.session_state);
   absl::StatusOr<v1::Observation> obs = sim_->Observe(request.session);
   if (!obs.ok()) return rpc::Annotate(obs.status(), "simulator");
   if (obs->stopped()) return absl::FailedPreconditionError(absl::StrCat("session ", request.session, " has stopped"));
@@ -443,6 +445,8 @@ absl::StatusOr<std::vector<engine::Utterance>> HumanGuide::Answer(const engine::
     return absl::InvalidArgumentError(
         absl::StrCat("Answer: n = ", request.n, ": a person gives one answer (play N = 1 with a person as the guide)"));
   }
+  caller_->Remember(request.session, request.session_state);
+  guide_view_->Remember(request.session, request.session_state);
   absl::StatusOr<engine::GuideSituation> at = engine::ObserveForGuide(*world_, *caller_, *guide_view_, request.session);
   if (!at.ok()) return at.status();
   absl::StatusOr<std::string> a = seat_->Answer(DescribeGuideView(at->state, at->path, request));

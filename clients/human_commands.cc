@@ -22,6 +22,7 @@
 #include "google/protobuf/util/json_util.h"
 #include "nlohmann/json.hpp"
 #include "rpc/channel.h"
+#include "rpc/flags.h"
 #include "rpc/serve.h"
 #include "rpc/status.h"
 #include "simulator/episode.h"
@@ -50,7 +51,9 @@ absl::StatusOr<std::shared_ptr<const sim::World>> WorldAt(const std::string& dat
 struct Services {
   std::string stack, sim, navigator, guide, coordinator, tokens, data, listen;
   bool human_guide = false;
+  rpc::ChannelOptions tls;
   void Add(CLI::App* cmd, bool agents) {
+    rpc::AddClientTlsFlags(*cmd, &tls, "", "the simulator, agents and coordinator");
     cmd->add_option("--stack", stack, "navchat up's log directory: addresses, data and tokens from its stack.json");
     cmd->add_option("--sim", sim, "the simulator (else from --stack)");
     if (agents) {
@@ -89,7 +92,7 @@ struct Services {
   absl::StatusOr<std::shared_ptr<const sim::World>> World() const { return WorldAt(data); }
   absl::StatusOr<std::shared_ptr<grpc::Channel>> Channel(const std::string& address, const char* flag) const {
     if (address.empty()) return absl::InvalidArgumentError(absl::StrCat(flag, ": no address (give it, or --stack)"));
-    return rpc::MakeChannel(address);
+    return rpc::MakeChannel(address, tls);
   }
 };
 
@@ -182,6 +185,7 @@ struct GuideFlags {
   Services s;
   GameFlags g;
   std::string listen;
+  rpc::ListenOptions tls;  // its TLS files only
   bool serve_only = false;
 };
 
@@ -200,7 +204,7 @@ int RunGuide(GuideFlags f) {
 
   human::TerminalSeat seat(STDIN_FILENO, stdout);
   human::HumanGuideService service(*world, *sim, *guide_token, &seat, "terminal");
-  rpc::ListenOptions listen;
+  rpc::ListenOptions listen = f.tls;
   listen.address = f.listen;
   int port = 0;
   absl::StatusOr<std::unique_ptr<grpc::Server>> server = rpc::StartGrpcServer(listen, {&service}, &port);
@@ -296,6 +300,7 @@ struct WebFlags {
   Services s;
   GameFlags g;
   std::string listen = "127.0.0.1:8080";
+  std::string tls_cert, tls_key, tls_client_ca;
   double idle_seconds = 300;
   int max_games = 8;
 };
@@ -313,6 +318,9 @@ int RunWeb(WebFlags f) {
     return Fail(absl::InvalidArgumentError(absl::StrCat("--listen '", f.listen, "': expected HOST:PORT")));
   }
   o.host = f.listen.substr(0, colon);
+  o.tls_cert_file = f.tls_cert;
+  o.tls_key_file = f.tls_key;
+  o.tls_client_ca_file = f.tls_client_ca;
   absl::StatusOr<std::shared_ptr<const sim::World>> world = f.s.World();
   if (!world.ok()) return Fail(world.status());
   o.world = *world;
@@ -325,8 +333,12 @@ int RunWeb(WebFlags f) {
   absl::StatusOr<std::shared_ptr<grpc::Channel>> sim = f.s.Channel(f.s.sim, "--sim");
   if (!sim.ok()) return Fail(sim.status());
   o.simulator = *sim;
-  if (!f.s.navigator.empty()) o.navigator = *rpc::MakeChannel(f.s.navigator);
-  if (!f.s.guide.empty() && !f.s.human_guide) o.guide = *rpc::MakeChannel(f.s.guide);
+  for (auto [address, channel] : {std::pair{&f.s.navigator, &o.navigator}, std::pair{&f.s.guide, &o.guide}}) {
+    if (address->empty() || (channel == &o.guide && f.s.human_guide)) continue;
+    absl::StatusOr<std::shared_ptr<grpc::Channel>> c = f.s.Channel(*address, "--navigator/--guide");
+    if (!c.ok()) return Fail(c.status());
+    *channel = *c;
+  }
   absl::StatusOr<v1::GameOptions> options = f.g.Options();
   if (!options.ok()) return Fail(options.status());
   o.game = *options;
@@ -335,7 +347,7 @@ int RunWeb(WebFlags f) {
   o.max_games = f.max_games;
   absl::StatusOr<std::unique_ptr<human::WebServer>> server = human::WebServer::Start(o);
   if (!server.ok()) return Fail(server.status());
-  const std::string base = absl::StrCat("http://", o.host, ":", (*server)->port());
+  const std::string base = absl::StrCat(o.tls_cert_file.empty() ? "http://" : "https://", o.host, ":", (*server)->port());
   std::cout << json{{"listening", absl::StrCat(o.host, ":", (*server)->port())},
                     {"host", absl::StrCat(base, "/?host=", (*server)->host_token())}}
                    .dump()
@@ -412,6 +424,9 @@ void AddHumanCommands(CLI::App& app, std::function<int()>* run) {
   guide_cmd->add_option("--listen", guide->listen, "HOST:PORT of the Guide service (else navchat up --human-guide's)");
   guide_cmd->add_option("--coordinator", guide->s.coordinator, "play games through it (else from --stack); none: only serve");
   guide_cmd->add_flag("--serve-only", guide->serve_only, "only serve: another client plays the games");
+  guide_cmd->add_option("--tls-cert", guide->tls.tls_cert_file, "PEM certificate chain: the Guide service speaks TLS only");
+  guide_cmd->add_option("--tls-key", guide->tls.tls_key_file, "PEM private key of --tls-cert");
+  guide_cmd->add_option("--tls-client-ca", guide->tls.tls_client_ca_file, "PEM CA: mutual TLS (the coordinator's certificate)");
   guide_cmd->callback([guide, run] { *run = [guide] { return RunGuide(*guide); }; });
 
   auto nav = std::make_shared<std::pair<Services, GameFlags>>();
@@ -425,6 +440,9 @@ void AddHumanCommands(CLI::App& app, std::function<int()>* run) {
   web->s.Add(web_cmd, true);
   web->g.Add(web_cmd);
   web_cmd->add_option("--listen", web->listen, "HOST:PORT of the page")->capture_default_str();
+  web_cmd->add_option("--tls-cert", web->tls_cert, "PEM certificate chain: serve the page over HTTPS only");
+  web_cmd->add_option("--tls-key", web->tls_key, "PEM private key of --tls-cert");
+  web_cmd->add_option("--tls-client-ca", web->tls_client_ca, "PEM CA: players' browsers must present a certificate it signed");
   web_cmd->add_option("--idle-seconds", web->idle_seconds, "a prompt unanswered this long ends the game as abandoned")->capture_default_str();
   web_cmd->add_option("--max-games", web->max_games, "games running at once")->capture_default_str();
   web_cmd->callback([web, run] { *run = [web] { return RunWeb(*web); }; });

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <deque>
 #include <map>
+#include <fstream>
 #include <thread>
 
 #include "absl/container/flat_hash_map.h"
@@ -243,7 +244,8 @@ struct Game {
 struct WebServer::Impl {
   WebOptions o;
   std::string host_token = RandomToken();
-  httplib::Server http;
+  std::unique_ptr<httplib::Server> owned_http;  // an httplib::SSLServer with TLS
+  httplib::Server& http() { return *owned_http; }
   std::thread listener;
   int port = 0;
   engine::Executor executor{2};
@@ -312,6 +314,7 @@ struct WebServer::Impl {
   }
 
   void Routes() {
+    httplib::Server& http = this->http();
     http.Get("/", [](const httplib::Request&, httplib::Response& res) {
       res.set_header("Content-Security-Policy", "default-src 'self'; img-src 'self'; object-src 'none'; base-uri 'none'");
       res.set_header("X-Content-Type-Options", "nosniff");
@@ -569,20 +572,41 @@ absl::StatusOr<std::unique_ptr<WebServer>> WebServer::Start(WebOptions options) 
   auto impl = std::make_unique<Impl>();
   impl->o = std::move(options);
   Impl& i = *impl;
-  i.http.new_task_queue = [] { return new httplib::ThreadPool(48); };
-  i.http.set_payload_max_length(16 * 1024);
-  i.http.set_read_timeout(30, 0);
-  i.http.set_write_timeout(30, 0);
+  if (i.o.tls_cert_file.empty() != i.o.tls_key_file.empty() || (i.o.tls_cert_file.empty() && !i.o.tls_client_ca_file.empty())) {
+    return absl::InvalidArgumentError("HTTPS needs both --tls-cert and --tls-key (and --tls-client-ca needs them)");
+  }
+  if (i.o.tls_cert_file.empty()) {
+    i.owned_http = std::make_unique<httplib::Server>();
+  } else {
+    for (const auto& [flag, file] : {std::pair{"--tls-cert", &i.o.tls_cert_file}, std::pair{"--tls-key", &i.o.tls_key_file},
+                                     std::pair{"--tls-client-ca", &i.o.tls_client_ca_file}}) {
+      if (!file->empty() && !std::ifstream(*file).good()) {
+        return absl::InvalidArgumentError(absl::StrCat(flag, ": cannot read ", *file));
+      }
+    }
+    auto ssl = std::make_unique<httplib::SSLServer>(
+        i.o.tls_cert_file.c_str(), i.o.tls_key_file.c_str(),
+        i.o.tls_client_ca_file.empty() ? nullptr : i.o.tls_client_ca_file.c_str());
+    if (!ssl->is_valid()) {
+      return absl::InvalidArgumentError(absl::StrCat("--tls-cert/--tls-key/--tls-client-ca: ", i.o.tls_cert_file,
+                                                     " and its key (and CA) are not usable PEM files"));
+    }
+    i.owned_http = std::move(ssl);
+  }
+  i.http().new_task_queue = [] { return new httplib::ThreadPool(48); };
+  i.http().set_payload_max_length(16 * 1024);
+  i.http().set_read_timeout(30, 0);
+  i.http().set_write_timeout(30, 0);
   i.Routes();
   if (i.o.port == 0) {
-    i.port = i.http.bind_to_any_port(i.o.host);
+    i.port = i.http().bind_to_any_port(i.o.host);
   } else {
-    i.port = i.http.bind_to_port(i.o.host, i.o.port) ? i.o.port : -1;
+    i.port = i.http().bind_to_port(i.o.host, i.o.port) ? i.o.port : -1;
   }
   if (i.port <= 0) {
     return absl::UnavailableError(absl::StrCat("--listen ", i.o.host, ":", i.o.port, ": cannot listen there (in use?)"));
   }
-  i.listener = std::thread([&i] { i.http.listen_after_bind(); });
+  i.listener = std::thread([&i] { i.http().listen_after_bind(); });
   return std::unique_ptr<WebServer>(new WebServer(std::move(impl)));
 }
 
@@ -602,7 +626,7 @@ void WebServer::Stop() {
   for (Game* g : all) {
     if (g->thread.joinable()) g->thread.join();
   }
-  i.http.stop();
+  i.http().stop();
   if (i.listener.joinable()) i.listener.join();
 }
 

@@ -26,6 +26,8 @@ namespace navchat::clients::human {
 struct WebOptions {
   std::string host = "127.0.0.1";
   int port = 8080;                                    // 0: any free port
+  std::string tls_cert_file, tls_key_file;            // PEM: HTTPS only
+  std::string tls_client_ca_file;                     // PEM: browsers must present a certificate it signed
   std::shared_ptr<const sim::World> world;            // the simulator's scenes (for views and maps)
   std::shared_ptr<grpc::Channel> simulator;
   std::shared_ptr<grpc::Channel> navigator, guide;    // agent seats; null: only a person can take it
@@ -41,7 +43,8 @@ struct WebOptions {
 
 class WebServer {
  public:
-  // Listens and starts serving in the background. Unavailable naming the address when it cannot listen.
+  // Listens and starts serving in the background. Unavailable naming the address when it cannot listen;
+  // InvalidArgument naming the flag of a TLS file that cannot be used.
   static absl::StatusOr<std::unique_ptr<WebServer>> Start(WebOptions options);
   ~WebServer();  // Stop()
   // Running games' seats are abandoned, their records written, then the server stops.

@@ -214,6 +214,7 @@ struct EvalFlags {
   std::vector<std::string> histories = {"all"}, maps;
   bool resume = false, quiet = false;
   int limit = 0, parallel = 1;
+  std::string shard;
   void Add(CLI::App* cmd, bool with_target) {
     if (with_target) target.Add(cmd);
     game.Add(cmd);
@@ -223,6 +224,7 @@ struct EvalFlags {
     cmd->add_flag("--resume", resume, "continue the run in --out: finished games are kept, the rest played");
     cmd->add_option("--limit", limit, "the first N episodes")->capture_default_str();
     cmd->add_option("--parallel", parallel, "games at once")->capture_default_str();
+    cmd->add_option("--shard", shard, "I/N: play every N-th episode from the I-th (0-based); join with navchat eval merge");
     cmd->add_option("--map", maps, "write map_<episode>_<history>.png of these games (needs --data)");
     cmd->add_option("--data", data, "the data root, for --map");
     cmd->add_option("--references", references,
@@ -309,6 +311,9 @@ int RunEval(const EvalFlags& f, Player* given = nullptr) {
   config.limit = f.limit;
   config.parallel = f.parallel;
   config.progress_bar = !f.quiet;
+  if (!f.shard.empty()) {
+    if (absl::Status st = ParseShard(f.shard, &config.shard, &config.shards); !st.ok()) return Fail(st);
+  }
   config.histories.clear();
   for (const std::string& h : f.histories) {
     absl::StatusOr<v1::HistoryCondition> c = engine::ParseHistoryCondition(h);
@@ -529,7 +534,23 @@ void AddPlayCommands(CLI::App& app, std::function<int()>* run) {
   auto eval = std::make_shared<EvalFlags>();
   auto* eval_cmd = app.add_subcommand("eval", "Evaluate agents remotely over a split: the paper's Table 2 and result files");
   eval->Add(eval_cmd, true);
-  eval_cmd->callback([eval, run] { *run = [eval] { return RunEval(*eval); }; });
+  auto merge = std::make_shared<std::pair<std::string, std::vector<std::string>>>();
+  auto* merge_cmd = eval_cmd->add_subcommand("merge", "Join the folders of navchat eval --shard I/N runs into one run's files and table");
+  merge_cmd->add_option("--out", merge->first, "the merged run's folder")->required();
+  merge_cmd->add_option("shards", merge->second, "every shard's --out folder")->required();
+  eval_cmd->callback([eval, merge, merge_cmd, run] {
+    if (merge_cmd->parsed()) {
+      *run = [merge] {
+        absl::StatusOr<EvalSummary> summary = MergeShards(merge->second, merge->first);
+        if (!summary.ok()) return Fail(summary.status());
+        std::cout << FormatTable(*summary);
+        std::cout << absl::StrFormat("%d games from %d shards; files in %s\n", summary->played, merge->second.size(), merge->first);
+        return 0;
+      };
+    } else {
+      *run = [eval] { return RunEval(*eval); };
+    }
+  });
 
   auto replay = std::make_shared<std::tuple<Target, std::string, std::string, std::string>>();
   auto* replay_cmd = app.add_subcommand("replay", "Play a logged game again and check every decision is the same");

@@ -44,6 +44,7 @@ v1::AskRequest ToProto(const AskRequest& r) {
   p.set_session_id(r.session);
   p.set_target(r.target);
   p.set_turn(r.turn);
+  p.set_session_state(r.session_state);
   p.set_n(r.n);
   p.set_temperature(r.temperature);
   p.set_seed(r.seed);
@@ -51,7 +52,10 @@ v1::AskRequest ToProto(const AskRequest& r) {
 }
 
 AskRequest FromProto(const v1::AskRequest& p) {
-  return {p.session_id(), p.target(), p.turn(), std::max(1, p.n()), p.temperature() > 0 ? p.temperature() : 0.6, p.seed()};
+  AskRequest r{p.session_id(), p.target(), p.turn(), std::max(1, p.n()), p.temperature() > 0 ? p.temperature() : 0.6,
+               p.seed()};
+  r.session_state = p.session_state();
+  return r;
 }
 
 v1::AnswerRequest ToProto(const AnswerRequest& r) {
@@ -59,6 +63,7 @@ v1::AnswerRequest ToProto(const AnswerRequest& r) {
   p.set_session_id(r.session);
   p.set_target(r.target);
   p.set_question(r.question);
+  p.set_session_state(r.session_state);
   p.set_n(r.n);
   p.set_temperature(r.temperature);
   p.set_seed(r.seed);
@@ -69,6 +74,7 @@ v1::AnswerRequest ToProto(const AnswerRequest& r) {
 absl::StatusOr<AnswerRequest> FromProto(const v1::AnswerRequest& p) {
   AnswerRequest r{p.session_id(), p.target(), p.question(), std::max(1, p.n()),
                   p.temperature() > 0 ? p.temperature() : 0.6, p.seed()};
+  r.session_state = p.session_state();
   absl::StatusOr<std::vector<Turn>> turns = ParseTurns(p.dialogue());
   if (!turns.ok()) return turns.status();
   r.dialogue = *std::move(turns);
@@ -87,6 +93,7 @@ v1::RolloutRequest ToProto(const RolloutRequest& r) {
   p.set_sample(r.sample);
   p.set_keep_state_after(r.keep_state_after);
   p.set_questions_left(r.questions_left);
+  p.set_session_state(r.session_state);
   return p;
 }
 
@@ -104,6 +111,7 @@ absl::StatusOr<RolloutRequest> FromProto(const v1::RolloutRequest& p) {
   r.seed = p.seed();
   r.keep_state_after = p.keep_state_after();
   r.questions_left = p.questions_left();
+  r.session_state = p.session_state();
   return r;
 }
 

@@ -81,6 +81,7 @@ class GameEngine::Game {
     if (!started.ok()) return started.status();
     session_ = started->session_id();
     *record_.add_trajectory() = *started;
+    record_.mutable_trajectory()->rbegin()->clear_state();  // the record keeps no signed states
     absl::Status st = Loop();
     if (!st.ok() && st.code() == absl::StatusCode::kAborted && Abandoned()) {
       // A player left: the game so far is the record, scored as it stands.
@@ -179,6 +180,7 @@ class GameEngine::Game {
       RolloutRequest req = Request(session_, dialogue_, k, exchanges);
       absl::StatusOr<RolloutResult> out = Nav("Rollout", [&] { return e_->ports_.navigator->Rollout(req); });
       if (!out.ok()) return out.status();
+      LearnState(session_, *out);
       const bool may_ask = exchanges < o_.max_exchanges();
       if (absl::Status st = CheckRollout(*out, k, may_ask); !st.ok()) return st;
       Adopt(*out, static_cast<int>(out->actions.size()));
@@ -193,6 +195,7 @@ class GameEngine::Game {
   RolloutRequest Request(const std::string& session, std::vector<Turn> dialogue, int k, int exchange) const {
     RolloutRequest req;
     req.session = session;
+    req.session_state = e_->ports_.simulator->StateOf(session);
     req.target = episode_.target();
     req.dialogue = std::move(dialogue);
     req.history = o_.history();
@@ -284,6 +287,7 @@ class GameEngine::Game {
           --in_flight;
         }
         if (!out.ok()) return out.status();
+        LearnState(id, *out);
         if (absl::Status st = CheckRollout(*out, req.max_actions); !st.ok()) return st;
         if (req.keep_state_after > 0 && static_cast<int>(out->actions.size()) > req.keep_state_after &&
             out->kept_state.empty()) {
@@ -292,6 +296,7 @@ class GameEngine::Game {
         BranchResult result{*std::move(out), 0};
         if (o_.rule() == v1::BRANCH_RULE_PROGRESS) {
           if (scorer_ == nullptr) return absl::FailedPreconditionError("the progress rule needs an evaluator's scores");
+          scorer_->Remember(id, e_->ports_.simulator->StateOf(id));
           absl::StatusOr<v1::Score> s = Sim("Score", [&] { return scorer_->Score(id); });
           if (!s.ok()) return s.status();
           result.value = s->goal_progress();
@@ -383,6 +388,7 @@ class GameEngine::Game {
   absl::StatusOr<std::vector<Utterance>> Ask(int n, int exchange) {
     AskRequest req{session_, episode_.target(), exchange, n, o_.temperature(),
                    MixSeed(o_.seed(), {1, static_cast<uint64_t>(exchange)})};
+    req.session_state = e_->ports_.simulator->StateOf(session_);
     Usage& u = e_->usage_;
     auto out = Nav("Ask", [&] {
       const absl::Time start = absl::Now();
@@ -399,6 +405,7 @@ class GameEngine::Game {
     AnswerRequest req{session_, episode_.target(), question.empty() ? "?" : question, n, o_.temperature(),
                       MixSeed(o_.seed(), {2, static_cast<uint64_t>(exchange), static_cast<uint64_t>(question_index)}),
                       dialogue_};
+    req.session_state = e_->ports_.simulator->StateOf(session_);
     Usage& u = e_->usage_;
     auto out = Count("guide Answer", u.guide_calls, u.guide_us, [&] { return e_->ports_.guide->Answer(req); });
     if (out.ok() && out->empty()) return absl::InternalError("guide Answer: no answer");
@@ -414,10 +421,16 @@ class GameEngine::Game {
     e->set_answer(a);
   }
 
+  // A rollout acted on `session` elsewhere (the navigator's own simulator port): its state after it.
+  void LearnState(const std::string& session, const RolloutResult& out) {
+    if (!out.observations.empty()) e_->ports_.simulator->Remember(session, out.observations.back().state());
+  }
+
   void Adopt(const RolloutResult& out, int k) {
     for (int i = 0; i < k; ++i) {
       record_.add_actions(out.actions[i]);
       *record_.add_trajectory() = out.observations[i];
+      record_.mutable_trajectory()->rbegin()->clear_state();
     }
     actions_ += k;
     stopped_ = k > 0 ? out.observations[k - 1].stopped() : out.stopped;
@@ -428,6 +441,7 @@ class GameEngine::Game {
       record_.set_score_error("no scorer: scores come only through an evaluator's credential");
       return absl::OkStatus();
     }
+    scorer_->Remember(session_, e_->ports_.simulator->StateOf(session_));
     absl::StatusOr<v1::Score> s = Sim("Score", [&] { return scorer_->Score(session_); });
     if (s.ok()) {
       *record_.mutable_score() = *s;

@@ -28,6 +28,8 @@ class GrpcSimulator final : public SimulatorPort {
   absl::Status Close(const std::vector<std::string>& sessions) override;
   absl::StatusOr<v1::PlannerViewResponse> PlannerView(const std::string& session) override;
   absl::StatusOr<v1::Score> Score(const std::string& session) override;
+  std::string StateOf(const std::string& session) override { return client_.StateOf(session); }
+  void Remember(const std::string& session, const std::string& state) override { client_.Remember(session, state); }
 
  private:
   sim_client::SimClient client_;

@@ -34,6 +34,11 @@ class SimulatorPort {
   virtual absl::StatusOr<v1::PlannerViewResponse> PlannerView(const std::string& session) = 0;
   // The session's metrics (evaluators).
   virtual absl::StatusOr<v1::Score> Score(const std::string& session) = 0;
+  // The session's last signed state this port saw (Observation.state; "" when none or in-process), and
+  // one seen elsewhere: another port's, or one handed over in a request. With the state a port's calls
+  // reach any simulator replica.
+  virtual std::string StateOf(const std::string& session) { return ""; }
+  virtual void Remember(const std::string& session, const std::string& state) {}
 };
 
 enum class Speaker { kNavigator, kGuide };
@@ -60,6 +65,7 @@ struct AskRequest {
   int n = 1;
   double temperature = 0.6;
   uint64_t seed = 1;
+  std::string session_state;  // its signed state (SimulatorPort::StateOf), so any replica serves it
 };
 struct AnswerRequest {
   std::string session;
@@ -69,6 +75,7 @@ struct AnswerRequest {
   double temperature = 0.6;
   uint64_t seed = 1;
   std::vector<Turn> dialogue;  // the exchanges before this question (a person reads them)
+  std::string session_state;  // its signed state (SimulatorPort::StateOf), so any replica serves it
 };
 
 struct RolloutRequest {
@@ -82,6 +89,7 @@ struct RolloutRequest {
   uint64_t seed = 1;                // of the samples
   int keep_state_after = 0;         // > 0: also return the state after that many actions
   int questions_left = 0;           // questions the game may still ask (a person may ask one now)
+  std::string session_state;  // its signed state (SimulatorPort::StateOf), so any replica serves it
 };
 struct RolloutResult {
   std::vector<v1::Action> actions;

@@ -27,7 +27,10 @@ std::string ServiceConfigJson(const ChannelOptions& options) {
                              {"backoffMultiplier", 2},
                              {"retryableStatusCodes", {"UNAVAILABLE"}}};
   }
+  // Client-side health checking: a backend whose health service says NOT_SERVING (it is draining
+  // after SIGTERM) gets no new calls.
   return nlohmann::json{{"loadBalancingConfig", {{{"round_robin", nlohmann::json::object()}}}},
+                        {"healthCheckConfig", {{"serviceName", ""}}},
                         {"methodConfig", {method}}}
       .dump();
 }

@@ -24,7 +24,8 @@ struct ChannelOptions {
   bool wait_for_ready = true;
 };
 
-// The service config MakeChannel installs (round_robin over the target's addresses, the retry policy).
+// The service config MakeChannel installs: round_robin over the target's addresses (a list, or a DNS
+// name with many), skipping backends whose health service reports NOT_SERVING; the retry policy.
 std::string ServiceConfigJson(const ChannelOptions& options);
 
 // A channel to `target` (host:port, dns:///name:port, ipv4:a:p,b:p, ...). InvalidArgument naming the

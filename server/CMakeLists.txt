@@ -7,7 +7,7 @@ target_link_libraries(navchat_sim_core
   PRIVATE nlohmann_json::nlohmann_json)
 
 # navchat::server — navchat-sim's gRPC service, signed session tokens, /metrics.
-add_library(navchat_server metrics.cc session_token.cc simulator_service.cc)
+add_library(navchat_server session_token.cc simulator_service.cc)
 add_library(navchat::server ALIAS navchat_server)
 target_link_libraries(navchat_server
   PUBLIC navchat::sim_core navchat::rpc gRPC::grpc++ gRPC::grpc++_reflection

@@ -7,6 +7,7 @@
 
 #include "CLI/CLI.hpp"
 #include "rpc/channel.h"
+#include "rpc/flags.h"
 #include "rpc/serve.h"
 #include "server/coordinator_service.h"
 
@@ -28,12 +29,12 @@ int main(int argc, char** argv) {
   std::string token, token_file, guide_name = "guide", log_level = "info";
   rpc::ChannelOptions tls;
   int max_concurrency = 32;
-  double call_deadline_seconds = 60, grace_seconds = 5;
-  app.add_option("--address", listen.address)->capture_default_str();
+  double call_deadline_seconds = 60;
+  rpc::StopFlags stop;
+  rpc::AddServerFlags(app, &listen, &stop);
   app.add_option("--sim", sim, "the simulator")->capture_default_str();
   app.add_option("--navigator", navigator, "the navigator agent")->capture_default_str();
   app.add_option("--guide", guide, "the guide agent")->capture_default_str();
-  app.add_option("--tls-ca", tls.tls_ca_file, "PEM CA of TLS upstreams");
   app.add_option("--navigator-token", token, "the navigator credential that owns the games' sessions");
   app.add_option("--navigator-token-file", token_file, "the same, from a file");
   app.add_option("--guide-name", guide_name, "the guide credential's name, which each session names")->capture_default_str();
@@ -42,15 +43,10 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--max-concurrency", max_concurrency, "branch rollouts and answers in flight, over all games")
       ->capture_default_str();
-  app.add_option("--tls-client-cert", tls.tls_cert_file, "PEM client certificate for upstreams that ask for one");
-  app.add_option("--tls-client-key", tls.tls_key_file, "PEM key of --tls-client-cert");
+  rpc::AddClientTlsFlags(app, &tls, "", "the simulator, navigator and guide");
   std::string callers_file;
   app.add_option("--credentials", callers_file,
                  "the simulator's credentials file: check callers here too (PlayGame: navigator or evaluator)");
-  app.add_option("--max-threads", listen.max_threads)->capture_default_str();
-  app.add_option("--tls-cert", listen.tls_cert_file, "PEM certificate chain: serve TLS only");
-  app.add_option("--tls-key", listen.tls_key_file, "PEM private key of --tls-cert");
-  app.add_option("--shutdown-grace-seconds", grace_seconds)->capture_default_str();
   app.add_option("--log-level", log_level)->capture_default_str();
   app.set_config("--config", "", "a TOML/INI file of these flags (flag = value)");
   CLI11_PARSE(app, argc, argv);
@@ -77,10 +73,11 @@ int main(int argc, char** argv) {
   if (!callers.ok()) return Fail(callers.status());
   options.callers = *callers;
   navchat::server::CoordinatorService service(options);
-  int port = 0;
-  auto server = rpc::StartGrpcServer(listen, {&service}, &port);
+  listen.metrics_services = {"navchat.v1.Coordinator"};
+  auto server = rpc::Serving::Start(listen, {&service});
   if (!server.ok()) return Fail(server.status());
-  spdlog::info("coordinator on port {}: simulator {}, navigator {}, guide {}", port, sim, navigator, guide);
-  rpc::ServeUntilSignalled(server->get(), listen.address, port, absl::Seconds(grace_seconds));
+  service.AddMetrics((*server)->metrics());
+  spdlog::info("coordinator on port {}: simulator {}, navigator {}, guide {}", (*server)->port(), sim, navigator, guide);
+  rpc::ServeUntilSignalled(server->get(), listen.address, stop.options());
   return 0;
 }

@@ -65,9 +65,47 @@ grpc::Status CoordinatorService::PlayGame(grpc::ServerContext* context, const v1
   absl::StatusOr<v1::Episode> episode = FindEpisode(request->episode_id());
   if (!episode.ok()) return rpc::ToGrpc(episode.status());
   absl::StatusOr<v1::GameRecord> record = engine_.Play(*episode, request->options(), &scorer);
-  if (!record.ok()) return rpc::ToGrpc(rpc::Annotate(record.status(), "PlayGame"));
+  if (!record.ok()) {
+    games_failed_.fetch_add(1, std::memory_order_relaxed);
+    return rpc::ToGrpc(rpc::Annotate(record.status(), "PlayGame"));
+  }
+  for (const v1::BranchChoice& c : record->branch_choices()) branches_.fetch_add(c.branches_size(), std::memory_order_relaxed);
+  branch_choices_.fetch_add(record->branch_choices_size(), std::memory_order_relaxed);
+  {
+    absl::MutexLock lock(&mu_);
+    ++games_by_end_[record->end_reason()];
+  }
   *response = *std::move(record);
   return grpc::Status::OK;
+}
+
+void CoordinatorService::AddMetrics(rpc::RpcMetrics* metrics) {
+  if (metrics == nullptr) return;
+  metrics->AddText([this] {
+    std::string out =
+        "# HELP navchat_games_total Games played to the end, by end reason.\n# TYPE navchat_games_total counter\n";
+    absl::MutexLock lock(&mu_);
+    for (const auto& [reason, n] : games_by_end_) absl::StrAppend(&out, "navchat_games_total{end_reason=\"", reason, "\"} ", n, "\n");
+    return out;
+  });
+  const std::pair<const char*, const std::atomic<int64_t>*> counters[] = {
+      {"navchat_games_failed_total", &games_failed_},
+      {"navchat_branch_choices_total", &branch_choices_},
+      {"navchat_branches_total", &branches_}};
+  const char* help[] = {"Games that failed (a port call's error).", "Questions at which branches were rolled out.",
+                        "Branch rollouts (N x N x rollouts a choice)."};
+  for (int k = 0; k < 3; ++k) {
+    const std::atomic<int64_t>* c = counters[k].second;
+    metrics->AddExtra({counters[k].first, help[k], "counter", [c] { return static_cast<double>(c->load()); }});
+  }
+  const engine::Usage* u = &engine_.usage();
+  const std::pair<const char*, const std::atomic<int64_t>*> calls[] = {
+      {"simulator", &u->simulator_calls}, {"navigator", &u->navigator_calls}, {"guide", &u->guide_calls}};
+  for (const auto& [port, counter] : calls) {
+    metrics->AddExtra({absl::StrCat("navchat_engine_", port, "_calls_total"),
+                       absl::StrCat("Calls the game engine made to the ", port, "."), "counter",
+                       [counter] { return static_cast<double>(counter->load()); }});
+  }
 }
 
 grpc::Status CoordinatorService::ListEpisodes(grpc::ServerContext* context, const v1::ListEpisodesRequest* request,

@@ -5,6 +5,7 @@
 #ifndef NAVCHAT_SERVER_COORDINATOR_SERVICE_H_
 #define NAVCHAT_SERVER_COORDINATOR_SERVICE_H_
 
+#include <atomic>
 #include <memory>
 #include <string>
 #include <vector>
@@ -18,6 +19,7 @@
 #include "engine/grpc_ports.h"
 #include "grpcpp/grpcpp.h"
 #include "navchat/v1/agents.grpc.pb.h"
+#include "rpc/metrics.h"
 
 namespace navchat::server {
 
@@ -41,6 +43,10 @@ class CoordinatorService final : public v1::Coordinator::Service {
   grpc::Status ListEpisodes(grpc::ServerContext*, const v1::ListEpisodesRequest*, v1::ListEpisodesResponse*) override;
   grpc::Status CreateRun(grpc::ServerContext*, const v1::CreateRunRequest*, v1::Run*) override;
 
+  // Games played (by end reason, failed ones), branches rolled out and the engine's calls, on `metrics`
+  // (null: none).
+  void AddMetrics(rpc::RpcMetrics* metrics);
+
  private:
   absl::StatusOr<v1::Episode> FindEpisode(const std::string& id);
   CoordinatorOptions options_;
@@ -52,6 +58,8 @@ class CoordinatorService final : public v1::Coordinator::Service {
   engine::GameEngine engine_;
   absl::Mutex mu_;
   absl::flat_hash_map<std::string, v1::Episode> episodes_ ABSL_GUARDED_BY(mu_);
+  absl::flat_hash_map<std::string, int64_t> games_by_end_ ABSL_GUARDED_BY(mu_);
+  std::atomic<int64_t> games_failed_{0}, branches_{0}, branch_choices_{0};
 };
 
 }  // namespace navchat::server

@@ -12,6 +12,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/synchronization/mutex.h"
 #include "absl/strings/str_split.h"
+#include "rpc/flags.h"
 #include "rpc/serve.h"
 #include "server/simulator_service.h"
 #include "simulator/json_util.h"
@@ -37,9 +38,10 @@ int main(int argc, char** argv) {
   std::vector<std::string> episode_specs, credential_specs, hidden;
   int idle_seconds = 1800;
   int token_ttl_seconds = 86400;
-  double grace_seconds = 5;
+  navchat::rpc::ListenOptions listen{.address = "127.0.0.1:50051"};
+  navchat::rpc::StopFlags stop;
   std::string token_key_file, log_level = "info";
-  app.add_option("--address", options.address, "host:port to listen on")->capture_default_str();
+  navchat::rpc::AddServerFlags(app, &listen, &stop);
   app.add_option("--data", data,
                  "data root (matterport/connectivity, cvdn/): ../shared/data or a `navchat world generate` folder; its "
                  "cvdn/{train,val_seen,val_unseen,test}.json become those splits");
@@ -55,29 +57,33 @@ int main(int argc, char** argv) {
                  "evaluation runs (CreateRun) an evaluator may create: how often it may score a hidden split")
       ->capture_default_str();
   app.add_option("--audit-log", core_options.audit_log, "append every run created and every hidden-split score (JSON lines)");
+  app.add_option("--score-ledger", core_options.score_ledger,
+                 "a folder the replicas share: runs per credential and once-a-run scores hold across replicas and restarts");
   app.add_option("--max-batch", core_options.max_batch)->capture_default_str();
   app.add_option("--max-fork", core_options.max_fork)->capture_default_str();
   app.add_option("--idle-seconds", idle_seconds)->capture_default_str();
-  app.add_option("--max-message-bytes", options.max_message_bytes)->capture_default_str();
-  app.add_option("--max-threads", options.max_threads, "bounds concurrent calls and open Play streams")
-      ->capture_default_str();
   app.add_option("--token-key-file", token_key_file,
                  "HMAC key (>= 32 bytes) for session tokens; replicas that share it resume each other's "
                  "sessions. Default: a random key, tokens resume on this process only");
   app.add_option("--token-ttl-seconds", token_ttl_seconds)->capture_default_str();
-  app.add_option("--shutdown-grace-seconds", grace_seconds,
-                 "on SIGTERM, how long in-flight calls (and idle client connections) get before they are cancelled")
-      ->capture_default_str();
-  app.add_option("--tls-cert", options.tls_cert_file, "PEM certificate chain: serve TLS only");
-  app.add_option("--tls-key", options.tls_key_file, "PEM private key of --tls-cert");
-  app.add_option("--tls-client-ca", options.tls_client_ca_file, "PEM CA: require client certificates it signed");
   app.add_flag("--reuse-port", options.reuse_port, "SO_REUSEPORT: let other processes listen on the same port (off: a port in use is an error)");
-  app.add_option("--metrics-address", options.metrics_address, "HOST:PORT serving Prometheus /metrics over HTTP");
   app.add_option("--log-level", log_level, "trace|debug|info|warn|error|off (debug logs every refused call)")
       ->capture_default_str();
   app.set_config("--config", "", "a TOML/INI file of these flags (flag = value)");
   CLI11_PARSE(app, argc, argv);
   if (navchat::rpc::CheckFlagsOnly("navchat-sim")) return 0;
+  if (!core_options.score_ledger.empty() && !std::filesystem::is_directory(core_options.score_ledger)) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat("--score-ledger ", core_options.score_ledger, ": not a folder")));
+  }
+  options.address = listen.address;
+  options.max_message_bytes = listen.max_message_bytes;
+  options.max_threads = listen.max_threads;
+  options.tls_cert_file = listen.tls_cert_file;
+  options.tls_key_file = listen.tls_key_file;
+  options.tls_client_ca_file = listen.tls_client_ca_file;
+  options.health_address = listen.health_address;
+  options.max_connection_age_seconds = listen.max_connection_age_seconds;
+  options.metrics_address = listen.metrics_address;
   navchat::rpc::BlockStopSignals();  // before any thread starts: only the stopper receives them
   // Debian's Abseil checks lock order on every Mutex operation unless told not to; the server's two
   // mutexes have a documented order (ABSL_ACQUIRED_BEFORE) that the tests exercise.
@@ -136,14 +142,8 @@ int main(int argc, char** argv) {
   absl::StatusOr<std::unique_ptr<server::Server>> srv =
       server::Server::BuildAndStart(options, std::move(core), *std::move(auth), *std::move(signer));
   if (!srv.ok()) return Fail(srv.status());
-  std::string extra;
-  if ((*srv)->metrics_port() > 0) {
-    const std::string& m = options.metrics_address;
-    extra = absl::StrCat(", \"metrics\": \"http://", m.substr(0, m.rfind(':')), ":", (*srv)->metrics_port(), "/metrics\"");
-  }
   spdlog::info("serving {} scenes on port {}{}", (*srv)->core().world().scenes().size(), (*srv)->port(),
                options.tls_cert_file.empty() ? " (plaintext)" : " (TLS)");
-  navchat::rpc::ServeUntilSignalled([&](absl::Duration grace) { (*srv)->Shutdown(grace); }, [&] { (*srv)->Wait(); },
-                                    options.address, (*srv)->port(), absl::Seconds(grace_seconds), extra);
+  navchat::rpc::ServeUntilSignalled((*srv)->serving(), options.address, stop.options());
   return 0;
 }

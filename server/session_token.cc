@@ -18,6 +18,7 @@ namespace navchat::server {
 namespace {
 
 constexpr char kPrefix[] = "v1";
+constexpr char kRunPrefix[] = "r1";
 constexpr int kVersion = 1;
 
 absl::Status Malformed(absl::string_view why) {
@@ -72,6 +73,7 @@ std::string TokenSigner::Sign(const SessionSnapshot& s, absl::Time issued, absl:
   t.set_stopped(s.stopped);
   t.set_run(s.run);
   t.set_fork(!s.root);
+  t.set_session_id(s.id);
   t.set_issued_unix(absl::ToUnixSeconds(issued));
   t.set_expires_unix(absl::ToUnixSeconds(expires));
   const std::string payload = absl::StrCat(kPrefix, ".", absl::WebSafeBase64Escape(t.SerializeAsString()));
@@ -112,7 +114,40 @@ absl::StatusOr<SessionSnapshot> TokenSigner::Verify(absl::string_view token, abs
   s.stopped = t.stopped();
   s.run = t.run();
   s.root = !t.fork();
+  s.id = t.session_id();
   return s;
+}
+
+std::string TokenSigner::SignRun(const RunInfo& run, const std::string& nonce) const {
+  v1::RunToken t;
+  t.set_version(kVersion);
+  t.set_nonce(nonce);
+  t.set_split(run.split);
+  t.set_evaluator(run.evaluator);
+  t.set_created_unix(absl::ToUnixSeconds(run.created));
+  t.set_max_actions(run.max_actions);
+  t.set_hidden(run.hidden);
+  const std::string payload = absl::StrCat(kRunPrefix, ".", absl::WebSafeBase64Escape(t.SerializeAsString()));
+  return absl::StrCat(payload, ".", absl::WebSafeBase64Escape(Mac(payload)));
+}
+
+absl::StatusOr<RunInfo> TokenSigner::VerifyRun(absl::string_view id) const {
+  std::vector<absl::string_view> parts = absl::StrSplit(id, '.');
+  if (parts.size() != 3 || parts[0] != kRunPrefix) {
+    return absl::NotFoundError(absl::StrCat("run_id: '", id.substr(0, 40), "' is not an evaluation run's id (CreateRun)"));
+  }
+  std::string mac, bytes;
+  if (!absl::WebSafeBase64Unescape(parts[2], &mac) || !absl::WebSafeBase64Unescape(parts[1], &bytes)) {
+    return absl::InvalidArgumentError("run_id: not base64url");
+  }
+  const std::string expected = Mac(id.substr(0, parts[0].size() + 1 + parts[1].size()));
+  if (mac.size() != expected.size() || CRYPTO_memcmp(mac.data(), expected.data(), mac.size()) != 0) {
+    return absl::InvalidArgumentError(
+        "run_id: signature does not match: altered, or made by a server with another token key");
+  }
+  v1::RunToken t;
+  if (!t.ParseFromString(bytes) || t.version() != kVersion) return absl::InvalidArgumentError("run_id: unreadable");
+  return RunInfo{std::string(id), t.split(), t.evaluator(), absl::FromUnixSeconds(t.created_unix()), t.max_actions(), t.hidden()};
 }
 
 }  // namespace navchat::server

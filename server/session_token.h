@@ -28,6 +28,12 @@ class TokenSigner {
   // FailedPrecondition once expired.
   absl::StatusOr<SessionSnapshot> Verify(absl::string_view token, absl::Time now) const;
 
+  // An evaluation run's public id, "r1.<payload>.<mac>": its fields (not its id) and `nonce`, signed.
+  std::string SignRun(const RunInfo& run, const std::string& nonce) const;
+  // The run an id names (its id = `id`); NotFound for what is no run id, InvalidArgument when altered
+  // or signed with another key.
+  absl::StatusOr<RunInfo> VerifyRun(absl::string_view id) const;
+
  private:
   explicit TokenSigner(std::string key) : key_(std::move(key)) {}
   std::string Mac(absl::string_view payload) const;

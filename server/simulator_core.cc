@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <random>
 
 #include "absl/status/status.h"
@@ -128,30 +129,114 @@ absl::Status SimulatorCore::CheckOwner(const Principal& who, const Session& s, c
   return absl::PermissionDeniedError(absl::StrCat("session '", id, "' belongs to another navigator"));
 }
 
-absl::StatusOr<std::string> SimulatorCore::InsertLocked(Session session) {
-  if (static_cast<int>(sessions_.size()) >= options_.max_sessions) {
-    ExpireIdleLocked();
+absl::Status SimulatorCore::MakeRoomLocked(int count) {
+  if (static_cast<int>(sessions_.size()) + count <= options_.max_sessions) return absl::OkStatus();
+  ExpireIdleLocked();
+  if (static_cast<int>(sessions_.size()) + count > options_.max_sessions) {
+    // Drop client-held sessions, least recently used first: an eighth of them at a time, so the scan
+    // is paid rarely. Their clients' next calls bring them back from their states.
+    std::vector<std::pair<absl::Time, std::string>> held;
+    for (const auto& [id, session] : sessions_) {
+      if (session.client_held) held.emplace_back(session.last_used, id);
+    }
+    const size_t need = static_cast<size_t>(static_cast<int>(sessions_.size()) + count - options_.max_sessions);
+    const size_t drop = std::min(held.size(), std::max(need, held.size() / 8));
+    std::nth_element(held.begin(), held.begin() + static_cast<std::ptrdiff_t>(drop > 0 ? drop - 1 : 0), held.end());
+    for (size_t k = 0; k < drop; ++k) EraseLocked(held[k].second);
+    counters_.evicted += drop;
   }
-  if (static_cast<int>(sessions_.size()) >= options_.max_sessions) {
+  if (static_cast<int>(sessions_.size()) + count > options_.max_sessions) {
     return absl::ResourceExhaustedError(absl::StrCat("the server holds its limit of ", options_.max_sessions,
                                                      " sessions; close some"));
   }
-  int& owned = per_owner_[session.owner];
-  if (owned >= options_.max_sessions_per_principal) {
-    return absl::ResourceExhaustedError(absl::StrCat("'", session.owner, "' holds its limit of ",
-                                                     options_.max_sessions_per_principal, " sessions; close some"));
+  return absl::OkStatus();
+}
+
+absl::StatusOr<std::string> SimulatorCore::InsertLocked(Session session, std::string id) {
+  if (absl::Status st = MakeRoomLocked(1); !st.ok()) return st;
+  if (!session.client_held) {
+    int& owned = per_owner_[session.owner];
+    if (owned >= options_.max_sessions_per_principal) {
+      return absl::ResourceExhaustedError(absl::StrCat("'", session.owner, "' holds its limit of ",
+                                                       options_.max_sessions_per_principal, " sessions; close some"));
+    }
+    ++owned;
   }
-  ++owned;
-  std::string id = NewId();
-  sessions_.emplace(id, std::move(session));
+  if (id.empty()) id = NewId();
+  sessions_.insert_or_assign(id, std::move(session));
   return id;
 }
 
 void SimulatorCore::EraseLocked(const std::string& id) {
   auto it = sessions_.find(id);
   if (it == sessions_.end()) return;
-  if (--per_owner_[it->second.owner] <= 0) per_owner_.erase(it->second.owner);
+  if (!it->second.client_held && --per_owner_[it->second.owner] <= 0) per_owner_.erase(it->second.owner);
   sessions_.erase(it);
+}
+
+void SimulatorCore::MarkClientHeld(const std::vector<std::string>& ids) {
+  absl::MutexLock lock(&mu_);
+  for (const std::string& id : ids) {
+    if (auto it = sessions_.find(id); it != sessions_.end()) MarkHeldLocked(it->second);
+  }
+}
+
+void SimulatorCore::MarkHeldLocked(Session& s) {
+  if (s.client_held) return;
+  if (--per_owner_[s.owner] <= 0) per_owner_.erase(s.owner);
+  s.client_held = true;
+}
+
+int SimulatorCore::num_client_held() const {
+  absl::MutexLock lock(&mu_);
+  int n = 0;
+  for (const auto& [id, s] : sessions_) n += s.client_held ? 1 : 0;
+  return n;
+}
+
+SessionSnapshot SimulatorCore::SnapshotOf(const std::string& id, const Session& s) const {
+  const sim::Scene& scene = s.state.scene();
+  SessionSnapshot snap;
+  snap.id = id;
+  snap.episode_id = *s.ref.id;
+  snap.scan = scene.scan();
+  snap.owner = s.owner;
+  snap.guide = s.guide;
+  snap.trajectory.reserve(s.trajectory.size());
+  for (int v : s.trajectory) snap.trajectory.push_back(scene.viewpoint(v).id);
+  snap.viewpoint = scene.viewpoint(s.state.viewpoint()).id;
+  snap.heading_step = s.state.heading_step();
+  snap.elevation_level = s.state.elevation_level();
+  snap.steps = s.state.steps();
+  snap.stopped = s.state.stopped();
+  snap.run = s.run;
+  snap.root = s.root;
+  return snap;
+}
+
+SessionView SimulatorCore::ViewLocked(const std::string& id, const Session& s) const {
+  SessionView v{id, s.state, std::nullopt};
+  if (options_.snapshots) v.snapshot = SnapshotOf(id, s);
+  return v;
+}
+
+absl::StatusOr<SimulatorCore::Run*> SimulatorCore::FindRunLocked(const std::string& id) {
+  auto it = runs_.find(id);
+  if (it != runs_.end()) return &it->second;
+  if (!options_.verify_run) return absl::NotFoundError(absl::StrCat("run_id: no evaluation run '", id, "' on this server"));
+  absl::StatusOr<RunInfo> info = options_.verify_run(id);
+  if (!info.ok()) return info.status();
+  {
+    absl::ReaderMutexLock data(&data_mu_);
+    bool known = false;
+    for (const Split& sp : splits_) known = known || (sp.name == info->split && sp.hidden == info->hidden);
+    if (!known) {
+      return absl::FailedPreconditionError(absl::StrCat("run_id: its split '", info->split, "' is not on this server"));
+    }
+  }
+  Run& run = runs_[id];
+  run.info = *std::move(info);
+  return &run;
 }
 
 int SimulatorCore::ExpireIdleLocked() {
@@ -186,6 +271,28 @@ absl::Status SimulatorCore::Audit(const std::string& json_line) {
   return absl::OkStatus();
 }
 
+namespace {
+// FNV-1a: a name for a ledger file that every replica computes alike.
+std::string LedgerName(absl::string_view text) {
+  uint64_t h = 1469598103934665603ull;
+  for (unsigned char c : text) h = (h ^ c) * 1099511628211ull;
+  return absl::StrFormat("%016x", h);
+}
+}  // namespace
+
+absl::Status SimulatorCore::ClaimLocked(const std::string& name, const std::string& json_line) {
+  if (options_.score_ledger.empty()) return absl::OkStatus();
+  const std::string path = absl::StrCat(options_.score_ledger, "/", name);
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
+  if (fd < 0 && errno == EEXIST) return absl::AlreadyExistsError(absl::StrCat("--score-ledger: ", name, " is claimed"));
+  if (fd < 0) return absl::UnavailableError(absl::StrCat("--score-ledger ", options_.score_ledger, ": cannot write ", name));
+  const std::string line = json_line + "\n";
+  const bool whole = ::write(fd, line.data(), line.size()) == static_cast<ssize_t>(line.size()) && ::fsync(fd) == 0;
+  ::close(fd);
+  if (!whole) return absl::UnavailableError(absl::StrCat("--score-ledger ", options_.score_ledger, ": cannot write ", name));
+  return absl::OkStatus();
+}
+
 absl::StatusOr<RunInfo> SimulatorCore::CreateRun(const Principal& who, const std::string& split, int max_actions) {
   if (absl::Status st = CheckRole(who, {Role::kEvaluator}, "CreateRun"); !st.ok()) return st;
   if (max_actions < 0 || max_actions > 80) {
@@ -205,9 +312,22 @@ absl::StatusOr<RunInfo> SimulatorCore::CreateRun(const Principal& who, const std
     return absl::ResourceExhaustedError(absl::StrCat("CreateRun: '", who.name, "' has created its limit of ",
                                                      options_.max_runs_per_principal, " evaluation runs"));
   }
-  ++made;
   Run run;
   run.info = {absl::StrCat("run-", NewId()), split, who.name, options_.clock(), max_actions > 0 ? max_actions : 80, hidden};
+  if (options_.sign_run) run.info.id = options_.sign_run(run.info);
+  if (!options_.score_ledger.empty()) {  // the limit across replicas: one of max_runs slots claimed
+    absl::Status claimed = absl::AlreadyExistsError("");
+    for (int k = 0; k < options_.max_runs_per_principal && absl::IsAlreadyExists(claimed); ++k) {
+      claimed = ClaimLocked(absl::StrCat("runs-", LedgerName(who.name), "-", k),
+                            nlohmann::json{{"evaluator", who.name}, {"run", run.info.id}}.dump());
+    }
+    if (absl::IsAlreadyExists(claimed)) {
+      return absl::ResourceExhaustedError(absl::StrCat("CreateRun: '", who.name, "' has created its limit of ",
+                                                       options_.max_runs_per_principal, " evaluation runs"));
+    }
+    if (!claimed.ok()) return claimed;
+  }
+  ++made;
   const RunInfo info = run.info;
   // Audited before it exists: an unaudited run is no run (fails closed).
   if (absl::Status st = Audit(nlohmann::json{{"event", "run"}, {"time", absl::FormatTime(info.created)}, {"run", info.id},
@@ -233,17 +353,17 @@ absl::StatusOr<SessionView> SimulatorCore::Start(const Principal& who, const std
   Session s{*ref, *state, {ep.view.start_viewpoint}, who.name, guide, options_.clock(), run, true};
   absl::MutexLock lock(&mu_);
   if (!run.empty()) {
-    auto it = runs_.find(run);
-    if (it == runs_.end()) return absl::NotFoundError(absl::StrCat("run_id: no evaluation run '", run, "' on this server"));
-    if (it->second.info.split != *ref->split) {
-      return absl::InvalidArgumentError(absl::StrCat("run_id: run '", run, "' is of split '", it->second.info.split,
-                                                     "', episode '", episode_id, "' of '", *ref->split, "'"));
+    absl::StatusOr<Run*> r = FindRunLocked(run);
+    if (!r.ok()) return r.status();
+    if ((*r)->info.split != *ref->split) {
+      return absl::InvalidArgumentError(absl::StrCat("run_id: the run is of split '", (*r)->info.split, "', episode '",
+                                                     episode_id, "' of '", *ref->split, "'"));
     }
   }
   absl::StatusOr<std::string> id = InsertLocked(std::move(s));
   if (!id.ok()) return id.status();
   ++counters_.started;
-  return SessionView{*id, *state};
+  return ViewLocked(*id, sessions_.at(*id));
 }
 
 absl::StatusOr<SessionView> SimulatorCore::Observe(const Principal& who, const std::string& id) {
@@ -254,7 +374,7 @@ absl::StatusOr<SessionView> SimulatorCore::Observe(const Principal& who, const s
   if (!attached_guide) {
     if (absl::Status st = CheckOwner(who, **s, id); !st.ok()) return st;
   }
-  return SessionView{id, (*s)->state};
+  return ViewLocked(id, **s);
 }
 
 absl::StatusOr<SessionView> SimulatorCore::Act(const Principal& who, const std::string& id, sim::Action action) {
@@ -264,13 +384,13 @@ absl::StatusOr<SessionView> SimulatorCore::Act(const Principal& who, const std::
   if (!s.ok()) return s.status();
   if (absl::Status st = CheckOwner(who, **s, id); !st.ok()) return st;
   if (!(*s)->run.empty()) {
-    auto run = runs_.find((*s)->run);
-    if (run == runs_.end()) {  // its limit cannot be checked here, so it does not move here
-      return absl::FailedPreconditionError(absl::StrCat("session '", id, "': its evaluation run is not on this server"));
+    absl::StatusOr<Run*> run = FindRunLocked((*s)->run);
+    if (!run.ok()) {  // its limit cannot be checked here, so it does not move here
+      return absl::FailedPreconditionError(absl::StrCat("session '", id, "': its evaluation run: ", run.status().message()));
     }
-    if ((*s)->state.steps() >= run->second.info.max_actions && !(*s)->state.stopped()) {
+    if ((*s)->state.steps() >= (*run)->info.max_actions && !(*s)->state.stopped()) {
       return absl::FailedPreconditionError(absl::StrCat("session '", id, "': the run's limit of ",
-                                                        run->second.info.max_actions, " actions is reached"));
+                                                        (*run)->info.max_actions, " actions is reached"));
     }
   }
   if (absl::Status st = (*s)->state.Apply(action); !st.ok()) {
@@ -278,7 +398,7 @@ absl::StatusOr<SessionView> SimulatorCore::Act(const Principal& who, const std::
   }
   if (action != sim::Action::kStop) (*s)->trajectory.push_back((*s)->state.viewpoint());
   ++counters_.actions;
-  return SessionView{id, (*s)->state};
+  return ViewLocked(id, **s);
 }
 
 absl::StatusOr<std::vector<SessionView>> SimulatorCore::Fork(const Principal& who, const std::string& id, int count) {
@@ -290,25 +410,27 @@ absl::StatusOr<std::vector<SessionView>> SimulatorCore::Fork(const Principal& wh
   absl::StatusOr<Session*> s = FindLocked(id);
   if (!s.ok()) return s.status();
   if (absl::Status st = CheckOwner(who, **s, id); !st.ok()) return st;
-  if (static_cast<int>(sessions_.size()) + count > options_.max_sessions ||
-      per_owner_[(*s)->owner] + count > options_.max_sessions_per_principal) {
+  const std::string owner = (*s)->owner;
+  const bool held = (*s)->client_held;
+  Session original = **s;  // copy: making room or inserting may move the original
+  if (absl::Status st = MakeRoomLocked(count); !st.ok()) return st;
+  if (!held && per_owner_[owner] + count > options_.max_sessions_per_principal) {
     return absl::ResourceExhaustedError(absl::StrCat("forking ", count, " copies would pass the session limit (",
                                                      options_.max_sessions, " in all, ",
                                                      options_.max_sessions_per_principal, " per credential)"));
   }
-  Session original = **s;  // copy: inserting may rehash and move the original
-  original.root = false;   // a fork is never scored on a hidden split
+  original.root = false;  // a fork is never scored on a hidden split
   std::vector<SessionView> out;
   for (int k = 0; k < count; ++k) {
     absl::StatusOr<std::string> copy = InsertLocked(original);
     if (!copy.ok()) return copy.status();
-    out.push_back({*copy, original.state});
+    out.push_back(ViewLocked(*copy, original));
   }
   counters_.forked += count;
   return out;
 }
 
-absl::StatusOr<int> SimulatorCore::Close(const Principal& who, const std::vector<std::string>& ids) {
+absl::StatusOr<int> SimulatorCore::Close(const Principal& who, const std::vector<std::string>& ids, bool missing_ok) {
   if (absl::Status st = CheckRole(who, {Role::kNavigator}, "Close"); !st.ok()) return st;
   if (static_cast<int>(ids.size()) > options_.max_batch) {
     return absl::ResourceExhaustedError(absl::StrCat("session_ids: ", ids.size(), " ids, at most ", options_.max_batch));
@@ -316,6 +438,7 @@ absl::StatusOr<int> SimulatorCore::Close(const Principal& who, const std::vector
   absl::MutexLock lock(&mu_);
   for (const std::string& id : ids) {  // check all first: a refused call closes nothing
     absl::StatusOr<Session*> s = FindLocked(id);
+    if (!s.ok() && missing_ok && absl::IsNotFound(s.status())) continue;
     if (!s.ok()) return s.status();
     if (absl::Status st = CheckOwner(who, **s, id); !st.ok()) return st;
   }
@@ -383,9 +506,9 @@ absl::StatusOr<sim::ItemScore> SimulatorCore::Score(const Principal& who, const 
     return absl::PermissionDeniedError(
         absl::StrCat(where, ": scores only within an evaluation run (CreateRun, then StartSession with its run_id)"));
   }
-  auto run = runs_.find(session.run);
-  if (run == runs_.end()) return absl::FailedPreconditionError(absl::StrCat(where, ": its run is not on this server"));
-  Run& r = run->second;
+  absl::StatusOr<Run*> run = FindRunLocked(session.run);
+  if (!run.ok()) return absl::FailedPreconditionError(absl::StrCat(where, ": its run: ", run.status().message()));
+  Run& r = **run;
   if (r.info.evaluator != who.name) {
     return absl::PermissionDeniedError(absl::StrCat(where, ": its run belongs to another evaluator"));
   }
@@ -403,7 +526,16 @@ absl::StatusOr<sim::ItemScore> SimulatorCore::Score(const Principal& who, const 
                                                                 session.trajectory, sim::GoalKind::kEndViewpoints);
   if (!scored.ok()) return scored.status();
   const sim::ItemScore& score = *scored;
-  // Audited before it is given out: an unaudited score is not given (fails closed).
+  // Claimed in the ledger the replicas share, then audited, before it is given out (fails closed).
+  if (absl::Status st = ClaimLocked(absl::StrCat("score-", LedgerName(r.info.id), "-", LedgerName(episode)),
+                                    nlohmann::json{{"run", r.info.id}, {"episode", episode}, {"evaluator", who.name}}.dump());
+      !st.ok()) {
+    if (absl::IsAlreadyExists(st)) {
+      r.scored.insert(episode);
+      return absl::AlreadyExistsError(absl::StrCat(where, ": episode '", episode, "' was already scored in this run"));
+    }
+    return st;
+  }
   if (absl::Status st = Audit(nlohmann::json{{"event", "score"}, {"time", absl::FormatTime(options_.clock())}, {"run", r.info.id},
                        {"evaluator", who.name}, {"episode", episode}, {"session", id},
                        {"goal_progress", score.goal_progress}, {"success", score.success}, {"nav_error", score.nav_error},
@@ -423,20 +555,7 @@ absl::StatusOr<SessionSnapshot> SimulatorCore::Export(const Principal& who, cons
   if (!found.ok()) return found.status();
   const Session& s = **found;
   if (absl::Status st = CheckOwner(who, s, id); !st.ok()) return st;
-  const sim::Scene& scene = s.state.scene();
-  SessionSnapshot snap;
-  snap.episode_id = *s.ref.id;
-  snap.scan = scene.scan();
-  snap.owner = s.owner;
-  snap.guide = s.guide;
-  for (int v : s.trajectory) snap.trajectory.push_back(scene.viewpoint(v).id);
-  snap.viewpoint = scene.viewpoint(s.state.viewpoint()).id;
-  snap.heading_step = s.state.heading_step();
-  snap.elevation_level = s.state.elevation_level();
-  snap.steps = s.state.steps();
-  snap.stopped = s.state.stopped();
-  snap.run = s.run;
-  snap.root = s.root;
+  SessionSnapshot snap = SnapshotOf(id, s);
   if (close) {
     EraseLocked(id);
     ++counters_.closed;
@@ -450,6 +569,59 @@ absl::StatusOr<SessionView> SimulatorCore::Resume(const Principal& who, const Se
     return absl::PermissionDeniedError(
         absl::StrCat("token: the session belongs to '", snap.owner, "', not to '", who.name, "'"));
   }
+  absl::StatusOr<Session> session = FromSnapshot(snap);
+  if (!session.ok()) return session.status();
+  Session s = *std::move(session);
+  absl::MutexLock lock(&mu_);
+  if (absl::Status st = CheckRunLocked(snap, *s.ref.split); !st.ok()) return st;
+  absl::StatusOr<std::string> id = InsertLocked(std::move(s));
+  if (!id.ok()) return id.status();
+  ++counters_.resumed;
+  return ViewLocked(*id, sessions_.at(*id));
+}
+
+absl::Status SimulatorCore::CheckRunLocked(const SessionSnapshot& snap, const std::string& split) {
+  if (snap.run.empty()) return absl::OkStatus();
+  // A run's session moves only where its run (and action limit) is known.
+  absl::StatusOr<Run*> run = FindRunLocked(snap.run);
+  if (!run.ok()) return absl::FailedPreconditionError(absl::StrCat("token: its evaluation run: ", run.status().message()));
+  if ((*run)->info.split != split || snap.steps > (*run)->info.max_actions) {
+    return absl::InvalidArgumentError("token: not a session of its evaluation run (split or action limit)");
+  }
+  return absl::OkStatus();
+}
+
+absl::Status SimulatorCore::Adopt(const SessionSnapshot& snap) {
+  if (snap.id.empty()) return absl::InvalidArgumentError("state: a token without a session id (ExportSession's); use ResumeSession");
+  {
+    absl::MutexLock lock(&mu_);
+    auto it = sessions_.find(snap.id);
+    if (it != sessions_.end()) {
+      const Session& here = it->second;
+      const sim::Scene& scene = here.state.scene();
+      if (here.owner == snap.owner && *here.ref.id == snap.episode_id && here.state.steps() == snap.steps &&
+          here.state.stopped() == snap.stopped && here.state.heading_step() == snap.heading_step &&
+          here.state.elevation_level() == snap.elevation_level && here.trajectory.size() == snap.trajectory.size() &&
+          scene.viewpoint(here.state.viewpoint()).id == snap.viewpoint && here.root == snap.root && here.run == snap.run) {
+        MarkHeldLocked(it->second);
+        it->second.last_used = options_.clock();
+        return absl::OkStatus();  // the same state: nothing to take
+      }
+    }
+  }
+  absl::StatusOr<Session> session = FromSnapshot(snap);
+  if (!session.ok()) return session.status();
+  session->client_held = true;
+  absl::MutexLock lock(&mu_);
+  if (absl::Status st = CheckRunLocked(snap, *session->ref.split); !st.ok()) return st;
+  EraseLocked(snap.id);  // another state of it, if any
+  absl::StatusOr<std::string> id = InsertLocked(*std::move(session), snap.id);
+  if (!id.ok()) return id.status();
+  ++counters_.adopted;
+  return absl::OkStatus();
+}
+
+absl::StatusOr<SimulatorCore::Session> SimulatorCore::FromSnapshot(const SessionSnapshot& snap) const {
   absl::StatusOr<EpisodeRef> ref = FindEpisode(snap.episode_id);
   if (!ref.ok()) {
     return absl::FailedPreconditionError(
@@ -484,20 +656,7 @@ absl::StatusOr<SessionView> SimulatorCore::Resume(const Principal& who, const Se
       sim::NavState::Restore(scene, *at, snap.heading_step, snap.elevation_level, snap.steps, snap.stopped);
   if (!state.ok()) return absl::InvalidArgumentError(absl::StrCat("token: ", state.status().message()));
   s.state = *state;
-  absl::MutexLock lock(&mu_);
-  if (!snap.run.empty()) {  // a run's session resumes only where its run (and action limit) is
-    auto run = runs_.find(snap.run);
-    if (run == runs_.end()) {
-      return absl::FailedPreconditionError(absl::StrCat("token: its evaluation run '", snap.run, "' is not on this server"));
-    }
-    if (run->second.info.split != *ref->split || snap.steps > run->second.info.max_actions) {
-      return absl::InvalidArgumentError("token: not a session of its evaluation run (split or action limit)");
-    }
-  }
-  absl::StatusOr<std::string> id = InsertLocked(std::move(s));
-  if (!id.ok()) return id.status();
-  ++counters_.resumed;
-  return SessionView{*id, *state};
+  return s;
 }
 
 }  // namespace navchat::server

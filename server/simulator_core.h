@@ -7,6 +7,7 @@
 #include <deque>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -24,6 +25,8 @@
 
 namespace navchat::server {
 
+struct RunInfo;
+
 struct CoreOptions {
   int max_sessions = 100000;
   int max_sessions_per_principal = 10000;
@@ -33,8 +36,18 @@ struct CoreOptions {
   int max_page_size = 1000;
   int max_runs_per_principal = 20;  // evaluation runs an evaluator may create (a leaderboard's limit)
   std::string audit_log;            // JSON lines: every run created and every hidden-split score; empty: none
+  // A folder the replicas share (a volume): a claim file per run created and per hidden-split episode
+  // scored, made with O_EXCL, so the limits hold across replicas and restarts. Empty: this process's memory.
+  std::string score_ledger;
   std::vector<std::string> hidden_splits;  // planner views only for trusted guides; scores only
   std::function<absl::Time()> clock = [] { return absl::Now(); };
+  // Every SessionView carries the snapshot its signed state is made from (the gRPC server's; the
+  // in-process simulator needs none).
+  bool snapshots = false;
+  // A run's public id from its info (the server signs it, so replicas sharing the key know every run),
+  // and back; unset: "run-<random>", known only here.
+  std::function<std::string(const RunInfo&)> sign_run;
+  std::function<absl::StatusOr<RunInfo>(const std::string&)> verify_run;
 };
 
 struct SplitEpisodes {
@@ -42,15 +55,10 @@ struct SplitEpisodes {
   std::vector<sim::Episode> episodes;
 };
 
-// What a handler converts into an Observation.
-struct SessionView {
-  std::string id;
-  sim::NavState state;
-};
-
-// A session as it travels between replicas (ExportSession/ResumeSession): ids, never indices, and
-// never the goal.
+// A session as it travels between replicas (ExportSession/ResumeSession, Observation.state): ids,
+// never indices, and never the goal.
 struct SessionSnapshot {
+  std::string id;  // the session's (empty in an exported token of old)
   std::string episode_id;
   std::string scan;
   std::string owner;
@@ -65,6 +73,13 @@ struct SessionSnapshot {
   bool root = true;   // false for a fork (or a fork's resumption)
 };
 
+// What a handler converts into an Observation.
+struct SessionView {
+  std::string id;
+  sim::NavState state;
+  std::optional<SessionSnapshot> snapshot;  // with CoreOptions::snapshots
+};
+
 // An evaluation run (CreateRun): an evaluator's one scoring of a split. On a hidden split a session is
 // scored only within a run, from a root session of the run, after it has ended, once per episode.
 struct RunInfo {
@@ -77,6 +92,7 @@ struct RunInfo {
 // Monotonic counters for /metrics.
 struct SessionCounters {
   std::atomic<uint64_t> started{0}, forked{0}, resumed{0}, closed{0}, expired{0}, actions{0};
+  std::atomic<uint64_t> adopted{0}, evicted{0};  // states taken from calls; client-held copies dropped at the limit
 };
 
 struct PlannerResult {
@@ -110,7 +126,8 @@ class SimulatorCore {
   absl::StatusOr<SessionView> Observe(const Principal& who, const std::string& id);
   absl::StatusOr<SessionView> Act(const Principal& who, const std::string& id, sim::Action action);
   absl::StatusOr<std::vector<SessionView>> Fork(const Principal& who, const std::string& id, int count);
-  absl::StatusOr<int> Close(const Principal& who, const std::vector<std::string>& ids);
+  // `missing_ok` (a client that holds its sessions' states): ids this replica lacks are skipped.
+  absl::StatusOr<int> Close(const Principal& who, const std::vector<std::string>& ids, bool missing_ok = false);
   absl::StatusOr<PlannerResult> Planner(const Principal& who, const std::string& id, int hops);
   absl::StatusOr<sim::ItemScore> Score(const Principal& who, const std::string& id);
   // The owner's session as a snapshot; `close` removes it.
@@ -118,6 +135,13 @@ class SimulatorCore {
   // A new session from a snapshot whose owner is `who`; FailedPrecondition when this server lacks its
   // episode or viewpoints.
   absl::StatusOr<SessionView> Resume(const Principal& who, const SessionSnapshot& snapshot);
+  // A call's `state` (a verified snapshot with its session id): the session here takes it when missing
+  // or in another state, so the call is served as on the replica that made the state. Adopted sessions
+  // are client-held. FailedPrecondition when this server lacks its episode, viewpoints or run.
+  absl::Status Adopt(const SessionSnapshot& snapshot);
+  // Sessions whose client keeps their states: counted in no credential's limit, and dropped, least
+  // recently used first, when the server's limit is reached (the client's next call brings them back).
+  void MarkClientHeld(const std::vector<std::string>& ids);
   // Admin: a new split; AlreadyExists when the name is taken. Returns the number of episodes.
   absl::StatusOr<int> LoadSplit(const Principal& who, const std::string& split, std::vector<sim::Episode> episodes,
                                 bool hidden);
@@ -125,7 +149,16 @@ class SimulatorCore {
   // Drops sessions idle longer than idle_timeout; returns how many.
   int ExpireIdle();
   int num_sessions() const;
+  int num_client_held() const;
   const CoreOptions& options() const { return options_; }
+  // The gRPC server's, once, before serving: views carry snapshots, and run ids are signed by `sign`
+  // and learnt from any replica by `verify` (CoreOptions::snapshots, sign_run, verify_run).
+  void EnableStates(std::function<std::string(const RunInfo&)> sign,
+                    std::function<absl::StatusOr<RunInfo>(const std::string&)> verify) {
+    options_.snapshots = true;
+    options_.sign_run = std::move(sign);
+    options_.verify_run = std::move(verify);
+  }
   const SessionCounters& counters() const { return counters_; }
 
  private:
@@ -150,6 +183,7 @@ class SimulatorCore {
     absl::Time last_used;
     std::string run;    // its evaluation run, if any
     bool root = true;   // false for forks
+    bool client_held = false;  // see MarkClientHeld: in no per-credential count, evictable
   };
   struct Run {
     RunInfo info;
@@ -157,12 +191,26 @@ class SimulatorCore {
   };
   // Appends to audit_log (one write, fsync); Unavailable when it cannot, and the caller then refuses.
   absl::Status Audit(const std::string& json_line) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Claims `name` in the score ledger (O_EXCL, the line written and synced): AlreadyExists when another
+  // replica or an earlier process did, Unavailable when it cannot be written. OK without a ledger.
+  absl::Status ClaimLocked(const std::string& name, const std::string& json_line) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 
   absl::Status CheckRole(const Principal& who, std::initializer_list<Role> roles, absl::string_view what) const;
   // The session if it exists and has not expired. Caller holds mu_.
   absl::StatusOr<Session*> FindLocked(const std::string& id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::Status CheckOwner(const Principal& who, const Session& s, const std::string& id) const;
-  absl::StatusOr<std::string> InsertLocked(Session session) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // `id` empty: a new one. Makes room by expiring idle and evicting client-held sessions.
+  absl::StatusOr<std::string> InsertLocked(Session session, std::string id = "") ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::Status MakeRoomLocked(int count) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // The run `id` names: known here, or (with CoreOptions::verify_run) verified and learnt.
+  absl::StatusOr<Run*> FindRunLocked(const std::string& id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  SessionView ViewLocked(const std::string& id, const Session& s) const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  void MarkHeldLocked(Session& s) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // A snapshot of a run's session fits its run (known or verified here): split and action limit.
+  absl::Status CheckRunLocked(const SessionSnapshot& snap, const std::string& split) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  SessionSnapshot SnapshotOf(const std::string& id, const Session& s) const;
+  // A session from a snapshot, checked against this server's episodes and viewpoints.
+  absl::StatusOr<Session> FromSnapshot(const SessionSnapshot& snap) const;
   void AddSplitLocked(std::string name, std::vector<sim::Episode> episodes, bool hidden)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(data_mu_);
   absl::StatusOr<EpisodeRef> FindEpisode(const std::string& id) const;

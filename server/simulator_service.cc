@@ -15,8 +15,6 @@
 namespace navchat::server {
 namespace {
 
-void ToProto(const SessionView& v, v1::Observation* o) { server::ToProto(v.id, v.state, o); }
-
 grpc::Status Refused(const absl::Status& status) { return rpc::ToGrpc(status); }
 
 }  // namespace
@@ -30,6 +28,28 @@ enum SimulatorService::Method : int {
 std::vector<std::string> SimulatorService::MethodNames() {
   return {"ListScenes", "ListEpisodes", "StartSession", "Observe", "Act", "ActBatch", "Fork", "Close",
           "PlannerView", "Score", "Play", "ExportSession", "ResumeSession", "LoadEpisodes", "CreateRun"};
+}
+
+void SimulatorService::ToProto(const SessionView& v, v1::Observation* o) const {
+  server::ToProto(v.id, v.state, o);
+  if (v.snapshot.has_value()) {
+    const absl::Time now = absl::Now();
+    o->set_state(signer_->Sign(*v.snapshot, now, now + token_ttl_));
+  }
+}
+
+bool SimulatorService::ClientHeld(const grpc::ServerContext* context) {
+  return context->client_metadata().count("navchat-client-held") > 0;
+}
+
+absl::Status SimulatorService::AdoptState(const std::string& session_id, const std::string& state) const {
+  if (state.empty()) return absl::OkStatus();
+  absl::StatusOr<SessionSnapshot> snapshot = signer_->Verify(state, absl::Now());
+  if (!snapshot.ok()) return absl::Status(snapshot.status().code(), absl::StrCat("state: ", snapshot.status().message()));
+  if (snapshot->id != session_id) {
+    return absl::InvalidArgumentError(absl::StrCat("state: the state of session '", snapshot->id, "', not of '", session_id, "'"));
+  }
+  return core_->Adopt(*snapshot);
 }
 
 absl::StatusOr<Principal> SimulatorService::Caller(const grpc::ServerContext* context) const {
@@ -113,28 +133,35 @@ grpc::Status SimulatorService::ListEpisodes(grpc::ServerContext* context, const 
 }
 
 // A handler whose result is one session view.
-#define NAVCHAT_VIEW_RPC(method, Request, Response, call)                                                 \
+// A handler whose result is one session view; `adopt` first takes the request's state, if any.
+#define NAVCHAT_VIEW_RPC(method, Request, Response, adopt, call)                                          \
   grpc::Status SimulatorService::method(grpc::ServerContext* context, const v1::Request* request,       \
                                         v1::Response* response) {                                       \
     return Handle(k##method, context, [&](const Principal& who) {                                       \
+      if (absl::Status st = adopt; !st.ok()) return Refused(st);                                        \
       absl::StatusOr<SessionView> v = call;                                                             \
       if (!v.ok()) return Refused(v.status());                                                          \
+      if (ClientHeld(context)) core_->MarkClientHeld({v->id});                                          \
       ToProto(*v, response->mutable_observation());                                                     \
       return grpc::Status::OK;                                                                          \
     });                                                                                                 \
   }
 
-NAVCHAT_VIEW_RPC(StartSession, StartSessionRequest, StartSessionResponse,
+NAVCHAT_VIEW_RPC(StartSession, StartSessionRequest, StartSessionResponse, absl::OkStatus(),
                  core_->Start(who, request->episode_id(), request->guide(), request->run_id()))
-NAVCHAT_VIEW_RPC(Observe, ObserveRequest, ObserveResponse, core_->Observe(who, request->session_id()))
-NAVCHAT_VIEW_RPC(Act, ActRequest, ActResponse, ActOn(who, request->session_id(), request->action()))
-NAVCHAT_VIEW_RPC(ResumeSession, ResumeSessionRequest, ResumeSessionResponse, Resume(who, request->token()))
+NAVCHAT_VIEW_RPC(Observe, ObserveRequest, ObserveResponse, AdoptState(request->session_id(), request->state()),
+                 core_->Observe(who, request->session_id()))
+NAVCHAT_VIEW_RPC(Act, ActRequest, ActResponse, absl::OkStatus(),
+                 ActOn(who, request->session_id(), request->action(), request->state()))
+NAVCHAT_VIEW_RPC(ResumeSession, ResumeSessionRequest, ResumeSessionResponse, absl::OkStatus(),
+                 Resume(who, request->token()))
 #undef NAVCHAT_VIEW_RPC
 
 absl::StatusOr<SessionView> SimulatorService::ActOn(const Principal& who, const std::string& session_id,
-                                                    v1::Action action) {
+                                                    v1::Action action, const std::string& state) {
   absl::StatusOr<sim::Action> a = FromProto(action);
   if (!a.ok()) return a.status();
+  if (absl::Status st = AdoptState(session_id, state); !st.ok()) return st;
   return core_->Act(who, session_id, *a);
 }
 
@@ -160,7 +187,7 @@ grpc::Status SimulatorService::ActBatch(grpc::ServerContext* context, const v1::
         return grpc::Status(grpc::StatusCode::CANCELLED, "ActBatch cancelled by the client");
       }
       v1::ActResult* result = response->add_results();
-      absl::StatusOr<SessionView> v = ActOn(who, act.session_id(), act.action());
+      absl::StatusOr<SessionView> v = ActOn(who, act.session_id(), act.action(), act.state());
       if (v.ok()) {
         ToProto(*v, result->mutable_observation());
       } else {
@@ -186,9 +213,14 @@ grpc::Status SimulatorService::Play(grpc::ServerContext* context,
     v1::PlayResponse response;
     while (stream->Read(&request)) {
       response.Clear();
-      absl::StatusOr<SessionView> v = request.action() == v1::ACTION_UNSPECIFIED
-                                          ? core_->Observe(who, request.session_id())
-                                          : ActOn(who, request.session_id(), request.action());
+      absl::StatusOr<SessionView> v =
+          request.action() == v1::ACTION_UNSPECIFIED
+              ? (request.state().empty() ? core_->Observe(who, request.session_id())
+                                         : [&]() -> absl::StatusOr<SessionView> {
+                                             if (absl::Status st = AdoptState(request.session_id(), request.state()); !st.ok()) return st;
+                                             return core_->Observe(who, request.session_id());
+                                           }())
+              : ActOn(who, request.session_id(), request.action(), request.state());
       if (v.ok()) {
         ToProto(*v, response.mutable_observation());
       } else {
@@ -205,8 +237,14 @@ grpc::Status SimulatorService::Play(grpc::ServerContext* context,
 grpc::Status SimulatorService::Fork(grpc::ServerContext* context, const v1::ForkRequest* request,
                                     v1::ForkResponse* response) {
   return Handle(kFork, context, [&](const Principal& who) {
+    if (absl::Status st = AdoptState(request->session_id(), request->state()); !st.ok()) return Refused(st);
     absl::StatusOr<std::vector<SessionView>> copies = core_->Fork(who, request->session_id(), request->count());
     if (!copies.ok()) return Refused(copies.status());
+    if (ClientHeld(context)) {
+      std::vector<std::string> ids;
+      for (const SessionView& v : *copies) ids.push_back(v.id);
+      core_->MarkClientHeld(ids);
+    }
     for (const SessionView& v : *copies) ToProto(v, response->add_observations());
     return grpc::Status::OK;
   });
@@ -216,7 +254,8 @@ grpc::Status SimulatorService::Close(grpc::ServerContext* context, const v1::Clo
                                      v1::CloseResponse* response) {
   return Handle(kClose, context, [&](const Principal& who) {
     absl::StatusOr<int> closed =
-        core_->Close(who, std::vector<std::string>(request->session_ids().begin(), request->session_ids().end()));
+        core_->Close(who, std::vector<std::string>(request->session_ids().begin(), request->session_ids().end()),
+                     ClientHeld(context));
     if (!closed.ok()) return Refused(closed.status());
     response->set_closed(*closed);
     return grpc::Status::OK;
@@ -226,6 +265,7 @@ grpc::Status SimulatorService::Close(grpc::ServerContext* context, const v1::Clo
 grpc::Status SimulatorService::PlannerView(grpc::ServerContext* context, const v1::PlannerViewRequest* request,
                                            v1::PlannerViewResponse* response) {
   return Handle(kPlannerView, context, [&](const Principal& who) {
+    if (absl::Status st = AdoptState(request->session_id(), request->state()); !st.ok()) return Refused(st);
     absl::StatusOr<PlannerResult> r = core_->Planner(who, request->session_id(), request->hops());
     if (!r.ok()) return Refused(r.status());
     server::ToProto(request->session_id(), *r, response);
@@ -236,9 +276,10 @@ grpc::Status SimulatorService::PlannerView(grpc::ServerContext* context, const v
 grpc::Status SimulatorService::Score(grpc::ServerContext* context, const v1::ScoreRequest* request,
                                      v1::ScoreResponse* response) {
   return Handle(kScore, context, [&](const Principal& who) {
+    if (absl::Status st = AdoptState(request->session_id(), request->state()); !st.ok()) return Refused(st);
     absl::StatusOr<sim::ItemScore> s = core_->Score(who, request->session_id());
     if (!s.ok()) return Refused(s.status());
-    ToProto(*s, response->mutable_score());
+    server::ToProto(*s, response->mutable_score());
     return grpc::Status::OK;
   });
 }
@@ -261,6 +302,7 @@ grpc::Status SimulatorService::CreateRun(grpc::ServerContext* context, const v1:
 grpc::Status SimulatorService::ExportSession(grpc::ServerContext* context, const v1::ExportSessionRequest* request,
                                              v1::ExportSessionResponse* response) {
   return Handle(kExportSession, context, [&](const Principal& who) {
+    if (absl::Status st = AdoptState(request->session_id(), request->state()); !st.ok()) return Refused(st);
     absl::StatusOr<SessionSnapshot> snapshot = core_->Export(who, request->session_id(), request->close());
     if (!snapshot.ok()) return Refused(snapshot.status());
     const absl::Time now = absl::Now();
@@ -297,13 +339,20 @@ absl::StatusOr<std::unique_ptr<Server>> Server::BuildAndStart(const Options& opt
   server->core_ = std::move(core);
   server->auth_ = std::make_unique<Authenticator>(std::move(auth));
   server->signer_ = std::make_unique<TokenSigner>(std::move(signer));
+  const TokenSigner* sign = server->signer_.get();
+  server->core_->EnableStates(
+      [sign](const RunInfo& run) { return sign->SignRun(run, run.id); },
+      [sign](const std::string& id) { return sign->VerifyRun(id); });
   server->metrics_ = std::make_unique<RpcMetrics>(SimulatorService::MethodNames());
   const SimulatorCore* c = server->core_.get();
   server->metrics_->AddExtra({"navchat_sessions", "Sessions held now.", "gauge",
                               [c] { return static_cast<double>(c->num_sessions()); }});
+  server->metrics_->AddExtra({"navchat_sessions_client_held", "Sessions held now whose clients keep their states.",
+                              "gauge", [c] { return static_cast<double>(c->num_client_held()); }});
   const std::pair<const char*, const std::atomic<uint64_t>*> counters[] = {
       {"started", &c->counters().started}, {"forked", &c->counters().forked},   {"resumed", &c->counters().resumed},
-      {"closed", &c->counters().closed},   {"expired", &c->counters().expired}, {"actions", &c->counters().actions}};
+      {"closed", &c->counters().closed},   {"expired", &c->counters().expired}, {"actions", &c->counters().actions},
+      {"adopted", &c->counters().adopted}, {"evicted", &c->counters().evicted}};
   for (const auto& [name, counter] : counters) {
     server->metrics_->AddExtra({absl::StrCat("navchat_sessions_", name, "_total"),
                                 absl::StrCat("Sessions ", name, " (actions: actions applied)."), "counter",
@@ -314,20 +363,17 @@ absl::StatusOr<std::unique_ptr<Server>> Server::BuildAndStart(const Options& opt
                                                         options.token_ttl);
   std::vector<grpc::Service*> services = {server->service_.get()};
   services.insert(services.end(), options.extra_services.begin(), options.extra_services.end());
-  absl::StatusOr<std::unique_ptr<grpc::Server>> started = rpc::StartGrpcServer(
+  absl::StatusOr<std::unique_ptr<rpc::Serving>> started = rpc::Serving::Start(
       {.address = options.address, .max_message_bytes = options.max_message_bytes, .max_threads = options.max_threads,
        .tls_cert_file = options.tls_cert_file, .tls_key_file = options.tls_key_file,
-       .tls_client_ca_file = options.tls_client_ca_file, .reuse_port = options.reuse_port},
-      services, &server->port_);
+       .tls_client_ca_file = options.tls_client_ca_file, .reuse_port = options.reuse_port,
+       .max_connection_age_seconds = options.max_connection_age_seconds,
+       .health_address = options.health_address, .metrics_address = options.metrics_address,
+       .metrics = server->metrics_.get()},
+      services);
   if (!started.ok()) return started.status();
-  server->server_ = *std::move(started);
-  if (!options.metrics_address.empty()) {
-    RpcMetrics* metrics = server->metrics_.get();
-    absl::StatusOr<std::unique_ptr<MetricsHttpServer>> http =
-        MetricsHttpServer::Start(options.metrics_address, [metrics] { return metrics->Render(); });
-    if (!http.ok()) return http.status();
-    server->metrics_http_ = *std::move(http);
-  }
+  server->serving_ = *std::move(started);
+  server->port_ = server->serving_->port();
   const absl::Duration sweep = std::clamp(server->core_->options().idle_timeout / 4, absl::Seconds(1), absl::Minutes(1));
   server->sweeper_ = std::thread([s = server.get(), sweep] {
     while (!s->stop_sweeper_.WaitForNotificationWithTimeout(sweep)) s->core_->ExpireIdle();
@@ -335,9 +381,7 @@ absl::StatusOr<std::unique_ptr<Server>> Server::BuildAndStart(const Options& opt
   return server;
 }
 
-void Server::Shutdown(absl::Duration deadline) {
-  server_->Shutdown(std::chrono::system_clock::now() + absl::ToChronoSeconds(deadline));
-}
+void Server::Shutdown(absl::Duration deadline) { serving_->Shutdown(deadline); }
 
 Server::~Server() {
   if (!stop_sweeper_.HasBeenNotified()) stop_sweeper_.Notify();

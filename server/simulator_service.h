@@ -11,11 +11,14 @@
 #include "grpcpp/grpcpp.h"
 #include "navchat/v1/simulator.grpc.pb.h"
 #include "server/auth.h"
-#include "server/metrics.h"
+#include "rpc/metrics.h"
+#include "rpc/serve.h"
 #include "server/session_token.h"
 #include "server/simulator_core.h"
 
 namespace navchat::server {
+
+using rpc::RpcMetrics;
 
 class SimulatorService final : public navchat::v1::Simulator::Service {
  public:
@@ -47,7 +50,14 @@ class SimulatorService final : public navchat::v1::Simulator::Service {
  private:
   enum Method : int;
   absl::StatusOr<Principal> Caller(const grpc::ServerContext* context) const;
-  absl::StatusOr<SessionView> ActOn(const Principal& who, const std::string& session_id, v1::Action action);
+  absl::StatusOr<SessionView> ActOn(const Principal& who, const std::string& session_id, v1::Action action,
+                                    const std::string& state);
+  // A call's `state`: verified (signature, expiry, that it is `session_id`'s) and adopted by the core.
+  absl::Status AdoptState(const std::string& session_id, const std::string& state) const;
+  // Observation from a view, with its signed state when the view has a snapshot.
+  void ToProto(const SessionView& v, v1::Observation* o) const;
+  // The caller keeps its sessions' states (SimClient sends "navchat-client-held: 1").
+  static bool ClientHeld(const grpc::ServerContext* context);
   absl::StatusOr<SessionView> Resume(const Principal& who, const std::string& token);
   // Authenticates, refuses a call whose deadline has passed, runs `body`, counts and logs the outcome.
   template <typename Body>
@@ -72,6 +82,8 @@ class Server {
     std::string tls_cert_file, tls_key_file, tls_client_ca_file;
     bool reuse_port = false;      // SO_REUSEPORT (rpc::ListenOptions)
     std::string metrics_address;  // "host:port" for /metrics over HTTP; empty: none
+    std::string health_address;   // "host:port" of a plaintext health-only port; empty: none
+    int max_connection_age_seconds = 0;  // rpc::ListenOptions
     absl::Duration token_ttl = absl::Hours(24);
     std::vector<grpc::Service*> extra_services;  // served beside Simulator (benchmark baselines); not owned
   };
@@ -80,12 +92,13 @@ class Server {
                                                                std::unique_ptr<SimulatorCore> core,
                                                                Authenticator auth, TokenSigner signer);
   int port() const { return port_; }
-  int metrics_port() const { return metrics_http_ ? metrics_http_->port() : 0; }
+  int metrics_port() const { return serving_->metrics_port(); }
+  rpc::Serving* serving() { return serving_.get(); }
   const RpcMetrics& metrics() const { return *metrics_; }
   SimulatorCore& core() { return *core_; }
   // Stops accepting calls; in-flight calls finish within `deadline`.
   void Shutdown(absl::Duration deadline = absl::Seconds(5));
-  void Wait() { server_->Wait(); }
+  void Wait() { serving_->Wait(); }
   ~Server();
 
  private:
@@ -94,8 +107,7 @@ class Server {
   std::unique_ptr<TokenSigner> signer_;
   std::unique_ptr<RpcMetrics> metrics_;
   std::unique_ptr<SimulatorService> service_;
-  std::unique_ptr<MetricsHttpServer> metrics_http_;
-  std::unique_ptr<grpc::Server> server_;
+  std::unique_ptr<rpc::Serving> serving_;
   absl::Notification stop_sweeper_;
   std::thread sweeper_;  // drops idle sessions now and then, so they do not wait for a limit
   int port_ = 0;

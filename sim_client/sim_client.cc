@@ -5,14 +5,16 @@
 
 namespace navchat::sim_client {
 
-SimClient::SimClient(std::shared_ptr<grpc::Channel> channel, std::string token, absl::Duration deadline)
-    : stub_(v1::Simulator::NewStub(std::move(channel))), token_(std::move(token)), deadline_(deadline) {}
+SimClient::SimClient(std::shared_ptr<grpc::Channel> channel, std::string token, absl::Duration deadline,
+                     bool keep_states)
+    : stub_(v1::Simulator::NewStub(std::move(channel))), token_(std::move(token)), deadline_(deadline),
+      keep_states_(keep_states) {}
 
-SimClient SimClient::Connect(const std::string& address, std::string token) {
+SimClient SimClient::Connect(const std::string& address, std::string token, bool keep_states) {
   absl::StatusOr<std::shared_ptr<grpc::Channel>> channel = rpc::MakeChannel(address);
   // An address MakeChannel refuses (empty) still gives a client, whose calls fail.
   return SimClient(channel.ok() ? *channel : grpc::CreateChannel(address, grpc::InsecureChannelCredentials()),
-                   std::move(token));
+                   std::move(token), absl::Seconds(30), keep_states);
 }
 
 absl::StatusOr<v1::Observation> PlayStream::Step(const std::string& session_id, v1::Action action) {
@@ -41,13 +43,30 @@ absl::Status PlayStream::Finish() {
 std::unique_ptr<PlayStream> SimClient::Play() {
   auto play = std::make_unique<PlayStream>();
   play->context_.AddMetadata("authorization", "Bearer " + token_);
+  if (keep_states_) play->context_.AddMetadata("navchat-client-held", "1");
   play->stream_ = stub_->Play(&play->context_);
   return play;
 }
 
 void SimClient::Prepare(grpc::ClientContext* context) const {
   rpc::PrepareCall(context, token_, deadline_);
+  if (keep_states_) context->AddMetadata("navchat-client-held", "1");  // this client keeps its sessions' states
 }
+
+std::string SimClient::StateOf(const std::string& session_id) const {
+  if (!keep_states_) return "";
+  absl::MutexLock lock(&states_->mu);
+  auto it = states_->by_session.find(session_id);
+  return it == states_->by_session.end() ? "" : it->second;
+}
+
+void SimClient::Remember(const std::string& session_id, const std::string& state) {
+  if (session_id.empty() || state.empty()) return;
+  absl::MutexLock lock(&states_->mu);
+  states_->by_session[session_id] = state;
+}
+
+void SimClient::Keep(const v1::Observation& o) { Remember(o.session_id(), o.state()); }
 
 namespace {
 template <typename Response, typename Call>
@@ -90,14 +109,17 @@ absl::StatusOr<v1::Observation> SimClient::Start(const std::string& episode_id, 
   req.set_run_id(run);
   NAVCHAT_RPC(StartSession, req, v1::StartSessionResponse);
   if (!r.ok()) return r.status();
+  Keep(r->observation());
   return r->observation();
 }
 
 absl::StatusOr<v1::Observation> SimClient::Observe(const std::string& session_id) {
   v1::ObserveRequest req;
   req.set_session_id(session_id);
+  req.set_state(StateOf(session_id));
   NAVCHAT_RPC(Observe, req, v1::ObserveResponse);
   if (!r.ok()) return r.status();
+  Keep(r->observation());
   return r->observation();
 }
 
@@ -105,13 +127,24 @@ absl::StatusOr<v1::Observation> SimClient::Act(const std::string& session_id, v1
   v1::ActRequest req;
   req.set_session_id(session_id);
   req.set_action(action);
+  req.set_state(StateOf(session_id));
   NAVCHAT_RPC(Act, req, v1::ActResponse);
   if (!r.ok()) return r.status();
+  Keep(r->observation());
   return r->observation();
 }
 
-absl::StatusOr<v1::ActBatchResponse> SimClient::ActBatch(const v1::ActBatchRequest& req) {
+absl::StatusOr<v1::ActBatchResponse> SimClient::ActBatch(const v1::ActBatchRequest& request) {
+  v1::ActBatchRequest req = request;
+  for (v1::ActRequest& act : *req.mutable_acts()) {
+    if (act.state().empty()) act.set_state(StateOf(act.session_id()));
+  }
   NAVCHAT_RPC(ActBatch, req, v1::ActBatchResponse);
+  if (r.ok()) {
+    for (const v1::ActResult& result : r->results()) {
+      if (result.code() == 0) Keep(result.observation());
+    }
+  }
   return r;
 }
 
@@ -119,8 +152,10 @@ absl::StatusOr<std::vector<v1::Observation>> SimClient::Fork(const std::string& 
   v1::ForkRequest req;
   req.set_session_id(session_id);
   req.set_count(count);
+  req.set_state(StateOf(session_id));
   NAVCHAT_RPC(Fork, req, v1::ForkResponse);
   if (!r.ok()) return r.status();
+  for (const v1::Observation& o : r->observations()) Keep(o);
   return std::vector<v1::Observation>(r->observations().begin(), r->observations().end());
 }
 
@@ -129,6 +164,8 @@ absl::StatusOr<int> SimClient::Close(const std::vector<std::string>& session_ids
   for (const std::string& id : session_ids) req.add_session_ids(id);
   NAVCHAT_RPC(Close, req, v1::CloseResponse);
   if (!r.ok()) return r.status();
+  absl::MutexLock lock(&states_->mu);
+  for (const std::string& id : session_ids) states_->by_session.erase(id);
   return r->closed();
 }
 
@@ -136,6 +173,7 @@ absl::StatusOr<v1::PlannerViewResponse> SimClient::PlannerView(const std::string
   v1::PlannerViewRequest req;
   req.set_session_id(session_id);
   req.set_hops(hops);
+  req.set_state(StateOf(session_id));
   NAVCHAT_RPC(PlannerView, req, v1::PlannerViewResponse);
   return r;
 }
@@ -143,6 +181,7 @@ absl::StatusOr<v1::PlannerViewResponse> SimClient::PlannerView(const std::string
 absl::StatusOr<v1::Score> SimClient::Score(const std::string& session_id) {
   v1::ScoreRequest req;
   req.set_session_id(session_id);
+  req.set_state(StateOf(session_id));
   NAVCHAT_RPC(Score, req, v1::ScoreResponse);
   if (!r.ok()) return r.status();
   return r->score();
@@ -161,7 +200,12 @@ absl::StatusOr<v1::ExportSessionResponse> SimClient::Export(const std::string& s
   v1::ExportSessionRequest req;
   req.set_session_id(session_id);
   req.set_close(close);
+  req.set_state(StateOf(session_id));
   NAVCHAT_RPC(ExportSession, req, v1::ExportSessionResponse);
+  if (r.ok() && close) {  // a move: the session lives on only in the token
+    absl::MutexLock lock(&states_->mu);
+    states_->by_session.erase(session_id);
+  }
   return r;
 }
 
@@ -170,6 +214,7 @@ absl::StatusOr<v1::Observation> SimClient::Resume(const std::string& token) {
   req.set_token(token);
   NAVCHAT_RPC(ResumeSession, req, v1::ResumeSessionResponse);
   if (!r.ok()) return r.status();
+  Keep(r->observation());
   return r->observation();
 }
 

@@ -1,11 +1,17 @@
 // A small client over the Simulator stub: one method per RPC, absl::StatusOr results, the bearer
-// token attached to every call, a per-call deadline. Thread-safe (the stub is).
+// token attached to every call, a per-call deadline. It keeps the last signed state of every session
+// it has seen (Observation.state) and sends it with each call on that session, so any simulator
+// replica sharing the token key serves the call, and a call gRPC retries on another replica after one
+// failed is applied to the same state: once. Thread-safe (the stub is; the states have a mutex).
 #ifndef NAVCHAT_SIM_CLIENT_SIM_CLIENT_H_
 #define NAVCHAT_SIM_CLIENT_SIM_CLIENT_H_
 
 #include <memory>
 #include <string>
 #include <vector>
+
+#include "absl/container/flat_hash_map.h"
+#include "absl/synchronization/mutex.h"
 
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
@@ -33,9 +39,12 @@ class PlayStream {
 
 class SimClient {
  public:
-  SimClient(std::shared_ptr<grpc::Channel> channel, std::string token, absl::Duration deadline = absl::Seconds(30));
+  // `keep_states` false: no state is sent and the server holds the sessions as for a client that keeps
+  // none (counted in the credential's limit, never dropped); one server only.
+  SimClient(std::shared_ptr<grpc::Channel> channel, std::string token, absl::Duration deadline = absl::Seconds(30),
+            bool keep_states = true);
   // A plaintext channel to `address` (loopback and tests).
-  static SimClient Connect(const std::string& address, std::string token);
+  static SimClient Connect(const std::string& address, std::string token, bool keep_states = true);
 
   absl::StatusOr<v1::ListScenesResponse> ListScenes();
   absl::StatusOr<v1::ListEpisodesResponse> ListEpisodes(const std::string& split, int page_size = 0,
@@ -57,8 +66,20 @@ class SimClient {
   // The stream lives until Finish() or destruction; no per-call deadline.
   std::unique_ptr<PlayStream> Play();
 
+  // The session's last state seen here ("" when none), and a state learnt elsewhere (the engine hands
+  // its sessions' states to the agents; an agent hands them back). Closing a session forgets it.
+  std::string StateOf(const std::string& session_id) const;
+  void Remember(const std::string& session_id, const std::string& state);
+
  private:
+  struct States {
+    mutable absl::Mutex mu;
+    absl::flat_hash_map<std::string, std::string> by_session ABSL_GUARDED_BY(mu);
+  };
   void Prepare(grpc::ClientContext* context) const;
+  void Keep(const v1::Observation& o);
+  std::shared_ptr<States> states_ = std::make_shared<States>();
+  bool keep_states_ = true;
   std::unique_ptr<v1::Simulator::Stub> stub_;
   std::string token_;
   absl::Duration deadline_;

@@ -58,3 +58,15 @@ set_tests_properties(BrowserHumanWeb PROPERTIES TIMEOUT 300)
 add_test(NAME LeastPrivilegeTest
   COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/least_privilege_test.py --bin ${PROJECT_BINARY_DIR}
           --proto-dir ${PROJECT_SOURCE_DIR}/proto)
+
+# The four processes over mutual TLS (certificates made by openssl); /metrics (promtool) and health.
+add_test(NAME MutualTlsTest
+  COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/mtls_test.py --bin ${PROJECT_BINARY_DIR}
+          --proto-dir ${PROJECT_SOURCE_DIR}/proto)
+set_tests_properties(MutualTlsTest PROPERTIES TIMEOUT 300)
+
+# Scale-out: 3 simulator and 2 navigator replicas on round_robin; one of each killed mid-evaluation.
+add_test(NAME ReplicasTest
+  COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/replicas_test.py --bin ${PROJECT_BINARY_DIR}
+          --proto-dir ${PROJECT_SOURCE_DIR}/proto)
+set_tests_properties(ReplicasTest PROPERTIES TIMEOUT 900)

@@ -2,7 +2,7 @@
 """The folders' layers (docs/architecture.md): which folder's files may include which project headers.
 
 Usage: check_layers.py SOURCE_DIR [BUILD_DIR]. With BUILD_DIR, also checks that the agent servers link
-neither OpenCV nor cpp-httplib themselves (their NEEDED entries). Prints each violation as FILE:LINE and exits 1 if there is any.
+no OpenCV themselves (their NEEDED entries; cpp-httplib reaches them only through rpc's /metrics). Prints each violation as FILE:LINE and exits 1 if there is any.
 """
 import os
 import re
@@ -45,7 +45,7 @@ def linked(build, binary):
     # The binary's own NEEDED entries: Debian's libtorch_cpu itself needs OpenCV, which is not ours to change.
     dynamic = subprocess.run(["readelf", "-d", path], capture_output=True, text=True, check=True).stdout
     needed = [line for line in dynamic.splitlines() if "(NEEDED)" in line]
-    return [f"{binary} links {lib}" for lib in ("libopencv", "libcpp-httplib") if any(lib in n for n in needed)]
+    return [f"{binary} links {lib}" for lib in ("libopencv",) if any(lib in n for n in needed)]
 
 
 def main():

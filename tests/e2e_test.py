@@ -113,6 +113,27 @@ try:
     lines = [json.loads(x) for x in read_file(os.path.join(ref, "games.jsonl")).splitlines()]
     checks.check(not any("end_panos" in json.dumps(x) for x in lines), "the game log carries no goal")
 
+    # 1b. Sharded: three shards merged give the unsharded run's files and table.
+    shard_dirs = [os.path.join(tmp, "shard%d" % i) for i in range(3)]
+    for i, d in enumerate(shard_dirs):
+        navchat("eval", "--coordinator", coord_addr, "--token", T["eval"], "--split", "val_unseen", "--history",
+                "target,all", "--out", d, "--quiet", "--shard", "%d/3" % i, check=True)
+    merged = os.path.join(tmp, "merged")
+    m = navchat("eval", "merge", "--out", merged, *shard_dirs, check=True)
+    same = all(read_file(os.path.join(ref, f)) == read_file(os.path.join(merged, f)) for f in
+               ("results_all.json", "results_target.json", "gps_all.csv", "gps_target.csv", "summary.json"))
+    table = r.stdout[:r.stdout.find("games played")].rsplit("\n", 1)[0]
+    checks.check(m.returncode == 0 and same and m.stdout.startswith(table),
+                 "eval --shard 0/3, 1/3, 2/3 then eval merge: the same results, GP CSVs, summary and table as unsharded")
+    lines_merged = read_file(os.path.join(merged, "games.jsonl")).splitlines()
+    checks.check(len(lines_merged) == 2 * games, "the merged games.jsonl holds every game once (%d)" % len(lines_merged))
+    bad = navchat("eval", "--coordinator", coord_addr, "--token", T["eval"], "--shard", "3/2", "--out", os.path.join(tmp, "bad"))
+    missing = navchat("eval", "merge", "--out", os.path.join(tmp, "bad2"), *shard_dirs[:2])
+    checks.check(bad.returncode != 0 and "--shard '3/2'" in bad.stderr and missing.returncode != 0
+                 and "shard 2/3 is missing" in missing.stderr,
+                 "--shard 3/2 and a merge without shard 2 are refused, naming why (%s | %s)"
+                 % (bad.stderr.strip()[:60], missing.stderr.strip()[:60]))
+
     # 2. A navigator credential gets a game but no score; the simulator refuses it Score.
     channel = grpc.insecure_channel(coord_addr)
     coord = arpc.CoordinatorStub(channel)

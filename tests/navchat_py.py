@@ -65,3 +65,51 @@ class Checks:
     def finish(self):
         print("%d passed, %d failed" % (self.passed, self.failed))
         sys.exit(1 if self.failed else 0)
+
+
+def free_port():
+    """A port free on 127.0.0.1 now (for a server that must be named before it starts)."""
+    import socket
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def write_credentials(path, tokens):
+    """The simulator's credentials file for the tests' four roles: tokens nav, guide, eval, oracle."""
+    with open(path, "w") as f:
+        json.dump({"credentials": [
+            {"name": "coord", "role": "navigator", "token": tokens["nav"]},
+            {"name": "guide", "role": "guide", "token": tokens["guide"], "trusted": True},
+            {"name": "eval", "role": "evaluator", "token": tokens["eval"]},
+            {"name": "oracle", "role": "guide", "token": tokens["oracle"], "oracle": True}]}, f)
+    return path
+
+
+class Servers:
+    """navchat servers started from a test or benchmark, stopped together (SIGTERM, then SIGKILL)."""
+
+    def __init__(self, log_dir, env=None):
+        self.log_dir, self.env, self.procs = log_dir, env, []
+
+    def start(self, binary, name, *a):
+        """Starts `binary` with args `a`; returns (process, the JSON line it prints once serving)."""
+        err = open(os.path.join(self.log_dir, name + ".log"), "a")
+        proc = subprocess.Popen([binary, *a], stdout=subprocess.PIPE, stderr=err, text=True, env=self.env)
+        line = proc.stdout.readline()
+        if not line:
+            raise RuntimeError("%s exited before serving (rc %s); see %s" % (name, proc.wait(), err.name))
+        self.procs.append(proc)
+        return proc, json.loads(line)
+
+    def stop(self):
+        for proc in self.procs:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        for proc in self.procs:
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                proc.kill()

@@ -56,6 +56,8 @@ class SimServerTest : public ::testing::Test {
     address_ = absl::StrCat("127.0.0.1:", server_->port());
   }
   sim_client::SimClient As(const char* token) { return sim_client::SimClient::Connect(address_, token); }
+  // A client that keeps no states: the one-server semantics (limits, NOT_FOUND for what is not here).
+  sim_client::SimClient AsPlain(const char* token) { return sim_client::SimClient::Connect(address_, token, false); }
 
   // One action towards `next` (a neighbour id): forward when it is first in view; else turn (or tilt)
   // so that it becomes first.

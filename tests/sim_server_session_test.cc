@@ -135,7 +135,7 @@ TEST_F(SimServerTest, TamperedForeignAndExpiredTokensAreRefused) {
   server::Server::Options short_lived;
   short_lived.token_ttl = absl::Seconds(-1);
   Restart({}, short_lived);
-  auto nav_again = As(kNav);
+  auto nav_again = AsPlain(kNav);  // its sessions' states would be expired at once too
   auto fresh = nav_again.Start("0");
   ASSERT_TRUE(fresh.ok());
   auto stale = nav_again.Export(fresh->session_id());
@@ -370,6 +370,89 @@ TEST_F(SimServerTest, NoNonEvaluatorResponseCarriesTheGoal) {
                                                   << absl::CEscape(r.substr(0, 200));
     }
   }
+}
+
+// Any replica sharing the token key serves a session from the state its client sends (here: the server
+// restarted, holding nothing); a call sent again with the same state gives the same result (applied
+// once to that state); client-held sessions make room at the server's limit and come back from their
+// states; the score ledger keeps a run's once-an-episode score and its run limit across restarts.
+TEST_F(SimServerTest, AnyReplicaSharingTheKeyServesASessionFromItsState) {
+  auto nav = As(kNav);
+  auto obs = nav.Start("0", "guide1");
+  ASSERT_TRUE(obs.ok()) << obs.status();
+  ASSERT_FALSE(obs->state().empty());
+  const std::string id = obs->session_id();
+  auto one = nav.Act(id, v1::ACTION_LEFT);
+  ASSERT_TRUE(one.ok());
+  const std::string before = nav.StateOf(id);
+  auto two = nav.Act(id, v1::ACTION_UP);
+  ASSERT_TRUE(two.ok());
+  Restart({});  // another replica: no session here
+  auto there = As(kNav);
+  EXPECT_EQ(AsPlain(kNav).Observe(id).status().code(), absl::StatusCode::kNotFound);
+  there.Remember(id, two->state());
+  auto three = there.Act(id, v1::ACTION_RIGHT);
+  ASSERT_TRUE(three.ok()) << three.status();
+  EXPECT_EQ(three->session_id(), id);
+  EXPECT_EQ(three->steps(), 3);
+  EXPECT_GE(server_->core().counters().adopted.load(), 1u);
+  // The same call again with the same state (a retry after a lost response): the same result.
+  there.Remember(id, before);
+  auto again = there.Act(id, v1::ACTION_UP);
+  ASSERT_TRUE(again.ok()) << again.status();
+  EXPECT_EQ(again->viewpoint(), two->viewpoint());
+  EXPECT_EQ(again->view_index(), two->view_index());
+  EXPECT_EQ(again->steps(), two->steps());
+  // The guide reads the planner view on this replica from the state too.
+  auto guide = As(kGuide);
+  guide.Remember(id, again->state());
+  EXPECT_TRUE(guide.PlannerView(id).ok());
+
+  // Client-held sessions make room at the limit; the plain client's never go.
+  server::CoreOptions small;
+  small.max_sessions = 3;
+  Restart(small);
+  auto held = As(kNav);
+  std::vector<v1::Observation> starts;
+  for (int k = 0; k < 5; ++k) {
+    auto s = held.Start("0");
+    ASSERT_TRUE(s.ok()) << k << ": " << s.status();
+    starts.push_back(*s);
+  }
+  EXPECT_LE(server_->core().num_sessions(), 3);
+  EXPECT_GE(server_->core().counters().evicted.load(), 2u);
+  for (const v1::Observation& s : starts) EXPECT_TRUE(held.Observe(s.session_id()).ok()) << "back from its state";
+  auto plain = AsPlain(kNav2);
+  for (int k = 0; k < 3; ++k) ASSERT_TRUE(plain.Start("0").ok()) << k;
+  auto full = plain.Start("0").status();
+  EXPECT_EQ(full.code(), absl::StatusCode::kResourceExhausted) << full;
+  EXPECT_THAT(full.message(), HasSubstr("limit of 3 sessions"));
+
+  // The score ledger: once a run across restarts (replicas), and the run limit too.
+  server::CoreOptions ledger;
+  ledger.score_ledger = ::testing::TempDir() + "/ledger";
+  std::filesystem::remove_all(ledger.score_ledger);
+  std::filesystem::create_directories(ledger.score_ledger);
+  ledger.max_runs_per_principal = 1;
+  Restart(ledger);
+  auto run = As(kEval).CreateRun("test");
+  ASSERT_TRUE(run.ok()) << run.status();
+  auto nav3 = As(kNav), trusted = As(kTrustedGuide);
+  auto root = nav3.Start("test/0", "house-guide", run->run_id());
+  ASSERT_TRUE(root.ok()) << root.status();
+  WalkToGoal(nav3, trusted, *root);
+  auto stopped = nav3.Act(root->session_id(), v1::ACTION_STOP);
+  ASSERT_TRUE(stopped.ok());
+  auto eval = As(kEval);
+  eval.Remember(root->session_id(), stopped->state());
+  EXPECT_TRUE(eval.Score(root->session_id()).ok());
+  Restart(ledger);  // another replica with the same ledger, or this one restarted
+  auto eval2 = As(kEval);
+  eval2.Remember(root->session_id(), stopped->state());
+  auto twice = eval2.Score(root->session_id()).status();
+  EXPECT_EQ(twice.code(), absl::StatusCode::kAlreadyExists) << twice;
+  auto more = As(kEval).CreateRun("test").status();
+  EXPECT_EQ(more.code(), absl::StatusCode::kResourceExhausted) << more;
 }
 
 }  // namespace

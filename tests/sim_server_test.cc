@@ -168,7 +168,8 @@ TEST_F(SimServerTest, AHiddenSplitIsScoredOnlyOnceAnEpisodeFromAnEndedRootSessio
   refused(admin.Score(bare->session_id()).status(), absl::StatusCode::kPermissionDenied, "only within an evaluation run");
   // A session of the run must be of its split.
   refused(nav.Start("0", "house-guide", run->run_id()).status(), absl::StatusCode::kInvalidArgument, "is of split 'test'");
-  refused(nav.Start("test/0", "house-guide", "run-bogus").status(), absl::StatusCode::kNotFound, "no evaluation run");
+  refused(nav.Start("test/0", "house-guide", "run-bogus").status(), absl::StatusCode::kNotFound,
+          "is not an evaluation run's id");
   auto root = nav.Start("test/0", "house-guide", run->run_id());
   ASSERT_TRUE(root.ok()) << root.status();
   // A live session: not yet.
@@ -235,10 +236,11 @@ TEST_F(SimServerTest, AHiddenSplitIsScoredOnlyOnceAnEpisodeFromAnEndedRootSessio
   EXPECT_EQ(scores, 3);
   EXPECT_THAT(all, HasSubstr("\"evaluator\":\"eval\""));
   EXPECT_THAT(all, HasSubstr("\"episode\":\"test/0\""));
-  // A replica without the run (here: the server restarted) refuses to resume its session.
+  // A run's id is signed: a replica sharing the key (here: the server restarted) knows the run and
+  // resumes its session; the episodes it scored are in the score ledger the replicas share.
   server::CoreOptions fresh;
   Restart(fresh);
-  refused(As(kNav).Resume(moved->token()).status(), absl::StatusCode::kFailedPrecondition, "is not on this server");
+  EXPECT_TRUE(As(kNav).Resume(moved->token()).ok());
   // An audit log that cannot be written refuses the run rather than leave it unaudited.
   fresh.audit_log = "/nonexistent-dir/audit.jsonl";
   Restart(fresh);
@@ -298,7 +300,7 @@ TEST_F(SimServerTest, SessionLimitsAndIdleExpiry) {
   options.max_sessions = 4;
   options.idle_timeout = absl::Seconds(60);
   Restart(options);
-  auto nav = As(kNav), nav2 = As(kNav2);
+  auto nav = AsPlain(kNav), nav2 = AsPlain(kNav2);  // clients that keep no states: held here, counted
   auto obs = nav.Start("0");
   ASSERT_TRUE(obs.ok());
   ASSERT_TRUE(nav.Fork(obs->session_id(), 2).ok());

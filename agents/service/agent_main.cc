@@ -12,6 +12,7 @@
 #include "absl/strings/str_cat.h"
 #include "agents/service/agent_service.h"
 #include "rpc/channel.h"
+#include "rpc/flags.h"
 #include "rpc/serve.h"
 #include "simulator/sample_world.h"
 
@@ -38,11 +39,11 @@ int main(int argc, char** argv) {
   navchat::rpc::ChannelOptions sim_tls;
   uint64_t seed = 1;
   int max_batch = 32, torch_threads = 1, history_cache = 64, batch_workers = 1;
-  double grace_seconds = 5;
+  navchat::rpc::StopFlags stop;
   agents::service::AgentLimits limits;
-  app.add_option("--address", listen.address, "host:port to listen on")->capture_default_str();
+  navchat::rpc::AddServerFlags(app, &listen, &stop);
   app.add_option("--sim", sim_address, "the simulator's host:port")->capture_default_str();
-  app.add_option("--sim-tls-ca", sim_tls.tls_ca_file, "PEM CA of a TLS simulator");
+  navchat::rpc::AddClientTlsFlags(app, &sim_tls, "sim-", "the simulator");
   app.add_option("--data", data, "the simulator's data root (its houses; never its goals); default: the built-in sample");
   app.add_option("--features", features_tsv, "precomputed-feature TSV; default: semantic features of --data");
   app.add_option("--seed", seed)->capture_default_str();
@@ -71,12 +72,6 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--max-actions", limits.max_actions, "per Rollout")->capture_default_str();
   app.add_option("--max-utterances", limits.max_utterances, "n per Ask/Answer")->capture_default_str();
-  app.add_option("--max-message-bytes", listen.max_message_bytes)->capture_default_str();
-  app.add_option("--max-threads", listen.max_threads)->capture_default_str();
-  app.add_option("--tls-cert", listen.tls_cert_file, "PEM certificate chain: serve TLS only");
-  app.add_option("--tls-key", listen.tls_key_file, "PEM private key of --tls-cert");
-  app.add_option("--tls-client-ca", listen.tls_client_ca_file, "PEM CA: require client certificates it signed");
-  app.add_option("--shutdown-grace-seconds", grace_seconds)->capture_default_str();
   app.add_option("--log-level", log_level)->capture_default_str();
   app.set_config("--config", "", "a TOML/INI file of these flags (flag = value)");
   CLI11_PARSE(app, argc, argv);
@@ -127,11 +122,14 @@ int main(int argc, char** argv) {
     service = std::make_unique<agents::service::GuideService>(*world, *std::move(guide), *channel,
                                                      agents::service::GuideService::Options{policy, *credential, limits, *callers});
   }
-  int port = 0;
-  auto server = navchat::rpc::StartGrpcServer(listen, {service.get()}, &port);
+  listen.metrics_services = {kNavigator ? "navchat.v1.Navigator" : "navchat.v1.Guide"};
+  auto server = navchat::rpc::Serving::Start(listen, {service.get()});
   if (!server.ok()) return Fail(server.status());
-  spdlog::info("{} '{}' on port {}, simulator {}", NAVCHAT_AGENT_ROLE, policy, port, sim_address);
-  navchat::rpc::ServeUntilSignalled(server->get(), listen.address, port, absl::Seconds(grace_seconds));
+  if (navigator_agent != nullptr && (*server)->metrics() != nullptr) {
+    (*server)->metrics()->AddText([navigator_agent] { return navigator_agent->MetricsText(); });
+  }
+  spdlog::info("{} '{}' on port {}, simulator {}", NAVCHAT_AGENT_ROLE, policy, (*server)->port(), sim_address);
+  navchat::rpc::ServeUntilSignalled(server->get(), listen.address, stop.options());
   if (const std::string usage = navigator_agent ? navigator_agent->Usage() : ""; !usage.empty()) spdlog::info("{}", usage);
   return 0;
 }

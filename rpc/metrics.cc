@@ -1,4 +1,4 @@
-#include "server/metrics.h"
+#include "rpc/metrics.h"
 
 #include <httplib.h>
 
@@ -6,8 +6,10 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "google/protobuf/descriptor.h"
 
-namespace navchat::server {
+namespace navchat::rpc {
 namespace {
 
 constexpr const char* kCodeNames[RpcMetrics::kCodes] = {
@@ -15,10 +17,64 @@ constexpr const char* kCodeNames[RpcMetrics::kCodes] = {
     "ALREADY_EXISTS", "PERMISSION_DENIED", "RESOURCE_EXHAUSTED", "FAILED_PRECONDITION", "ABORTED",
     "OUT_OF_RANGE", "UNIMPLEMENTED", "INTERNAL", "UNAVAILABLE", "DATA_LOSS", "UNAUTHENTICATED"};
 
+class MetricsInterceptor final : public grpc::experimental::Interceptor {
+ public:
+  MetricsInterceptor(RpcMetrics* metrics, int method) : metrics_(metrics), method_(method), start_(absl::Now()) {}
+  void Intercept(grpc::experimental::InterceptorBatchMethods* methods) override {
+    using grpc::experimental::InterceptionHookPoints;
+    if (methods->QueryInterceptionHookPoint(InterceptionHookPoints::POST_RECV_INITIAL_METADATA)) start_ = absl::Now();
+    if (methods->QueryInterceptionHookPoint(InterceptionHookPoints::PRE_SEND_STATUS)) {
+      metrics_->Record(method_, methods->GetSendStatus().error_code(), absl::Now() - start_);
+    }
+    methods->Proceed();
+  }
+
+ private:
+  RpcMetrics* metrics_;
+  int method_;
+  absl::Time start_;
+};
+
+class MetricsInterceptorFactory final : public grpc::experimental::ServerInterceptorFactoryInterface {
+ public:
+  explicit MetricsInterceptorFactory(RpcMetrics* metrics) : metrics_(metrics) {}
+  grpc::experimental::Interceptor* CreateServerInterceptor(grpc::experimental::ServerRpcInfo* info) override {
+    const absl::string_view path = info->method();
+    const int method = metrics_->MethodIndex(path.substr(path.rfind('/') + 1));
+    return method < 0 ? nullptr : new MetricsInterceptor(metrics_, method);
+  }
+
+ private:
+  RpcMetrics* metrics_;
+};
+
 }  // namespace
 
 RpcMetrics::RpcMetrics(std::vector<std::string> methods) : methods_(methods.size()) {
-  for (size_t k = 0; k < methods.size(); ++k) methods_[k].name = std::move(methods[k]);
+  for (size_t k = 0; k < methods.size(); ++k) {
+    index_.emplace(methods[k], static_cast<int>(k));
+    methods_[k].name = std::move(methods[k]);
+  }
+}
+
+absl::StatusOr<std::vector<std::string>> RpcMetrics::MethodsOf(const std::vector<std::string>& services) {
+  std::vector<std::string> out;
+  for (const std::string& name : services) {
+    const google::protobuf::ServiceDescriptor* service =
+        google::protobuf::DescriptorPool::generated_pool()->FindServiceByName(name);
+    if (service == nullptr) return absl::InvalidArgumentError(absl::StrCat("metrics: no gRPC service '", name, "'"));
+    for (int m = 0; m < service->method_count(); ++m) out.push_back(service->method(m)->name());
+  }
+  return out;
+}
+
+int RpcMetrics::MethodIndex(absl::string_view name) const {
+  auto it = index_.find(name);
+  return it == index_.end() ? -1 : it->second;
+}
+
+std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface> RpcMetrics::Interceptor(RpcMetrics* metrics) {
+  return std::make_unique<MetricsInterceptorFactory>(metrics);
 }
 
 void RpcMetrics::Record(int method, int code, absl::Duration latency) {
@@ -61,6 +117,7 @@ std::string RpcMetrics::Render() const {
     absl::StrAppend(&out, "# HELP ", e.name, " ", e.help, "\n# TYPE ", e.name, " ", e.type, "\n", e.name, " ",
                     absl::StrFormat("%.17g", e.value()), "\n");
   }
+  for (const auto& text : texts_) absl::StrAppend(&out, text());
   return out;
 }
 
@@ -92,4 +149,4 @@ MetricsHttpServer::~MetricsHttpServer() {
   if (thread_.joinable()) thread_.join();
 }
 
-}  // namespace navchat::server
+}  // namespace navchat::rpc
