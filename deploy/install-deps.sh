@@ -10,7 +10,10 @@ packages=(
   libtorch-dev libopenblas0-pthread libgloo-dev
   python3-nltk python3-networkx python3-grpcio python3-protobuf
   chromium tmux nodejs
+  python3-yaml docker-compose prometheus openssl  # DeployManifestsTest: compose config, promtool, certificates
 )
+# kubectl for `kubectl kustomize`: any one already installed will do, else Debian's (1.20).
+command -v kubectl > /dev/null || packages+=(kubernetes-client)
 # The play page's browser test drives Chromium with playwright-core (npm; pinned in its package-lock).
 browser_tests() {
   local dir
@@ -31,4 +34,8 @@ SUDO=""
 export DEBIAN_FRONTEND=noninteractive
 $SUDO apt-get update -qq
 $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+# Debian's prometheus package starts its daemon (port 9090) where systemd runs; the tests need only promtool.
+if [[ " ${missing[*]} " == *" prometheus "* ]] && [ -d /run/systemd/system ]; then
+  $SUDO systemctl disable --now prometheus.service > /dev/null 2>&1 && echo "install-deps: stopped and disabled the prometheus daemon the package started"
+fi
 browser_tests
