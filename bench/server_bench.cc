@@ -79,21 +79,38 @@ void BM_EmptyRpc(benchmark::State& state) {
 }
 BENCHMARK(BM_EmptyRpc)->UseRealTime();
 
-void BM_Act(benchmark::State& state) {
+// One action a call on a game-length session (a fresh one every 80 actions, untimed). With
+// `keeps_state` the client works as SimClient does: it sends the session's last state back with each
+// call and says it keeps states, so the server signs the new one into every response (what lets any
+// replica serve the session).
+void ActLoop(benchmark::State& state, bool keeps_state) {
   Fixture& f = F();
   v1::ActRequest req;
-  req.set_session_id(f.StartSession());
   v1::ActResponse res;
   bool left = true;
+  int taken = 80;
   for (auto _ : state) {
+    if (taken == 80) {
+      state.PauseTiming();
+      req.set_session_id(f.StartSession());
+      req.clear_state();
+      taken = 0;
+      state.ResumeTiming();
+    }
     grpc::ClientContext c;
     f.Auth(&c);
+    if (keeps_state) c.AddMetadata("navchat-client-held", "1");
     req.set_action(left ? v1::ACTION_LEFT : v1::ACTION_RIGHT);
     left = !left;
     if (!f.sim->Act(&c, req, &res).ok()) state.SkipWithError("Act failed");
+    if (keeps_state) req.set_state(res.observation().state());
+    ++taken;
   }
 }
+void BM_Act(benchmark::State& state) { ActLoop(state, false); }
 BENCHMARK(BM_Act)->UseRealTime();
+void BM_ActKeepingState(benchmark::State& state) { ActLoop(state, true); }
+BENCHMARK(BM_ActKeepingState)->UseRealTime();
 
 // One call acting on `sessions` sessions; items = session-steps.
 void BM_ActBatch(benchmark::State& state) {
@@ -106,7 +123,14 @@ void BM_ActBatch(benchmark::State& state) {
   }
   v1::ActBatchResponse res;
   bool left = true;
+  int taken = 0;
   for (auto _ : state) {
+    if (++taken == 80) {  // game-length sessions: fresh ones every 80 actions, untimed
+      state.PauseTiming();
+      for (v1::ActRequest& a : *req.mutable_acts()) a.set_session_id(f.StartSession());
+      taken = 0;
+      state.ResumeTiming();
+    }
     for (v1::ActRequest& a : *req.mutable_acts()) a.set_action(left ? v1::ACTION_LEFT : v1::ACTION_RIGHT);
     left = !left;
     grpc::ClientContext c;
@@ -128,7 +152,14 @@ void BM_PlayStep(benchmark::State& state) {
   req.set_session_id(id);
   v1::PlayResponse res;
   bool left = true;
+  int taken = 0;
   for (auto _ : state) {
+    if (++taken == 80) {  // a fresh game-length session every 80 actions, untimed
+      state.PauseTiming();
+      req.set_session_id(f.StartSession());
+      taken = 0;
+      state.ResumeTiming();
+    }
     req.set_action(left ? v1::ACTION_LEFT : v1::ACTION_RIGHT);
     left = !left;
     if (!stream->Write(req) || !stream->Read(&res) || res.code() != 0) state.SkipWithError("Play step failed");
@@ -181,6 +212,9 @@ class RatioReporter : public benchmark::ConsoleReporter {
     ConsoleReporter::Finalize();
     if (ns_.contains("BM_Act/real_time") && ns_.contains("BM_EmptyRpc/real_time")) {
       std::printf("act_vs_empty_rpc_ratio %.3f (goal <= 1.3)\n", ns_["BM_Act/real_time"] / ns_["BM_EmptyRpc/real_time"]);
+    }
+    if (ns_.contains("BM_ActKeepingState/real_time") && ns_.contains("BM_Act/real_time")) {
+      std::printf("act_keeping_state_vs_act_ratio %.3f\n", ns_["BM_ActKeepingState/real_time"] / ns_["BM_Act/real_time"]);
     }
     if (ns_.contains("BM_ActBatch/4096/real_time")) {
       std::printf("actbatch_4096_session_steps_per_s %.0f (goal >= 200000)\n",

@@ -28,6 +28,9 @@ struct Principal {
   // A guide credential for an oracle baseline (the teacher navigator): reads the planner view of any
   // session, but never on a hidden split.
   bool oracle = false;
+  // Per call, not per credential: the caller keeps its sessions' signed states (the simulator service
+  // sets it from the call's "navchat-client-held" metadata); only such a call's views carry states.
+  bool keeps_states = false;
 };
 
 class Authenticator {

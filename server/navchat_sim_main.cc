@@ -61,6 +61,8 @@ int main(int argc, char** argv) {
                  "a folder the replicas share: runs per credential and once-a-run scores hold across replicas and restarts");
   app.add_option("--max-batch", core_options.max_batch)->capture_default_str();
   app.add_option("--max-fork", core_options.max_fork)->capture_default_str();
+  app.add_option("--max-session-actions", core_options.max_session_actions, "actions one session may take")
+      ->capture_default_str();
   app.add_option("--idle-seconds", idle_seconds)->capture_default_str();
   app.add_option("--token-key-file", token_key_file,
                  "HMAC key (>= 32 bytes) for session tokens; replicas that share it resume each other's "

@@ -214,9 +214,9 @@ SessionSnapshot SimulatorCore::SnapshotOf(const std::string& id, const Session& 
   return snap;
 }
 
-SessionView SimulatorCore::ViewLocked(const std::string& id, const Session& s) const {
+SessionView SimulatorCore::ViewLocked(const Principal& who, const std::string& id, const Session& s) const {
   SessionView v{id, s.state, std::nullopt};
-  if (options_.snapshots) v.snapshot = SnapshotOf(id, s);
+  if (options_.snapshots && who.keeps_states) v.snapshot = SnapshotOf(id, s);
   return v;
 }
 
@@ -363,7 +363,7 @@ absl::StatusOr<SessionView> SimulatorCore::Start(const Principal& who, const std
   absl::StatusOr<std::string> id = InsertLocked(std::move(s));
   if (!id.ok()) return id.status();
   ++counters_.started;
-  return ViewLocked(*id, sessions_.at(*id));
+  return ViewLocked(who, *id, sessions_.at(*id));
 }
 
 absl::StatusOr<SessionView> SimulatorCore::Observe(const Principal& who, const std::string& id) {
@@ -374,7 +374,7 @@ absl::StatusOr<SessionView> SimulatorCore::Observe(const Principal& who, const s
   if (!attached_guide) {
     if (absl::Status st = CheckOwner(who, **s, id); !st.ok()) return st;
   }
-  return ViewLocked(id, **s);
+  return ViewLocked(who, id, **s);
 }
 
 absl::StatusOr<SessionView> SimulatorCore::Act(const Principal& who, const std::string& id, sim::Action action) {
@@ -393,12 +393,16 @@ absl::StatusOr<SessionView> SimulatorCore::Act(const Principal& who, const std::
                                                         (*run)->info.max_actions, " actions is reached"));
     }
   }
+  if ((*s)->state.steps() >= options_.max_session_actions && !(*s)->state.stopped()) {
+    return absl::ResourceExhaustedError(absl::StrCat("session '", id, "': at its limit of ", options_.max_session_actions,
+                                                     " actions (--max-session-actions)"));
+  }
   if (absl::Status st = (*s)->state.Apply(action); !st.ok()) {
     return absl::Status(st.code(), absl::StrCat("session '", id, "': ", st.message()));
   }
   if (action != sim::Action::kStop) (*s)->trajectory.push_back((*s)->state.viewpoint());
   ++counters_.actions;
-  return ViewLocked(id, **s);
+  return ViewLocked(who, id, **s);
 }
 
 absl::StatusOr<std::vector<SessionView>> SimulatorCore::Fork(const Principal& who, const std::string& id, int count) {
@@ -424,7 +428,7 @@ absl::StatusOr<std::vector<SessionView>> SimulatorCore::Fork(const Principal& wh
   for (int k = 0; k < count; ++k) {
     absl::StatusOr<std::string> copy = InsertLocked(original);
     if (!copy.ok()) return copy.status();
-    out.push_back(ViewLocked(*copy, original));
+    out.push_back(ViewLocked(who, *copy, original));
   }
   counters_.forked += count;
   return out;
@@ -577,7 +581,7 @@ absl::StatusOr<SessionView> SimulatorCore::Resume(const Principal& who, const Se
   absl::StatusOr<std::string> id = InsertLocked(std::move(s));
   if (!id.ok()) return id.status();
   ++counters_.resumed;
-  return ViewLocked(*id, sessions_.at(*id));
+  return ViewLocked(who, *id, sessions_.at(*id));
 }
 
 absl::Status SimulatorCore::CheckRunLocked(const SessionSnapshot& snap, const std::string& split) {

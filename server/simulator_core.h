@@ -33,6 +33,7 @@ struct CoreOptions {
   absl::Duration idle_timeout = absl::Minutes(30);
   int max_batch = 4096;     // ActBatch items, Close ids
   int max_fork = 64;        // copies per Fork
+  int max_session_actions = 1000;  // actions one session may take (its trajectory and state stay bounded)
   int max_page_size = 1000;
   int max_runs_per_principal = 20;  // evaluation runs an evaluator may create (a leaderboard's limit)
   std::string audit_log;            // JSON lines: every run created and every hidden-split score; empty: none
@@ -77,7 +78,7 @@ struct SessionSnapshot {
 struct SessionView {
   std::string id;
   sim::NavState state;
-  std::optional<SessionSnapshot> snapshot;  // with CoreOptions::snapshots
+  std::optional<SessionSnapshot> snapshot;  // with CoreOptions::snapshots, for a caller that keeps states
 };
 
 // An evaluation run (CreateRun): an evaluator's one scoring of a split. On a hidden split a session is
@@ -204,7 +205,9 @@ class SimulatorCore {
   absl::Status MakeRoomLocked(int count) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // The run `id` names: known here, or (with CoreOptions::verify_run) verified and learnt.
   absl::StatusOr<Run*> FindRunLocked(const std::string& id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
-  SessionView ViewLocked(const std::string& id, const Session& s) const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // With CoreOptions::snapshots and a caller that keeps states: the view's snapshot too.
+  SessionView ViewLocked(const Principal& who, const std::string& id, const Session& s) const
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   void MarkHeldLocked(Session& s) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // A snapshot of a run's session fits its run (known or verified here): split and action limit.
   absl::Status CheckRunLocked(const SessionSnapshot& snap, const std::string& split) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);

@@ -55,8 +55,10 @@ absl::Status SimulatorService::AdoptState(const std::string& session_id, const s
 absl::StatusOr<Principal> SimulatorService::Caller(const grpc::ServerContext* context) const {
   const auto& md = context->client_metadata();
   auto it = md.find("authorization");
-  if (it == md.end()) return auth_->Authenticate("");
-  return auth_->Authenticate(absl::string_view(it->second.data(), it->second.size()));
+  absl::StatusOr<Principal> who =
+      auth_->Authenticate(it == md.end() ? "" : absl::string_view(it->second.data(), it->second.size()));
+  if (who.ok()) who->keeps_states = ClientHeld(context);
+  return who;
 }
 
 template <typename Body>

@@ -138,7 +138,8 @@ try:
         f.write(os.urandom(48))
     foreign, foreign_info = serve(SIM, "foreign", "--address", "127.0.0.1:%d" % free_port(), "--data", world,
                                   "--credentials", creds, "--token-key-file", other_key)
-    md = [("authorization", "Bearer " + T["nav"])]
+    # A client that keeps its sessions' states says so; the server then signs them into its responses.
+    md = [("authorization", "Bearer " + T["nav"]), ("navchat-client-held", "1")]
     live = rpc.SimulatorStub(grpc.insecure_channel(sims[1][1]["listening"]))
     episode = live.ListEpisodes(pb.ListEpisodesRequest(split="val_seen"), metadata=md, timeout=10).episodes[0].episode_id
     obs = live.StartSession(pb.StartSessionRequest(episode_id=episode), metadata=md, timeout=10).observation
