@@ -39,6 +39,8 @@ pkg_check_modules(httplib REQUIRED IMPORTED_TARGET cpp-httplib)
 enable_testing()
 include(GoogleTest)
 
+option(NAVCHAT_FUZZ "build the libFuzzer targets of tests/fuzz (clang; bench/fuzz.sh)" OFF)
+
 add_subdirectory(proto)
 add_subdirectory(simulator)
 add_subdirectory(rpc)

@@ -17,3 +17,6 @@ target_link_libraries(navchat_bench_server PRIVATE navchat::server navchat_bench
 add_executable(navchat_bench_agents agents_bench.cc)
 target_link_libraries(navchat_bench_agents PRIVATE navchat::agents benchmark::benchmark)
 target_precompile_headers(navchat_bench_agents REUSE_FROM navchat_agents)
+
+add_executable(navchat_soak soak_main.cc)
+target_link_libraries(navchat_soak PRIVATE navchat::sim_client CLI11::CLI11 nlohmann_json::nlohmann_json)

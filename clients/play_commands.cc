@@ -112,6 +112,7 @@ absl::StatusOr<Player> Connect(const Target& t) {
     if (!t.sim.empty()) return absl::InvalidArgumentError("--coordinator or --sim/--navigator/--guide, not both");
     absl::StatusOr<std::shared_ptr<grpc::Channel>> channel = rpc::MakeChannel(t.coordinator, t.tls);
     if (!channel.ok()) return channel.status();
+    if (absl::Status st = rpc::CheckConnects(*channel, "--coordinator", t.coordinator); !st.ok()) return st;
     std::shared_ptr<v1::Coordinator::Stub> stub = v1::Coordinator::NewStub(*channel);
     const std::string tok = *token;
     const absl::Duration deadline = absl::Seconds(t.game_deadline_seconds);
@@ -139,9 +140,11 @@ absl::StatusOr<Player> Connect(const Target& t) {
   if (!nav_token.ok()) return nav_token.status();
   if (nav_token->empty()) return absl::InvalidArgumentError("--navigator-token: needed with --sim");
   std::shared_ptr<grpc::Channel> sim, navigator, guide;
-  for (auto [address, channel] : {std::pair{&t.sim, &sim}, std::pair{&t.navigator, &navigator}, std::pair{&t.guide, &guide}}) {
+  for (auto [flag, address, channel] : {std::tuple{"--sim", &t.sim, &sim}, std::tuple{"--navigator", &t.navigator, &navigator},
+                                        std::tuple{"--guide", &t.guide, &guide}}) {
     auto c = rpc::MakeChannel(*address, t.tls);
     if (!c.ok()) return c.status();
+    if (absl::Status st = rpc::CheckConnects(*c, flag, *address); !st.ok()) return st;
     *channel = *c;
   }
   const absl::Duration deadline = absl::Seconds(t.call_deadline_seconds);

@@ -11,6 +11,7 @@ packages=(
   python3-nltk python3-networkx python3-grpcio python3-protobuf
   chromium tmux nodejs
   python3-yaml docker-compose prometheus openssl  # DeployManifestsTest: compose config, promtool, certificates
+  clang-14 libfuzzer-14-dev                       # bench/sanitize.sh, bench/fuzz.sh: ASan + UBSan, libFuzzer
 )
 # kubectl for `kubectl kustomize`: any one already installed will do, else Debian's (1.20).
 command -v kubectl > /dev/null || packages+=(kubernetes-client)

@@ -35,6 +35,15 @@ std::string ServiceConfigJson(const ChannelOptions& options) {
       .dump();
 }
 
+absl::Status CheckConnects(const std::shared_ptr<grpc::Channel>& channel, const std::string& flag,
+                           const std::string& target, absl::Duration timeout) {
+  if (channel->WaitForConnected(std::chrono::system_clock::now() + absl::ToChronoNanoseconds(timeout))) {
+    return absl::OkStatus();
+  }
+  return absl::UnavailableError(absl::StrCat(flag, " ", target, ": cannot connect within ", absl::FormatDuration(timeout),
+                                             " (does the name resolve? is a server listening there, with this TLS?)"));
+}
+
 absl::StatusOr<std::shared_ptr<grpc::Channel>> MakeChannel(const std::string& target, const ChannelOptions& options) {
   if (target.empty()) return absl::InvalidArgumentError("channel: empty target (expected host:port)");
   grpc::ChannelArguments args;

@@ -32,6 +32,12 @@ std::string ServiceConfigJson(const ChannelOptions& options);
 // file when a PEM file cannot be read.
 absl::StatusOr<std::shared_ptr<grpc::Channel>> MakeChannel(const std::string& target, const ChannelOptions& options = {});
 
+// Waits up to `timeout` for the channel to connect; Unavailable naming `flag` and `target` when it does
+// not (a name that resolves to nothing, or nothing listening there), instead of calls that wait out
+// their deadlines.
+absl::Status CheckConnects(const std::shared_ptr<grpc::Channel>& channel, const std::string& flag,
+                           const std::string& target, absl::Duration timeout = absl::Seconds(15));
+
 // The call's "authorization: Bearer <token>" and deadline.
 void PrepareCall(grpc::ClientContext* context, const std::string& token, absl::Duration deadline);
 

@@ -19,7 +19,7 @@ namespace navchat::rpc {
 struct ListenOptions {
   std::string address = "127.0.0.1:0";
   int max_message_bytes = 4 << 20;
-  int max_threads = 64;
+  int max_threads = 256;  // a call needs a thread, and gRPC's pollers take some
   std::string tls_cert_file, tls_key_file, tls_client_ca_file;  // PEM; see docs/protocol.md
   // SO_REUSEPORT: off, so a second server on a port another process holds fails to start instead of
   // listening beside it.

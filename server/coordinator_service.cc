@@ -104,7 +104,7 @@ void CoordinatorService::AddMetrics(rpc::RpcMetrics* metrics) {
   for (const auto& [port, counter] : calls) {
     metrics->AddExtra({absl::StrCat("navchat_engine_", port, "_calls_total"),
                        absl::StrCat("Calls the game engine made to the ", port, "."), "counter",
-                       [counter] { return static_cast<double>(counter->load()); }});
+                       [c = counter] { return static_cast<double>(c->load()); }});
   }
 }
 

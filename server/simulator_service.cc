@@ -358,7 +358,7 @@ absl::StatusOr<std::unique_ptr<Server>> Server::BuildAndStart(const Options& opt
   for (const auto& [name, counter] : counters) {
     server->metrics_->AddExtra({absl::StrCat("navchat_sessions_", name, "_total"),
                                 absl::StrCat("Sessions ", name, " (actions: actions applied)."), "counter",
-                                [counter] { return static_cast<double>(counter->load()); }});
+                                [c = counter] { return static_cast<double>(c->load()); }});
   }
   server->service_ = std::make_unique<SimulatorService>(server->core_.get(), server->auth_.get(),
                                                         server->signer_.get(), server->metrics_.get(),

@@ -76,7 +76,7 @@ class Server {
   struct Options {
     std::string address = "127.0.0.1:0";
     int max_message_bytes = 4 << 20;
-    int max_threads = 64;  // bounds concurrent calls and open Play streams
+    int max_threads = 256;  // bounds concurrent calls and open Play streams (gRPC's pollers take some)
     // TLS: PEM files. With a certificate and key the port speaks TLS only; with a client CA too,
     // every client must present a certificate that CA signed.
     std::string tls_cert_file, tls_key_file, tls_client_ca_file;

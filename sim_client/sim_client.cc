@@ -1,5 +1,6 @@
 #include "sim_client/sim_client.h"
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "rpc/status.h"
 
@@ -78,12 +79,23 @@ absl::StatusOr<Response> Invoke(Call call) {
 }
 }  // namespace
 
+// A replica started with another token key refuses the state it was sent (a misconfigured replica among
+// the balanced ones): the call is tried once more, which round_robin sends to the next replica.
+bool ForeignKey(const absl::Status& st) {
+  return st.code() == absl::StatusCode::kInvalidArgument && absl::StrContains(st.message(), "with another key");
+}
+
 #define NAVCHAT_RPC(Method, request, Response)                                   \
-  grpc::ClientContext context;                                                   \
-  Prepare(&context);                                                             \
-  absl::StatusOr<Response> r = Invoke<Response>([&](Response* out) {             \
-    return stub_->Method(&context, request, out);                                \
-  })
+  absl::StatusOr<Response> r;                                                    \
+  for (int attempt = 0; attempt < 2; ++attempt) {                                \
+    grpc::ClientContext context;                                                 \
+    Prepare(&context);                                                           \
+    r = Invoke<Response>([&](Response* out) {                                    \
+      return stub_->Method(&context, request, out);                              \
+    });                                                                          \
+    if (r.ok() || !ForeignKey(r.status())) break;                                \
+  }                                                                              \
+  static_assert(true, "")
 
 absl::StatusOr<v1::ListScenesResponse> SimClient::ListScenes() {
   v1::ListScenesRequest req;

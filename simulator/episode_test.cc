@@ -61,6 +61,18 @@ TEST(EpisodeTest, ParsesCvdnGamesWithTheHumanDialogueAsReference) {
   EXPECT_NEAR(ep.view.start_heading, M_PI, 1e-12);
 }
 
+// Found by fuzz_episodes (bench/fuzz.sh): a number too large for a double made the error message's second
+// parser (nlohmann, asked for a line and column) throw out_of_range, which nothing caught: the loader, and
+// so navchat-sim at start-up or on a LoadEpisodes call, terminated.
+TEST(EpisodeTest, ANumberTooLargeIsAnErrorNotACrash) {
+  auto world = PlusWorld();
+  for (const std::string text : {"[{\"inst_idx\": 1e142845343}]", "[1e999999]", "{\"a\": -9e10167}"}) {
+    auto eps = ParseEpisodes(text, "big.json", *world);
+    ASSERT_FALSE(eps.ok()) << text;
+    EXPECT_THAT(eps.status().message(), HasSubstr("big.json: invalid JSON")) << text;
+  }
+}
+
 TEST(EpisodeTest, BadEpisodesNameFileElementAndField) {
   auto world = PlusWorld();
   auto check = [&](const std::string& from, const std::string& to, const std::string& expected) {

@@ -49,7 +49,7 @@ absl::StatusOr<simdjson::dom::element> Parse(simdjson::dom::parser& parser, absl
   std::string detail = simdjson::error_message(error);
   try {
     (void)nlohmann::json::parse(text.begin(), text.end());
-  } catch (const nlohmann::json::parse_error& e) {
+  } catch (const nlohmann::json::exception& e) {  // parse_error, and out_of_range for a number like 1e999
     detail = e.what();
     const absl::string_view head = "[json.exception.parse_error.101] ";
     if (absl::StartsWith(detail, head)) detail = detail.substr(head.size());

@@ -70,3 +70,13 @@ add_test(NAME ReplicasTest
   COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/replicas_test.py --bin ${PROJECT_BINARY_DIR}
           --proto-dir ${PROJECT_SOURCE_DIR}/proto)
 set_tests_properties(ReplicasTest PROPERTIES TIMEOUT 900)
+
+# Load and soak, 30 s (bench/soak.sh runs 10 minutes by default): 1,000 sessions from 64 threads, no error,
+# the server's memory flat.
+add_test(NAME SoakTest COMMAND bash ${PROJECT_SOURCE_DIR}/bench/soak.sh 30)
+set_tests_properties(SoakTest PROPERTIES TIMEOUT 120 ENVIRONMENT "BUILD=${PROJECT_BINARY_DIR}")
+
+# libFuzzer targets: only in a clang build configured with -DNAVCHAT_FUZZ=ON (bench/fuzz.sh).
+if(NAVCHAT_FUZZ)
+  add_subdirectory(fuzz)
+endif()

@@ -162,6 +162,10 @@ try:
     except grpc.RpcError as err_:
         checks.check(err_.code() == grpc.StatusCode.INVALID_ARGUMENT and "not of" in err_.details(),
                      "the state of another session is refused: %s" % err_.details())
+    nowhere = subprocess.run([NAVCHAT, "eval", "--coordinator", "dns:///nothing.invalid:50054", "--token", T["eval"],
+                              "--out", os.path.join(tmp, "nowhere")], capture_output=True, text=True, timeout=60)
+    checks.check(nowhere.returncode != 0 and "cannot connect" in nowhere.stderr and "nothing.invalid" in nowhere.stderr,
+                 "a target that resolves to nothing is named: %s" % nowhere.stderr.strip()[-120:])
     taken = sims[1][1]["listening"]
     second = subprocess.run([SIM, "--address", taken, "--credentials", creds], capture_output=True, text=True, timeout=30)
     checks.check(second.returncode != 0 and "cannot listen" in second.stderr,
