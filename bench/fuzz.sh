@@ -3,12 +3,14 @@
 # is seeded from the built-in sample (`navchat sample`) and, when DATA is there, from real files read at
 # run time (nothing is copied into the repository), then each target runs SECONDS (20). Prints each
 # target's executions and the total; exits 1 on a crash, keeping the input in SAN_BUILD/fuzz/crashes/.
+# The corpora grow in SAN_BUILD/fuzz/corpus and are kept, so a later run goes on from them. TARGETS picks
+# some of the targets (default: all).
 #   bench/fuzz.sh [SECONDS] [DATA]         e.g. bench/fuzz.sh 600 ../shared/data
 set -euo pipefail
 S=${1:-20} DATA=${2:-../shared/data}
 B=${SAN_BUILD:-build-san} NAVCHAT=${NAVCHAT:-build/clients/navchat}
 bash "$(dirname "$0")/sanitize.sh" fuzz-targets
-work=$B/fuzz && rm -rf "$work/corpus" && mkdir -p "$work/corpus" "$work/crashes"
+work=$B/fuzz && mkdir -p "$work/corpus" "$work/crashes"
 sample=$work/sample && rm -rf "$sample" && "$NAVCHAT" sample --out "$sample" > /dev/null
 seed() {  # seed TARGET FILE...
   mkdir -p "$work/corpus/$1"
@@ -31,7 +33,7 @@ printf '<PAD>\n<UNK>\n<EOS>\n<BOS>\n<NAV>\n<ORA>\n<TAR>\nthe\nkitchen\nleft\n' >
 printf '\x00\x00\x00\x00\x02\x80\x00\x02\x10\x03\x01\x80\x00\x00\x06\x02\x00\x00\x00' > "$work/corpus/fuzz_sim_rpc/start-act"
 export ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 total=0 failed=0
-for t in fuzz_connectivity fuzz_annotations fuzz_episodes fuzz_session_token fuzz_vocab fuzz_sim_rpc; do
+for t in ${TARGETS:-fuzz_connectivity fuzz_annotations fuzz_episodes fuzz_session_token fuzz_vocab fuzz_sim_rpc}; do
   log=$work/$t.log
   if "$B/tests/fuzz/$t" -max_total_time="$S" -print_final_stats=1 -max_len=65536 -rss_limit_mb=2048 \
       -artifact_prefix="$work/crashes/$t-" "$work/corpus/$t" > "$log" 2>&1; then status=ok; else status=CRASH; failed=1; fi
