@@ -39,7 +39,7 @@ struct Fixture {
                                                      core);
     server::Server::Options options;
     options.extra_services = {&echo};
-    options.max_message_bytes = 64 << 20;
+    options.listen.max_message_bytes = 64 << 20;
     server = server::Server::BuildAndStart(options, std::move(c),
                                            server::Authenticator::FromSpecs({std::string("navigator:bench:") + kToken}).value(),
                                            server::TokenSigner::Random())

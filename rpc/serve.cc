@@ -109,9 +109,8 @@ absl::StatusOr<std::unique_ptr<Serving>> Serving::Start(const ListenOptions& opt
     out->owned_metrics_ = std::make_unique<RpcMetrics>(*std::move(methods));
     out->metrics_ = out->owned_metrics_.get();
   }
-  ListenOptions main = options;
   absl::StatusOr<std::unique_ptr<grpc::Server>> server =
-      StartGrpcServer(main, services, &out->port_, out->owned_metrics_ ? out->metrics_ : nullptr);
+      StartGrpcServer(options, services, &out->port_, out->owned_metrics_ ? out->metrics_ : nullptr);
   if (!server.ok()) return server.status();
   out->server_ = *std::move(server);
   if (!options.health_address.empty()) {

@@ -32,16 +32,15 @@ int main(int argc, char** argv) {
   namespace server = navchat::server;
   CLI::App app{"navchat-sim: the navchat simulator server (gRPC)"};
   server::Server::Options options;
-  options.address = "127.0.0.1:50051";
+  options.listen.address = "127.0.0.1:50051";
   server::CoreOptions core_options;
   std::string data, connectivity, annotations, credentials_file;
   std::vector<std::string> episode_specs, credential_specs, hidden;
   int idle_seconds = 1800;
   int token_ttl_seconds = 86400;
-  navchat::rpc::ListenOptions listen{.address = "127.0.0.1:50051"};
   navchat::rpc::StopFlags stop;
   std::string token_key_file, log_level = "info";
-  navchat::rpc::AddServerFlags(app, &listen, &stop);
+  navchat::rpc::AddServerFlags(app, &options.listen, &stop);
   app.add_option("--data", data,
                  "data root (matterport/connectivity, cvdn/): ../shared/data or a `navchat world generate` folder; its "
                  "cvdn/{train,val_seen,val_unseen,test}.json become those splits");
@@ -68,7 +67,7 @@ int main(int argc, char** argv) {
                  "HMAC key (>= 32 bytes) for session tokens; replicas that share it resume each other's "
                  "sessions. Default: a random key, tokens resume on this process only");
   app.add_option("--token-ttl-seconds", token_ttl_seconds)->capture_default_str();
-  app.add_flag("--reuse-port", options.reuse_port, "SO_REUSEPORT: let other processes listen on the same port (off: a port in use is an error)");
+  app.add_flag("--reuse-port", options.listen.reuse_port, "SO_REUSEPORT: let other processes listen on the same port (off: a port in use is an error)");
   app.add_option("--log-level", log_level, "trace|debug|info|warn|error|off (debug logs every refused call)")
       ->capture_default_str();
   app.set_config("--config", "", "a TOML/INI file of these flags (flag = value)");
@@ -77,15 +76,6 @@ int main(int argc, char** argv) {
   if (!core_options.score_ledger.empty() && !std::filesystem::is_directory(core_options.score_ledger)) {
     return Fail(absl::InvalidArgumentError(absl::StrCat("--score-ledger ", core_options.score_ledger, ": not a folder")));
   }
-  options.address = listen.address;
-  options.max_message_bytes = listen.max_message_bytes;
-  options.max_threads = listen.max_threads;
-  options.tls_cert_file = listen.tls_cert_file;
-  options.tls_key_file = listen.tls_key_file;
-  options.tls_client_ca_file = listen.tls_client_ca_file;
-  options.health_address = listen.health_address;
-  options.max_connection_age_seconds = listen.max_connection_age_seconds;
-  options.metrics_address = listen.metrics_address;
   navchat::rpc::BlockStopSignals();  // before any thread starts: only the stopper receives them
   // Debian's Abseil checks lock order on every Mutex operation unless told not to; the server's two
   // mutexes have a documented order (ABSL_ACQUIRED_BEFORE) that the tests exercise.
@@ -145,7 +135,7 @@ int main(int argc, char** argv) {
       server::Server::BuildAndStart(options, std::move(core), *std::move(auth), *std::move(signer));
   if (!srv.ok()) return Fail(srv.status());
   spdlog::info("serving {} scenes on port {}{}", (*srv)->core().world().scenes().size(), (*srv)->port(),
-               options.tls_cert_file.empty() ? " (plaintext)" : " (TLS)");
-  navchat::rpc::ServeUntilSignalled((*srv)->serving(), options.address, stop.options());
+               options.listen.tls_cert_file.empty() ? " (plaintext)" : " (TLS)");
+  navchat::rpc::ServeUntilSignalled((*srv)->serving(), options.listen.address, stop.options());
   return 0;
 }

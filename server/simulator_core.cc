@@ -154,7 +154,9 @@ absl::Status SimulatorCore::MakeRoomLocked(int count) {
 
 absl::StatusOr<std::string> SimulatorCore::InsertLocked(Session session, std::string id) {
   if (absl::Status st = MakeRoomLocked(1); !st.ok()) return st;
-  if (!session.client_held) {
+  if (session.client_held) {
+    ++held_;
+  } else {
     int& owned = per_owner_[session.owner];
     if (owned >= options_.max_sessions_per_principal) {
       return absl::ResourceExhaustedError(absl::StrCat("'", session.owner, "' holds its limit of ",
@@ -170,28 +172,24 @@ absl::StatusOr<std::string> SimulatorCore::InsertLocked(Session session, std::st
 void SimulatorCore::EraseLocked(const std::string& id) {
   auto it = sessions_.find(id);
   if (it == sessions_.end()) return;
-  if (!it->second.client_held && --per_owner_[it->second.owner] <= 0) per_owner_.erase(it->second.owner);
-  sessions_.erase(it);
-}
-
-void SimulatorCore::MarkClientHeld(const std::vector<std::string>& ids) {
-  absl::MutexLock lock(&mu_);
-  for (const std::string& id : ids) {
-    if (auto it = sessions_.find(id); it != sessions_.end()) MarkHeldLocked(it->second);
+  if (it->second.client_held) {
+    --held_;
+  } else if (--per_owner_[it->second.owner] <= 0) {
+    per_owner_.erase(it->second.owner);
   }
+  sessions_.erase(it);
 }
 
 void SimulatorCore::MarkHeldLocked(Session& s) {
   if (s.client_held) return;
   if (--per_owner_[s.owner] <= 0) per_owner_.erase(s.owner);
   s.client_held = true;
+  ++held_;
 }
 
 int SimulatorCore::num_client_held() const {
   absl::MutexLock lock(&mu_);
-  int n = 0;
-  for (const auto& [id, s] : sessions_) n += s.client_held ? 1 : 0;
-  return n;
+  return held_;
 }
 
 SessionSnapshot SimulatorCore::SnapshotOf(const std::string& id, const Session& s) const {
@@ -260,15 +258,24 @@ int SimulatorCore::num_sessions() const {
   return static_cast<int>(sessions_.size());
 }
 
-absl::Status SimulatorCore::Audit(const std::string& json_line) {
-  if (options_.audit_log.empty()) return absl::OkStatus();
+namespace {
+// One line, written whole and synced, to `path` opened with `flags` (| O_WRONLY | O_CLOEXEC, mode 0600).
+// Errors: AlreadyExists (O_EXCL and the file is there), Unavailable naming `what` and the file otherwise.
+absl::Status WriteLineSynced(const std::string& path, int flags, const std::string& json_line, absl::string_view what) {
+  const int fd = ::open(path.c_str(), flags | O_WRONLY | O_CLOEXEC, 0600);
+  if (fd < 0 && errno == EEXIST) return absl::AlreadyExistsError(absl::StrCat(what, ": ", path, " is claimed"));
+  if (fd < 0) return absl::UnavailableError(absl::StrCat(what, ": cannot open ", path));
   const std::string line = json_line + "\n";
-  const int fd = ::open(options_.audit_log.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0600);
-  if (fd < 0) return absl::UnavailableError(absl::StrCat("--audit-log ", options_.audit_log, ": cannot open"));
   const bool whole = ::write(fd, line.data(), line.size()) == static_cast<ssize_t>(line.size()) && ::fsync(fd) == 0;
   ::close(fd);
-  if (!whole) return absl::UnavailableError(absl::StrCat("--audit-log ", options_.audit_log, ": cannot write"));
+  if (!whole) return absl::UnavailableError(absl::StrCat(what, ": cannot write ", path));
   return absl::OkStatus();
+}
+}  // namespace
+
+absl::Status SimulatorCore::Audit(const std::string& json_line) {
+  if (options_.audit_log.empty()) return absl::OkStatus();
+  return WriteLineSynced(options_.audit_log, O_CREAT | O_APPEND, json_line, "--audit-log");
 }
 
 namespace {
@@ -282,15 +289,7 @@ std::string LedgerName(absl::string_view text) {
 
 absl::Status SimulatorCore::ClaimLocked(const std::string& name, const std::string& json_line) {
   if (options_.score_ledger.empty()) return absl::OkStatus();
-  const std::string path = absl::StrCat(options_.score_ledger, "/", name);
-  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
-  if (fd < 0 && errno == EEXIST) return absl::AlreadyExistsError(absl::StrCat("--score-ledger: ", name, " is claimed"));
-  if (fd < 0) return absl::UnavailableError(absl::StrCat("--score-ledger ", options_.score_ledger, ": cannot write ", name));
-  const std::string line = json_line + "\n";
-  const bool whole = ::write(fd, line.data(), line.size()) == static_cast<ssize_t>(line.size()) && ::fsync(fd) == 0;
-  ::close(fd);
-  if (!whole) return absl::UnavailableError(absl::StrCat("--score-ledger ", options_.score_ledger, ": cannot write ", name));
-  return absl::OkStatus();
+  return WriteLineSynced(absl::StrCat(options_.score_ledger, "/", name), O_CREAT | O_EXCL, json_line, "--score-ledger");
 }
 
 absl::StatusOr<RunInfo> SimulatorCore::CreateRun(const Principal& who, const std::string& split, int max_actions) {
@@ -350,7 +349,7 @@ absl::StatusOr<SessionView> SimulatorCore::Start(const Principal& who, const std
   const sim::Scene* scene = world_->Find(ep.view.scan);
   absl::StatusOr<sim::NavState> state = sim::NavState::Start(scene, ep.view.start_viewpoint, ep.view.start_heading);
   if (!state.ok()) return state.status();
-  Session s{*ref, *state, {ep.view.start_viewpoint}, who.name, guide, options_.clock(), run, true};
+  Session s{*ref, *state, {ep.view.start_viewpoint}, who.name, guide, options_.clock(), run, true, who.keeps_states};
   absl::MutexLock lock(&mu_);
   if (!run.empty()) {
     absl::StatusOr<Run*> r = FindRunLocked(run);
@@ -374,6 +373,7 @@ absl::StatusOr<SessionView> SimulatorCore::Observe(const Principal& who, const s
   if (!attached_guide) {
     if (absl::Status st = CheckOwner(who, **s, id); !st.ok()) return st;
   }
+  if (who.keeps_states) MarkHeldLocked(**s);
   return ViewLocked(who, id, **s);
 }
 
@@ -402,6 +402,7 @@ absl::StatusOr<SessionView> SimulatorCore::Act(const Principal& who, const std::
   }
   if (action != sim::Action::kStop) (*s)->trajectory.push_back((*s)->state.viewpoint());
   ++counters_.actions;
+  if (who.keeps_states) MarkHeldLocked(**s);
   return ViewLocked(who, id, **s);
 }
 
@@ -414,16 +415,15 @@ absl::StatusOr<std::vector<SessionView>> SimulatorCore::Fork(const Principal& wh
   absl::StatusOr<Session*> s = FindLocked(id);
   if (!s.ok()) return s.status();
   if (absl::Status st = CheckOwner(who, **s, id); !st.ok()) return st;
-  const std::string owner = (*s)->owner;
-  const bool held = (*s)->client_held;
   Session original = **s;  // copy: making room or inserting may move the original
+  original.root = false;   // a fork is never scored on a hidden split
+  original.client_held = original.client_held || who.keeps_states;
   if (absl::Status st = MakeRoomLocked(count); !st.ok()) return st;
-  if (!held && per_owner_[owner] + count > options_.max_sessions_per_principal) {
+  if (!original.client_held && per_owner_[original.owner] + count > options_.max_sessions_per_principal) {
     return absl::ResourceExhaustedError(absl::StrCat("forking ", count, " copies would pass the session limit (",
                                                      options_.max_sessions, " in all, ",
                                                      options_.max_sessions_per_principal, " per credential)"));
   }
-  original.root = false;  // a fork is never scored on a hidden split
   std::vector<SessionView> out;
   for (int k = 0; k < count; ++k) {
     absl::StatusOr<std::string> copy = InsertLocked(original);
@@ -576,6 +576,7 @@ absl::StatusOr<SessionView> SimulatorCore::Resume(const Principal& who, const Se
   absl::StatusOr<Session> session = FromSnapshot(snap);
   if (!session.ok()) return session.status();
   Session s = *std::move(session);
+  s.client_held = who.keeps_states;
   absl::MutexLock lock(&mu_);
   if (absl::Status st = CheckRunLocked(snap, *s.ref.split); !st.ok()) return st;
   absl::StatusOr<std::string> id = InsertLocked(std::move(s));
@@ -601,12 +602,7 @@ absl::Status SimulatorCore::Adopt(const SessionSnapshot& snap) {
     absl::MutexLock lock(&mu_);
     auto it = sessions_.find(snap.id);
     if (it != sessions_.end()) {
-      const Session& here = it->second;
-      const sim::Scene& scene = here.state.scene();
-      if (here.owner == snap.owner && *here.ref.id == snap.episode_id && here.state.steps() == snap.steps &&
-          here.state.stopped() == snap.stopped && here.state.heading_step() == snap.heading_step &&
-          here.state.elevation_level() == snap.elevation_level && here.trajectory.size() == snap.trajectory.size() &&
-          scene.viewpoint(here.state.viewpoint()).id == snap.viewpoint && here.root == snap.root && here.run == snap.run) {
+      if (SameState(it->second, snap)) {
         MarkHeldLocked(it->second);
         it->second.last_used = options_.clock();
         return absl::OkStatus();  // the same state: nothing to take
@@ -623,6 +619,20 @@ absl::Status SimulatorCore::Adopt(const SessionSnapshot& snap) {
   if (!id.ok()) return id.status();
   ++counters_.adopted;
   return absl::OkStatus();
+}
+
+bool SimulatorCore::SameState(const Session& here, const SessionSnapshot& snap) {
+  const sim::Scene& scene = here.state.scene();
+  if (here.owner != snap.owner || *here.ref.id != snap.episode_id || here.run != snap.run || here.root != snap.root ||
+      here.state.steps() != snap.steps || here.state.stopped() != snap.stopped ||
+      here.state.heading_step() != snap.heading_step || here.state.elevation_level() != snap.elevation_level ||
+      here.trajectory.size() != snap.trajectory.size()) {
+    return false;
+  }
+  for (size_t k = 0; k < here.trajectory.size(); ++k) {  // the path, not just where it ends (scores read it)
+    if (scene.viewpoint(here.trajectory[k]).id != snap.trajectory[k]) return false;
+  }
+  return true;
 }
 
 absl::StatusOr<SimulatorCore::Session> SimulatorCore::FromSnapshot(const SessionSnapshot& snap) const {

@@ -138,11 +138,12 @@ class SimulatorCore {
   absl::StatusOr<SessionView> Resume(const Principal& who, const SessionSnapshot& snapshot);
   // A call's `state` (a verified snapshot with its session id): the session here takes it when missing
   // or in another state, so the call is served as on the replica that made the state. Adopted sessions
-  // are client-held. FailedPrecondition when this server lacks its episode, viewpoints or run.
+  // are client-held: counted in no credential's limit, and dropped, least recently used first, when
+  // the server's limit is reached (the client's next call brings them back); so are the sessions a
+  // caller that keeps states (Principal::keeps_states) starts, forks, resumes or acts on.
+  // FailedPrecondition when this server lacks its episode, viewpoints or run.
   absl::Status Adopt(const SessionSnapshot& snapshot);
-  // Sessions whose client keeps their states: counted in no credential's limit, and dropped, least
-  // recently used first, when the server's limit is reached (the client's next call brings them back).
-  void MarkClientHeld(const std::vector<std::string>& ids);
+
   // Admin: a new split; AlreadyExists when the name is taken. Returns the number of episodes.
   absl::StatusOr<int> LoadSplit(const Principal& who, const std::string& split, std::vector<sim::Episode> episodes,
                                 bool hidden);
@@ -184,7 +185,7 @@ class SimulatorCore {
     absl::Time last_used;
     std::string run;    // its evaluation run, if any
     bool root = true;   // false for forks
-    bool client_held = false;  // see MarkClientHeld: in no per-credential count, evictable
+    bool client_held = false;  // its client keeps its state (see Adopt): in no per-credential count, evictable
   };
   struct Run {
     RunInfo info;
@@ -209,6 +210,8 @@ class SimulatorCore {
   SessionView ViewLocked(const Principal& who, const std::string& id, const Session& s) const
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   void MarkHeldLocked(Session& s) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // The session here is in the snapshot's state (same owner, episode, run, position and path).
+  static bool SameState(const Session& here, const SessionSnapshot& snap);
   // A snapshot of a run's session fits its run (known or verified here): split and action limit.
   absl::Status CheckRunLocked(const SessionSnapshot& snap, const std::string& split) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   SessionSnapshot SnapshotOf(const std::string& id, const Session& s) const;
@@ -232,7 +235,8 @@ class SimulatorCore {
 
   mutable absl::Mutex mu_;
   absl::flat_hash_map<std::string, Session> sessions_ ABSL_GUARDED_BY(mu_);
-  absl::flat_hash_map<std::string, int> per_owner_ ABSL_GUARDED_BY(mu_);
+  absl::flat_hash_map<std::string, int> per_owner_ ABSL_GUARDED_BY(mu_);  // sessions not client-held
+  int held_ ABSL_GUARDED_BY(mu_) = 0;                                     // client-held sessions
   absl::flat_hash_map<std::string, Run> runs_ ABSL_GUARDED_BY(mu_);
   absl::flat_hash_map<std::string, int> runs_per_principal_ ABSL_GUARDED_BY(mu_);
 };

@@ -135,29 +135,29 @@ grpc::Status SimulatorService::ListEpisodes(grpc::ServerContext* context, const 
 }
 
 // A handler whose result is one session view.
-// A handler whose result is one session view; `adopt` first takes the request's state, if any.
-#define NAVCHAT_VIEW_RPC(method, Request, Response, adopt, call)                                          \
+#define NAVCHAT_VIEW_RPC(method, Request, Response, call)                                                 \
   grpc::Status SimulatorService::method(grpc::ServerContext* context, const v1::Request* request,       \
                                         v1::Response* response) {                                       \
     return Handle(k##method, context, [&](const Principal& who) {                                       \
-      if (absl::Status st = adopt; !st.ok()) return Refused(st);                                        \
       absl::StatusOr<SessionView> v = call;                                                             \
       if (!v.ok()) return Refused(v.status());                                                          \
-      if (ClientHeld(context)) core_->MarkClientHeld({v->id});                                          \
       ToProto(*v, response->mutable_observation());                                                     \
       return grpc::Status::OK;                                                                          \
     });                                                                                                 \
   }
 
-NAVCHAT_VIEW_RPC(StartSession, StartSessionRequest, StartSessionResponse, absl::OkStatus(),
+NAVCHAT_VIEW_RPC(StartSession, StartSessionRequest, StartSessionResponse,
                  core_->Start(who, request->episode_id(), request->guide(), request->run_id()))
-NAVCHAT_VIEW_RPC(Observe, ObserveRequest, ObserveResponse, AdoptState(request->session_id(), request->state()),
-                 core_->Observe(who, request->session_id()))
-NAVCHAT_VIEW_RPC(Act, ActRequest, ActResponse, absl::OkStatus(),
-                 ActOn(who, request->session_id(), request->action(), request->state()))
-NAVCHAT_VIEW_RPC(ResumeSession, ResumeSessionRequest, ResumeSessionResponse, absl::OkStatus(),
-                 Resume(who, request->token()))
+NAVCHAT_VIEW_RPC(Observe, ObserveRequest, ObserveResponse, ObserveOn(who, request->session_id(), request->state()))
+NAVCHAT_VIEW_RPC(Act, ActRequest, ActResponse, ActOn(who, request->session_id(), request->action(), request->state()))
+NAVCHAT_VIEW_RPC(ResumeSession, ResumeSessionRequest, ResumeSessionResponse, Resume(who, request->token()))
 #undef NAVCHAT_VIEW_RPC
+
+absl::StatusOr<SessionView> SimulatorService::ObserveOn(const Principal& who, const std::string& session_id,
+                                                        const std::string& state) {
+  if (absl::Status st = AdoptState(session_id, state); !st.ok()) return st;
+  return core_->Observe(who, session_id);
+}
 
 absl::StatusOr<SessionView> SimulatorService::ActOn(const Principal& who, const std::string& session_id,
                                                     v1::Action action, const std::string& state) {
@@ -215,14 +215,9 @@ grpc::Status SimulatorService::Play(grpc::ServerContext* context,
     v1::PlayResponse response;
     while (stream->Read(&request)) {
       response.Clear();
-      absl::StatusOr<SessionView> v =
-          request.action() == v1::ACTION_UNSPECIFIED
-              ? (request.state().empty() ? core_->Observe(who, request.session_id())
-                                         : [&]() -> absl::StatusOr<SessionView> {
-                                             if (absl::Status st = AdoptState(request.session_id(), request.state()); !st.ok()) return st;
-                                             return core_->Observe(who, request.session_id());
-                                           }())
-              : ActOn(who, request.session_id(), request.action(), request.state());
+      absl::StatusOr<SessionView> v = request.action() == v1::ACTION_UNSPECIFIED
+                                          ? ObserveOn(who, request.session_id(), request.state())
+                                          : ActOn(who, request.session_id(), request.action(), request.state());
       if (v.ok()) {
         ToProto(*v, response.mutable_observation());
       } else {
@@ -242,11 +237,6 @@ grpc::Status SimulatorService::Fork(grpc::ServerContext* context, const v1::Fork
     if (absl::Status st = AdoptState(request->session_id(), request->state()); !st.ok()) return Refused(st);
     absl::StatusOr<std::vector<SessionView>> copies = core_->Fork(who, request->session_id(), request->count());
     if (!copies.ok()) return Refused(copies.status());
-    if (ClientHeld(context)) {
-      std::vector<std::string> ids;
-      for (const SessionView& v : *copies) ids.push_back(v.id);
-      core_->MarkClientHeld(ids);
-    }
     for (const SessionView& v : *copies) ToProto(v, response->add_observations());
     return grpc::Status::OK;
   });
@@ -257,7 +247,7 @@ grpc::Status SimulatorService::Close(grpc::ServerContext* context, const v1::Clo
   return Handle(kClose, context, [&](const Principal& who) {
     absl::StatusOr<int> closed =
         core_->Close(who, std::vector<std::string>(request->session_ids().begin(), request->session_ids().end()),
-                     ClientHeld(context));
+                     who.keeps_states);
     if (!closed.ok()) return Refused(closed.status());
     response->set_closed(*closed);
     return grpc::Status::OK;
@@ -365,14 +355,10 @@ absl::StatusOr<std::unique_ptr<Server>> Server::BuildAndStart(const Options& opt
                                                         options.token_ttl);
   std::vector<grpc::Service*> services = {server->service_.get()};
   services.insert(services.end(), options.extra_services.begin(), options.extra_services.end());
-  absl::StatusOr<std::unique_ptr<rpc::Serving>> started = rpc::Serving::Start(
-      {.address = options.address, .max_message_bytes = options.max_message_bytes, .max_threads = options.max_threads,
-       .tls_cert_file = options.tls_cert_file, .tls_key_file = options.tls_key_file,
-       .tls_client_ca_file = options.tls_client_ca_file, .reuse_port = options.reuse_port,
-       .max_connection_age_seconds = options.max_connection_age_seconds,
-       .health_address = options.health_address, .metrics_address = options.metrics_address,
-       .metrics = server->metrics_.get()},
-      services);
+  rpc::ListenOptions listen = options.listen;
+  listen.metrics_services.clear();
+  listen.metrics = server->metrics_.get();
+  absl::StatusOr<std::unique_ptr<rpc::Serving>> started = rpc::Serving::Start(listen, services);
   if (!started.ok()) return started.status();
   server->serving_ = *std::move(started);
   server->port_ = server->serving_->port();

@@ -50,6 +50,8 @@ class SimulatorService final : public navchat::v1::Simulator::Service {
  private:
   enum Method : int;
   absl::StatusOr<Principal> Caller(const grpc::ServerContext* context) const;
+  // Observe and Act after taking the request's `state` (AdoptState).
+  absl::StatusOr<SessionView> ObserveOn(const Principal& who, const std::string& session_id, const std::string& state);
   absl::StatusOr<SessionView> ActOn(const Principal& who, const std::string& session_id, v1::Action action,
                                     const std::string& state);
   // A call's `state`: verified (signature, expiry, that it is `session_id`'s) and adopted by the core.
@@ -74,16 +76,9 @@ class SimulatorService final : public navchat::v1::Simulator::Service {
 class Server {
  public:
   struct Options {
-    std::string address = "127.0.0.1:0";
-    int max_message_bytes = 4 << 20;
-    int max_threads = 256;  // bounds concurrent calls and open Play streams (gRPC's pollers take some)
-    // TLS: PEM files. With a certificate and key the port speaks TLS only; with a client CA too,
-    // every client must present a certificate that CA signed.
-    std::string tls_cert_file, tls_key_file, tls_client_ca_file;
-    bool reuse_port = false;      // SO_REUSEPORT (rpc::ListenOptions)
-    std::string metrics_address;  // "host:port" for /metrics over HTTP; empty: none
-    std::string health_address;   // "host:port" of a plaintext health-only port; empty: none
-    int max_connection_age_seconds = 0;  // rpc::ListenOptions
+    // Address, limits, TLS, health and metrics ports (its `metrics` and `metrics_services` are the
+    // server's own: every call is counted by its handler).
+    rpc::ListenOptions listen;
     absl::Duration token_ttl = absl::Hours(24);
     std::vector<grpc::Service*> extra_services;  // served beside Simulator (benchmark baselines); not owned
   };

@@ -171,7 +171,7 @@ TEST_F(SimServerTest, AdminLoadsEpisodesAsANewSplitAndOthersMayNot) {
 
 TEST_F(SimServerTest, DeadlinesAndMessageSizeAreLimits) {
   server::Server::Options small;
-  small.max_message_bytes = 64 << 10;
+  small.listen.max_message_bytes = 64 << 10;
   Restart({}, small);
   auto nav = As(kNav);
   std::vector<std::string> ids(10000, std::string(20, 'x'));
@@ -188,7 +188,7 @@ TEST_F(SimServerTest, DeadlinesAndMessageSizeAreLimits) {
 
 TEST_F(SimServerTest, MetricsCountRpcsByMethodAndCode) {
   server::Server::Options with_metrics;
-  with_metrics.metrics_address = "127.0.0.1:0";
+  with_metrics.listen.metrics_address = "127.0.0.1:0";
   Restart({}, with_metrics);
   ASSERT_GT(server_->metrics_port(), 0);
   auto nav = As(kNav);
@@ -234,8 +234,8 @@ class TlsTest : public SimServerTest {
 
 TEST_F(TlsTest, TlsServesOnlyTrustingClientsAndMutualTlsOnlyCertifiedOnes) {
   server::Server::Options tls;
-  tls.tls_cert_file = server_cert_ + ".pem";
-  tls.tls_key_file = server_cert_ + ".key";
+  tls.listen.tls_cert_file = server_cert_ + ".pem";
+  tls.listen.tls_key_file = server_cert_ + ".key";
   Restart({}, tls);
   auto channel = navchat::rpc::MakeChannel(address_, {.tls_ca_file = server_cert_ + ".pem"});
   ASSERT_TRUE(channel.ok()) << channel.status();
@@ -245,7 +245,7 @@ TEST_F(TlsTest, TlsServesOnlyTrustingClientsAndMutualTlsOnlyCertifiedOnes) {
   sim_client::SimClient plain(grpc::CreateChannel(address_, grpc::InsecureChannelCredentials()), kNav, absl::Seconds(3));
   EXPECT_EQ(plain.ListScenes().status().code(), absl::StatusCode::kUnavailable);
 
-  tls.tls_client_ca_file = client_cert_ + ".pem";
+  tls.listen.tls_client_ca_file = client_cert_ + ".pem";
   Restart({}, tls);
   // Fail fast rather than wait for a server that will never accept this client.
   sim_client::SimClient no_cert(
@@ -261,7 +261,7 @@ TEST_F(TlsTest, TlsServesOnlyTrustingClientsAndMutualTlsOnlyCertifiedOnes) {
 
   // Bad files are named.
   server::Server::Options broken = tls;
-  broken.tls_key_file = (dir_ / "missing.key").string();
+  broken.listen.tls_key_file = (dir_ / "missing.key").string();
   auto world = sim::LoadWorldFromFiles(sim::SampleWorldFiles().world);
   auto core = std::make_unique<server::SimulatorCore>(*world, std::vector<server::SplitEpisodes>{}, server::CoreOptions{});
   auto failed = server::Server::BuildAndStart(broken, std::move(core), *server::Authenticator::FromSpecs({"admin:a:tokentoken"}),
