@@ -45,6 +45,14 @@ async function api(base, method, url, body) {
 }
 
 let passed = 0;
+// True once the page's map <img> has loaded an image wider than minWidth (false after 30 s).
+async function mapLoaded(page, minWidth) {
+  return page.waitForFunction(w => {
+    const img = document.querySelector('img.map');
+    return img !== null && img.complete && img.naturalWidth > w;
+  }, minWidth, {timeout: 30000}).then(() => true, () => false);
+}
+
 function ok(what) { passed++; console.log('ok -', what); }
 
 try {
@@ -81,8 +89,8 @@ try {
   const guide = await context.newPage();
   await guide.goto(base + guideLink);
   await guide.waitForSelector('#question');
-  const mapOk = await guide.locator('img.map').evaluate(img => img.complete && img.naturalWidth > 100);
-  assert.ok(mapOk, 'the map image is on the page');
+  // The map is fetched after the page renders (GET /api/map.png): wait for it to load, not for a moment.
+  assert.ok(await mapLoaded(guide, 100), 'the map image is on the page');
   assert.match(await guide.textContent('#prompt'), /shortest path/);
   await guide.screenshot({path: path.join(shots, 'human-guide.png')});
   const answers = [];
@@ -113,7 +121,7 @@ try {
   });
   await nav.goto(base + navLink);
   await nav.waitForSelector('#text');
-  assert.ok(await nav.locator('img.map').evaluate(img => img.complete && img.naturalWidth > 50), 'the visited map');
+  assert.ok(await mapLoaded(nav, 50), 'the visited map');
   await nav.fill('#text', 'where is the plant?');
   await nav.click('#send');
   await nav.waitForSelector('button.move');
