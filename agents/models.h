@@ -7,6 +7,7 @@
 #include <torch/torch.h>
 
 #include <tuple>
+#include <vector>
 
 namespace navchat::agents {
 
@@ -42,6 +43,14 @@ struct NavigatorImpl : torch::nn::Module {
   explicit NavigatorImpl(const ModelSizes& sizes);
   // history [B, 160] int64 (right-padded with 0). Each row needs at least one non-pad id.
   NavigatorState Encode(const torch::Tensor& history);
+  // Encode for learning, of histories that share prefixes (a game's dialogues: each the one before
+  // and an exchange more): the LSTM runs once over each distinct prefix of a group's rows (a token trie
+  // a group), not once a row. ids[b]: row b's real ids (>= 1); group[b]: its group (rows of different
+  // groups share nothing); L >= every row's length, the context's. Dropout (training): each trie node's
+  // embedding from its group's seed and its place in the group's trie, the context by row_seeds (see
+  // SetRowSeeds). Without dropout, Encode's states on each row padded to L.
+  NavigatorState EncodeShared(const std::vector<std::vector<int64_t>>& ids, const std::vector<int64_t>& group,
+                              int64_t L, const std::vector<uint64_t>& group_seeds, const std::vector<uint64_t>& row_seeds);
   // Inference, for encoding a history in pieces (a dialogue's shared prefix once): the encoder LSTM
   // over each row's first lengths[b] ids of `tokens` [B, L] (each >= 1), from the states h0, c0 [B,
   // hidden], both defined (zeros: a history's start). Returns the outputs [B, L, hidden], zero past each row's
@@ -60,7 +69,32 @@ struct NavigatorImpl : torch::nn::Module {
   // One decoder step: previous action [B] int64 (kStartAction first), current view feature [B, feature].
   // Returns logits [B, 6]; `state.h`/`state.c` advance.
   torch::Tensor Step(NavigatorState& state, const torch::Tensor& prev_action, const torch::Tensor& feature);
+  // Step for rows that share dialogue contexts (inference: the step batcher's rollouts, whose branches
+  // share a history each): h, c [B, hidden] advance; row b attends over contexts[context_of[b]] ([1, L,
+  // hidden] with its mask [1, L], right-padded), each context once and only to its last real id, instead
+  // of a [B, L, hidden] copy of every row's. Equals Step on the rows' own states.
+  torch::Tensor StepShared(torch::Tensor& h, torch::Tensor& c, const torch::Tensor& prev_action,
+                           const torch::Tensor& feature, const std::vector<NavigatorState>& contexts,
+                           const std::vector<int64_t>& context_of);
   torch::Tensor Critic(const torch::Tensor& h);  // [B]
+  // Step in two halves, for learning from a replayed trajectory, whose actions are known: the decoder's
+  // recurrence alone (h, c advance; no attention: the recurrence does not read it), then the attention
+  // and output of many steps at once — queries [S, J, hidden] (the decoder's h of J steps in each of S
+  // rows), each row over its own context ctx [S, L, hidden] with mask [S, L] — logits [S, J, 6]: one
+  // batched product where a step at a time would be S matrix-vector products (and their slow backward).
+  void Recur(torch::Tensor& h, torch::Tensor& c, const torch::Tensor& prev_action, const torch::Tensor& feature);
+  torch::Tensor Attend(const torch::Tensor& queries, const torch::Tensor& ctx, const torch::Tensor& mask);
+
+  // Dropout (training) with masks drawn row by row from `seeds` — row r of every tensor dropped until
+  // the next call from seeds[r] (a tensor of fewer rows: the first seeds) — so that a row's masks
+  // depend on its seed and the order of the calls only,
+  // not on the rows batched beside it: RMM learns a batch of games in one pass and each game's gradient
+  // is the same in any batch, on any rank. Empty: the dropout module's masks.
+  void SetRowSeeds(std::vector<uint64_t> seeds) {
+    row_seeds_ = std::move(seeds);
+    drop_calls_ = 0;
+  }
+  torch::Tensor Drop(const torch::Tensor& x);
 
   ModelSizes sizes;
   // encoder
@@ -75,6 +109,10 @@ struct NavigatorImpl : torch::nn::Module {
   // critic
   torch::nn::Sequential critic{nullptr};
   torch::nn::Dropout dropout{nullptr};
+
+ private:
+  std::vector<uint64_t> row_seeds_;
+  uint64_t drop_calls_ = 0;
 };
 TORCH_MODULE(Navigator);
 

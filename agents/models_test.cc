@@ -324,5 +324,76 @@ TEST(ModelsTest, ThePackedInferenceEncoderEqualsTheTrainingLoopRowByRow) {
   EXPECT_TRUE(torch::allclose(alone.h, packed.h.slice(0, 3, 4), 1e-5, 1e-6));
 }
 
+// The step batcher's step over shared contexts: rows of three histories (one of them a single id), in
+// mixed order, get the logits and states Step gives each on its own copy of its history's context.
+TEST(ModelsTest, TheSharedContextStepEqualsTheStepOnEachRowsOwnContext) {
+  ModelSizes sizes;
+  sizes.vocab = 60;
+  sizes.feature = 8;
+  torch::manual_seed(11);
+  Navigator model(sizes);
+  model->eval();
+  torch::NoGradGuard no_grad;
+  torch::Tensor history = torch::zeros({3, 30}, torch::kInt64);
+  const int64_t lengths[] = {17, 30, 1};
+  for (int64_t b = 0; b < 3; ++b) {
+    history[b].slice(0, 0, lengths[b]).copy_(torch::randint(1, sizes.vocab, {lengths[b]}, torch::kInt64));
+  }
+  const NavigatorState encoded = model->Encode(history);
+  std::vector<NavigatorState> contexts;
+  for (int64_t g = 0; g < 3; ++g) {
+    contexts.push_back({{}, {}, encoded.ctx.slice(0, g, g + 1), encoded.mask.slice(0, g, g + 1)});
+  }
+  const std::vector<int64_t> context_of = {2, 0, 0, 1, 2, 1, 0};
+  const torch::Tensor rows = torch::tensor(context_of, torch::kInt64);
+  NavigatorState own{encoded.h.index_select(0, rows) + 0.1 * torch::randn({7, sizes.hidden}),
+                     encoded.c.index_select(0, rows), encoded.ctx.index_select(0, rows), encoded.mask.index_select(0, rows)};
+  torch::Tensor h = own.h.clone(), c = own.c.clone();
+  const torch::Tensor prev = torch::randint(0, kStartAction + 1, {7}, torch::kInt64);
+  const torch::Tensor feature = torch::rand({7, sizes.feature});
+  const torch::Tensor want = model->Step(own, prev, feature);
+  const torch::Tensor got = model->StepShared(h, c, prev, feature, contexts, context_of);
+  EXPECT_TRUE(torch::allclose(got, want, 1e-5, 1e-6)) << (got - want).abs().max().item<float>();
+  EXPECT_TRUE(torch::allclose(h, own.h, 1e-5, 1e-6));
+  EXPECT_TRUE(torch::allclose(c, own.c, 1e-5, 1e-6));
+}
+
+// Learning encodes a game's histories as a trie (each dialogue the one before and an exchange more):
+// every row's context and states are Encode's on it alone — prefixes shared within a group, rows of
+// another group (another game) with the same ids kept apart, a row that is another's prefix.
+TEST(ModelsTest, TheSharedPrefixEncoderEqualsEncodeOnEachRow) {
+  ModelSizes sizes;
+  sizes.vocab = 60;
+  sizes.feature = 8;
+  torch::manual_seed(12);
+  Navigator model(sizes);
+  model->eval();
+  auto random = [&](int64_t n) {
+    const torch::Tensor t = torch::randint(1, sizes.vocab, {n}, torch::kInt64);
+    return std::vector<int64_t>(t.data_ptr<int64_t>(), t.data_ptr<int64_t>() + n);
+  };
+  const std::vector<int64_t> a = random(9), b = random(6), tail = random(3);
+  auto join = [](std::vector<int64_t> x, const std::vector<int64_t>& y) {
+    x.insert(x.end(), y.begin(), y.end());
+    return x;
+  };
+  const std::vector<std::vector<int64_t>> ids = {join(a, tail), join(join(a, b), tail), a, join(a, tail), random(14)};
+  const std::vector<int64_t> group = {0, 0, 0, 1, 1};
+  const int64_t L = 20;
+  const NavigatorState shared = model->EncodeShared(ids, group, L, {1, 2}, {1, 2, 3, 4, 5});
+  torch::Tensor padded = torch::zeros({5, L}, torch::kInt64);
+  for (int64_t r = 0; r < 5; ++r) {
+    for (size_t k = 0; k < ids[r].size(); ++k) padded[r][static_cast<int64_t>(k)] = ids[r][k];
+  }
+  const NavigatorState alone = model->Encode(padded);  // grad mode: the training loop
+  EXPECT_TRUE(torch::allclose(shared.ctx, alone.ctx, 1e-5, 1e-6)) << (shared.ctx - alone.ctx).abs().max().item<float>();
+  EXPECT_TRUE(torch::allclose(shared.h, alone.h, 1e-5, 1e-6));
+  EXPECT_TRUE(torch::allclose(shared.c, alone.c, 1e-5, 1e-6));
+  EXPECT_TRUE(torch::equal(shared.mask, alone.mask));
+  // Gradients reach the encoder's weights through the shared prefixes.
+  shared.h.sum().backward();
+  EXPECT_GT(model->encoder->named_parameters()["weight_hh_l0"].grad().norm().item<double>(), 0);
+}
+
 }  // namespace
 }  // namespace navchat::agents

@@ -241,47 +241,79 @@ absl::StatusOr<std::vector<v1::GameRecord>> RmmTrainer::Play(const std::vector<c
   return out;
 }
 
-absl::StatusOr<GameLosses> RmmTrainer::Losses(const sim::Episode& ep, const v1::GameRecord& record) {
+absl::StatusOr<GameLosses> RmmTrainer::Losses(const sim::Episode& ep, const v1::GameRecord& record, uint64_t seed) {
+  absl::StatusOr<std::vector<GameLosses>> out = BatchLosses({&ep}, {&record}, {seed});
+  if (!out.ok()) return out.status();
+  return std::move(out->front());
+}
+
+absl::StatusOr<std::vector<GameLosses>> RmmTrainer::BatchLosses(const std::vector<const sim::Episode*>& eps,
+                                                                const std::vector<const v1::GameRecord*>& records,
+                                                                const std::vector<uint64_t>& seeds) {
   const Impl& m = *impl_;
-  const sim::Scene* scene = m.world->Find(ep.view.scan);
-  const size_t game = static_cast<size_t>(&ep - m.train.data());
-  if (scene == nullptr || game >= m.train.size()) {
-    return absl::InvalidArgumentError(absl::StrCat("game ", ep.view.id, ": not a training game"));
+  if (eps.size() != records.size() || eps.size() != seeds.size() || eps.empty()) {
+    return absl::InvalidArgumentError(absl::StrCat("losses: ", eps.size(), " games, ", records.size(), " records, ",
+                                                   seeds.size(), " seeds"));
   }
-  const int T = record.actions_size();
-  if (record.trajectory_size() != T + 1) {
-    return absl::InternalError(absl::StrCat("game ", ep.view.id, ": ", T, " actions, ", record.trajectory_size(),
-                                            " observations"));
-  }
-  std::vector<sim::Action> actions;
-  int moves = 0;
-  for (int t = 0; t < T; ++t) {
-    absl::StatusOr<sim::Action> a = engine::FromProto(record.actions(t));
-    if (!a.ok()) return a.status();
-    actions.push_back(*a);
-    moves += *a != sim::Action::kStop;
-  }
-  const bool stopped = T > 0 && actions.back() == sim::Action::kStop;
-  const v1::Score& score = record.score();
-  if (score.gp_per_point_size() != moves + 1) {
-    return absl::InternalError(absl::StrCat("game ", ep.view.id, ": the score has ", score.gp_per_point_size(),
-                                            " trajectory points for ", moves, " moves"));
-  }
-  // States along the trajectory (and the one reached, when the game ran out of actions).
-  std::vector<sim::NavState> states;
-  for (int t = 0; t <= T; ++t) {
-    if (t == T && stopped) break;
-    absl::StatusOr<sim::NavState> s = StateOf(*m.world, record.trajectory(t));
-    if (!s.ok()) return s.status();
-    states.push_back(*std::move(s));
-  }
-  // Segments: each exchange's dialogue holds from its nav_idx to the next exchange's.
+  // Each exchange's dialogue holds from its nav_idx to the next exchange's: a segment. A chain is a run
+  // of decoder steps from one state: a navigator trained per exchange starts each exchange afresh (as it
+  // played: the agent resets at a new dialogue), another carries its state through the game.
   struct Segment {
     int from = 0, to = 0;
     std::vector<Turn> dialogue;
   };
-  std::vector<Segment> segments;
-  {
+  struct Chain {
+    int from, to;  // actions [from, to), and the state after the last when it is the game's end
+  };
+  struct Game {
+    const sim::Episode* ep = nullptr;
+    const v1::GameRecord* record = nullptr;
+    size_t index = 0;  // in the training games
+    int T = 0;
+    bool stopped = false;
+    std::vector<sim::Action> actions;
+    std::vector<sim::NavState> states;  // along the trajectory (and the one reached, when it ran out of actions)
+    std::vector<Segment> segments;
+    std::vector<int> segment_of;  // per state: its segment
+    std::vector<Chain> chains;
+    int64_t first_segment = 0;  // its first row of the batch's histories
+  };
+  std::vector<Game> games(eps.size());
+  std::vector<GameLosses> out(eps.size());
+  int64_t S = 0, R = 0;
+  for (size_t g = 0; g < eps.size(); ++g) {
+    Game& G = games[g];
+    const sim::Episode& ep = *eps[g];
+    const v1::GameRecord& record = *records[g];
+    G.ep = &ep;
+    G.record = &record;
+    G.index = static_cast<size_t>(&ep - m.train.data());
+    if (m.world->Find(ep.view.scan) == nullptr || &ep < m.train.data() || G.index >= m.train.size()) {
+      return absl::InvalidArgumentError(absl::StrCat("game ", ep.view.id, ": not a training game"));
+    }
+    const int T = G.T = record.actions_size();
+    if (record.trajectory_size() != T + 1) {
+      return absl::InternalError(absl::StrCat("game ", ep.view.id, ": ", T, " actions, ", record.trajectory_size(),
+                                              " observations"));
+    }
+    int moves = 0;
+    for (int t = 0; t < T; ++t) {
+      absl::StatusOr<sim::Action> a = engine::FromProto(record.actions(t));
+      if (!a.ok()) return a.status();
+      G.actions.push_back(*a);
+      moves += *a != sim::Action::kStop;
+    }
+    G.stopped = T > 0 && G.actions.back() == sim::Action::kStop;
+    if (record.score().gp_per_point_size() != moves + 1) {
+      return absl::InternalError(absl::StrCat("game ", ep.view.id, ": the score has ", record.score().gp_per_point_size(),
+                                              " trajectory points for ", moves, " moves"));
+    }
+    for (int t = 0; t <= T; ++t) {
+      if (t == T && G.stopped) break;
+      absl::StatusOr<sim::NavState> s = StateOf(*m.world, record.trajectory(t));
+      if (!s.ok()) return s.status();
+      G.states.push_back(*std::move(s));
+    }
     std::vector<Turn> dialogue;
     int e = 0;
     for (int from = 0; from < T;) {
@@ -291,116 +323,214 @@ absl::StatusOr<GameLosses> RmmTrainer::Losses(const sim::Episode& ep, const v1::
         ++e;
       }
       const int to = e < record.exchanges_size() ? std::min(T, record.exchanges(e).nav_idx()) : T;
-      segments.push_back({from, to, dialogue});
+      G.segments.push_back({from, to, dialogue});
       from = to;
     }
+    G.segment_of.assign(T + 1, 0);
+    for (size_t s = 0; s < G.segments.size(); ++s) {
+      for (int t = G.segments[s].from; t < G.segments[s].to; ++t) G.segment_of[t] = static_cast<int>(s);
+    }
+    G.segment_of[T] = static_cast<int>(G.segments.size()) - 1;
+    if (T > 0) {
+      if (m.afresh) {
+        for (const Segment& s : G.segments) G.chains.push_back({s.from, s.to});
+      } else {
+        G.chains.push_back({0, T});
+      }
+    }
+    G.first_segment = S;
+    S += static_cast<int64_t>(G.segments.size());
+    R += static_cast<int64_t>(G.chains.size());
+    GameLosses& l = out[g];
+    l.steps = T;
+    l.reward = record.score().goal_progress();
+    l.ce = l.actor = l.critic = torch::zeros({});
   }
-  GameLosses out;
-  out.steps = T;
-  out.reward = score.goal_progress();
-  out.ce = torch::zeros({});
-  out.actor = torch::zeros({});
-  out.critic = torch::zeros({});
-  if (T > 0) {
-    const int64_t S = static_cast<int64_t>(segments.size()), D = m.features->dim();
-    torch::Tensor history = torch::zeros({S, kHistoryLength}, torch::kInt64);
-    std::vector<int> segment_of(T + 1, 0);
-    for (int64_t s = 0; s < S; ++s) {
-      const std::vector<int> ids = m.vocab->EncodeHistory(segments[s].dialogue, ep.view.target, o_.history);
-      for (int64_t i = 0; i < kHistoryLength; ++i) history[s][i] = ids[i];
-      for (int t = segments[s].from; t < segments[s].to; ++t) segment_of[t] = static_cast<int>(s);
+  if (R > 0) {
+    // Every game's histories encoded at once, then every game's chains stepped at once; each row's
+    // dropout masks from its game's seed (NavigatorImpl::SetRowSeeds), so the batch changes nothing.
+    const int64_t D = m.features->dim();
+    // A game's histories share their dialogue's prefixes: the encoder runs once over each (a trie a game).
+    std::vector<std::vector<int64_t>> history;
+    std::vector<int64_t> group;
+    std::vector<uint64_t> group_seeds, row_seeds;
+    int64_t real = 1;
+    for (size_t g = 0; g < games.size(); ++g) {
+      const Game& G = games[g];
+      group_seeds.push_back(MixSeed(seeds[g], {37}));
+      for (size_t s = 0; s < G.segments.size(); ++s) {
+        const std::vector<int> ids = m.vocab->EncodeHistory(G.segments[s].dialogue, G.ep->view.target, o_.history);
+        std::vector<int64_t> own;
+        for (int id : ids) {
+          if (id == kPad) break;
+          own.push_back(id);
+        }
+        if (own.empty()) own.push_back(kEos);
+        real = std::max<int64_t>(real, static_cast<int64_t>(own.size()));
+        history.push_back(std::move(own));
+        group.push_back(static_cast<int64_t>(g));
+        row_seeds.push_back(MixSeed(seeds[g], {39, s}));
+      }
     }
-    segment_of[T] = static_cast<int>(S - 1);
-    // The encoder runs to the longest history's last id, not the padded length (the context and its
-    // mask end there too; attention over padding is masked either way).
-    const int64_t real = std::max<int64_t>(1, history.ne(0).sum(1).max().item<int64_t>());
-    const NavigatorState encoded = navigator_->Encode(history.slice(1, 0, real));
-    // Chains of decoder steps: a navigator trained per exchange starts each exchange afresh (as it
-    // played: the agent resets at a new dialogue), another carries its state through the game.
-    struct Chain {
-      int from, to;  // actions [from, to), and the state after the last when it is the game's end
+    // The context runs to the longest history's last id, not the padded length (attention over padding
+    // is masked either way).
+    const NavigatorState encoded = navigator_->EncodeShared(history, group, real, group_seeds, row_seeds);
+    // 1. The decoder's recurrence along every chain (its actions are known), a step for all chains at
+    // once, collecting the states h and the critic's values; 2. the attention and the policy of every
+    // step at once, laid out by segment (each over its own dialogue's context, no copies of it).
+    struct Row {
+      size_t game;
+      Chain chain;
+      int length;  // decoder steps: the chain's actions, and the state after them at an unstopped end
+      uint64_t seed;
     };
-    std::vector<Chain> chains;
-    if (m.afresh) {
-      for (const Segment& s : segments) chains.push_back({s.from, s.to});
-    } else {
-      chains.push_back({0, T});
+    std::vector<Row> rows;
+    for (size_t g = 0; g < games.size(); ++g) {
+      const Game& G = games[g];
+      for (size_t c = 0; c < G.chains.size(); ++c) {
+        const Chain& ch = G.chains[c];
+        rows.push_back({g, ch, ch.to - ch.from + (ch.to == G.T && !G.stopped ? 1 : 0), MixSeed(seeds[g], {41, c})});
+      }
     }
-    const bool bootstrap = !stopped;  // the value of the state the game ended in
-    const int64_t R = static_cast<int64_t>(chains.size());
-    int longest = 0;
-    for (const Chain& c : chains) longest = std::max(longest, c.to - c.from + (c.to == T && bootstrap ? 1 : 0));
-    std::vector<int64_t> first_segment;
-    for (const Chain& c : chains) first_segment.push_back(segment_of[c.from]);
-    const torch::Tensor first = torch::tensor(first_segment, torch::kInt64);
-    NavigatorState state;
-    state.h = encoded.h.index_select(0, first);
-    state.c = encoded.c.index_select(0, first);
-    std::vector<torch::Tensor> values(T + 1), log_probs(T);
-    std::vector<int64_t> teacher(R);
-    for (int j = 0; j < longest; ++j) {
-      torch::Tensor feature = torch::zeros({R, D});
-      torch::Tensor forward_mask = torch::zeros({R, kNavActions}, torch::kBool);
-      std::vector<int64_t> prev(R, kStartAction), seg(R, 0), taken(R, 0);
-      std::vector<int> at(R, -1);
-      for (int64_t r = 0; r < R; ++r) {
-        const Chain& c = chains[r];
-        const int t = c.from + j;
-        const bool active = t < c.to || (t == T && bootstrap && c.to == T);
-        teacher[r] = -100;
-        seg[r] = segment_of[std::min(t, T)];
-        if (!active) continue;
-        at[r] = t;
-        prev[r] = j == 0 ? (m.afresh || t == 0 ? kStartAction : static_cast<int64_t>(actions[t - 1]))
-                         : static_cast<int64_t>(actions[t - 1]);
-        CopyFeature(*m.features, states[t], feature[r].data_ptr<float>());
-        if (states[t].Navigable().empty()) forward_mask[r][static_cast<int>(sim::Action::kForward)] = true;
-        if (t < T) {
-          teacher[r] = static_cast<int64_t>(TeacherAction(states[t], ep.goal.end_viewpoints, m.to_goal[game]));
-          taken[r] = static_cast<int64_t>(actions[t]);
+    // Longest chains first: the rows still stepping at step j are a prefix, and the batch narrows as
+    // chains end (a chain's state is not needed after it).
+    std::stable_sort(rows.begin(), rows.end(), [](const Row& a, const Row& b) { return a.length > b.length; });
+    std::vector<uint64_t> step_seeds;
+    std::vector<int64_t> first;
+    for (const Row& r : rows) {
+      step_seeds.push_back(r.seed);
+      first.push_back(games[r.game].first_segment + games[r.game].segment_of[r.chain.from]);
+    }
+    navigator_->SetRowSeeds(std::move(step_seeds));
+    torch::Tensor h = encoded.h.index_select(0, torch::tensor(first, torch::kInt64));
+    torch::Tensor c = encoded.c.index_select(0, torch::tensor(first, torch::kInt64));
+    // Flattened over the steps, entry offset + r is row r's at the step that starts at `offset`.
+    std::vector<torch::Tensor> states, values;
+    std::vector<std::vector<int64_t>> at_of(games.size());  // (game, t) -> entry
+    for (size_t g = 0; g < games.size(); ++g) at_of[g].assign(games[g].T + 1, -1);
+    int64_t offset = 0;
+    for (int j = 0; j < rows.front().length; ++j) {
+      int64_t n = 0;
+      while (n < R && rows[n].length > j) ++n;
+      std::vector<int64_t> prev(n, kStartAction);
+      torch::Tensor feature = torch::zeros({n, D});
+      for (int64_t r = 0; r < n; ++r) {
+        const Row& row = rows[r];
+        const Game& G = games[row.game];
+        const int t = row.chain.from + j;
+        at_of[row.game][t] = offset + r;
+        if (j > 0 || (!m.afresh && t > 0)) prev[r] = static_cast<int64_t>(G.actions[t - 1]);
+        CopyFeature(*m.features, G.states[t], feature[r].data_ptr<float>());
+      }
+      if (n < h.size(0)) {
+        h = h.slice(0, 0, n);
+        c = c.slice(0, 0, n);
+      }
+      navigator_->Recur(h, c, torch::tensor(prev, torch::kInt64), feature);
+      states.push_back(h);
+      values.push_back(navigator_->Critic(h.detach()));
+      offset += n;
+    }
+    const torch::Tensor V = torch::cat(values), all_h = torch::cat({torch::cat(states), torch::zeros({1, h.size(1)})});
+    const int64_t none = all_h.size(0) - 1;  // the zero row: padding
+    // Segment s's steps t in [from, to) are its row's queries.
+    int J = 1;
+    for (const Game& G : games) {
+      for (const Segment& seg : G.segments) J = std::max(J, seg.to - seg.from);
+    }
+    std::vector<int64_t> query(S * J, none), teacher(S * J, -100), taken(S * J, 0);
+    torch::Tensor forward_mask = torch::zeros({S, J, kNavActions}, torch::kBool);
+    for (const Game& G : games) {
+      for (size_t si = 0; si < G.segments.size(); ++si) {
+        const Segment& seg = G.segments[si];
+        const int64_t srow = G.first_segment + static_cast<int64_t>(si);
+        for (int t = seg.from; t < seg.to; ++t) {
+          const int64_t q = srow * J + (t - seg.from);
+          query[q] = at_of[static_cast<size_t>(&G - games.data())][t];
+          teacher[q] = static_cast<int64_t>(TeacherAction(G.states[t], G.ep->goal.end_viewpoints, m.to_goal[G.index]));
+          taken[q] = static_cast<int64_t>(G.actions[t]);
+          if (G.states[t].Navigable().empty()) forward_mask[srow][t - seg.from][static_cast<int>(sim::Action::kForward)] = true;
         }
       }
-      const torch::Tensor segs = torch::tensor(seg, torch::kInt64);
-      state.ctx = encoded.ctx.index_select(0, segs);
-      state.mask = encoded.mask.index_select(0, segs);
-      const torch::Tensor logits =
-          navigator_->Step(state, torch::tensor(prev, torch::kInt64), feature).masked_fill(forward_mask, -1e9f);
-      const torch::Tensor log_p = torch::log_softmax(logits, 1);
-      const torch::Tensor v = navigator_->Critic(state.h.detach());
-      out.ce = out.ce + F::nll_loss(log_p, torch::tensor(teacher, torch::kInt64),
-                                    F::NLLLossFuncOptions().ignore_index(-100).reduction(torch::kSum));
-      const torch::Tensor chosen = log_p.gather(1, torch::tensor(taken, torch::kInt64).unsqueeze(1)).squeeze(1);
-      for (int64_t r = 0; r < R; ++r) {
-        if (at[r] < 0) continue;
-        values[at[r]] = v[r];
-        if (at[r] < T) log_probs[at[r]] = chosen[r];
+    }
+    std::vector<uint64_t> segment_seeds;
+    for (size_t g = 0; g < games.size(); ++g) {
+      for (size_t si = 0; si < games[g].segments.size(); ++si) segment_seeds.push_back(MixSeed(seeds[g], {43, si}));
+    }
+    navigator_->SetRowSeeds(std::move(segment_seeds));
+    const torch::Tensor queries = all_h.index_select(0, torch::tensor(query, torch::kInt64)).reshape({S, J, -1});
+    const torch::Tensor logits = navigator_->Attend(queries, encoded.ctx, encoded.mask).masked_fill(forward_mask, -1e9f);
+    navigator_->SetRowSeeds({});
+    const torch::Tensor log_p = torch::log_softmax(logits, 2).reshape({S * J, kNavActions});
+    const torch::Tensor CE = F::nll_loss(log_p, torch::tensor(teacher, torch::kInt64),
+                                         F::NLLLossFuncOptions().ignore_index(-100).reduction(torch::kNone))
+                                 .reshape({S, J});
+    const torch::Tensor chosen = log_p.gather(1, torch::tensor(taken, torch::kInt64).unsqueeze(1)).squeeze(1);
+    // (game, t) -> its entry of `chosen` (segment row * J + step in the segment).
+    std::vector<std::vector<int64_t>> lp_of(games.size());
+    for (size_t g = 0; g < games.size(); ++g) {
+      const Game& G = games[g];
+      for (size_t si = 0; si < G.segments.size(); ++si) {
+        for (int t = G.segments[si].from; t < G.segments[si].to; ++t) {
+          lp_of[g].push_back((G.first_segment + static_cast<int64_t>(si)) * J + (t - G.segments[si].from));
+        }
       }
     }
-    if (stopped) values[T] = torch::zeros({});
-    for (const torch::Tensor& lp : log_probs) out.log_probs.push_back(lp.item<double>());
-    // The goal progress of each action: the evaluator's GP at the trajectory point it reached, less the
-    // one before (a turn adds a point where the navigator stands; a stop none).
-    std::vector<double> rewards(T, 0.0);
-    for (int t = 0, p = 0; t < T; ++t) {
-      if (actions[t] == sim::Action::kStop) continue;
-      rewards[t] = score.gp_per_point(p + 1) - score.gp_per_point(p);
-      ++p;
-    }
-    // k-step advantages (the paper's "k-step TD error"): A_t = r_{t+1} + ... + r_{t+k} + V(I_{t+k}) − V(I_t),
-    // cut at the game's end; k = 1 is the one-step form.
-    const int k = o_.td_steps > 0 ? o_.td_steps : T;
-    for (int t = 0; t < T; ++t) {
-      const int end = std::min(T, t + k);
-      double ret = 0;
-      for (int i = t; i < end; ++i) ret += rewards[i];
-      const torch::Tensor advantage = ret + values[end] - values[t];
-      out.actor = out.actor - advantage.detach() * log_probs[t];
+    const int k_steps = o_.td_steps;
+    for (size_t g = 0; g < games.size(); ++g) {
+      const Game& G = games[g];
+      GameLosses& l = out[g];
+      const int T = G.T;
+      if (T == 0) continue;
+      l.ce = CE.slice(0, G.first_segment, G.first_segment + static_cast<int64_t>(G.segments.size())).sum();
+      const std::vector<int64_t> lp_at(at_of[g].begin(), at_of[g].begin() + T);
+      const torch::Tensor lp = chosen.index_select(0, torch::tensor(lp_of[g], torch::kInt64));  // [T]
+      // V(I_t) for t = 0..T: V = 0 after a stop, the critic's value of the state reached otherwise.
+      torch::Tensor v = V.index_select(0, torch::tensor(lp_at, torch::kInt64));
+      v = torch::cat({v, G.stopped ? torch::zeros({1}) : V.index_select(0, torch::tensor({at_of[g][T]}, torch::kInt64))});
+      {
+        const torch::Tensor lp_cpu = lp.detach().contiguous();
+        l.log_probs.assign(lp_cpu.data_ptr<float>(), lp_cpu.data_ptr<float>() + T);
+      }
+      // The goal progress of each action: the evaluator's GP at the trajectory point it reached, less the
+      // one before (a turn adds a point where the navigator stands; a stop none).
+      const v1::Score& score = G.record->score();
+      std::vector<double> rewards(T, 0.0);
+      for (int t = 0, p = 0; t < T; ++t) {
+        if (G.actions[t] == sim::Action::kStop) continue;
+        rewards[t] = score.gp_per_point(p + 1) - score.gp_per_point(p);
+        ++p;
+      }
+      // k-step advantages (the paper's "k-step TD error"): A_t = r_{t+1} + ... + r_{t+k} + V(I_{t+k}) − V(I_t),
+      // cut at the game's end; k = 1 is the one-step form.
+      const int k = k_steps > 0 ? k_steps : T;
+      std::vector<float> returns(T);
+      std::vector<int64_t> ends(T);
+      for (int t = 0; t < T; ++t) {
+        const int end = std::min(T, t + k);
+        double ret = 0;
+        for (int i = t; i < end; ++i) ret += rewards[i];
+        returns[t] = static_cast<float>(ret);
+        ends[t] = end;
+      }
+      const torch::Tensor ret = torch::tensor(returns), v_end = v.index_select(0, torch::tensor(ends, torch::kInt64));
+      const torch::Tensor v_now = v.slice(0, 0, T);
+      l.actor = -((ret + v_end - v_now).detach() * lp).sum();
       // The critic's target is the bootstrapped return (V(I_{t+k}) detached: the semi-gradient); the
       // residual gradient through it let an untrained critic's values drift negative.
-      const torch::Tensor td = ret + values[end].detach() - values[t];
-      out.critic = out.critic + 0.5 * td.pow(2);
+      l.critic = 0.5 * (ret + v_end.detach() - v_now).pow(2).sum();
     }
   }
+  for (size_t g = 0; g < games.size(); ++g) {
+    torch::manual_seed(MixSeed(seeds[g], {23}));  // this game's speaker dropout masks
+    if (absl::Status st = SpeakerPolicyLoss(*games[g].ep, *games[g].record, out[g]); !st.ok()) return st;
+  }
+  return out;
+}
+
+absl::Status RmmTrainer::SpeakerPolicyLoss(const sim::Episode& ep, const v1::GameRecord& record, GameLosses& out) {
+  const Impl& m = *impl_;
+  const sim::Scene* scene = m.world->Find(ep.view.scan);
   // The speaker: at each branched question, the chosen branch's question and answer by its advantage,
   // each utterance's mean log-probability a word; the mean over the game's branched questions.
   std::vector<SpeakerExample> utterances;
@@ -443,7 +573,7 @@ absl::StatusOr<GameLosses> RmmTrainer::Losses(const sim::Episode& ep, const v1::
     out.speaker_pg = -(lp * torch::tensor(weights, torch::kDouble).to(torch::kFloat)).sum() /
                      static_cast<double>(out.advantages.size());
   }
-  return out;
+  return absl::OkStatus();
 }
 
 absl::StatusOr<std::vector<NavExample>> RmmTrainer::Examples(const sim::Episode& ep, const v1::GameRecord& record) const {
@@ -498,46 +628,50 @@ absl::StatusOr<RmmLog> RmmTrainer::Iterate(int iteration, int rank, int world_si
   impl_->speaker_opt->zero_grad();
   const double share = static_cast<double>(mine.size());
   int advantages = 0;
+  const auto f0 = std::chrono::steady_clock::now();
+  std::vector<const v1::GameRecord*> played;
+  for (const v1::GameRecord& r : *records) played.push_back(&r);
+  absl::StatusOr<std::vector<GameLosses>> losses = BatchLosses(mine, played, seeds);
+  if (!losses.ok()) return losses.status();
+  // The actor waits for the critic: its first critic_warmup iterations learn the values only.
+  const double actor = iteration > o_.critic_warmup ? o_.weights.actor : 0.0;
+  torch::Tensor total = torch::zeros({});
   for (size_t g = 0; g < mine.size(); ++g) {
-    const uint64_t seed = GameSeed(iteration, index[g]);
-    torch::manual_seed(MixSeed(seed, {23}));  // this game's dropout masks
-    const auto f0 = std::chrono::steady_clock::now();
-    absl::StatusOr<GameLosses> l = Losses(*mine[g], (*records)[g]);
-    if (!l.ok()) return l.status();
-    // The actor waits for the critic: its first critic_warmup iterations learn the values only.
-    const double actor = iteration > o_.critic_warmup ? o_.weights.actor : 0.0;
-    torch::Tensor total = o_.weights.ce * l->ce + actor * l->actor + o_.weights.critic * l->critic;
-    log.ce += l->ce.item<double>() / share;
-    log.actor += l->actor.item<double>() / share;
-    log.critic += l->critic.item<double>() / share;
-    log.reward += l->reward / share;
-    log.steps += l->steps;
-    for (double a : l->advantages) {
+    const GameLosses& l = (*losses)[g];
+    torch::Tensor game = o_.weights.ce * l.ce + actor * l.actor + o_.weights.critic * l.critic;
+    log.ce += l.ce.item<double>() / share;
+    log.actor += l.actor.item<double>() / share;
+    log.critic += l.critic.item<double>() / share;
+    log.reward += l.reward / share;
+    log.steps += l.steps;
+    for (double a : l.advantages) {
       log.advantage += a;
       ++advantages;
     }
     if (o_.train_speaker) {
       if (o_.weights.speaker_ce != 0) {
-        std::mt19937_64 rng(MixSeed(seed, {29}));
+        std::mt19937_64 rng(MixSeed(seeds[g], {29}));
+        torch::manual_seed(MixSeed(seeds[g], {31}));  // this game's speaker CE dropout masks
         std::vector<const SpeakerExample*> batch;
         for (int k = 0; k < o_.speaker_examples; ++k) {
           batch.push_back(&impl_->speaker_examples[rng() % impl_->speaker_examples.size()]);
         }
         const torch::Tensor ce = SpeakerLoss(speaker_, batch);
-        total = total + o_.weights.speaker_ce * ce;
+        game = game + o_.weights.speaker_ce * ce;
         log.speaker_ce += ce.item<double>() / share;
       }
-      if (l->speaker_pg.defined() && o_.weights.speaker_pg != 0) {
-        total = total + o_.weights.speaker_pg * l->speaker_pg;
-        log.speaker_pg += l->speaker_pg.item<double>() / share;
+      if (l.speaker_pg.defined() && o_.weights.speaker_pg != 0) {
+        game = game + o_.weights.speaker_pg * l.speaker_pg;
+        log.speaker_pg += l.speaker_pg.item<double>() / share;
       }
     }
-    log.loss += total.item<double>() / share;
-    log.forward_seconds += Seconds(f0);
-    const auto b0 = std::chrono::steady_clock::now();
-    (total / share).backward();
-    log.backward_seconds += Seconds(b0);
+    log.loss += game.item<double>() / share;
+    total = total + game;
   }
+  log.forward_seconds = Seconds(f0);
+  const auto b0 = std::chrono::steady_clock::now();
+  (total / share).backward();
+  log.backward_seconds = Seconds(b0);
   if (advantages > 0) log.advantage /= advantages;
   std::vector<torch::Tensor> grads;
   if (reduce) {

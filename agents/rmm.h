@@ -138,7 +138,14 @@ class RmmTrainer {
   absl::StatusOr<std::vector<v1::GameRecord>> Play(const std::vector<const sim::Episode*>& games,
                                                    const v1::GameOptions& options, const std::vector<uint64_t>& seeds,
                                                    bool validation);
-  absl::StatusOr<GameLosses> Losses(const sim::Episode& episode, const v1::GameRecord& record);
+  // `seed` draws the game's dropout masks (training mode).
+  absl::StatusOr<GameLosses> Losses(const sim::Episode& episode, const v1::GameRecord& record, uint64_t seed = 0);
+  // Several games' losses in one pass of the navigator (its histories encoded together, its decoder
+  // steps batched), game k's dropout masks from seeds[k] alone: each game's losses and gradients are
+  // those of Losses on it alone (to rounding), whatever the batch.
+  absl::StatusOr<std::vector<GameLosses>> BatchLosses(const std::vector<const sim::Episode*>& episodes,
+                                                      const std::vector<const v1::GameRecord*>& records,
+                                                      const std::vector<uint64_t>& seeds);
   // A played training game as navigator examples (the data-augmentation baseline's): for each of its
   // exchanges, the history under the condition up to and including it, from where it was asked, the
   // teacher supervising to the goal — as NavigatorExamples(kExchange) makes them from a recorded game.
@@ -159,6 +166,8 @@ class RmmTrainer {
  private:
   struct Impl;
   RmmTrainer(std::unique_ptr<Impl> impl, Navigator navigator, Speaker speaker, RmmOptions options);
+  // The speaker's policy-gradient term of a game (out.speaker_pg, out.advantages).
+  absl::Status SpeakerPolicyLoss(const sim::Episode& episode, const v1::GameRecord& record, GameLosses& out);
   std::unique_ptr<Impl> impl_;
   Navigator navigator_;
   Speaker speaker_;

@@ -167,6 +167,69 @@ TEST(RmmTest, TheReplayedTrajectoryHasThePoliciesOwnLogProbabilities) {
   }
 }
 
+// Learning takes a batch's games in one pass of the navigator (histories encoded together, decoder
+// steps batched); with dropout on, each game's losses and gradients must still be its own alone: its
+// masks come from its seed, not from its place in the batch.
+TEST(RmmTest, ABatchOfGamesLearnsWhatEachGameAloneWould) {
+  RmmOptions o = SmallOptions();
+  o.batch = 3;
+  auto trainer = MakeTrainer(o);
+  ASSERT_TRUE(trainer.ok()) << trainer.status();
+  RmmTrainer& t = **trainer;
+  const std::vector<const sim::Episode*> games = t.Games(1);
+  const std::vector<uint64_t> seeds = {t.GameSeed(1, 0), t.GameSeed(1, 1), t.GameSeed(1, 2)};
+  auto records = t.Play(games, o.game, seeds, false);
+  ASSERT_TRUE(records.ok()) << records.status();
+  t.navigator()->train();
+  auto grads = [&](const torch::Tensor& loss) {
+    for (torch::Tensor& p : t.navigator()->parameters()) p.mutable_grad() = torch::Tensor();
+    loss.backward();
+    std::vector<torch::Tensor> out;
+    for (torch::Tensor& p : t.navigator()->parameters()) {
+      out.push_back(p.grad().defined() ? p.grad().clone() : torch::zeros_like(p));
+    }
+    return out;
+  };
+  // Alone: each game its own pass; the sum of their losses and gradients.
+  torch::Tensor ce_alone = torch::zeros({}), actor_alone = torch::zeros({}), critic_alone = torch::zeros({});
+  std::vector<torch::Tensor> g_alone;
+  for (size_t g = 0; g < games.size(); ++g) {
+    auto l = t.Losses(*games[g], (*records)[g], seeds[g]);
+    ASSERT_TRUE(l.ok()) << l.status();
+    std::vector<torch::Tensor> gg = grads(l->ce + l->actor + l->critic);
+    if (g_alone.empty()) {
+      g_alone = gg;
+    } else {
+      for (size_t k = 0; k < gg.size(); ++k) g_alone[k] += gg[k];
+    }
+    ce_alone += l->ce.detach();
+    actor_alone += l->actor.detach();
+    critic_alone += l->critic.detach();
+  }
+  auto batch = t.BatchLosses(games, {&(*records)[0], &(*records)[1], &(*records)[2]}, seeds);
+  ASSERT_TRUE(batch.ok()) << batch.status();
+  torch::Tensor sum = torch::zeros({}), ce = torch::zeros({}), actor = torch::zeros({}), critic = torch::zeros({});
+  for (const GameLosses& l : *batch) {
+    sum = sum + l.ce + l.actor + l.critic;
+    ce += l.ce.detach();
+    actor += l.actor.detach();
+    critic += l.critic.detach();
+  }
+  EXPECT_NEAR(ce.item<double>(), ce_alone.item<double>(), 1e-3 * std::abs(ce_alone.item<double>()) + 1e-4);
+  EXPECT_NEAR(actor.item<double>(), actor_alone.item<double>(), 1e-3 * std::abs(actor_alone.item<double>()) + 1e-4);
+  EXPECT_NEAR(critic.item<double>(), critic_alone.item<double>(), 1e-3 * std::abs(critic_alone.item<double>()) + 1e-4);
+  const std::vector<torch::Tensor> g_batch = grads(sum);
+  for (size_t k = 0; k < g_batch.size(); ++k) {
+    EXPECT_TRUE(torch::allclose(g_batch[k], g_alone[k], 1e-3, 1e-5)) << "parameter " << k << ": "
+                                                                      << (g_batch[k] - g_alone[k]).abs().max().item<float>();
+  }
+  // And the masks are drawn: another seed gives another loss.
+  auto other = t.Losses(*games[0], (*records)[0], seeds[0] + 1);
+  auto same = t.Losses(*games[0], (*records)[0], seeds[0]);
+  ASSERT_TRUE(other.ok() && same.ok());
+  EXPECT_NE(other->ce.item<double>(), same->ce.item<double>());
+}
+
 TEST(RmmTest, TheCriticsValueLossFallsOnAFixedBatch) {
   auto trainer = MakeTrainer(SmallOptions());
   ASSERT_TRUE(trainer.ok()) << trainer.status();

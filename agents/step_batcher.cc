@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <stdexcept>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 namespace navchat::agents {
@@ -156,29 +157,33 @@ void StepBatcher::RunEncodes(std::vector<EncodeRow*> batch) {
 }
 
 void StepBatcher::RunSteps(std::vector<Row*> batch) {
-  std::vector<torch::Tensor> h, c, ctx, mask, feature;
-  std::vector<int64_t> prev;
+  // Rows sharing a dialogue context (the branches of one history, forks of one rollout) attend over it
+  // once: StepShared, with no [rows, L, hidden] copy of the contexts.
+  std::vector<torch::Tensor> h, c, feature;
+  std::vector<int64_t> prev, context_of;
+  std::vector<NavigatorState> contexts;
+  std::unordered_map<const void*, int64_t> context_index;
   for (Row* r : batch) {
     h.push_back(r->state->h);
     c.push_back(r->state->c);
-    ctx.push_back(r->state->ctx);
-    mask.push_back(r->state->mask);
     feature.push_back(r->feature);
     prev.push_back(r->prev);
+    const auto [at, added] = context_index.try_emplace(r->state->ctx.data_ptr(), static_cast<int64_t>(contexts.size()));
+    if (added) contexts.push_back({{}, {}, r->state->ctx, r->state->mask});
+    context_of.push_back(at->second);
   }
   std::string error;
-  std::vector<torch::Tensor> out_h(batch.size()), out_c(batch.size()), out_logits(batch.size());
+  std::vector<torch::Tensor> out_h, out_c, out_logits;
   const auto start = std::chrono::steady_clock::now();
-  Usage add{.step_batches = 1, .step_rows = static_cast<int64_t>(batch.size())};
+  Usage add{.step_batches = 1, .step_rows = static_cast<int64_t>(batch.size()), .step_contexts = static_cast<int64_t>(contexts.size())};
   try {
-    NavigatorState s{torch::cat(h), torch::cat(c), torch::cat(ctx), torch::cat(mask)};
-    const torch::Tensor logits = model_->Step(s, torch::tensor(prev, torch::kInt64), torch::cat(feature));
-    for (size_t i = 0; i < batch.size(); ++i) {
-      const int64_t k = static_cast<int64_t>(i);
-      out_h[i] = s.h.slice(0, k, k + 1).clone();
-      out_c[i] = s.c.slice(0, k, k + 1).clone();
-      out_logits[i] = logits.slice(0, k, k + 1).clone();
-    }
+    torch::Tensor hs = torch::cat(h), cs = torch::cat(c);
+    const torch::Tensor logits =
+        model_->StepShared(hs, cs, torch::tensor(prev, torch::kInt64), torch::cat(feature), contexts, context_of);
+    // Each row's view of the batch's outputs (rows of a contiguous tensor: contiguous themselves).
+    out_h = hs.split(1);
+    out_c = cs.split(1);
+    out_logits = logits.split(1);
   } catch (const std::exception& e) {
     error = ErrorText(e);
   }

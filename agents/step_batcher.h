@@ -48,6 +48,7 @@ class StepBatcher {
   // time steps (each batch runs as many as its longest history has tokens).
   struct Usage {
     int64_t encode_batches = 0, encode_rows = 0, encode_time_steps = 0, step_batches = 0, step_rows = 0;
+    int64_t step_contexts = 0;  // distinct dialogue contexts in the step batches (summed)
     double encode_seconds = 0, step_seconds = 0;
     Usage& operator+=(const Usage& o) {
       encode_batches += o.encode_batches;
@@ -55,6 +56,7 @@ class StepBatcher {
       encode_time_steps += o.encode_time_steps;
       step_batches += o.step_batches;
       step_rows += o.step_rows;
+      step_contexts += o.step_contexts;
       encode_seconds += o.encode_seconds;
       step_seconds += o.step_seconds;
       return *this;
