@@ -346,6 +346,11 @@ absl::StatusOr<std::vector<GameLosses>> RmmTrainer::BatchLosses(const std::vecto
     l.reward = record.score().goal_progress();
     l.ce = l.actor = l.critic = torch::zeros({});
   }
+  // The row seeds are this pass's only (the navigator's dropout draws from its generator after it).
+  struct ClearRowSeeds {
+    Navigator& navigator;
+    ~ClearRowSeeds() { navigator->SetRowSeeds({}); }
+  } clear_row_seeds{navigator_};
   if (R > 0) {
     // Every game's histories encoded at once, then every game's chains stepped at once; each row's
     // dropout masks from its game's seed (NavigatorImpl::SetRowSeeds), so the batch changes nothing.
@@ -460,7 +465,6 @@ absl::StatusOr<std::vector<GameLosses>> RmmTrainer::BatchLosses(const std::vecto
     navigator_->SetRowSeeds(std::move(segment_seeds));
     const torch::Tensor queries = all_h.index_select(0, torch::tensor(query, torch::kInt64)).reshape({S, J, -1});
     const torch::Tensor logits = navigator_->Attend(queries, encoded.ctx, encoded.mask).masked_fill(forward_mask, -1e9f);
-    navigator_->SetRowSeeds({});
     const torch::Tensor log_p = torch::log_softmax(logits, 2).reshape({S * J, kNavActions});
     const torch::Tensor CE = F::nll_loss(log_p, torch::tensor(teacher, torch::kInt64),
                                          F::NLLLossFuncOptions().ignore_index(-100).reduction(torch::kNone))

@@ -180,9 +180,10 @@ void StepBatcher::RunSteps(std::vector<Row*> batch) {
     torch::Tensor hs = torch::cat(h), cs = torch::cat(c);
     const torch::Tensor logits =
         model_->StepShared(hs, cs, torch::tensor(prev, torch::kInt64), torch::cat(feature), contexts, context_of);
-    // Each row's view of the batch's outputs (rows of a contiguous tensor: contiguous themselves).
-    out_h = hs.split(1);
-    out_c = cs.split(1);
+    // Each row's state its own copy (a state outlives the batch: a view would keep all its rows alive);
+    // the logits are read once, a view will do.
+    for (const torch::Tensor& row : hs.split(1)) out_h.push_back(row.clone());
+    for (const torch::Tensor& row : cs.split(1)) out_c.push_back(row.clone());
     out_logits = logits.split(1);
   } catch (const std::exception& e) {
     error = ErrorText(e);
