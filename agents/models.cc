@@ -2,6 +2,8 @@
 
 #include <map>
 
+#include "simulator/splitmix.h"
+
 namespace navchat::agents {
 
 namespace F = torch::nn::functional;
@@ -20,6 +22,13 @@ std::tuple<torch::Tensor, torch::Tensor> SoftDotAttentionImpl::forward(const tor
   const torch::Tensor a = torch::softmax(scores, 1);
   const torch::Tensor c = torch::bmm(a.unsqueeze(1), ctx).squeeze(1);  // [B, ctx_dim]
   return {torch::tanh(linear_out(torch::cat({c, h}, 1))), a};
+}
+
+torch::Tensor SoftDotAttentionImpl::Steps(const torch::Tensor& h, const torch::Tensor& ctx, const torch::Tensor& mask) {
+  torch::Tensor scores = torch::bmm(linear_in(h), ctx.transpose(1, 2));  // [B, J, L]
+  scores = scores.masked_fill(mask.unsqueeze(1), -std::numeric_limits<float>::infinity());
+  const torch::Tensor c = torch::bmm(torch::softmax(scores, 2), ctx);    // [B, J, ctx_dim]
+  return torch::tanh(linear_out(torch::cat({c, h}, 2)));
 }
 
 NavigatorImpl::NavigatorImpl(const ModelSizes& s) : sizes(s) {
@@ -197,11 +206,8 @@ NavigatorState NavigatorImpl::StartDecoder(const torch::Tensor& ctx, const torch
 }
 
 torch::Tensor NavigatorImpl::Step(NavigatorState& state, const torch::Tensor& prev_action, const torch::Tensor& feature) {
-  const torch::Tensor x = Drop(torch::cat({action_embedding(prev_action), feature}, 1));
-  auto [h, c] = decoder(x, std::make_tuple(state.h, state.c));
-  state.h = h;
-  state.c = c;
-  auto [h_tilde, unused] = attention(Drop(h), state.ctx, state.mask);
+  Recur(state.h, state.c, prev_action, feature);
+  auto [h_tilde, unused] = attention(Drop(state.h), state.ctx, state.mask);
   return decoder_out(h_tilde);
 }
 
@@ -209,8 +215,7 @@ torch::Tensor NavigatorImpl::StepShared(torch::Tensor& h, torch::Tensor& c, cons
                                         const torch::Tensor& feature, const std::vector<NavigatorState>& contexts,
                                         const std::vector<int64_t>& context_of) {
   const int64_t B = h.size(0), H = sizes.hidden;
-  const torch::Tensor x = Drop(torch::cat({action_embedding(prev_action), feature}, 1));
-  std::tie(h, c) = decoder(x, std::make_tuple(h, c));
+  Recur(h, c, prev_action, feature);
   const torch::Tensor hd = Drop(h);
   const torch::Tensor q = attention->linear_in(hd);  // [B, hidden]
   std::vector<std::vector<int64_t>> rows(contexts.size());
@@ -239,11 +244,7 @@ void NavigatorImpl::Recur(torch::Tensor& h, torch::Tensor& c, const torch::Tenso
 }
 
 torch::Tensor NavigatorImpl::Attend(const torch::Tensor& queries, const torch::Tensor& ctx, const torch::Tensor& mask) {
-  const torch::Tensor hd = Drop(queries);                                   // [S, J, hidden]
-  torch::Tensor scores = torch::bmm(attention->linear_in(hd), ctx.transpose(1, 2));  // [S, J, L]
-  scores = scores.masked_fill(mask.unsqueeze(1), -std::numeric_limits<float>::infinity());
-  const torch::Tensor mixed = torch::bmm(torch::softmax(scores, 2), ctx);   // [S, J, hidden]
-  return decoder_out(torch::tanh(attention->linear_out(torch::cat({mixed, hd}, 2))));
+  return decoder_out(attention->Steps(Drop(queries), ctx, mask));
 }
 
 torch::Tensor NavigatorImpl::Critic(const torch::Tensor& h) {
@@ -263,16 +264,10 @@ torch::Tensor NavigatorImpl::Drop(const torch::Tensor& x) {
   float* m = mask.data_ptr<float>();
   const uint64_t call = drop_calls_++;
   for (int64_t r = 0; r < rows; ++r) {
-    // splitmix64 from (seed, call): each row's elements in order, so a longer row (a batch padded
-    // further) begins with the same mask.
-    uint64_t state = row_seeds_[static_cast<size_t>(r)] ^ ((call + 1) * 0xD1B54A32D192ED03ULL);
-    for (int64_t i = 0; i < per; ++i) {
-      uint64_t z = (state += 0x9E3779B97F4A7C15ULL);
-      z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
-      z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
-      z ^= z >> 31;
-      m[r * per + i] = static_cast<float>(z >> 40) * 0x1.0p-24f < keep ? scale : 0.0f;
-    }
+    // From (seed, call), each row's elements in order, so a longer row (a batch padded further)
+    // begins with the same mask.
+    sim::SplitMix64 gen(row_seeds_[static_cast<size_t>(r)] ^ ((call + 1) * 0xD1B54A32D192ED03ULL));
+    for (int64_t i = 0; i < per; ++i) m[r * per + i] = static_cast<float>(gen.Next() >> 40) * 0x1.0p-24f < keep ? scale : 0.0f;
   }
   return x * mask;
 }
@@ -310,13 +305,7 @@ torch::Tensor SpeakerImpl::Decode(const torch::Tensor& words, const torch::Tenso
   const int64_t B = words.size(0), W = words.size(1);
   auto [h, hc] = decoder->forward(dropout(embedding(words)));  // h0 = c0 = 0
   h = dropout(h);  // [B, W, hidden]
-  // SoftDotAttention at every position at once: all of a row's words against its context in one
-  // batched product (not a copy of the context for every word, nor a matrix-vector product each).
-  torch::Tensor scores = torch::bmm(decoder_attention->linear_in(h), ctx.transpose(1, 2));  // [B, W, T]
-  scores = scores.masked_fill(mask.unsqueeze(1), -std::numeric_limits<float>::infinity());
-  const torch::Tensor mixed = torch::bmm(torch::softmax(scores, 2), ctx);                   // [B, W, hidden]
-  const torch::Tensor att = torch::tanh(decoder_attention->linear_out(torch::cat({mixed, h}, 2)));
-  return projection(dropout(att)).reshape({B, W, sizes.vocab});
+  return projection(dropout(decoder_attention->Steps(h, ctx, mask))).reshape({B, W, sizes.vocab});
 }
 
 torch::Tensor SpeakerImpl::DecodeStep(const torch::Tensor& word, std::tuple<torch::Tensor, torch::Tensor>& hc,

@@ -30,6 +30,10 @@ struct SoftDotAttentionImpl : torch::nn::Module {
   // h [B, dim], ctx [B, L, ctx_dim], mask [B, L] true where padded (may be undefined).
   std::tuple<torch::Tensor, torch::Tensor> forward(const torch::Tensor& h, const torch::Tensor& ctx,
                                                    const torch::Tensor& mask = {});
+  // J queries a row at once: h [B, J, dim] against ctx [B, L, ctx_dim] with mask [B, L] (true where
+  // padded): h~ [B, J, dim], one batched product (not B·J matrix-vector products, nor a copy of the
+  // context a query).
+  torch::Tensor Steps(const torch::Tensor& h, const torch::Tensor& ctx, const torch::Tensor& mask);
   torch::nn::Linear linear_in{nullptr}, linear_out{nullptr};
 };
 TORCH_MODULE(SoftDotAttention);

@@ -444,14 +444,17 @@ absl::StatusOr<std::vector<GameLosses>> RmmTrainer::BatchLosses(const std::vecto
       for (const Segment& seg : G.segments) J = std::max(J, seg.to - seg.from);
     }
     std::vector<int64_t> query(S * J, none), teacher(S * J, -100), taken(S * J, 0);
+    std::vector<std::vector<int64_t>> lp_of(games.size());  // (game, t) -> its query (segment row * J + step in it)
     torch::Tensor forward_mask = torch::zeros({S, J, kNavActions}, torch::kBool);
-    for (const Game& G : games) {
+    for (size_t g = 0; g < games.size(); ++g) {
+      const Game& G = games[g];
       for (size_t si = 0; si < G.segments.size(); ++si) {
         const Segment& seg = G.segments[si];
         const int64_t srow = G.first_segment + static_cast<int64_t>(si);
         for (int t = seg.from; t < seg.to; ++t) {
           const int64_t q = srow * J + (t - seg.from);
-          query[q] = at_of[static_cast<size_t>(&G - games.data())][t];
+          lp_of[g].push_back(q);
+          query[q] = at_of[g][t];
           teacher[q] = static_cast<int64_t>(TeacherAction(G.states[t], G.ep->goal.end_viewpoints, m.to_goal[G.index]));
           taken[q] = static_cast<int64_t>(G.actions[t]);
           if (G.states[t].Navigable().empty()) forward_mask[srow][t - seg.from][static_cast<int>(sim::Action::kForward)] = true;
@@ -470,28 +473,17 @@ absl::StatusOr<std::vector<GameLosses>> RmmTrainer::BatchLosses(const std::vecto
                                          F::NLLLossFuncOptions().ignore_index(-100).reduction(torch::kNone))
                                  .reshape({S, J});
     const torch::Tensor chosen = log_p.gather(1, torch::tensor(taken, torch::kInt64).unsqueeze(1)).squeeze(1);
-    // (game, t) -> its entry of `chosen` (segment row * J + step in the segment).
-    std::vector<std::vector<int64_t>> lp_of(games.size());
-    for (size_t g = 0; g < games.size(); ++g) {
-      const Game& G = games[g];
-      for (size_t si = 0; si < G.segments.size(); ++si) {
-        for (int t = G.segments[si].from; t < G.segments[si].to; ++t) {
-          lp_of[g].push_back((G.first_segment + static_cast<int64_t>(si)) * J + (t - G.segments[si].from));
-        }
-      }
-    }
-    const int k_steps = o_.td_steps;
     for (size_t g = 0; g < games.size(); ++g) {
       const Game& G = games[g];
       GameLosses& l = out[g];
       const int T = G.T;
       if (T == 0) continue;
       l.ce = CE.slice(0, G.first_segment, G.first_segment + static_cast<int64_t>(G.segments.size())).sum();
-      const std::vector<int64_t> lp_at(at_of[g].begin(), at_of[g].begin() + T);
       const torch::Tensor lp = chosen.index_select(0, torch::tensor(lp_of[g], torch::kInt64));  // [T]
       // V(I_t) for t = 0..T: V = 0 after a stop, the critic's value of the state reached otherwise.
-      torch::Tensor v = V.index_select(0, torch::tensor(lp_at, torch::kInt64));
-      v = torch::cat({v, G.stopped ? torch::zeros({1}) : V.index_select(0, torch::tensor({at_of[g][T]}, torch::kInt64))});
+      const std::vector<int64_t> v_at(at_of[g].begin(), at_of[g].begin() + (G.stopped ? T : T + 1));
+      torch::Tensor v = V.index_select(0, torch::tensor(v_at, torch::kInt64));
+      if (G.stopped) v = torch::cat({v, torch::zeros({1})});
       {
         const torch::Tensor lp_cpu = lp.detach().contiguous();
         l.log_probs.assign(lp_cpu.data_ptr<float>(), lp_cpu.data_ptr<float>() + T);
@@ -507,7 +499,7 @@ absl::StatusOr<std::vector<GameLosses>> RmmTrainer::BatchLosses(const std::vecto
       }
       // k-step advantages (the paper's "k-step TD error"): A_t = r_{t+1} + ... + r_{t+k} + V(I_{t+k}) − V(I_t),
       // cut at the game's end; k = 1 is the one-step form.
-      const int k = k_steps > 0 ? k_steps : T;
+      const int k = o_.td_steps > 0 ? o_.td_steps : T;
       std::vector<float> returns(T);
       std::vector<int64_t> ends(T);
       for (int t = 0; t < T; ++t) {

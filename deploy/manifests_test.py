@@ -166,6 +166,18 @@ def origins(kustomization_dir, repo):
     return out
 
 
+def dns_target(checks, c, flag, prefix=""):
+    """c's `flag` as (host, port) when it is dns:///HOST:PORT; (None, None) when unset, or (after a failed
+    check) when it is something else."""
+    target = c.flag(flag)
+    if not target:
+        return None, None
+    m = re.fullmatch(r"dns:///([^:/]+):(\d+)", target)
+    if not checks.check(m, c.where, f"{prefix}{flag}={target}: expected dns:///NAME:PORT"):
+        return None, None
+    return m.groups()
+
+
 def pod_template(obj):
     spec = obj.get("spec", {})
     if obj["kind"] == "Pod":
@@ -255,13 +267,10 @@ def check_k8s_wiring(checks, containers, docs, secret_data):
                     checks.check(str(port) == health, c.where,
                                  f"container {c.name}: {p} must be a gRPC probe on the health port {health} (is {c.probes.get(p)})")
         for flag, (ca_flag, cert_flag) in CLIENT_TLS.get(c.program, {}).items():
+            host, port = dns_target(checks, c, flag, f"container {c.name}: ")
+            if host is None:
+                continue
             target = c.flag(flag)
-            if not target:
-                continue
-            m = re.fullmatch(r"dns:///([^:/]+):(\d+)", target)
-            if not checks.check(m, c.where, f"container {c.name}: {flag}={target}: expected dns:///SERVICE:PORT"):
-                continue
-            host, port = m.groups()
             svc = services.get(host.split(".")[0])
             if not checks.check(svc, c.where, f"container {c.name}: {flag}={target}: no Service {host}"):
                 continue
@@ -382,13 +391,10 @@ def check_compose(checks, containers, prometheus):
             elif v.startswith("/") and not v.startswith(IMAGE_PATHS):
                 checks.check(any(v.startswith(m + "/") or v == m for m in c.mounts), c.where, f"{a}: nothing is mounted there")
         for flag, (ca_flag, cert_flag) in CLIENT_TLS.get(c.program, {}).items():
+            host, port = dns_target(checks, c, flag)
+            if host is None:
+                continue
             target = c.flag(flag)
-            if not target:
-                continue
-            m = re.fullmatch(r"dns:///([^:/]+):(\d+)", target)
-            if not checks.check(m, c.where, f"{flag}={target}: expected dns:///NAME:PORT"):
-                continue
-            host, port = m.groups()
             pods = [b for b in containers if host in b.names and b.program in SERVERS]
             if not checks.check(pods, c.where, f"{flag}={target}: no server is named or aliased {host}"):
                 continue

@@ -13,6 +13,7 @@
 #include "rpc/status.h"
 #include "absl/time/clock.h"
 #include "engine/options.h"
+#include "simulator/splitmix.h"
 
 namespace navchat::engine {
 namespace {
@@ -52,14 +53,8 @@ double Value(v1::BranchRule rule, const std::vector<double>& log_probs) {
 
 uint64_t MixSeed(uint64_t seed, std::initializer_list<uint64_t> parts) {
   // splitmix64 over the parts, so nearby coordinates give unrelated seeds.
-  uint64_t x = seed;
-  auto mix = [](uint64_t z) {
-    z += 0x9e3779b97f4a7c15ULL;
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-    return z ^ (z >> 31);
-  };
-  x = mix(x);
+  const auto mix = sim::SplitMix;
+  uint64_t x = mix(seed);
   for (uint64_t p : parts) x = mix(x ^ mix(p + 1));
   return x;
 }

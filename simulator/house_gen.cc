@@ -9,28 +9,23 @@
 #include "nlohmann/json.hpp"
 #include "simulator/episode_gen.h"
 #include "simulator/metrics.h"
+#include "simulator/splitmix.h"
 #include "simulator/status_macros.h"
 
 namespace navchat::sim {
 namespace {
 
-// splitmix64: specified to the bit, unlike the standard distributions, so worlds are the same on
-// every platform.
+// splitmix64 (simulator/splitmix.h), so worlds are the same on every platform.
 class Rng {
  public:
-  explicit Rng(uint64_t seed) : state_(seed) {}
-  uint64_t Next() {
-    uint64_t z = (state_ += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    return z ^ (z >> 31);
-  }
+  explicit Rng(uint64_t seed) : gen_(seed) {}
+  uint64_t Next() { return gen_.Next(); }
   double Uniform(double lo, double hi) { return lo + (hi - lo) * static_cast<double>(Next() >> 11) * 0x1.0p-53; }
   bool Chance(double p) { return Uniform(0, 1) < p; }
   int Int(int n) { return static_cast<int>(Next() % static_cast<uint64_t>(n)); }
 
  private:
-  uint64_t state_;
+  SplitMix64 gen_;
 };
 
 uint64_t Mix(uint64_t a, uint64_t b) { return Rng(a * 0x100000001B3ull ^ (b + 0x632BE59BD9B4E019ull)).Next(); }

@@ -7,7 +7,6 @@ probable sequence; the guide killed mid-evaluation and
 restarted loses no episode; --resume after a killed run gives the same results files as an
 uninterrupted run; replay reproduces a game; a navigator credential cannot obtain scores; navchat up
 stops everything on Ctrl-C."""
-import argparse
 import json
 import os
 import shutil
@@ -21,11 +20,7 @@ import time
 sys.path.insert(0, os.path.dirname(__file__))
 import navchat_py  # noqa: E402
 
-ap = argparse.ArgumentParser()
-ap.add_argument("--bin", required=True, help="the build folder")
-ap.add_argument("--proto-dir", required=True)
-args = ap.parse_args()
-pb, rpc, apb, arpc = navchat_py.build_stubs(args.proto_dir, agents=True)
+args, pb, rpc, apb, arpc = navchat_py.stack_setup()
 import grpc  # noqa: E402
 
 B = args.bin
@@ -37,12 +32,7 @@ checks = navchat_py.Checks()
 procs = []
 
 
-def free_port():
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+free_port = navchat_py.free_port
 
 
 def serve(binary, *a, log=None):

@@ -33,6 +33,16 @@ def setup():
     return (args, *build_stubs(args.proto_dir))
 
 
+def stack_setup():
+    """The preamble of the tests that run the whole stack (e2e, mtls, replicas): parses --bin (the build
+    folder) and --proto-dir; returns (args, simulator_pb2, simulator_pb2_grpc, agents_pb2, agents_pb2_grpc)."""
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--bin", required=True, help="the build folder")
+    ap.add_argument("--proto-dir", required=True)
+    args = ap.parse_args()
+    return (args, *build_stubs(args.proto_dir, agents=True))
+
+
 class Sim:
     """A navchat-sim process; `info` is the JSON line it prints once serving."""
 

@@ -10,7 +10,6 @@ error; a shard spec and a state of another session are refused by name.
 
 usage: /usr/bin/python3 replicas_test.py --bin BUILD --proto-dir proto
 """
-import argparse
 import json
 import os
 import signal
@@ -23,11 +22,7 @@ import urllib.request
 sys.path.insert(0, os.path.dirname(__file__))
 import navchat_py  # noqa: E402
 
-ap = argparse.ArgumentParser()
-ap.add_argument("--bin", required=True, help="the build folder")
-ap.add_argument("--proto-dir", required=True)
-args = ap.parse_args()
-pb, rpc, apb, arpc = navchat_py.build_stubs(args.proto_dir, agents=True)
+args, pb, rpc, apb, arpc = navchat_py.stack_setup()
 import grpc  # noqa: E402
 
 B = args.bin
