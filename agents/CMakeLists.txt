@@ -3,7 +3,7 @@ find_package(Torch REQUIRED GLOBAL)  # GLOBAL: bench/ links the agents too
 
 
 # Without torch: tokenizer and teacher.
-add_library(navchat_agents_core tokenizer.cc teacher.cc)
+add_library(navchat_agents_core tokenizer.cc teacher.cc blas.cc)
 add_library(navchat::agents_core ALIAS navchat_agents_core)
 target_link_libraries(navchat_agents_core PUBLIC navchat::simulator)
 

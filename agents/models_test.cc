@@ -232,6 +232,35 @@ TEST(ModelsTest, TheGuideSeesWhereTheNavigatorFacesBeforeThePath) {
   EXPECT_EQ(ParseAnswerViews("heading").status().code(), absl::StatusCode::kInvalidArgument);
 }
 
+// Generation in eval mode encodes the shared views once and reads the prefix in one LSTM pass: the
+// same decodes as every row through the encoder and the prefix word by word.
+TEST(ModelsTest, SpeakerRowsShareTheirEncodingAndPrefix) {
+  torch::manual_seed(3);
+  Speaker model(F().Sizes());
+  model->eval();
+  const int64_t D = F().Sizes().feature;
+  std::vector<std::vector<float>> img, can;
+  for (int t = 0; t < 5; ++t) {
+    const torch::Tensor a = torch::rand({D}), b = torch::rand({D});
+    img.emplace_back(a.data_ptr<float>(), a.data_ptr<float>() + D);
+    can.emplace_back(b.data_ptr<float>(), b.data_ptr<float>() + D);
+  }
+  const std::vector<int64_t> prefix = {3, 7, 11, 5, 9, 4, 12, 6};
+  for (const auto& [n, temperature] : std::vector<std::pair<int, double>>{{1, 0.0}, {3, 0.0}, {3, 0.6}, {9, 1.0}}) {
+    torch::Generator r1 = at::detail::createCPUGenerator(11), r2 = at::detail::createCPUGenerator(11);
+    const auto shared = SpeakerGenerate(model, img, can, prefix, n, temperature, 12, &r1, temperature > 0);
+    const auto rows = SpeakerGenerate(model, img, can, prefix, n, temperature, 12, &r2, temperature > 0, /*per_row=*/true);
+    ASSERT_EQ(shared.size(), static_cast<size_t>(n));
+    ASSERT_EQ(rows.size(), static_cast<size_t>(n));
+    for (int k = 0; k < n; ++k) {
+      EXPECT_EQ(shared[k].words, rows[k].words) << "n " << n << ", temperature " << temperature << ", row " << k;
+      EXPECT_NEAR(shared[k].log_prob, rows[k].log_prob, 1e-4) << "n " << n << ", row " << k;
+      EXPECT_FALSE(rows[k].words.empty());
+    }
+  }
+  EXPECT_THROW(SpeakerGenerate(model, img, can, {}, 1, 0.0, 12), std::invalid_argument);
+}
+
 TEST(ModelsTest, TheSpeakerLearnsAnswersAndDecodesGreedilyAndBySampling) {
   auto examples = SpeakerExamples(F().episodes, *F().world, *F().features, F().vocab, AnswerViews::kNavigatorThenPath);
   ASSERT_TRUE(examples.ok()) << examples.status();

@@ -14,6 +14,7 @@
 #include "rpc/serve.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "agents/blas.h"
 #include "agents/distributed.h"
 #include "agents/models.h"
 #include "agents/rmm.h"
@@ -533,6 +534,7 @@ int main(int argc, char** argv) {
   da->add_option("--log-every", da_flags.log_every)->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   if (navchat::rpc::CheckFlagsOnly("navchat-train")) return 0;
+  std::cerr << "navchat-train: BLAS: " << agents::BlasDescription() << '\n';
   if (*rmm) {
     rf.options.game.set_max_actions(max_actions);
     rf.options.game.set_ask_every(ask_every);

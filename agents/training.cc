@@ -5,6 +5,7 @@
 #include <fstream>
 #include <numeric>
 #include <random>
+#include <stdexcept>
 
 #include "absl/strings/str_cat.h"
 #include "agents/registry.h"
@@ -372,21 +373,34 @@ torch::Tensor SpeakerLogProbs(Speaker& model, const std::vector<const SpeakerExa
 std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vector<float>>& img,
                                      const std::vector<std::vector<float>>& can, const std::vector<int64_t>& prefix,
                                      int n, double temperature, int max_words, torch::Generator* rng,
-                                     bool first_greedy) {
+                                     bool first_greedy, bool per_row) {
   torch::NoGradGuard no_grad;
+  if (prefix.empty()) throw std::invalid_argument("SpeakerGenerate: an empty prefix");
+  per_row = per_row || model->is_training();
   SpeakerExample e{img, can, {}, 0, false};
-  const std::vector<const SpeakerExample*> one(static_cast<size_t>(n), &e);
-  SpeakerBatch p = Pack(one, model->sizes.feature);
+  const std::vector<const SpeakerExample*> rows(per_row ? static_cast<size_t>(n) : 1, &e);
+  SpeakerBatch p = Pack(rows, model->sizes.feature);
   auto [ctx, mask] = model->Encode(p.img, p.can, p.lengths);
   std::tuple<torch::Tensor, torch::Tensor> hc;
   torch::Tensor logits;
-  for (int64_t w : prefix) logits = model->DecodeStep(torch::full({n}, w, torch::kInt64), hc, ctx, mask);
+  if (per_row) {
+    for (int64_t w : prefix) logits = model->DecodeStep(torch::full({n}, w, torch::kInt64), hc, ctx, mask);
+  } else {
+    // The prefix's LSTM in one pass; the last word's output attends, as DecodeStep's would.
+    const torch::Tensor words = torch::tensor(prefix, torch::kInt64).unsqueeze(0);
+    auto [out, state] = model->decoder->forward(model->embedding(words));  // h0 = c0 = 0, as DecodeStep's first
+    auto [att, unused] = model->decoder_attention(out.select(1, out.size(1) - 1), ctx, mask);
+    logits = model->projection(att).expand({n, -1}).contiguous();
+    hc = {std::get<0>(state).expand({1, n, -1}).contiguous(), std::get<1>(state).expand({1, n, -1}).contiguous()};
+    ctx = ctx.expand({n, -1, -1}).contiguous();
+    mask = mask.expand({n, -1}).contiguous();
+  }
   std::vector<Decoded> out(n);
   std::vector<bool> done(n, false);
   for (int step = 0; step < max_words; ++step) {
     logits.index_put_({torch::indexing::Slice(), kPad}, -1e9f);
     logits.index_put_({torch::indexing::Slice(), kUnk}, -1e9f);
-    const torch::Tensor log_p = torch::log_softmax(logits, 1);
+    const torch::Tensor log_p = torch::log_softmax(logits, 1).contiguous();
     torch::Tensor word;
     if (temperature <= 0) {
       word = logits.argmax(1);
@@ -395,11 +409,13 @@ std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vect
       word = rng != nullptr ? torch::multinomial(probs, 1, false, *rng).squeeze(1) : torch::multinomial(probs, 1).squeeze(1);
       if (first_greedy) word[0] = logits[0].argmax();
     }
+    word = word.contiguous();
     const auto* w = word.data_ptr<int64_t>();
+    const auto lp = log_p.accessor<float, 2>();
     bool all = true;
     for (int k = 0; k < n; ++k) {
       if (done[k]) continue;
-      out[k].log_prob += log_p[k][w[k]].item<double>();
+      out[k].log_prob += lp[k][w[k]];
       if (w[k] == kEos) {
         done[k] = true;
       } else {

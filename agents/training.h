@@ -104,10 +104,15 @@ struct Decoded {
 };
 // n decodes of one context, as one batch: greedy when temperature <= 0, else sampled at that
 // temperature — all of them, or with `first_greedy` all but the first, which is the greedy decode.
+// The n rows share their views and prefix (non-empty): in eval mode (no dropout) both are encoded
+// once, the prefix in one pass of the decoder's LSTM (its words' attention and vocabulary projection are
+// not needed: only the last one's are read), then the rows go on from there; `per_row` runs every row
+// through the encoder and the prefix word by word instead (training mode always does, each row's
+// dropout its own): the same decodes (ModelsTest.SpeakerRowsShareTheirEncodingAndPrefix).
 std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vector<float>>& img,
                                      const std::vector<std::vector<float>>& can, const std::vector<int64_t>& prefix,
                                      int n, double temperature, int max_words, torch::Generator* rng = nullptr,
-                                     bool first_greedy = false);
+                                     bool first_greedy = false, bool per_row = false);
 
 // Corpus BLEU-4 (as `navchat bleu`) of the speaker's greedy questions and answers against the
 // examples' own (each from its context: the questioner's view; the guide's path and the question said).

@@ -1,6 +1,7 @@
 // The learned agents' speed on this CPU (LibTorch 1.13): a navigator decoder step at batch 1 and 32,
 // the speaker generating 20 tokens at batch 1 and 9, and pretraining examples per second, each beside
 // a baseline from the same run (one Linear(512, 512) forward at the same batch).
+#include "agents/blas.h"
 #include "agents/models.h"
 #include "agents/training.h"
 #include "benchmark/benchmark.h"
@@ -82,6 +83,24 @@ void BM_SpeakerTwentyTokens(benchmark::State& state) {
 }
 BENCHMARK(BM_SpeakerTwentyTokens)->Arg(1)->Arg(9)->Unit(benchmark::kMillisecond);
 
+// A learned guide's answer as RMM plays it: n = 3 decodes (the greedy one and two samples at 0.6) of 6
+// views after a 16-word prefix (target and question), up to 20 words; arg 1: every row through the
+// encoder and the prefix word by word (the baseline), arg 0: both shared (SpeakerGenerate's eval path).
+void BM_SpeakerGenerateAnswer(benchmark::State& state) {
+  ModelSizes sizes;
+  sizes.feature = kFeature;
+  torch::manual_seed(1);
+  Speaker model(sizes);
+  model->eval();
+  std::vector<std::vector<float>> img(6, std::vector<float>(kFeature, 0.5f)), can = img;
+  const std::vector<int64_t> prefix(16, 7);
+  for (auto _ : state) {
+    torch::Generator rng = at::detail::createCPUGenerator(1);
+    benchmark::DoNotOptimize(SpeakerGenerate(model, img, can, prefix, 3, 0.6, 20, &rng, true, state.range(0) == 1));
+  }
+}
+BENCHMARK(BM_SpeakerGenerateAnswer)->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond);
+
 struct Data {
   sim::GeneratedWorld gen = sim::GenerateWorld({.houses = 6, .seed = 11}).value();
   std::shared_ptr<const sim::World> world = sim::LoadWorldFromFiles(gen.files).value();
@@ -158,4 +177,12 @@ BENCHMARK(BM_SpeakerPretrainingIteration)->Unit(benchmark::kMillisecond)->MinTim
 }  // namespace
 }  // namespace navchat::agents
 
-BENCHMARK_MAIN();
+// BENCHMARK_MAIN, with the BLAS kernels in the context.
+int main(int argc, char** argv) {
+  benchmark::AddCustomContext("blas", navchat::agents::BlasDescription());
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

@@ -17,7 +17,7 @@ run() {  # run BRANCHES
   "$NAVCHAT" train rmm --data "$T/real3" --navigator "$T/ckpt/nav-$CONDITION" --speaker "$T/ckpt/speaker" \
     --speaker-episodes "$T/real3/ndh/val_seen_train.json" --branches "$1" --batch "$BATCH" --iterations "$ITERS" \
     --val-every 0 --out "$OUT/n$1" 2> "$OUT/n$1.log" > /dev/null
-  grep "play:" "$OUT/n$1.log" | sed "s/^navchat-train:/[N=$1]/" >&2
+  grep "BLAS\|play:" "$OUT/n$1.log" | sed "s/^navchat-train:/[N=$1]/" >&2
   /usr/bin/python3 - "$OUT/n$1/progress.jsonl" "$1" <<'PY'
 import json, sys
 rows = [json.loads(l) for l in open(sys.argv[1])]

@@ -10,6 +10,7 @@
 
 #include "CLI/CLI.hpp"
 #include "absl/strings/str_cat.h"
+#include "agents/blas.h"
 #include "agents/service/agent_service.h"
 #include "rpc/channel.h"
 #include "rpc/flags.h"
@@ -128,7 +129,8 @@ int main(int argc, char** argv) {
   if (navigator_agent != nullptr && (*server)->metrics() != nullptr) {
     (*server)->metrics()->AddText([navigator_agent] { return navigator_agent->MetricsText(); });
   }
-  spdlog::info("{} '{}' on port {}, simulator {}", NAVCHAT_AGENT_ROLE, policy, (*server)->port(), sim_address);
+  spdlog::info("{} '{}' on port {}, simulator {}; BLAS: {}", NAVCHAT_AGENT_ROLE, policy, (*server)->port(), sim_address,
+               agents::BlasDescription());
   navchat::rpc::ServeUntilSignalled(server->get(), listen.address, stop.options());
   if (const std::string usage = navigator_agent ? navigator_agent->Usage() : ""; !usage.empty()) spdlog::info("{}", usage);
   return 0;
