@@ -14,7 +14,7 @@ add_custom_target(navchat_build_info
           -DOUT=${CMAKE_CURRENT_BINARY_DIR}/build_info.cc -P ${CMAKE_CURRENT_SOURCE_DIR}/build_info.cmake
   BYPRODUCTS ${CMAKE_CURRENT_BINARY_DIR}/build_info.cc
   COMMENT "build_info.cc: the commit")
-add_library(navchat_agents distributed.cc models.cc registry.cc rmm.cc step_batcher.cc training.cc local_agents.cc rollout.cc
+add_library(navchat_agents distributed.cc models.cc registry.cc rmm.cc speaker_batcher.cc step_batcher.cc training.cc local_agents.cc rollout.cc
   ${CMAKE_CURRENT_BINARY_DIR}/build_info.cc)
 add_library(navchat::agents ALIAS navchat_agents)
 add_dependencies(navchat_agents navchat_build_info)

@@ -7,6 +7,7 @@
 
 #include "agents/models.h"
 #include "agents/registry.h"
+#include "agents/speaker_batcher.h"
 #include "agents/training.h"
 
 namespace navchat::agents {
@@ -17,9 +18,11 @@ namespace navchat::agents {
 std::unique_ptr<NavigatorAgent> MakeLearnedNavigator(Navigator model, std::shared_ptr<const Vocab> vocab, History history,
                                                      std::shared_ptr<const sim::FeatureStore> features, bool afresh,
                                                      int max_batch = 0, int history_cache = 0, int batch_workers = 1);
-// A learned speaker over a model in memory (eval mode, greedy first, the rest sampled).
+// A learned speaker over a model in memory (eval mode, greedy first, the rest sampled); with a
+// `batcher` (of the same model), its words' decoder steps batched with those of every concurrent call
+// through it, its own and other agents' (the RMM trainer's questioner and guide share one).
 std::unique_ptr<SpeakerAgent> MakeLearnedSpeaker(Speaker model, Vocab vocab, std::shared_ptr<const sim::FeatureStore> features,
-                                                 AnswerViews answer_views);
+                                                 AnswerViews answer_views, std::shared_ptr<SpeakerBatcher> batcher = nullptr);
 
 }  // namespace navchat::agents
 

@@ -2,11 +2,13 @@
 // examples, save -> load giving identical outputs, and speaker decoding.
 #include <filesystem>
 #include <numbers>
+#include <thread>
 
 #include <unistd.h>
 
 #include "absl/strings/str_cat.h"
 #include "agents/models.h"
+#include "agents/speaker_batcher.h"
 #include "agents/training.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -259,6 +261,62 @@ TEST(ModelsTest, SpeakerRowsShareTheirEncodingAndPrefix) {
     }
   }
   EXPECT_THROW(SpeakerGenerate(model, img, can, {}, 1, 0.0, 12), std::invalid_argument);
+}
+
+// Concurrent calls through one speaker batcher — contexts of different lengths, different prefixes,
+// greedy and sampled — decode as each alone.
+TEST(ModelsTest, BatchedSpeakerCallsDecodeAsEachAlone) {
+  torch::manual_seed(4);
+  Speaker model(F().Sizes());
+  model->eval();
+  const int64_t D = F().Sizes().feature;
+  struct Call {
+    std::vector<std::vector<float>> img, can;
+    std::vector<int64_t> prefix;
+    int n;
+    double temperature;
+    std::vector<Decoded> alone, batched;
+  };
+  std::vector<Call> calls;
+  for (int k = 0; k < 8; ++k) {
+    Call c;
+    for (int t = 0; t < 2 + k % 4; ++t) {
+      const torch::Tensor a = torch::rand({D}), b = torch::rand({D});
+      c.img.emplace_back(a.data_ptr<float>(), a.data_ptr<float>() + D);
+      c.can.emplace_back(b.data_ptr<float>(), b.data_ptr<float>() + D);
+    }
+    for (int w = 0; w < 3 + k; ++w) c.prefix.push_back(3 + (k * 7 + w * 5) % 20);
+    c.n = k % 2 == 0 ? 3 : 1;
+    c.temperature = k % 2 == 0 ? 0.6 : 0.0;
+    calls.push_back(std::move(c));
+  }
+  auto run = [&](Call& c, SpeakerBatcher* batcher) {
+    torch::Generator rng = at::detail::createCPUGenerator(21);
+    return SpeakerGenerate(model, c.img, c.can, c.prefix, c.n, c.temperature, 15, &rng, c.n > 1, false, batcher);
+  };
+  for (Call& c : calls) c.alone = run(c, nullptr);
+  SpeakerBatcher batcher(model, 256, std::chrono::microseconds(2000));
+  std::vector<std::thread> threads;
+  for (Call& c : calls) threads.emplace_back([&] { c.batched = run(c, &batcher); });
+  for (std::thread& t : threads) t.join();
+  for (size_t k = 0; k < calls.size(); ++k) {
+    ASSERT_EQ(calls[k].batched.size(), calls[k].alone.size());
+    for (size_t r = 0; r < calls[k].alone.size(); ++r) {
+      EXPECT_EQ(calls[k].batched[r].words, calls[k].alone[r].words) << "call " << k << ", row " << r;
+      EXPECT_NEAR(calls[k].batched[r].log_prob, calls[k].alone[r].log_prob, 1e-4) << "call " << k;
+    }
+  }
+  const SpeakerBatcher::Usage u = batcher.usage();
+  EXPECT_GT(u.calls, u.batches) << "the calls' steps ran together";
+  EXPECT_EQ(u.rows, [&] {
+    int64_t steps = 0;  // a call steps all its rows once after each word of its longest (the prefix gives the first)
+    for (const Call& c : calls) {
+      size_t longest = 0;
+      for (const Decoded& d : c.alone) longest = std::max(longest, d.words.size());
+      steps += static_cast<int64_t>(longest) * c.n;
+    }
+    return steps;
+  }());
 }
 
 TEST(ModelsTest, TheSpeakerLearnsAnswersAndDecodesGreedilyAndBySampling) {

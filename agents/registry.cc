@@ -348,8 +348,13 @@ class ScriptedSpeaker final : public SpeakerAgent {
 
 class LearnedSpeaker final : public SpeakerAgent {
  public:
-  LearnedSpeaker(Speaker model, Vocab vocab, std::shared_ptr<const sim::FeatureStore> features, AnswerViews answer_views)
-      : model_(std::move(model)), vocab_(std::move(vocab)), features_(std::move(features)), answer_views_(answer_views) {
+  LearnedSpeaker(Speaker model, Vocab vocab, std::shared_ptr<const sim::FeatureStore> features, AnswerViews answer_views,
+                 std::shared_ptr<SpeakerBatcher> batcher)
+      : model_(std::move(model)),
+        vocab_(std::move(vocab)),
+        features_(std::move(features)),
+        answer_views_(answer_views),
+        batcher_(std::move(batcher)) {
     model_->eval();
   }
   std::string name() const override { return "learned"; }
@@ -373,8 +378,9 @@ class LearnedSpeaker final : public SpeakerAgent {
     // The greedy decode and the samples in one batch (one pass over the weights a word for all n).
     torch::Generator rng = at::detail::createCPUGenerator(o.seed);
     const std::vector<Decoded> out =
-        o.n > 1 ? SpeakerGenerate(model_, img, can, prefix, o.n, o.temperature, 40, &rng, /*first_greedy=*/true)
-                : SpeakerGenerate(model_, img, can, prefix, 1, 0.0, 40);
+        o.n > 1 ? SpeakerGenerate(model_, img, can, prefix, o.n, o.temperature, 40, &rng, /*first_greedy=*/true, false,
+                                  batcher_.get())
+                : SpeakerGenerate(model_, img, can, prefix, 1, 0.0, 40, nullptr, false, false, batcher_.get());
     std::vector<Utterance> result;
     for (const Decoded& d : out) {
       result.push_back({vocab_.DecodeWords(std::vector<int>(d.words.begin(), d.words.end())), d.log_prob});
@@ -385,6 +391,7 @@ class LearnedSpeaker final : public SpeakerAgent {
   Vocab vocab_;
   std::shared_ptr<const sim::FeatureStore> features_;
   AnswerViews answer_views_;
+  std::shared_ptr<SpeakerBatcher> batcher_;  // may be null
 };
 
 template <typename Model>
@@ -428,8 +435,9 @@ std::unique_ptr<NavigatorAgent> MakeLearnedNavigator(Navigator model, std::share
 }
 
 std::unique_ptr<SpeakerAgent> MakeLearnedSpeaker(Speaker model, Vocab vocab, std::shared_ptr<const sim::FeatureStore> features,
-                                                 AnswerViews answer_views) {
-  return std::make_unique<LearnedSpeaker>(std::move(model), std::move(vocab), std::move(features), answer_views);
+                                                 AnswerViews answer_views, std::shared_ptr<SpeakerBatcher> batcher) {
+  return std::make_unique<LearnedSpeaker>(std::move(model), std::move(vocab), std::move(features), answer_views,
+                                          std::move(batcher));
 }
 
 absl::StatusOr<std::unique_ptr<NavigatorAgent>> MakeNavigator(const std::string& spec,

@@ -204,10 +204,13 @@ absl::StatusOr<std::vector<v1::GameRecord>> RmmTrainer::Play(const std::vector<c
   std::unique_ptr<NavigatorAgent> agent = MakeLearnedNavigator(navigator_, impl_->vocab, o_.history, impl_->features,
                                                                impl_->afresh, o_.max_batch, o_.history_cache);
   NavigatorAgent* agent_view = agent.get();
+  // The questioner's and the guide's words, of every game and branch in flight, in batched steps.
+  auto speaker_batcher = std::make_shared<SpeakerBatcher>(speaker_);
   LocalNavigator navigator(impl_->world, std::move(agent),
-                           MakeLearnedSpeaker(speaker_, *impl_->vocab, impl_->features, impl_->answer_views),
+                           MakeLearnedSpeaker(speaker_, *impl_->vocab, impl_->features, impl_->answer_views, speaker_batcher),
                            sim.navigator, nullptr, AgentInfoFor("navigator", "rmm-trainer"));
-  LocalGuide guide(impl_->world, MakeLearnedSpeaker(speaker_, *impl_->vocab, impl_->features, impl_->answer_views),
+  LocalGuide guide(impl_->world,
+                   MakeLearnedSpeaker(speaker_, *impl_->vocab, impl_->features, impl_->answer_views, speaker_batcher),
                    sim.guide, AgentInfoFor("guide", "rmm-trainer"));
   const int n = std::max(1, options.branches()), r = options.rollouts() > 0 ? options.rollouts() : n;
   // Every branch rollout of every game at once, so the batcher sees them together.
@@ -224,8 +227,13 @@ absl::StatusOr<std::vector<v1::GameRecord>> RmmTrainer::Play(const std::vector<c
   }
   for (std::thread& t : threads) t.join();
   const engine::Usage& u = engine.usage();
-  last_usage_ = absl::StrFormat("questions %.1f s, answers %.1f s, rollouts %.1f s (summed over threads); %s",
-                                u.ask_us * 1e-6, u.guide_us * 1e-6, (u.navigator_us - u.ask_us) * 1e-6, agent_view->Usage());
+  const SpeakerBatcher::Usage su = speaker_batcher->usage();
+  last_usage_ = absl::StrFormat(
+      "questions %.1f s, answers %.1f s, rollouts %.1f s (summed over threads); %s; speaker words: %d batches, %.1f "
+      "calls and %.1f rows a batch, %.1f s",
+      u.ask_us * 1e-6, u.guide_us * 1e-6, (u.navigator_us - u.ask_us) * 1e-6, agent_view->Usage(), su.batches,
+      su.batches > 0 ? static_cast<double>(su.calls) / static_cast<double>(su.batches) : 0.0,
+      su.batches > 0 ? static_cast<double>(su.rows) / static_cast<double>(su.batches) : 0.0, su.seconds);
   std::vector<v1::GameRecord> out;
   for (size_t k = 0; k < games.size(); ++k) {
     if (!results[k].ok()) {

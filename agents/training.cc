@@ -9,6 +9,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "agents/registry.h"
+#include "agents/speaker_batcher.h"
 #include "agents/teacher.h"
 #include "nlohmann/json.hpp"
 #include "simulator/bleu.h"
@@ -373,10 +374,11 @@ torch::Tensor SpeakerLogProbs(Speaker& model, const std::vector<const SpeakerExa
 std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vector<float>>& img,
                                      const std::vector<std::vector<float>>& can, const std::vector<int64_t>& prefix,
                                      int n, double temperature, int max_words, torch::Generator* rng,
-                                     bool first_greedy, bool per_row) {
+                                     bool first_greedy, bool per_row, SpeakerBatcher* batcher) {
   torch::NoGradGuard no_grad;
   if (prefix.empty()) throw std::invalid_argument("SpeakerGenerate: an empty prefix");
   per_row = per_row || model->is_training();
+  if (model->is_training()) batcher = nullptr;  // its rows' dropout would depend on the batch
   SpeakerExample e{img, can, {}, 0, false};
   const std::vector<const SpeakerExample*> rows(per_row ? static_cast<size_t>(n) : 1, &e);
   SpeakerBatch p = Pack(rows, model->sizes.feature);
@@ -424,7 +426,7 @@ std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vect
       }
     }
     if (all) break;
-    logits = model->DecodeStep(word, hc, ctx, mask);
+    logits = batcher != nullptr ? batcher->DecodeStep(word, hc, ctx, mask) : model->DecodeStep(word, hc, ctx, mask);
   }
   return out;
 }

@@ -17,6 +17,8 @@
 
 namespace navchat::agents {
 
+class SpeakerBatcher;
+
 // One navigation example: a start, the goal room, and the navigator's encoded history.
 struct NavExample {
   std::string id;
@@ -108,11 +110,12 @@ struct Decoded {
 // once, the prefix in one pass of the decoder's LSTM (its words' attention and vocabulary projection are
 // not needed: only the last one's are read), then the rows go on from there; `per_row` runs every row
 // through the encoder and the prefix word by word instead (training mode always does, each row's
-// dropout its own): the same decodes (ModelsTest.SpeakerRowsShareTheirEncodingAndPrefix).
+// dropout its own): the same decodes (ModelsTest.SpeakerRowsShareTheirEncodingAndPrefix). With a
+// `batcher` (of this model; eval mode only), the words' steps run batched with concurrent calls'.
 std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vector<float>>& img,
                                      const std::vector<std::vector<float>>& can, const std::vector<int64_t>& prefix,
                                      int n, double temperature, int max_words, torch::Generator* rng = nullptr,
-                                     bool first_greedy = false, bool per_row = false);
+                                     bool first_greedy = false, bool per_row = false, SpeakerBatcher* batcher = nullptr);
 
 // Corpus BLEU-4 (as `navchat bleu`) of the speaker's greedy questions and answers against the
 // examples' own (each from its context: the questioner's view; the guide's path and the question said).
