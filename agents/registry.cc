@@ -203,10 +203,10 @@ class LearnedNavigator final : public NavigatorAgent {
       const StepBatcher::Usage u = batcher_->usage();
       auto per = [](double a, int64_t b) { return b > 0 ? a / static_cast<double>(b) : 0.0; };
       out = absl::StrFormat(
-          "encodings: %d batches, %.1f rows and %.0f LSTM steps a batch, %.1f s; decoder steps: %d batches, %.1f rows "
-          "(%.1f dialogue contexts) a batch, %.1f s",
+          "encodings: %d batches, %.1f rows and %.0f LSTM steps a batch, %d tokens, %.1f s; decoder steps: %d batches, "
+          "%.1f rows (%.1f dialogue contexts) a batch, %.1f s",
           u.encode_batches, per(u.encode_rows, u.encode_batches), per(u.encode_time_steps, u.encode_batches),
-          u.encode_seconds, u.step_batches, per(u.step_rows, u.step_batches), per(u.step_contexts, u.step_batches),
+          u.encode_tokens, u.encode_seconds, u.step_batches, per(u.step_rows, u.step_batches), per(u.step_contexts, u.step_batches),
           u.step_seconds);
     }
     if (cache_) {

@@ -202,10 +202,10 @@ absl::StatusOr<std::vector<v1::GameRecord>> RmmTrainer::Play(const std::vector<c
                                                               const std::vector<uint64_t>& seeds, bool validation) {
   const RmmSimulator& sim = validation ? impl_->val_sim : impl_->train_sim;
   std::unique_ptr<NavigatorAgent> agent = MakeLearnedNavigator(navigator_, impl_->vocab, o_.history, impl_->features,
-                                                               impl_->afresh, o_.max_batch, o_.history_cache);
+                                                               impl_->afresh, o_.max_batch, o_.history_cache, o_.batch_workers);
   NavigatorAgent* agent_view = agent.get();
   // The questioner's and the guide's words, of every game and branch in flight, in batched steps.
-  auto speaker_batcher = std::make_shared<SpeakerBatcher>(speaker_);
+  auto speaker_batcher = o_.speaker_max_batch > 1 ? std::make_shared<SpeakerBatcher>(speaker_, o_.speaker_max_batch) : nullptr;
   LocalNavigator navigator(impl_->world, std::move(agent),
                            MakeLearnedSpeaker(speaker_, *impl_->vocab, impl_->features, impl_->answer_views, speaker_batcher),
                            sim.navigator, nullptr, AgentInfoFor("navigator", "rmm-trainer"));
@@ -227,7 +227,7 @@ absl::StatusOr<std::vector<v1::GameRecord>> RmmTrainer::Play(const std::vector<c
   }
   for (std::thread& t : threads) t.join();
   const engine::Usage& u = engine.usage();
-  const SpeakerBatcher::Usage su = speaker_batcher->usage();
+  const SpeakerBatcher::Usage su = speaker_batcher ? speaker_batcher->usage() : SpeakerBatcher::Usage{};
   last_usage_ = absl::StrFormat(
       "questions %.1f s, answers %.1f s, rollouts %.1f s (summed over threads); %s; speaker words: %d batches, %.1f "
       "calls and %.1f rows a batch, %.1f s",

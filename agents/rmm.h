@@ -66,6 +66,10 @@ struct RmmOptions {
   int val_games = 40;        // the first of the validation games (0: all)
   int max_batch = 256;       // decoder steps and encodings of concurrent rollouts batched (<= 1: none)
   int history_cache = 4096;
+  // Threads of the navigator's batcher (its encodings and decoder steps); 0: one a core, at most 4 (2
+  // against 1 on the 2-core machine: 28.3 s against 31.8 s an iteration, bench/rmm_iteration.sh).
+  int batch_workers = 0;
+  int speaker_max_batch = 256;  // rows of concurrent speaker calls' word steps batched (<= 1: none)
   std::string out;           // checkpoint folder (the navigator's; the speaker's in out/speaker)
   bool resume = false;
   std::string data_description;

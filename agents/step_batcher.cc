@@ -137,6 +137,7 @@ void StepBatcher::RunEncodes(std::vector<EncodeRow*> batch) {
       const EncodeRow& r = *batch[k];
       ids[k].slice(0, 0, r.ids.size(1)).copy_(r.ids[0]);
       lengths[k] = r.ids.size(1);
+      add.encode_tokens += r.ids.size(1);
       if (r.h0.defined()) {
         h0[k].copy_(r.h0[0]);
         c0[k].copy_(r.c0[0]);

@@ -49,6 +49,7 @@ class StepBatcher {
   struct Usage {
     int64_t encode_batches = 0, encode_rows = 0, encode_time_steps = 0, step_batches = 0, step_rows = 0;
     int64_t step_contexts = 0;  // distinct dialogue contexts in the step batches (summed)
+    int64_t encode_tokens = 0;  // the rows' real ids (the LSTM's row-steps; its time steps are a batch's longest)
     double encode_seconds = 0, step_seconds = 0;
     Usage& operator+=(const Usage& o) {
       encode_batches += o.encode_batches;
@@ -57,6 +58,7 @@ class StepBatcher {
       step_batches += o.step_batches;
       step_rows += o.step_rows;
       step_contexts += o.step_contexts;
+      encode_tokens += o.encode_tokens;
       encode_seconds += o.encode_seconds;
       step_seconds += o.step_seconds;
       return *this;

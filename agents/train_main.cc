@@ -510,6 +510,9 @@ int main(int argc, char** argv) {
   rmm->add_option("--max-actions", max_actions, "actions a game (0: the engine's 80)");
   rmm->add_option("--ask-every", ask_every, "actions between questions (0: the engine's 4)");
   rmm->add_option("--rollouts", rollouts, "action rollouts a question-answer pair (0: N)");
+  rmm->add_option("--batch-workers", rf.options.batch_workers, "threads of the navigator's batcher (0: one a core, at most 4)")->capture_default_str();
+  rmm->add_option("--speaker-max-batch", rf.options.speaker_max_batch,
+                  "rows a batched step of the speakers' words holds (<= 1: none)")->capture_default_str();
   rmm->add_option("--max-batch", rf.options.max_batch, "rows a batched decoder step or encoding holds (<= 1: none)")
       ->capture_default_str();
   rmm->add_option("--sim", rf.sim, "play on a running navchat-sim (host:port) instead of in-process; it must hold "

@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
-"""The table and figures of bench/compare_rmm.sh's runs: compare_rmm_md.py OUT [--human NDH.json ...]
+"""The table and figures of bench/compare_rmm.sh's runs: compare_rmm_md.py OUT [OUT ...] [--human NDH.json ...]
 
-Prints a markdown table (split, model, guide, N, games, GP, SR, SPL, BLEU) and writes OUT/gp_per_question.png
-(the paper's Figure 5: GP after each question, one line a model, learned guide, N=1) and
-OUT/word_frequency.png (Figure 4: log frequency of the generated words by rank, one line a model, with
-the human dialogue's when --human files are given), with each model's vocabulary size in the table."""
+Prints a markdown table (split, condition, model, guide, N, games, GP, SR, SPL, BLEU) of the runs in
+every OUT (a run found in several: the first OUT's) and writes into the first OUT gp_per_question.png
+(the paper's Figure 5: GP after each question, one line a model and split, QA_{1:i-1}, learned guide,
+N=1) and word_frequency.png (Figure 4: log frequency of the generated words by rank, the same runs,
+with the human dialogue's when --human files are given), with each run's vocabulary size in the table."""
 import collections
 import glob
 import json
@@ -13,11 +14,26 @@ import os
 import sys
 
 
+CONDITIONS = {"target": "t_O", "last-qa": "QA_{i-1}", "all": "QA_{1:i-1}"}
+
+
+def runs(outs, name):
+    """Each run's `name` file (summary.json, games.jsonl), the first OUT's where several hold the run."""
+    found = {}
+    for out in outs:
+        for path in glob.glob(os.path.join(out, "*", name)):
+            found.setdefault(os.path.basename(os.path.dirname(path)), path)
+    order = {c: k for k, c in enumerate(CONDITIONS)}
+    return [found[r] for r in sorted(found, key=lambda r: (r.split("~")[0], order.get(r.split("~")[4], 9), r))]
+
+
 def main():
-    out = sys.argv[1]
-    human = sys.argv[sys.argv.index("--human") + 1:] if "--human" in sys.argv else []
+    args = sys.argv[1:]
+    human = args[args.index("--human") + 1:] if "--human" in args else []
+    outs = args[:args.index("--human")] if "--human" in args else args
+    out = outs[0]
     rows, curves, words = [], {}, {}
-    for path in sorted(glob.glob(os.path.join(out, "*", "summary.json"))):
+    for path in runs(outs, "summary.json"):
         split, model, guide, n, cond = os.path.basename(os.path.dirname(path)).split("~")
         c = json.load(open(path))["conditions"][0]
         counts = collections.Counter()
@@ -26,31 +42,31 @@ def main():
             g = json.loads(line)
             for e in g.get("record", g).get("exchanges", []):
                 counts.update((e.get("question", "") + " " + e.get("answer", "")).split())
-        rows.append((split, model, guide, n, c["games"], c["goal_progress"], 100 * c.get("success_rate", 0),
+        rows.append((split, CONDITIONS.get(cond, cond), model, guide, n, c["games"], c["goal_progress"], 100 * c.get("success_rate", 0),
                      100 * c.get("spl", 0), 100 * c.get("bleu_questions", 0), 100 * c.get("bleu_answers", 0), len(counts)))
-        if guide == "learned" and n == "N1":
+        if guide == "learned" and n == "N1" and cond == "all":
             curves[(split, model)] = c.get("gp_per_question", [])
             words[(split, model)] = counts
     # Runs on part of a split (N=3's first games): every model's N=1 GP on those same games, to compare.
     gps = {}
-    for path in sorted(glob.glob(os.path.join(out, "*", "games.jsonl"))):
+    for path in runs(outs, "games.jsonl"):
         split, model, guide, n, cond = os.path.basename(os.path.dirname(path)).split("~")
         for line in open(path):
             g = json.loads(line)
             if g.get("ok") and "score" in g.get("record", {}):
-                gps.setdefault((split, model, guide, n), {})[g["episode_id"]] = g["record"]["score"].get("goal_progress", 0)
-    for (split, model, guide, n), part in sorted(gps.items()):
+                gps.setdefault((split, cond, model, guide, n), {})[g["episode_id"]] = g["record"]["score"].get("goal_progress", 0)
+    for (split, cond, model, guide, n), part in sorted(gps.items()):
         if n == "N1":
             continue
-        same = [f"{m} N1 {sum(v[e] for e in part) / len(part):.2f}" for (s2, m, g2, n2), v in sorted(gps.items())
-                if s2 == split and g2 == guide and n2 == "N1" and all(e in v for e in part)]
-        print(f"{split} {guide} guide, the {len(part)} games of {model} {n} ({sum(part.values()) / len(part):.2f} m): "
-              + ", ".join(same))
+        same = [f"{m} N1 {sum(v[e] for e in part) / len(part):.2f}" for (s2, c2, m, g2, n2), v in sorted(gps.items())
+                if s2 == split and c2 == cond and g2 == guide and n2 == "N1" and all(e in v for e in part)]
+        print(f"{split} {CONDITIONS.get(cond, cond)} {guide} guide, the {len(part)} games of {model} {n} "
+              f"({sum(part.values()) / len(part):.2f} m): " + ", ".join(same))
     print()
-    print("| split | model | guide | N | games | GP (m) | SR % | SPL % | BLEU Q | BLEU A | vocabulary |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| split | condition | model | guide | N | games | GP (m) | SR % | SPL % | BLEU Q | BLEU A | vocabulary |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print("| %s | %s | %s | %s | %d | %.2f | %.1f | %.1f | %.1f | %.1f | %d |" % r)
+        print("| %s | %s | %s | %s | %s | %d | %.2f | %.1f | %.1f | %.1f | %.1f | %d |" % r)
     if human:
         counts = collections.Counter()
         for f in human:
