@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <fstream>
+#include <iterator>
 
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -45,10 +46,13 @@ void Draw(cv::Mat& img, int x0, int w, int h, absl::string_view title, absl::str
   }
   cv::putText(img, std::string(title), {left, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, black);
   cv::putText(img, std::string(xlabel), {(left + right) / 2 - 30, h - 12}, cv::FONT_HERSHEY_SIMPLEX, 0.5, black);
-  const cv::Scalar colours[] = {{200, 80, 30}, {40, 160, 40}, {30, 30, 200}, {140, 0, 140}, {0, 140, 140}, {90, 90, 90}};
+  // BGR; twelve that stay apart (a comparison of models on two splits has more than six lines).
+  const cv::Scalar colours[] = {{200, 80, 30},  {40, 160, 40},  {30, 30, 200},  {140, 0, 140},
+                                {0, 140, 140},  {90, 90, 90},   {0, 140, 255},  {220, 190, 0},
+                                {180, 105, 255}, {40, 70, 120}, {100, 20, 20},  {0, 230, 150}};
   for (size_t i = 0; i < series.size(); ++i) {
     const PlotSeries& s = series[i];
-    const cv::Scalar c = colours[i % 6];
+    const cv::Scalar c = colours[i % std::size(colours)];
     for (size_t k = 0; k < s.y.size(); ++k) {
       const cv::Point p{px(X(s, k)), py(s.y[k])};
       if (k > 0) cv::line(img, {px(X(s, k - 1)), py(s.y[k - 1])}, p, c, 2, cv::LINE_AA);
