@@ -278,7 +278,7 @@ TEST(ModelsTest, BatchedSpeakerCallsDecodeAsEachAlone) {
     std::vector<Decoded> alone, batched;
   };
   std::vector<Call> calls;
-  for (int k = 0; k < 8; ++k) {
+  for (int k = 0; k < 9; ++k) {
     Call c;
     for (int t = 0; t < 2 + k % 4; ++t) {
       const torch::Tensor a = torch::rand({D}), b = torch::rand({D});
@@ -286,7 +286,7 @@ TEST(ModelsTest, BatchedSpeakerCallsDecodeAsEachAlone) {
       c.can.emplace_back(b.data_ptr<float>(), b.data_ptr<float>() + D);
     }
     for (int w = 0; w < 3 + k; ++w) c.prefix.push_back(3 + (k * 7 + w * 5) % 20);
-    c.n = k % 2 == 0 ? 3 : 1;
+    c.n = k == 8 ? 9 : k % 2 == 0 ? 3 : 1;  // the last more rows than the small batcher's below
     c.temperature = k % 2 == 0 ? 0.6 : 0.0;
     calls.push_back(std::move(c));
   }
@@ -295,19 +295,39 @@ TEST(ModelsTest, BatchedSpeakerCallsDecodeAsEachAlone) {
     return SpeakerGenerate(model, c.img, c.can, c.prefix, c.n, c.temperature, 15, &rng, c.n > 1, false, batcher);
   };
   for (Call& c : calls) c.alone = run(c, nullptr);
-  SpeakerBatcher batcher(model, 256, std::chrono::microseconds(2000));
-  std::vector<std::thread> threads;
-  for (Call& c : calls) threads.emplace_back([&] { c.batched = run(c, &batcher); });
-  for (std::thread& t : threads) t.join();
-  for (size_t k = 0; k < calls.size(); ++k) {
-    ASSERT_EQ(calls[k].batched.size(), calls[k].alone.size());
-    for (size_t r = 0; r < calls[k].alone.size(); ++r) {
-      EXPECT_EQ(calls[k].batched[r].words, calls[k].alone[r].words) << "call " << k << ", row " << r;
-      EXPECT_NEAR(calls[k].batched[r].log_prob, calls[k].alone[r].log_prob, 1e-4) << "call " << k;
+  // The worker waits for every active caller's step (up to 50 ms), so the calls' steps run together.
+  SpeakerBatcher batcher(model, 256, std::chrono::milliseconds(50));
+  // Batches of at most 4 rows: the 9-row call runs alone, the others split.
+  SpeakerBatcher small(model, 4, std::chrono::milliseconds(50));
+  for (SpeakerBatcher* b : {&batcher, &small}) {
+    std::vector<std::thread> threads;
+    for (Call& c : calls) threads.emplace_back([&] { c.batched = run(c, b); });
+    for (std::thread& t : threads) t.join();
+    for (size_t k = 0; k < calls.size(); ++k) {
+      ASSERT_EQ(calls[k].batched.size(), calls[k].alone.size());
+      for (size_t r = 0; r < calls[k].alone.size(); ++r) {
+        EXPECT_EQ(calls[k].batched[r].words, calls[k].alone[r].words) << "call " << k << ", row " << r;
+        EXPECT_NEAR(calls[k].batched[r].log_prob, calls[k].alone[r].log_prob, 1e-4) << "call " << k;
+      }
     }
   }
   const SpeakerBatcher::Usage u = batcher.usage();
-  EXPECT_GT(u.calls, u.batches) << "the calls' steps ran together";
+  EXPECT_GT(u.calls, 2 * u.batches) << "the calls' steps ran together";
+  EXPECT_EQ(small.usage().rows, u.rows);
+  EXPECT_GT(small.usage().batches, u.batches);
+  // A malformed call fails alone, naming what is wrong; a batcher of another model is refused.
+  const int64_t H = F().Sizes().hidden;
+  std::tuple<torch::Tensor, torch::Tensor> hc{torch::zeros({1, 3, H}), torch::zeros({1, 3, H})};
+  try {
+    batcher.DecodeStep(torch::zeros({2}, torch::kInt64), hc, torch::zeros({2, 4, H}), torch::zeros({2, 4}, torch::kBool));
+    ADD_FAILURE() << "no error";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), ::testing::HasSubstr("hc"));
+  }
+  Speaker other(F().Sizes());
+  other->eval();
+  SpeakerBatcher foreign(other);
+  EXPECT_THROW(run(calls[0], &foreign), std::invalid_argument);
   EXPECT_EQ(u.rows, [&] {
     int64_t steps = 0;  // a call steps all its rows once after each word of its longest (the prefix gives the first)
     for (const Call& c : calls) {

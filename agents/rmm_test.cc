@@ -51,6 +51,7 @@ RmmOptions SmallOptions() {
   o.batch = 2;
   o.iterations = 4;
   o.max_batch = 0;  // unbatched inference: bit-for-bit repeatable games
+  o.speaker_max_batch = 0;
   o.val_every = 0;
   o.critic_warmup = 1;
   o.game.set_branches(2);
@@ -403,7 +404,7 @@ TEST(RmmTest, TwoDataParallelRanksEqualOneProcessOnTheCombinedBatch) {
   ASSERT_TRUE(SaveCheckpoint(dir + "/speaker", *speaker, nullptr, W().vocab, sm).ok());
   const std::string common = absl::StrCat(NAVCHAT_TRAIN, " rmm --data ", dir, "/data --navigator ", dir, "/nav --speaker ",
                                           dir, "/speaker --iterations 3 --batch 4 --branches 2 --rollouts 1 --max-actions 10 "
-                                          "--ask-every 3 --max-batch 0 --val-every 0 --checkpoint-every 3");
+                                          "--ask-every 3 --max-batch 0 --speaker-max-batch 0 --val-every 0 --checkpoint-every 3");
   const std::string env = "OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 ";
   ASSERT_EQ(std::system((env + common + " --out " + dir + "/one > " + dir + "/one.log 2>&1").c_str()), 0)
       << dir << "/one.log";

@@ -17,8 +17,38 @@ SpeakerBatcher::~SpeakerBatcher() {
   worker_.join();
 }
 
+SpeakerBatcher::Active::Active(SpeakerBatcher& b) : b_(b) {
+  std::lock_guard<std::mutex> lock(b_.mu_);
+  ++b_.active_;
+}
+
+SpeakerBatcher::Active::~Active() {
+  {
+    std::lock_guard<std::mutex> lock(b_.mu_);
+    --b_.active_;
+  }
+  b_.arrived_.notify_all();  // the worker may be waiting for this caller's next step
+}
+
 torch::Tensor SpeakerBatcher::DecodeStep(const torch::Tensor& word, std::tuple<torch::Tensor, torch::Tensor>& hc,
                                          const torch::Tensor& ctx, const torch::Tensor& mask) {
+  // Checked here, so that a malformed call fails alone, not the batch it would join.
+  const int64_t H = model_->sizes.hidden;
+  auto bad = [](const std::string& what) { throw std::invalid_argument("speaker batcher: " + what); };
+  if (!word.defined() || word.dim() != 1 || word.size(0) < 1) bad("word: expected [n], n >= 1");
+  const int64_t n = word.size(0);
+  for (const torch::Tensor* t : {&std::get<0>(hc), &std::get<1>(hc)}) {
+    if (!t->defined() || t->dim() != 3 || t->size(0) != 1 || t->size(1) != n || t->size(2) != H) {
+      bad("hc: expected two defined [1, n, hidden] states");
+    }
+  }
+  if (!ctx.defined() || ctx.dim() != 3 || ctx.size(0) != n || ctx.size(1) < 1 || ctx.size(2) != H) {
+    bad("ctx: expected [n, T, hidden]");
+  }
+  if (!mask.defined() || mask.dim() != 2 || mask.size(0) != n || mask.size(1) != ctx.size(1) ||
+      mask.scalar_type() != torch::kBool) {
+    bad("mask: expected bool [n, T]");
+  }
   Call call{&word, &hc, &ctx, &mask};
   std::unique_lock<std::mutex> lock(mu_);
   queue_.push_back(&call);
@@ -41,7 +71,9 @@ void SpeakerBatcher::Run() {
   while (true) {
     arrived_.wait(lock, [&] { return stop_ || !queue_.empty(); });
     if (stop_ && queue_.empty()) return;
-    arrived_.wait_for(lock, max_wait_, [&] { return stop_ || queued_rows_ >= max_rows_; });
+    arrived_.wait_for(lock, max_wait_, [&] {
+      return stop_ || queued_rows_ >= max_rows_ || static_cast<int64_t>(queue_.size()) >= active_;
+    });
     std::vector<Call*> batch;
     int64_t rows = 0;
     // At least one call; more while they fit.
@@ -77,8 +109,8 @@ void SpeakerBatcher::RunBatch(const std::vector<Call*>& batch) {
         ctxs.push_back(*k->ctx);
         masks.push_back(*k->mask);
       } else {  // padded to T: the padding is masked, its attention weight zero
-        torch::Tensor ctx = torch::zeros({k->ctx->size(0), T, k->ctx->size(2)});
-        torch::Tensor mask = torch::ones({k->mask->size(0), T}, torch::kBool);
+        torch::Tensor ctx = k->ctx->new_zeros({k->ctx->size(0), T, k->ctx->size(2)});
+        torch::Tensor mask = k->mask->new_ones({k->mask->size(0), T});
         ctx.slice(1, 0, n).copy_(*k->ctx);
         mask.slice(1, 0, n).copy_(*k->mask);
         ctxs.push_back(std::move(ctx));
@@ -90,8 +122,8 @@ void SpeakerBatcher::RunBatch(const std::vector<Call*>& batch) {
     const torch::Tensor out = model_->DecodeStep(torch::cat(words), state, torch::cat(ctxs), torch::cat(masks));
     std::vector<int64_t> sizes;
     for (const Call* k : batch) sizes.push_back(k->word->size(0));
-    // Each call's state its own copy (a view would keep the whole batch alive).
-    logits = out.split_with_sizes(sizes, 0);
+    // Each call's logits and state its own copies (a view would keep the whole batch alive).
+    for (const torch::Tensor& t : out.split_with_sizes(sizes, 0)) logits.push_back(t.clone());
     for (const torch::Tensor& t : std::get<0>(state).split_with_sizes(sizes, 1)) h.push_back(t.clone());
     for (const torch::Tensor& t : std::get<1>(state).split_with_sizes(sizes, 1)) c.push_back(t.clone());
   } catch (const std::exception& e) {

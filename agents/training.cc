@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <fstream>
 #include <numeric>
+#include <optional>
 #include <random>
 #include <stdexcept>
 
@@ -379,6 +380,9 @@ std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vect
   if (prefix.empty()) throw std::invalid_argument("SpeakerGenerate: an empty prefix");
   per_row = per_row || model->is_training();
   if (model->is_training()) batcher = nullptr;  // its rows' dropout would depend on the batch
+  if (batcher != nullptr && batcher->model().get() != model.get()) {
+    throw std::invalid_argument("SpeakerGenerate: the batcher runs another speaker model");
+  }
   SpeakerExample e{img, can, {}, 0, false};
   const std::vector<const SpeakerExample*> rows(per_row ? static_cast<size_t>(n) : 1, &e);
   SpeakerBatch p = Pack(rows, model->sizes.feature);
@@ -399,6 +403,8 @@ std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vect
   }
   std::vector<Decoded> out(n);
   std::vector<bool> done(n, false);
+  std::optional<SpeakerBatcher::Active> active;  // the batcher's worker waits for this call's steps
+  if (batcher != nullptr) active.emplace(*batcher);
   for (int step = 0; step < max_words; ++step) {
     logits.index_put_({torch::indexing::Slice(), kPad}, -1e9f);
     logits.index_put_({torch::indexing::Slice(), kUnk}, -1e9f);

@@ -111,7 +111,8 @@ struct Decoded {
 // not needed: only the last one's are read), then the rows go on from there; `per_row` runs every row
 // through the encoder and the prefix word by word instead (training mode always does, each row's
 // dropout its own): the same decodes (ModelsTest.SpeakerRowsShareTheirEncodingAndPrefix). With a
-// `batcher` (of this model; eval mode only), the words' steps run batched with concurrent calls'.
+// `batcher` (of this model, else std::invalid_argument; used in eval mode only), the words' steps run
+// batched with concurrent calls' (equal to float rounding: SpeakerBatcher).
 std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vector<float>>& img,
                                      const std::vector<std::vector<float>>& can, const std::vector<int64_t>& prefix,
                                      int n, double temperature, int max_words, torch::Generator* rng = nullptr,
