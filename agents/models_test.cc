@@ -345,7 +345,7 @@ TEST(ModelsTest, TheSpeakerLearnsAnswersAndDecodesGreedilyAndBySampling) {
   std::vector<SpeakerExample> few(examples->begin(), examples->begin() + 16);
   Speaker model(F().Sizes());
   TrainOptions o;
-  o.iterations = 120;
+  o.iterations = 240;  // 120 fitted the 16 questions to BLEU 0.13-0.76 from run to run (see below)
   o.batch = 16;
   o.learning_rate = 1e-3;
   o.log_every = 20;
@@ -374,8 +374,8 @@ TEST(ModelsTest, TheSpeakerLearnsAnswersAndDecodesGreedilyAndBySampling) {
   const SpeakerBleuResult bleu = SpeakerBleu(model, F().vocab, few);
   EXPECT_EQ(bleu.question_count + bleu.answer_count, 16);
   EXPECT_EQ(bleu.hypotheses[1], F().vocab.DecodeWords(std::vector<int>(greedy[0].words.begin(), greedy[0].words.end())));
-  EXPECT_GT(bleu.answers, 0.15);
-  EXPECT_GT(bleu.questions, 0.15);
+  EXPECT_GT(bleu.answers, 0.15) << "questions " << bleu.questions;
+  EXPECT_GT(bleu.questions, 0.15) << "answers " << bleu.answers;
   // Against other references (the answers shifted by one) it is far lower.
   std::vector<SpeakerExample> shifted = few;
   for (size_t k = 0; k < shifted.size(); ++k) shifted[k].reference = few[(k + 2) % few.size()].reference;
