@@ -343,6 +343,7 @@ TEST(ModelsTest, TheSpeakerLearnsAnswersAndDecodesGreedilyAndBySampling) {
   auto examples = SpeakerExamples(F().episodes, *F().world, *F().features, F().vocab, AnswerViews::kNavigatorThenPath);
   ASSERT_TRUE(examples.ok()) << examples.status();
   std::vector<SpeakerExample> few(examples->begin(), examples->begin() + 16);
+  torch::manual_seed(1);  // the initial weights (the default generator's seed is random in each process)
   Speaker model(F().Sizes());
   TrainOptions o;
   o.iterations = 240;  // 120 fitted the 16 questions to BLEU 0.13-0.76 from run to run (see below)

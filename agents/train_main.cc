@@ -605,6 +605,8 @@ int main(int argc, char** argv) {
               << std::endl;
   };
   absl::StatusOr<double> loss;
+  // The initial weights from --seed too: LibTorch seeds its default generator at random in each process.
+  torch::manual_seed(c.options.seed);
   if (*navigator) {
     absl::StatusOr<History> history = agents::ParseHistory(history_name);
     if (!history.ok()) return Fail(history.status());
