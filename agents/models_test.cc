@@ -2,6 +2,7 @@
 // examples, save -> load giving identical outputs, and speaker decoding.
 #include <filesystem>
 #include <numbers>
+#include <span>
 #include <thread>
 
 #include <unistd.h>
@@ -61,6 +62,24 @@ struct Fixture {
 Fixture& F() {
   static Fixture* f = new Fixture();
   return *f;
+}
+
+// Random histories [lengths.size(), L], row b's first lengths[b] ids in [1, vocab), then padding.
+torch::Tensor PaddedHistories(std::span<const int64_t> lengths, int64_t L, int64_t vocab) {
+  torch::Tensor history = torch::zeros({static_cast<int64_t>(lengths.size()), L}, torch::kInt64);
+  for (size_t b = 0; b < lengths.size(); ++b) {
+    history[static_cast<int64_t>(b)].slice(0, 0, lengths[b]).copy_(torch::randint(1, vocab, {lengths[b]}, torch::kInt64));
+  }
+  return history;
+}
+
+// T random speaker views of D features, each view's img then can drawn.
+void RandomViews(int T, int64_t D, std::vector<std::vector<float>>* img, std::vector<std::vector<float>>* can) {
+  for (int t = 0; t < T; ++t) {
+    const torch::Tensor a = torch::rand({D}), b = torch::rand({D});
+    img->emplace_back(a.data_ptr<float>(), a.data_ptr<float>() + D);
+    can->emplace_back(b.data_ptr<float>(), b.data_ptr<float>() + D);
+  }
 }
 
 // 20 episodes, full-size model (dropout 0.1: this is about fitting), teacher forcing, lr 2e-3: the
@@ -242,11 +261,7 @@ TEST(ModelsTest, SpeakerRowsShareTheirEncodingAndPrefix) {
   model->eval();
   const int64_t D = F().Sizes().feature;
   std::vector<std::vector<float>> img, can;
-  for (int t = 0; t < 5; ++t) {
-    const torch::Tensor a = torch::rand({D}), b = torch::rand({D});
-    img.emplace_back(a.data_ptr<float>(), a.data_ptr<float>() + D);
-    can.emplace_back(b.data_ptr<float>(), b.data_ptr<float>() + D);
-  }
+  RandomViews(5, D, &img, &can);
   const std::vector<int64_t> prefix = {3, 7, 11, 5, 9, 4, 12, 6};
   for (const auto& [n, temperature] : std::vector<std::pair<int, double>>{{1, 0.0}, {3, 0.0}, {3, 0.6}, {9, 1.0}}) {
     torch::Generator r1 = at::detail::createCPUGenerator(11), r2 = at::detail::createCPUGenerator(11);
@@ -280,11 +295,7 @@ TEST(ModelsTest, BatchedSpeakerCallsDecodeAsEachAlone) {
   std::vector<Call> calls;
   for (int k = 0; k < 9; ++k) {
     Call c;
-    for (int t = 0; t < 2 + k % 4; ++t) {
-      const torch::Tensor a = torch::rand({D}), b = torch::rand({D});
-      c.img.emplace_back(a.data_ptr<float>(), a.data_ptr<float>() + D);
-      c.can.emplace_back(b.data_ptr<float>(), b.data_ptr<float>() + D);
-    }
+    RandomViews(2 + k % 4, D, &c.img, &c.can);
     for (int w = 0; w < 3 + k; ++w) c.prefix.push_back(3 + (k * 7 + w * 5) % 20);
     c.n = k == 8 ? 9 : k % 2 == 0 ? 3 : 1;  // the last more rows than the small batcher's below
     c.temperature = k % 2 == 0 ? 0.6 : 0.0;
@@ -415,11 +426,8 @@ TEST(ModelsTest, ThePackedInferenceEncoderEqualsTheTrainingLoopRowByRow) {
   torch::manual_seed(10);
   Navigator model(sizes);
   model->eval();
-  torch::Tensor history = torch::zeros({4, 30}, torch::kInt64);
   const int64_t lengths[] = {12, 30, 1, 21};  // unsorted, one full row
-  for (int64_t b = 0; b < 4; ++b) {
-    history[b].slice(0, 0, lengths[b]).copy_(torch::randint(1, sizes.vocab, {lengths[b]}, torch::kInt64));
-  }
+  const torch::Tensor history = PaddedHistories(lengths, 30, sizes.vocab);
   const NavigatorState loop = model->Encode(history);
   torch::NoGradGuard no_grad;
   const NavigatorState packed = model->Encode(history);
@@ -442,11 +450,8 @@ TEST(ModelsTest, TheSharedContextStepEqualsTheStepOnEachRowsOwnContext) {
   Navigator model(sizes);
   model->eval();
   torch::NoGradGuard no_grad;
-  torch::Tensor history = torch::zeros({3, 30}, torch::kInt64);
   const int64_t lengths[] = {17, 30, 1};
-  for (int64_t b = 0; b < 3; ++b) {
-    history[b].slice(0, 0, lengths[b]).copy_(torch::randint(1, sizes.vocab, {lengths[b]}, torch::kInt64));
-  }
+  const torch::Tensor history = PaddedHistories(lengths, 30, sizes.vocab);
   const NavigatorState encoded = model->Encode(history);
   std::vector<NavigatorState> contexts;
   for (int64_t g = 0; g < 3; ++g) {

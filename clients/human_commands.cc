@@ -243,8 +243,9 @@ int RunGuide(GuideFlags f) {
           rc = Fail(rpc::FromGrpc(st, "coordinator PlayGame"));
           break;
         }
-        seat.Print(Summary(record));
+        // Saved before the player is told the game is over (who closes the terminal then loses nothing).
         if (absl::Status w = human::AppendRecordLine(f.g.log, record); !w.ok()) rc = Fail(w);
+        seat.Print(Summary(record));
       }
     }
   }
@@ -290,8 +291,8 @@ int RunNavigator(Services s, GameFlags g) {
       rc = Fail(record.status());
       break;
     }
+    if (absl::Status w = human::AppendRecordLine(g.log, *record); !w.ok()) rc = Fail(w);  // before "Game over"
     seat.Print(Summary(*record));
-    if (absl::Status w = human::AppendRecordLine(g.log, *record); !w.ok()) rc = Fail(w);
   }
   return rc;
 }
