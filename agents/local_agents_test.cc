@@ -134,6 +134,8 @@ class NoGoal final : public engine::SimulatorPort {
   absl::Status Close(const std::vector<std::string>& s) override { return inner_->Close(s); }
   absl::StatusOr<v1::PlannerViewResponse> PlannerView(const std::string&) override { return v1::PlannerViewResponse(); }
   absl::StatusOr<v1::Score> Score(const std::string& s) override { return inner_->Score(s); }
+  std::string StateOf(const std::string& s) override { return inner_->StateOf(s); }
+  void Remember(const std::string& s, const std::string& state) override { inner_->Remember(s, state); }
 
  private:
   engine::SimulatorPort* inner_;

@@ -653,6 +653,8 @@ absl::StatusOr<std::string> ExportCvdn(const std::vector<v1::GameRecord>& record
       dialog.push_back({{"nav_idx", at}, {"role", "oracle"}, {"message", x.answer()}});
     }
     const int start = *scene->Find(r.trajectory(0).viewpoint());
+    // The episode's own heading where the game began there (an observation's is snapped to the 30° views).
+    const double start_heading = start == ep.view.start_viewpoint ? ep.view.start_heading : r.trajectory(0).heading();
     nlohmann::json planner = nlohmann::json::array(), ends = nlohmann::json::array();
     if (std::optional<int> end = sim::PlannerEnd(*scene, start, ep.goal.end_viewpoints)) {
       for (int v : scene->Path(start, *end)) planner.push_back(scene->viewpoint(v).id);
@@ -661,7 +663,7 @@ absl::StatusOr<std::string> ExportCvdn(const std::vector<v1::GameRecord>& record
     games.push_back({{"idx", absl::StrCat(r.episode_id(), "-human-", i + 1)},
                      {"scan", r.scan()},
                      {"target", r.target()},
-                     {"start_pano", {{"pano", nav_steps[0]}, {"heading", r.trajectory(0).heading()}, {"elevation", 0.0}}},
+                     {"start_pano", {{"pano", nav_steps[0]}, {"heading", start_heading}, {"elevation", 0.0}}},
                      {"nav_steps", nav_steps},
                      {"planner_nav_steps", planner},
                      {"end_panos", ends},

@@ -377,6 +377,11 @@ int RunExport(const ExportFlags& f) {
       if (std::ifstream(file).good()) files.push_back(file);
     }
   }
+  if (files.empty() && !f.data.empty()) {
+    return Fail(absl::InvalidArgumentError(absl::StrCat(
+        "--data ", f.data, ": no games in ", f.data, "/cvdn/{train,val_seen,val_unseen,test}.json; name the file(s) the "
+        "games were played from with --episodes (the simulator's --episodes, e.g. ", f.data, "/ndh/val_seen.json)")));
+  }
   if (files.empty()) {
     absl::StatusOr<std::vector<sim::Episode>> eps =
         sim::ParseEpisodes(sim::SampleWorldFiles().episodes_json, "built-in sample games", **world);

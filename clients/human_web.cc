@@ -145,6 +145,15 @@ class WebSeat final : public Seat {
   absl::Duration idle_;
 };
 
+// The navigator is at `obs` now: the maps' trajectory follows.
+void SawAt(Board& board, const sim::Scene& scene, const v1::Observation& obs) {
+  std::optional<int> v = scene.Find(obs.viewpoint());
+  if (!v) return;
+  absl::MutexLock lock(&board.mu);
+  if (board.trajectory.empty() || board.trajectory.back() != *v) board.trajectory.push_back(*v);
+  board.Changed();
+}
+
 // The simulator as the game sees it, the session's viewpoints copied onto the board for the maps.
 class WatchedSimulator final : public engine::SimulatorPort {
  public:
@@ -166,16 +175,12 @@ class WatchedSimulator final : public engine::SimulatorPort {
     return inner_->PlannerView(session);
   }
   absl::StatusOr<v1::Score> Score(const std::string& session) override { return inner_->Score(session); }
+  std::string StateOf(const std::string& session) override { return inner_->StateOf(session); }
+  void Remember(const std::string& session, const std::string& state) override { inner_->Remember(session, state); }
 
  private:
   absl::StatusOr<v1::Observation> Saw(absl::StatusOr<v1::Observation> obs) {
-    if (obs.ok()) {
-      if (std::optional<int> v = scene_->Find(obs->viewpoint())) {
-        absl::MutexLock lock(&board_->mu);
-        if (board_->trajectory.empty() || board_->trajectory.back() != *v) board_->trajectory.push_back(*v);
-        board_->Changed();
-      }
-    }
+    if (obs.ok()) SawAt(*board_, *scene_, *obs);
     return obs;
   }
   engine::SimulatorPort* inner_;
@@ -183,10 +188,12 @@ class WatchedSimulator final : public engine::SimulatorPort {
   const sim::Scene* scene_;
 };
 
-// Agent or person, the dialogue copied onto the board as it happens.
+// Agent or person, the dialogue copied onto the board as it happens. An agent acts on the simulator
+// through its own port: its moves reach the maps from its rollouts' observations (`scene` set).
 class WatchedNavigator final : public engine::NavigatorPort {
  public:
-  WatchedNavigator(engine::NavigatorPort* inner, Board* board) : inner_(inner), board_(board) {}
+  WatchedNavigator(engine::NavigatorPort* inner, Board* board, const sim::Scene* agent_scene)
+      : inner_(inner), board_(board), agent_scene_(agent_scene) {}
   absl::StatusOr<v1::AgentInfo> Describe() override { return inner_->Describe(); }
   absl::StatusOr<std::vector<engine::Utterance>> Ask(const engine::AskRequest& request) override {
     auto out = inner_->Ask(request);
@@ -198,12 +205,17 @@ class WatchedNavigator final : public engine::NavigatorPort {
     return out;
   }
   absl::StatusOr<engine::RolloutResult> Rollout(const engine::RolloutRequest& request) override {
-    return inner_->Rollout(request);
+    absl::StatusOr<engine::RolloutResult> out = inner_->Rollout(request);
+    if (out.ok() && agent_scene_ != nullptr) {
+      for (const v1::Observation& obs : out->observations) SawAt(*board_, *agent_scene_, obs);
+    }
+    return out;
   }
 
  private:
   engine::NavigatorPort* inner_;
   Board* board_;
+  const sim::Scene* agent_scene_;  // null: a person, whose moves the watched simulator sees
 };
 
 class WatchedGuide final : public engine::GuidePort {
@@ -523,7 +535,7 @@ struct WebServer::Impl {
     } else {
       guide = std::make_unique<engine::GrpcGuide>(o.guide, o.navigator_token, o.agent_deadline);
     }
-    WatchedNavigator watched_nav(nav.get(), &g.board);
+    WatchedNavigator watched_nav(nav.get(), &g.board, g.seats[kNavigatorSeat] ? nullptr : g.scene);
     WatchedGuide watched_guide(guide.get(), &g.board);
     engine::GameEngine engine({&sim, &watched_nav, &watched_guide, o.guide_name}, &executor);
     v1::GameOptions options = o.game;

@@ -23,6 +23,9 @@ class LocalSimulator final : public SimulatorPort {
   absl::Status Close(const std::vector<std::string>& sessions) override;
   absl::StatusOr<v1::PlannerViewResponse> PlannerView(const std::string& session) override;
   absl::StatusOr<v1::Score> Score(const std::string& session) override;
+  // In process the core holds every session: no signed state travels.
+  std::string StateOf(const std::string& session) override { return ""; }
+  void Remember(const std::string& session, const std::string& state) override {}
 
   server::SimulatorCore& core() { return *core_; }
 

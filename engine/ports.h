@@ -36,9 +36,10 @@ class SimulatorPort {
   virtual absl::StatusOr<v1::Score> Score(const std::string& session) = 0;
   // The session's last signed state this port saw (Observation.state; "" when none or in-process), and
   // one seen elsewhere: another port's, or one handed over in a request. With the state a port's calls
-  // reach any simulator replica.
-  virtual std::string StateOf(const std::string& session) { return ""; }
-  virtual void Remember(const std::string& session, const std::string& state) {}
+  // reach any simulator replica. Pure: a port that wraps another must pass both on (the web page's
+  // watcher once dropped them, and an agent navigator restarted from the episode's start each exchange).
+  virtual std::string StateOf(const std::string& session) = 0;
+  virtual void Remember(const std::string& session, const std::string& state) = 0;
 };
 
 enum class Speaker { kNavigator, kGuide };

@@ -28,7 +28,7 @@ async function call(method, url, body) {
 // ---- A seat ----
 
 const seat = params.get('seat');
-let version = 0, state = null, mapVersion = -1, errorNote = '';
+let version = 0, state = null, mapVersion = -1, errorNote = '', confirmStopFor = null;
 
 async function poll() {
   while (true) {
@@ -124,7 +124,17 @@ function renderNavigatorPrompt(p) {
   sec.append(turns);
   const ask = el('button', {id: 'ask', onclick: () => act({ask: true}), text: 'Ask a question'});
   if (v.questions_left <= 0) ask.setAttribute('disabled', '');
-  sec.append(el('div', {class: 'actions'}, ask, el('button', {id: 'stop', onclick: () => act({stop: true}), text: 'Stop here: the target is in this room'})));
+  if (confirmStopFor === p.id) {
+    // Stopping ends the game and scores it: asked twice, so a slip of the finger cannot end it.
+    sec.append(el('div', {class: 'confirm', id: 'stop-confirm-box'},
+        el('p', {text: `Stop here? The game ends and is scored: the ${state.target} must be in this room.`}),
+        el('div', {class: 'actions'},
+           el('button', {id: 'stop-confirm', onclick: () => act({stop: true}), text: 'Yes, stop here'}),
+           el('button', {id: 'stop-cancel', onclick: () => { confirmStopFor = null; render(); }, text: 'Keep looking'}))));
+  } else {
+    sec.append(el('div', {class: 'actions'}, ask,
+        el('button', {id: 'stop', onclick: () => { confirmStopFor = p.id; render(); }, text: 'Stop here: the target is in this room'})));
+  }
   out.push(sec);
   return out;
 }
@@ -144,7 +154,7 @@ function renderGuidePrompt(p) {
 
 function render() {
   const s = state;
-  document.title = `navchat — ${s.seat} (${s.game})`;
+  document.title = (s.status === 'your turn' ? '● Your turn — ' : s.status === 'ended' ? 'Game over — ' : '') + `navchat — ${s.seat} (${s.game})`;
   statusLine.textContent = s.status === 'your turn' ? 'Your turn' : s.status === 'ended' ? 'Game over' : s.status[0].toUpperCase() + s.status.slice(1);
   statusLine.className = s.status === 'your turn' ? 'turn' : 'wait';
   const left = el('div', {}), right = el('div', {});
@@ -155,7 +165,9 @@ function render() {
   if (s.end) {
     const e = s.end;
     let t = `The game ended: ${e.reason}` + (e.abandoned ? ` (${e.abandoned})` : '') + `, after ${e.actions} actions and ${e.exchanges} questions.`;
-    if (e.score) t += ` Goal progress ${e.score.goal_progress.toFixed(1)} m; ` + (e.score.success ? 'success.' : 'not in the goal room.');
+    // An abandoned game did not end where its navigator chose to stop: never a success.
+    if (e.score) t += ` Goal progress ${e.score.goal_progress.toFixed(1)} m; ` +
+                      (e.reason === 'abandoned' ? 'not finished.' : e.score.success ? 'success.' : 'not in the goal room.');
     if (e.error) t += ' ' + e.error;
     left.append(el('section', {id: 'end'}, el('h2', {text: 'Game over'}), el('p', {text: t})));
   } else if (s.prompt) {

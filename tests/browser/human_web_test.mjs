@@ -93,12 +93,13 @@ try {
   assert.ok(await mapLoaded(guide, 100), 'the map image is on the page');
   assert.match(await guide.textContent('#prompt'), /shortest path/);
   await guide.screenshot({path: path.join(shots, 'human-guide.png')});
-  const answers = [];
+  const answers = [], prompts = [];
   for (let i = 0; i < 25; i++) {
     const which = await Promise.race([
       guide.waitForSelector('#question', {timeout: 60000}).then(() => 'question'),
       guide.waitForSelector('#end', {timeout: 60000}).then(() => 'end')]);
     if (which === 'end') break;
+    prompts.push(await guide.textContent('#prompt'));
     const text = i === 0 ? '<img src=x onerror="window.__xss=1">go left' : `answer ${i}: keep going`;
     answers.push(text);
     await guide.fill('#text', text);
@@ -109,6 +110,38 @@ try {
   assert.equal(await guide.evaluate(() => window.__xss), undefined, 'markup in an answer is not run');
   assert.ok((await guide.textContent('#dialogue')).includes('<img src=x onerror="window.__xss=1">go left'), 'shown as text');
   ok(`a person-guide game to the end: ${answers.length} answers, markup shown as text`);
+
+  // The agent navigator made progress: it walked the graph from where it was at each exchange (it was
+  // once put back at the start before every question), reached the goal room, and the export of its
+  // record replays to the same score.
+  if (prompts.length >= 2) assert.ok(new Set(prompts).size > 1, 'the guide saw the navigator move between questions');
+  const first = JSON.parse(fs.readFileSync(log, 'utf8').trim().split('\n')[0]).record;
+  assert.equal(first.end_reason, 'stopped', `the agent navigator stopped (${first.end_reason})`);
+  assert.ok(first.score && first.score.success === true, `the agent navigator reached the goal: ${JSON.stringify(first.score)}`);
+  assert.ok(first.score.goal_progress > 0, 'goal progress');
+  const edges = new Map();
+  for (const f of fs.readdirSync(conn).filter(f => f.endsWith('_connectivity.json'))) {
+    const vps = JSON.parse(fs.readFileSync(path.join(conn, f)));
+    vps.forEach(v => edges.set(v.image_id, new Set(vps.filter((_, j) => v.unobstructed[j]).map(u => u.image_id))));
+  }
+  const walk = first.trajectory.map(o => o.viewpoint).filter((v, i, a) => i === 0 || v !== a[i - 1]);
+  for (let i = 1; i < walk.length; i++) {
+    assert.ok(edges.get(walk[i - 1]).has(walk[i]), `trajectory step ${i}: ${walk[i - 1]} -> ${walk[i]} is no edge`);
+  }
+  assert.equal(new Set(walk).size, walk.length, `the teacher's walk revisits no viewpoint: ${walk.join(' ')}`);
+  const firstLog = path.join(tmp, 'first.jsonl'), firstExport = path.join(tmp, 'first.json');
+  fs.writeFileSync(firstLog, fs.readFileSync(log, 'utf8').trim().split('\n')[0] + '\n');
+  execFileSync(navchat, ['human', 'export', '--log', firstLog, '--out', firstExport]);
+  const game = JSON.parse(fs.readFileSync(firstExport))[0];
+  assert.deepEqual(game.nav_steps, [game.start_pano.pano, ...walk.slice(walk[0] === game.start_pano.pano ? 1 : 0)]);
+  const results = path.join(tmp, 'first-results.json');
+  fs.writeFileSync(results, JSON.stringify([{inst_idx: game.idx, trajectory: game.nav_steps.map(v => [v, 0, 0])}]));
+  const scored = execFileSync(navchat, ['score', '--data', path.join(tmp, 'sample'), '--episodes', firstExport,
+                                        '--results', results]).toString().trim().split('\n').map(l => JSON.parse(l));
+  assert.ok(Math.abs(scored[0].goal_progress - first.score.goal_progress) < 1e-6,
+            `the export replays to GP ${scored[0].goal_progress}, the game scored ${first.score.goal_progress}`);
+  assert.equal(scored[0].success, true);
+  ok(`the agent navigator reached the goal (GP ${first.score.goal_progress.toFixed(2)} m, ${walk.length} viewpoints, a walk on the graph); its export replays to the same score`);
 
   // --- A person navigator against the agent guide; all of its seat's traffic watched.
   const created = await api(base, 'POST', `/api/games?host=${host}`, {episode: '0', navigator: 'person', guide: 'agent'});
@@ -141,7 +174,15 @@ try {
   await nav.click('#send');
   await nav.waitForFunction(() => document.querySelectorAll('#dialogue .turn.guide').length >= 2, null, {timeout: 60000});
   await nav.waitForSelector('#stop');
+  assert.match(await nav.title(), /Your turn/, 'the tab title says whose turn it is');
+  // Stop asks to be confirmed: "Keep looking" takes it back, "Yes, stop here" ends the game.
   await nav.click('#stop');
+  await nav.waitForSelector('#stop-confirm');
+  await nav.click('#stop-cancel');
+  await nav.waitForSelector('#stop');
+  assert.equal(await nav.locator('#end').count(), 0, 'a cancelled stop does not end the game');
+  await nav.click('#stop');
+  await nav.click('#stop-confirm');
   await nav.waitForSelector('#end');
   const all = traffic.join('\n');
   const leaked = ids.filter(id => all.includes(id));
