@@ -42,6 +42,12 @@ gtest_discover_tests(agent_service_test DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT
 # The folders' layers: who may include whom (docs/architecture.md).
 add_test(NAME LayersTest COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_layers.py ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
 
+# deploy/install-deps.sh installs every program the tests, .ci/run, README, bench/ and deploy/ scripts run:
+# each one's Debian package is in its list or in minbase (read from the files, whatever this machine has).
+add_test(NAME InstallDepsCoversTestPrograms
+  COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/external_programs_test.py ${PROJECT_SOURCE_DIR})
+set_tests_properties(InstallDepsCoversTestPrograms PROPERTIES TIMEOUT 60)
+
 # People as players: the terminal clients through tmux, the play page in headless Chromium.
 foreach(pair "Guide;guide" "Navigator;navigator" "CtrlC;ctrl-c")
   list(GET pair 0 name)
