@@ -12,6 +12,7 @@
 #include "engine/grpc_ports.h"
 #include "rpc/channel.h"
 #include "rpc/serve.h"
+#include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "agents/blas.h"
@@ -100,13 +101,30 @@ int RunBleu(const std::string& data, const std::string& speaker, const std::vect
   if (!examples.ok()) return Fail(examples.status());
   agents::Speaker model(manifest->sizes);
   if (absl::Status st = agents::LoadWeights(speaker, *model); !st.ok()) return Fail(st);
-  const agents::SpeakerBleuResult r = agents::SpeakerBleu(model, *vocab, *examples);
+  absl::flat_hash_set<std::string> rooms;  // the room types of the houses, as the guides name them
+  for (const auto& scene : (*world)->scenes()) {
+    for (const sim::Room& room : scene->rooms()) {
+      if (!room.category.empty()) rooms.insert(absl::AsciiStrToLower(room.category));
+    }
+  }
+  const agents::SpeakerBleuResult r = agents::SpeakerBleu(model, *vocab, *examples, 40, rooms);
+  auto scores = [](const sim::LanguageScores& s) {
+    return nlohmann::json{{"exact_match", s.exact_match},   {"direction_accuracy", s.direction_accuracy},
+                          {"direction_count", s.direction_count}, {"room_accuracy", s.room_accuracy},
+                          {"room_count", s.room_count},     {"distinct", s.distinct},
+                          {"vocabulary", s.vocabulary},     {"distinct_1", s.distinct_1},
+                          {"distinct_2", s.distinct_2}};
+  };
+  // At each exchange of the episodes, from the state it was said in: the speaker's greedy question and
+  // answer against the episode's own (scripted games: the scripted questioner's and guide's).
   std::cout << nlohmann::json{{"speaker", speaker},
                               {"episodes", files},
                               {"questions", r.question_count},
                               {"answers", r.answer_count},
                               {"bleu_questions", 100 * r.questions},
-                              {"bleu_answers", 100 * r.answers}}
+                              {"bleu_answers", 100 * r.answers},
+                              {"question_scores", scores(r.question_scores)},
+                              {"answer_scores", scores(r.answer_scores)}}
                    .dump()
             << std::endl;
   return 0;

@@ -438,7 +438,7 @@ std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vect
 }
 
 SpeakerBleuResult SpeakerBleu(Speaker& model, const Vocab& vocab, const std::vector<SpeakerExample>& examples,
-                              int max_words) {
+                              int max_words, const absl::flat_hash_set<std::string>& rooms) {
   model->eval();
   SpeakerBleuResult r;
   std::vector<std::vector<std::string>> hyp[2];
@@ -455,6 +455,11 @@ SpeakerBleuResult SpeakerBleu(Speaker& model, const Vocab& vocab, const std::vec
   r.answer_count = static_cast<int>(hyp[0].size());
   if (!hyp[1].empty()) r.questions = sim::CorpusBleu(hyp[1], ref[1]).bleu;
   if (!hyp[0].empty()) r.answers = sim::CorpusBleu(hyp[0], ref[0]).bleu;
+  for (int q : {0, 1}) {
+    std::vector<std::vector<std::string>> refs;
+    for (const auto& rs : ref[q]) refs.push_back(rs[0]);
+    (q ? r.question_scores : r.answer_scores) = sim::ScoreLanguage(hyp[q], refs, rooms);
+  }
   return r;
 }
 

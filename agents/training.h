@@ -13,6 +13,7 @@
 #include "agents/tokenizer.h"
 #include "simulator/episode.h"
 #include "simulator/features.h"
+#include "simulator/language.h"
 #include "simulator/nav_state.h"
 
 namespace navchat::agents {
@@ -120,13 +121,16 @@ std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vect
 
 // Corpus BLEU-4 (as `navchat bleu`) of the speaker's greedy questions and answers against the
 // examples' own (each from its context: the questioner's view; the guide's path and the question said).
+// Beside BLEU, what the utterances say against their references (sim::ScoreLanguage: exact matches, the
+// first direction and room named, variety), the rooms being the words in `rooms`.
 struct SpeakerBleuResult {
   double questions = 0, answers = 0;
   int question_count = 0, answer_count = 0;
+  sim::LanguageScores question_scores, answer_scores;
   std::vector<std::string> hypotheses;  // in the examples' order
 };
 SpeakerBleuResult SpeakerBleu(Speaker& model, const Vocab& vocab, const std::vector<SpeakerExample>& examples,
-                              int max_words = 40);
+                              int max_words = 40, const absl::flat_hash_set<std::string>& rooms = {});
 
 struct TrainOptions {
   int iterations = 2000;

@@ -139,6 +139,7 @@ json SummaryJson(const EvalSummary& s) {
     conditions.push_back({{"history", HistoryConditionName(c.history)}, {"games", c.games}, {"failed", c.failed},
                           {"scored", c.scored}, {"goal_progress", c.goal_progress},
                           {"oracle_goal_progress", c.oracle_goal_progress}, {"success_rate", c.success}, {"spl", c.spl},
+                          {"stop_rate", c.stop_rate}, {"mean_actions", c.mean_actions},
                           {"bleu_questions", c.bleu_questions < 0 ? json() : json(c.bleu_questions)},
                           {"bleu_answers", c.bleu_answers < 0 ? json() : json(c.bleu_answers)},
                           {"gp_per_question", c.gp_per_question}});
@@ -450,11 +451,14 @@ std::string FormatTable(const EvalSummary& s) {
                          cell(100 * last.bleu_answers, last.bleu_answers >= 0), cell(100 * last.success, last.scored > 0),
                          cell(100 * last.spl, last.scored > 0));
   for (const ConditionSummary& c : s.conditions) {
-    out << absl::StrFormat("  %-8s games %d, scored %d, failed %d; oracle GP %s, BLEU Q %s A %s, success %s%%, SPL %s%%\n",
-                           HistoryConditionName(c.history), c.games, c.scored, c.failed,
-                           cell(c.oracle_goal_progress, c.scored > 0), cell(100 * c.bleu_questions, c.bleu_questions >= 0),
-                           cell(100 * c.bleu_answers, c.bleu_answers >= 0), cell(100 * c.success, c.scored > 0),
-                           cell(100 * c.spl, c.scored > 0));
+    const bool played = c.games > c.failed;
+    out << absl::StrFormat(
+        "  %-8s games %d, scored %d, failed %d; oracle GP %s, BLEU Q %s A %s, success %s%%, SPL %s%%; stopped %s%%, "
+        "%s actions a game\n",
+        HistoryConditionName(c.history), c.games, c.scored, c.failed, cell(c.oracle_goal_progress, c.scored > 0),
+        cell(100 * c.bleu_questions, c.bleu_questions >= 0), cell(100 * c.bleu_answers, c.bleu_answers >= 0),
+        cell(100 * c.success, c.scored > 0), cell(100 * c.spl, c.scored > 0), cell(100 * c.stop_rate, played),
+        cell(c.mean_actions, played));
   }
   out << "(oracle GP, BLEU, success and SPL of the row: condition " << HistoryConditionName(last.history) << ")\n";
   return out.str();

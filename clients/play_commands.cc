@@ -184,7 +184,8 @@ struct GameFlags {
     cmd->add_option("--rollouts", rollouts, "action sequences per question-answer pair (1 argmax, the rest sampled); 0: N")
         ->capture_default_str();
     cmd->add_option("--rule", rule,
-                    "confidence (summed log-probability: inference) | mean-confidence | progress (training; needs an evaluator)")
+                    "confidence (summed log-probability: inference) | horizon-confidence (summed over the horizon, a stop held) | "
+                    "mean-confidence | progress (training; needs an evaluator)")
         ->capture_default_str();
     cmd->add_option("--horizon", horizon, "fixed | next-question | end")->capture_default_str();
     cmd->add_option("--horizon-actions", horizon_actions, "with --horizon fixed")->capture_default_str();

@@ -55,6 +55,8 @@ ConditionSummary Aggregate(v1::HistoryCondition history, const std::vector<v1::E
       ++c.failed;
       continue;
     }
+    c.stop_rate += r->end_reason() == "stopped" ? 1 : 0;
+    c.mean_actions += r->actions_size();
     if (r->has_score()) {
       const v1::Score& s = r->score();
       ++c.scored;
@@ -78,6 +80,10 @@ ConditionSummary Aggregate(v1::HistoryCondition history, const std::vector<v1::E
       hyp_a.push_back(sim::SplitSentence(Joined(*r, false)));
       ref_a.push_back({sim::SplitSentence(ha)});
     }
+  }
+  if (const int played = c.games - c.failed; played > 0) {
+    c.stop_rate /= played;
+    c.mean_actions /= played;
   }
   if (c.scored > 0) {
     c.goal_progress /= c.scored;

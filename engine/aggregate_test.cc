@@ -65,6 +65,10 @@ TEST(AggregatorTest, MeansCountScoredGamesAndFailuresAreCounted) {
       {"1", Game({0, 4}, {0, 1, 2, 3, 4, 5, 6}, 6, 7, true, 0.5)},
       {"2", Game({0, 4, 8}, {0, -1, -1, -1, -2, -2, -2, -2, -3, -3}, -3, 0, false, 0)},
   };
+  done["1"].set_end_reason("stopped");
+  for (int k = 0; k < 6; ++k) done["1"].add_actions(v1::ACTION_FORWARD);
+  done["2"].set_end_reason("max_actions");
+  for (int k = 0; k < 9; ++k) done["2"].add_actions(v1::ACTION_LEFT);
   ConditionSummary c = Aggregate(v1::HISTORY_ALL, episodes, [&](const v1::Episode& ep) -> const v1::GameRecord* {
     auto it = done.find(ep.episode_id());
     return it == done.end() ? nullptr : &it->second;
@@ -77,6 +81,8 @@ TEST(AggregatorTest, MeansCountScoredGamesAndFailuresAreCounted) {
   EXPECT_DOUBLE_EQ(c.oracle_goal_progress, 3.5);
   EXPECT_DOUBLE_EQ(c.success, 0.5);
   EXPECT_DOUBLE_EQ(c.spl, 0.25);
+  EXPECT_DOUBLE_EQ(c.stop_rate, 0.5);  // of the two played games, one stopped
+  EXPECT_DOUBLE_EQ(c.mean_actions, 7.5);
   // After question 1: (4 + -2) / 2; after 2: (6 + -3) / 2; after 3: only game 2 asked it.
   EXPECT_THAT(c.gp_per_question, Pointwise(DoubleNear(1e-12), std::vector<double>{1, 1.5, -3}));
   EXPECT_DOUBLE_EQ(c.bleu_questions, -1);  // no reference dialogue

@@ -43,10 +43,19 @@ absl::Status CheckRollout(const RolloutResult& r, int asked, bool may_ask = fals
 }
 
 
-double Value(v1::BranchRule rule, const std::vector<double>& log_probs) {
+// A branch's confidence from its actions' log-probabilities. `horizon`: the actions it was asked for; a
+// rollout that stopped before them is, under the horizon rule, scored as if its stop were chosen again
+// at each action it did not take (otherwise one stop outscores five confident moves by being short).
+double Value(v1::BranchRule rule, const std::vector<double>& log_probs, bool stopped, int horizon) {
   if (log_probs.empty()) return -std::numeric_limits<double>::infinity();
   const double sum = std::accumulate(log_probs.begin(), log_probs.end(), 0.0);
-  return rule == v1::BRANCH_RULE_MEAN_CONFIDENCE ? sum / static_cast<double>(log_probs.size()) : sum;
+  const int taken = static_cast<int>(log_probs.size());
+  switch (rule) {
+    case v1::BRANCH_RULE_MEAN_CONFIDENCE: return sum / taken;
+    case v1::BRANCH_RULE_HORIZON_CONFIDENCE:
+      return stopped && horizon > taken ? sum + (horizon - taken) * log_probs.back() : sum;
+    default: return sum;
+  }
 }
 
 }  // namespace
@@ -296,7 +305,7 @@ class GameEngine::Game {
           if (!s.ok()) return s.status();
           result.value = s->goal_progress();
         } else {
-          result.value = Value(o_.rule(), result.out.log_probs);
+          result.value = Value(o_.rule(), result.out.log_probs, result.out.stopped, req.max_actions);
         }
         return result;
       }));

@@ -384,6 +384,42 @@ TEST(GameEngineTest, ConfidenceSumsLogProbabilitiesAndMeanConfidenceNormalisesTh
   }
 }
 
+// The horizon rule scores a stop over the actions it did not take: a0's stop at -0.5 is -2.5 over the 5
+// actions, below a1's five moves (-1.0), so a0 is not chosen for being short; a stop surer than the moves
+// (-0.05 a step against -0.2) still wins.
+TEST(GameEngineTest, HorizonConfidenceChoosesNoBranchForBeingShort) {
+  v1::GameOptions o;
+  o.set_branches(2);
+  o.set_rollouts(1);
+  o.set_max_actions(12);
+  o.set_rule(v1::BRANCH_RULE_HORIZON_CONFIDENCE);
+  {
+    Table t(ByAnswer);
+    auto r = t.Play(o);
+    ASSERT_TRUE(r.ok()) << r.status();
+    const v1::BranchChoice& c = r->branch_choices(0);
+    EXPECT_EQ(c.branches(c.chosen()).answer(), "a1");
+    EXPECT_NEAR(c.branches(c.chosen()).value(), -1.0, 1e-12);
+    ASSERT_EQ(c.branches(0).answer(), "a0");
+    EXPECT_NEAR(c.branches(0).value(), -2.5, 1e-12);  // its one stop, held for the 5 actions asked
+    EXPECT_EQ(r->actions_size(), 12);
+    EXPECT_NE(r->end_reason(), "stopped");
+  }
+  {
+    Table t([](const RolloutRequest& r, int k, const v1::Observation& obs) -> Step {
+      Step s = ByAnswer(r, k, obs);
+      if (s.action == v1::ACTION_STOP) s.log_prob = -0.05;
+      return s;
+    });
+    auto r = t.Play(o);
+    ASSERT_TRUE(r.ok()) << r.status();
+    const v1::BranchChoice& c = r->branch_choices(0);
+    EXPECT_EQ(c.branches(c.chosen()).answer(), "a0");
+    EXPECT_NEAR(c.branches(c.chosen()).value(), -0.25, 1e-12);
+    EXPECT_EQ(r->end_reason(), "stopped");
+  }
+}
+
 TEST(GameEngineTest, TheProgressRuleFollowsTheMostGoalProgressFromTheScorer) {
   Table t;
   v1::GameOptions o;

@@ -62,8 +62,10 @@ std::string HistoryConditionName(v1::HistoryCondition h) {
 absl::StatusOr<v1::BranchRule> ParseBranchRule(absl::string_view name) {
   if (name == "confidence") return v1::BRANCH_RULE_CONFIDENCE;
   if (name == "mean-confidence") return v1::BRANCH_RULE_MEAN_CONFIDENCE;
+  if (name == "horizon-confidence") return v1::BRANCH_RULE_HORIZON_CONFIDENCE;
   if (name == "progress") return v1::BRANCH_RULE_PROGRESS;
-  return absl::InvalidArgumentError(absl::StrCat("rule '", name, "': expected confidence, mean-confidence or progress"));
+  return absl::InvalidArgumentError(
+      absl::StrCat("rule '", name, "': expected confidence, horizon-confidence, mean-confidence or progress"));
 }
 
 std::string BranchRuleName(v1::BranchRule rule) {
@@ -71,6 +73,7 @@ std::string BranchRuleName(v1::BranchRule rule) {
     case v1::BRANCH_RULE_UNSPECIFIED:
     case v1::BRANCH_RULE_CONFIDENCE: return "confidence";
     case v1::BRANCH_RULE_MEAN_CONFIDENCE: return "mean-confidence";
+    case v1::BRANCH_RULE_HORIZON_CONFIDENCE: return "horizon-confidence";
     case v1::BRANCH_RULE_PROGRESS: return "progress";
     default: return absl::StrCat("rule-", static_cast<int>(rule));
   }

@@ -18,7 +18,8 @@ absl::StatusOr<v1::GameOptions> NormalizeGameOptions(const v1::GameOptions& opti
 // "target", "last-qa", "all" (and "model" for HISTORY_UNSPECIFIED).
 absl::StatusOr<v1::HistoryCondition> ParseHistoryCondition(absl::string_view name);
 std::string HistoryConditionName(v1::HistoryCondition history);
-// "confidence" (summed log-probability), "mean-confidence", "progress".
+// "confidence" (summed log-probability), "horizon-confidence" (summed over the whole horizon, a stop held
+// for the actions it did not take), "mean-confidence", "progress".
 absl::StatusOr<v1::BranchRule> ParseBranchRule(absl::string_view name);
 std::string BranchRuleName(v1::BranchRule rule);
 // "fixed", "next-question", "end".

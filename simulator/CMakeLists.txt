@@ -6,6 +6,7 @@ add_library(navchat_simulator
   features.cc
   house_gen.cc
   json_util.cc
+  language.cc
   metrics.cc
   nav_state.cc
   planner.cc
@@ -23,6 +24,7 @@ target_link_libraries(navchat_simulator
 add_executable(simulator_test
   bleu_test.cc
   episode_test.cc
+  language_test.cc
   metrics_test.cc
   nav_state_test.cc
   scene_test.cc
