@@ -22,6 +22,7 @@
 #include "agents/training.h"
 #include "nlohmann/json.hpp"
 #include "simulator/features.h"
+#include "simulator/metrics.h"
 #include "simulator/world.h"
 
 namespace {
@@ -69,9 +70,36 @@ absl::StatusOr<std::unique_ptr<sim::FeatureStore>> Features(const std::shared_pt
   return sim::FeatureStore::ReadTsv(tsv);
 }
 
+// The room types of the houses, as the guides name them (what sim::ScoreLanguage counts as a room).
+absl::flat_hash_set<std::string> RoomWords(const sim::World& world) {
+  absl::flat_hash_set<std::string> rooms;
+  for (const auto& scene : world.scenes()) {
+    for (const sim::Room& room : scene->rooms()) {
+      if (!room.category.empty()) rooms.insert(absl::AsciiStrToLower(room.category));
+    }
+  }
+  return rooms;
+}
+
+nlohmann::json BleuJson(const agents::SpeakerBleuResult& r) {
+  auto scores = [](const sim::LanguageScores& s) {
+    return nlohmann::json{{"exact_match", s.exact_match},   {"direction_accuracy", s.direction_accuracy},
+                          {"direction_count", s.direction_count}, {"room_accuracy", s.room_accuracy},
+                          {"room_count", s.room_count},     {"distinct", s.distinct},
+                          {"vocabulary", s.vocabulary},     {"distinct_1", s.distinct_1},
+                          {"distinct_2", s.distinct_2}};
+  };
+  return {{"questions", r.question_count},
+          {"answers", r.answer_count},
+          {"bleu_questions", 100 * r.questions},
+          {"bleu_answers", 100 * r.answers},
+          {"question_scores", scores(r.question_scores)},
+          {"answer_scores", scores(r.answer_scores)}};
+}
+
 // `bleu`: a speaker checkpoint's greedy questions and answers against the episodes' dialogue.
 int RunBleu(const std::string& data, const std::string& speaker, const std::vector<std::string>& files,
-            const std::string& features_tsv) {
+            const std::string& features_tsv, const std::string& pairs_path) {
   absl::StatusOr<agents::Manifest> manifest = agents::ReadManifest(speaker);
   if (!manifest.ok()) return Fail(manifest.status());
   if (manifest->kind != "speaker") {
@@ -101,32 +129,24 @@ int RunBleu(const std::string& data, const std::string& speaker, const std::vect
   if (!examples.ok()) return Fail(examples.status());
   agents::Speaker model(manifest->sizes);
   if (absl::Status st = agents::LoadWeights(speaker, *model); !st.ok()) return Fail(st);
-  absl::flat_hash_set<std::string> rooms;  // the room types of the houses, as the guides name them
-  for (const auto& scene : (*world)->scenes()) {
-    for (const sim::Room& room : scene->rooms()) {
-      if (!room.category.empty()) rooms.insert(absl::AsciiStrToLower(room.category));
+  const agents::SpeakerBleuResult r = agents::SpeakerBleu(model, *vocab, *examples, 40, RoomWords(**world));
+  if (!pairs_path.empty()) {  // every example: what the speaker said and what it was to say
+    std::string text;
+    for (size_t i = 0; i < examples->size(); ++i) {
+      text += nlohmann::json{{"question", (*examples)[i].question},
+                             {"reference", (*examples)[i].reference},
+                             {"hypothesis", r.hypotheses[i]}}
+                  .dump() +
+              "\n";
     }
+    if (absl::Status st = sim::WriteFileAtomically(pairs_path, text); !st.ok()) return Fail(st);
   }
-  const agents::SpeakerBleuResult r = agents::SpeakerBleu(model, *vocab, *examples, 40, rooms);
-  auto scores = [](const sim::LanguageScores& s) {
-    return nlohmann::json{{"exact_match", s.exact_match},   {"direction_accuracy", s.direction_accuracy},
-                          {"direction_count", s.direction_count}, {"room_accuracy", s.room_accuracy},
-                          {"room_count", s.room_count},     {"distinct", s.distinct},
-                          {"vocabulary", s.vocabulary},     {"distinct_1", s.distinct_1},
-                          {"distinct_2", s.distinct_2}};
-  };
   // At each exchange of the episodes, from the state it was said in: the speaker's greedy question and
   // answer against the episode's own (scripted games: the scripted questioner's and guide's).
-  std::cout << nlohmann::json{{"speaker", speaker},
-                              {"episodes", files},
-                              {"questions", r.question_count},
-                              {"answers", r.answer_count},
-                              {"bleu_questions", 100 * r.questions},
-                              {"bleu_answers", 100 * r.answers},
-                              {"question_scores", scores(r.question_scores)},
-                              {"answer_scores", scores(r.answer_scores)}}
-                   .dump()
-            << std::endl;
+  nlohmann::json out = BleuJson(r);
+  out["speaker"] = speaker;
+  out["episodes"] = files;
+  std::cout << out.dump() << std::endl;
   return 0;
 }
 
@@ -488,18 +508,27 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   auto* speaker = app.add_subcommand("speaker", "cross-entropy on the dialogues' questions and answers");
   spk.Add(speaker);
+  struct {
+    std::string file;
+    int every = 500, limit = 300;
+  } speaker_val;
+  speaker->add_option("--val", speaker_val.file, "games whose exchanges score the speaker during training (identical states)");
+  speaker->add_option("--val-every", speaker_val.every, "iterations between those scores (a multiple of --log-every)")
+      ->capture_default_str();
+  speaker->add_option("--val-limit", speaker_val.limit, "their first N exchanges (0: all)")->capture_default_str();
   std::string answer_views_name;
   speaker->add_option("--answer-views", answer_views_name,
                       "what an answer is conditioned on: navigator+path (the navigator's own view, then the planner "
                       "path) | relative (the same, headings relative to the navigator's) | path (the path only, as "
                       "older checkpoints); default navigator+path, or --init's");
-  std::string bleu_data, bleu_speaker, bleu_features;
+  std::string bleu_data, bleu_speaker, bleu_features, bleu_pairs;
   std::vector<std::string> bleu_files;
   auto* bleu = app.add_subcommand("bleu", "BLEU-4 of a speaker's greedy questions and answers against episodes' dialogue");
   bleu->add_option("--data", bleu_data, "data root")->required();
   bleu->add_option("--speaker", bleu_speaker, "speaker checkpoint folder")->required();
   bleu->add_option("--episodes", bleu_files, "CVDN or NDH files whose exchanges to speak")->required();
   bleu->add_option("--features", bleu_features, "precomputed-feature TSV (default: semantic features)");
+  bleu->add_option("--pairs", bleu_pairs, "write each utterance and its reference here (JSON lines)");
   RmmFlags rf;
   int max_actions = 0, ask_every = 0, rollouts = 0;
   auto* rmm = app.add_subcommand("rmm", "RMM: self-play with branch rollouts, A2C + CE for the navigator, CE + policy "
@@ -563,7 +592,7 @@ int main(int argc, char** argv) {
     return RunRmm(rf);
   }
   if (*da) return RunDa(df, da_flags);
-  if (*bleu) return RunBleu(bleu_data, bleu_speaker, bleu_files, bleu_features);
+  if (*bleu) return RunBleu(bleu_data, bleu_speaker, bleu_files, bleu_features, bleu_pairs);
   Common& c = *navigator ? nav : spk;
 
   absl::StatusOr<std::shared_ptr<const sim::World>> world =
@@ -653,7 +682,30 @@ int main(int argc, char** argv) {
     if (!examples.ok()) return Fail(examples.status());
     agents::Speaker model(sizes);
     if (absl::Status st = start_from_init(*model); !st.ok()) return Fail(st);
-    loss = agents::TrainSpeaker(model, *vocab, *examples, c.options, features->kind(), log);
+    // --val: the speaker at the states of those games' exchanges (scripted games: the scripted speakers'
+    // own), scored every --val-every iterations into the log line, so a run shows when it learns and stops.
+    std::vector<agents::SpeakerExample> val;
+    if (!speaker_val.file.empty()) {
+      if (speaker_val.every < 1 || speaker_val.every % c.options.log_every != 0) {
+        return Fail(absl::InvalidArgumentError(absl::StrCat("--val-every ", speaker_val.every,
+                                                            ": a positive multiple of --log-every ", c.options.log_every)));
+      }
+      absl::StatusOr<std::vector<sim::Episode>> eps = sim::LoadEpisodes(speaker_val.file, **world);
+      if (!eps.ok()) return Fail(eps.status());
+      absl::StatusOr<std::vector<agents::SpeakerExample>> v = agents::SpeakerExamples(*eps, **world, *features, *vocab, *views);
+      if (!v.ok()) return Fail(absl::InvalidArgumentError(absl::StrCat("--val ", speaker_val.file, ": ", v.status().message())));
+      val = *std::move(v);
+      if (speaker_val.limit > 0 && static_cast<int>(val.size()) > 2 * speaker_val.limit) val.resize(2 * speaker_val.limit);
+    }
+    const absl::flat_hash_set<std::string> rooms = RoomWords(**world);
+    auto speaker_log = [&](const agents::TrainLog& l) {
+      nlohmann::json line = {{"iteration", l.iteration}, {"loss", l.loss}, {"examples_per_s", l.examples_per_second}};
+      if (!val.empty() && l.iteration % speaker_val.every == 0) {
+        line["val"] = BleuJson(agents::SpeakerBleu(model, *vocab, val, 40, rooms));  // leaves the model in eval mode;
+      }                                                                                 // the loop sets train() again
+      std::cout << line.dump() << std::endl;
+    };
+    loss = agents::TrainSpeaker(model, *vocab, *examples, c.options, features->kind(), speaker_log);
   }
   if (!loss.ok()) return Fail(loss.status());
   std::cout << nlohmann::json{{"done", c.options.out}, {"loss", *loss}}.dump() << std::endl;

@@ -63,7 +63,8 @@ nlohmann::json Ids(const Scene& scene, const std::vector<int>& path) {
 
 
 // One CVDN game of set-up `t`: the shortest-path navigator from the start, the scripted questioner's
-// question at the start and then every 3-6 hops (from `game_hash`), the scripted guide's answers.
+// question at the start and then every 3-6 hops (from `game_hash`), the scripted guide's answers, and a
+// last exchange where the path ends in the goal room.
 nlohmann::json ScriptedGame(const Scene& scene, const TargetTuple& t, int idx, uint64_t game_hash, double start_heading,
                             const ScriptedQuestioner& questioner, const ScriptedGuide& guide) {
   const std::vector<int> path = scene.Path(t.start_viewpoint, *PlannerEnd(scene, t.start_viewpoint, t.end_viewpoints));
@@ -80,6 +81,17 @@ nlohmann::json ScriptedGame(const Scene& scene, const TargetTuple& t, int idx, u
                       {"message", guide.Answer(scene, path[at], heading, plan, t.target, t.end_viewpoints, question)}});
     at += 3 + static_cast<int>((game_hash >> (8 + 2 * (turn % 8))) % 4);
     ++turn;
+  }
+  // The arrival exchange: asked in the goal room, the guide says so, and the navigator stops there (a
+  // navigator trained on these games learns to stop when told it has arrived).
+  if (const int last = static_cast<int>(path.size()) - 1; last > 0) {
+    const double heading = HeadingTo(scene, path[last - 1], path[last]);
+    const std::string question = questioner.Ask(scene, path[last], ViewIndex(HeadingStep(heading), 1), t.target, turn);
+    const std::vector<int> plan = PlannerPath(scene, path[last], t.end_viewpoints);
+    dialog.push_back({{"nav_idx", last}, {"role", "navigator"}, {"message", question}});
+    dialog.push_back({{"nav_idx", last},
+                      {"role", "oracle"},
+                      {"message", guide.Answer(scene, path[last], heading, plan, t.target, t.end_viewpoints, question)}});
   }
   return {{"idx", idx},
           {"scan", scene.scan()},
