@@ -26,7 +26,11 @@ run() {  # run SPLIT GUIDE N CONDITION NAVIGATOR_POLICY LIMIT NAME
   if [[ -f $dir/summary.json ]]; then echo "[eval_real] $7: done" >&2; return; fi
   mkdir -p "$dir"
   rm -f "$dir/up.json"
-  "$NAVCHAT" up --data "$DATA" --hidden-splits "$split" --navigator-policy "$nav" \
+  # The split's goals stay on the server, except for the teacher (the ceiling), an oracle that reads the
+  # planner view, which the simulator never gives for a hidden split.
+  local hidden=(--hidden-splits "$split")
+  [[ $nav == teacher ]] && hidden=()
+  "$NAVCHAT" up --data "$DATA" "${hidden[@]}" --navigator-policy "$nav" \
     --questioner "learned:$T/ckpt/$QUESTIONER" --guide-policy "$policy" --log-dir "$dir/logs" > "$dir/up.json" &
   local up=$!
   until grep -q coordinator "$dir/up.json" 2>/dev/null; do kill -0 $up || exit 1; sleep 0.2; done

@@ -5,14 +5,15 @@
 #    OUT/real3 (three variants: the training games), with the human NDH val_seen split by game;
 # 2. four chains at once, one LibTorch thread each: the navigator under t_O, QA_{i-1} and QA_{1:i-1}
 #    (OUT/ckpt/nav-{target,last-qa,all}), and the speaker, pretrained on the scripted games
-#    (OUT/ckpt/speaker-scripted) then fine-tuned on the human NDH training games (OUT/ckpt/speaker).
+#    (OUT/ckpt/speaker-scripted) then fine-tuned on the human NDH training games (OUT/ckpt/speaker). The
+#    scripted games end with an arrival exchange ("you found it") the navigators learn to stop after.
 # Resumable: run it again after an interruption and every chain goes on from its last checkpoint (each
 # --log-every iterations); finished ones are skipped. Progress: one JSON line per 100 iterations, prefixed
 # by the chain, here and in OUT/logs/. Iterations: NAV_ITERS, SPEAKER_ITERS, FINETUNE_ITERS.
 set -euo pipefail
 OUT=$1 DATA=${2:-${NAVCHAT_DATA:-../shared/data}}
-NAV_ITERS=${NAV_ITERS:-1200} SPEAKER_ITERS=${SPEAKER_ITERS:-1000} FINETUNE_ITERS=${FINETUNE_ITERS:-400}
-NAV_LR=${NAV_LR:-5e-4}
+NAV_ITERS=${NAV_ITERS:-1200} SPEAKER_ITERS=${SPEAKER_ITERS:-3000} FINETUNE_ITERS=${FINETUNE_ITERS:-400}
+NAV_LR=${NAV_LR:-5e-4} SPEAKER_LR=${SPEAKER_LR:-1e-3} ANSWER_VIEWS=${ANSWER_VIEWS:-relative}
 NAVCHAT=${NAVCHAT:-build/clients/navchat}
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 mkdir -p "$OUT/logs" "$OUT/ckpt"
@@ -36,7 +37,10 @@ navigator() {
     --iterations "$NAV_ITERS" --lr "$NAV_LR"
 }
 speaker() {
-  train speaker-scripted speaker --data "$G" "${VOCAB[@]}" --iterations "$SPEAKER_ITERS" &&
+  # lr 1e-3 and relative views: bench/speaker_ablation.sh (at 1e-4 for 1,000 iterations it said 18 distinct
+  # answers in 761); scored at the scripted val_seen games' states every 500 iterations (the log's "val").
+  train speaker-scripted speaker --data "$G" "${VOCAB[@]}" --iterations "$SPEAKER_ITERS" --lr "$SPEAKER_LR" \
+    --answer-views "$ANSWER_VIEWS" --val "$OUT/real/cvdn/val_seen.json" --val-every 500 &&
     train speaker speaker --data "$G" --episodes "$G/ndh/val_seen_train.json" --init "$OUT/ckpt/speaker-scripted" \
       --iterations "$FINETUNE_ITERS"
 }
