@@ -37,7 +37,7 @@ running=0
 for spec in "${specs[@]}"; do
   variant "${spec%%=*}" "${spec#*=}" &
   running=$((running + 1))
-  if (( running >= PARALLEL )); then wait -n; running=$((running - 1)); fi
+  if [ "$running" -ge "$PARALLEL" ]; then wait -n; running=$((running - 1)); fi
 done
 wait
 /usr/bin/python3 - "$OUT" <<'PY'

@@ -37,6 +37,12 @@ class AgentServersTest : public ::testing::Test {
     sizes.feature = (*features_)->dim();
     torch::manual_seed(3);
     Navigator nav(sizes);
+    {
+      // Untrained, and it never stops: a rollout runs the actions it is asked for whatever the random
+      // weights (and so the vocabulary's size) make of the first steps.
+      torch::NoGradGuard no_grad;
+      nav->decoder_out->bias[kNavActions - 1].fill_(-1e4);
+    }
     ASSERT_TRUE(SaveCheckpoint(*dir_ + "/nav", *nav, nullptr, vocab, {"navigator", sizes, "semantic", "all", "", 3, 0, ""}).ok());
   }
   static void TearDownTestSuite() { std::filesystem::remove_all(*dir_); }
