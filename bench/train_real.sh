@@ -19,9 +19,10 @@ export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 mkdir -p "$OUT/logs" "$OUT/ckpt"
 say() { echo "[train_real $(date +%T)] $*" >&2; }
 
-[[ -f $OUT/real/cvdn/val_unseen.json ]] || "$NAVCHAT" world script --data "$DATA" --out "$OUT/real" --seed 1
+[[ -f $OUT/real/cvdn/val_unseen.json ]] ||
+  "$NAVCHAT" world script --data "$DATA" --out "$OUT/real" --seed 1 --arrival-exchange
 [[ -f $OUT/real3/cvdn/train.json ]] ||
-  "$NAVCHAT" world script --data "$DATA" --out "$OUT/real3" --seed 1 --games-per-setup 3
+  "$NAVCHAT" world script --data "$DATA" --out "$OUT/real3" --seed 1 --games-per-setup 3 --arrival-exchange
 G=$OUT/real3
 VOCAB=(--vocab-episodes "$G/ndh/val_seen_train.json")  # the human training games' words too
 

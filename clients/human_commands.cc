@@ -5,6 +5,7 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <fstream>
 #include <iostream>
@@ -363,10 +364,16 @@ int RunWeb(WebFlags f) {
 
 struct ExportFlags {
   std::string log, out, data;
-  std::vector<std::string> episodes;
+  std::vector<std::string> episodes, end_reasons;  // empty: every game
 };
 
 int RunExport(const ExportFlags& f) {
+  for (const std::string& r : f.end_reasons) {
+    if (r != "stopped" && r != "max_actions" && r != "abandoned" && r != "budget") {
+      return Fail(absl::InvalidArgumentError(
+          absl::StrCat("--end-reason '", r, "': expected stopped, max_actions, abandoned or budget")));
+    }
+  }
   absl::StatusOr<std::shared_ptr<const sim::World>> world = WorldAt(f.data);
   if (!world.ok()) return Fail(world.status());
   std::vector<sim::Episode> episodes;
@@ -407,6 +414,10 @@ int RunExport(const ExportFlags& f) {
     v1::GameRecord r;
     if (!j.contains("record") || !google::protobuf::util::JsonStringToMessage(j["record"].dump(), &r).ok()) {
       return Fail(absl::InvalidArgumentError(absl::StrCat(f.log, ":", n, ": record: not a GameRecord")));
+    }
+    if (!f.end_reasons.empty() &&
+        std::find(f.end_reasons.begin(), f.end_reasons.end(), r.end_reason()) == f.end_reasons.end()) {
+      continue;
     }
     records.push_back(std::move(r));
   }
@@ -459,6 +470,9 @@ void AddHumanCommands(CLI::App& app, std::function<int()>* run) {
   exp_cmd->add_option("--out", exp->out, "the CVDN-format JSON list to write")->required();
   exp_cmd->add_option("--data", exp->data, "the data root the games were played on (default: the built-in sample)");
   exp_cmd->add_option("--episodes", exp->episodes, "episode files holding the games' goals (default: DATA/cvdn/*.json)");
+  exp_cmd->add_option("--end-reason", exp->end_reasons,
+                      "only games that ended so: stopped, max_actions, abandoned, budget (repeatable or comma-separated)")
+      ->delimiter(',');
   exp_cmd->callback([exp, run] { *run = [exp] { return RunExport(*exp); }; });
 }
 

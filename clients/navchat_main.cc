@@ -572,6 +572,8 @@ int Main(int argc, char** argv) {
   script_cmd->add_option("--games-per-setup", script.games_per_setup, "dialogue variants per set-up")->capture_default_str();
   script_cmd->add_option("--val-seen-fraction", script.val_seen_fraction,
                          "of the train houses' set-ups held out as val_seen")->capture_default_str();
+  script_cmd->add_flag("--arrival-exchange", script.arrival_exchange,
+                       "end each game with an exchange in the goal room (the guide says it is there; the navigator stops)");
   int ndh_held_out_every = 5;
   script_cmd->add_option("--ndh-held-out-every", ndh_held_out_every,
                          "human NDH val_seen games whose game_idx is a multiple of this are held out for BLEU "

@@ -63,10 +63,10 @@ nlohmann::json Ids(const Scene& scene, const std::vector<int>& path) {
 
 
 // One CVDN game of set-up `t`: the shortest-path navigator from the start, the scripted questioner's
-// question at the start and then every 3-6 hops (from `game_hash`), the scripted guide's answers, and a
-// last exchange where the path ends in the goal room.
+// question at the start and then every 3-6 hops (from `game_hash`), the scripted guide's answers, and with
+// `arrival` a last exchange where the path ends in the goal room.
 nlohmann::json ScriptedGame(const Scene& scene, const TargetTuple& t, int idx, uint64_t game_hash, double start_heading,
-                            const ScriptedQuestioner& questioner, const ScriptedGuide& guide) {
+                            const ScriptedQuestioner& questioner, const ScriptedGuide& guide, bool arrival) {
   const std::vector<int> path = scene.Path(t.start_viewpoint, *PlannerEnd(scene, t.start_viewpoint, t.end_viewpoints));
   nlohmann::json dialog = nlohmann::json::array();
   int at = 0, turn = 0;
@@ -84,7 +84,7 @@ nlohmann::json ScriptedGame(const Scene& scene, const TargetTuple& t, int idx, u
   }
   // The arrival exchange: asked in the goal room, the guide says so, and the navigator stops there (a
   // navigator trained on these games learns to stop when told it has arrived).
-  if (const int last = static_cast<int>(path.size()) - 1; last > 0) {
+  if (const int last = static_cast<int>(path.size()) - 1; arrival && last > 0) {
     const double heading = HeadingTo(scene, path[last - 1], path[last]);
     const std::string question = questioner.Ask(scene, path[last], ViewIndex(HeadingStep(heading), 1), t.target, turn);
     const std::vector<int> plan = PlannerPath(scene, path[last], t.end_viewpoints);
@@ -133,7 +133,7 @@ absl::StatusOr<GeneratedGames> GenerateGames(const World& world, const std::vect
                                                               val_seen_fraction * 1000
                                      ? std::string("val_seen")
                                      : split_of[i];
-      games[split].push_back(ScriptedGame(*scene, t, idx++, game_hash, heading_step * kAngleStep, questioner, guide));
+      games[split].push_back(ScriptedGame(*scene, t, idx++, game_hash, heading_step * kAngleStep, questioner, guide, false));
     }
     tuples[scans[i]] = rows;
   }
@@ -189,7 +189,8 @@ absl::StatusOr<ScriptedGames> ScriptGames(const World& world, const std::map<std
         const ScriptedQuestioner questioner(options.seed + static_cast<uint64_t>(v));
         const ScriptedGuide guide(options.seed + static_cast<uint64_t>(v));
         const int heading_step = static_cast<int>((game_hash >> 20) % kHeadingSteps);
-        games[split].push_back(ScriptedGame(scene, t, idx++, game_hash, heading_step * kAngleStep, questioner, guide));
+        games[split].push_back(ScriptedGame(scene, t, idx++, game_hash, heading_step * kAngleStep, questioner, guide,
+                                            options.arrival_exchange));
         ++out.games[split];
       }
     }

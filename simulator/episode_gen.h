@@ -36,6 +36,9 @@ struct ScriptOptions {
   uint64_t seed = 1;
   int games_per_setup = 1;          // dialogue variants per set-up: schedules, start headings, wordings
   double val_seen_fraction = 0.15;  // of the train houses' set-ups, held out as val_seen
+  // Each game ends with an exchange in the goal room (the guide says it is there; the navigator's example
+  // from it is the stop): what a navigator needs to learn to stop when told it has arrived.
+  bool arrival_exchange = false;
 };
 
 struct ScriptedGames {

@@ -235,6 +235,15 @@ try {
   assert.equal(idleRecords.length, 1);
   assert.equal(idleRecords[0].record.end_reason, 'abandoned');
   ok('an idle seat ends the game as abandoned, recorded');
+  // --end-reason keeps only the games that ended so.
+  for (const [reason, count] of [['abandoned', 1], ['stopped', 0], ['stopped,abandoned', 1]]) {
+    const out = path.join(tmp, `idle-${count}.json`);
+    execFileSync(navchat, ['human', 'export', '--log', path.join(tmp, 'idle.jsonl'), '--end-reason', reason, '--out', out]);
+    assert.equal(JSON.parse(fs.readFileSync(out)).length, count, `--end-reason ${reason}`);
+  }
+  assert.throws(() => execFileSync(navchat, ['human', 'export', '--log', path.join(tmp, 'idle.jsonl'), '--end-reason', 'lost',
+                                             '--out', path.join(tmp, 'x.json')], {stdio: 'pipe'}), /end-reason 'lost'/);
+  ok('export --end-reason filters by how games ended and refuses an unknown reason');
 
   // --- Every finished game was recorded, and the records export as CVDN games.
   const lines = fs.readFileSync(log, 'utf8').trim().split('\n').map(l => JSON.parse(l));
