@@ -232,38 +232,28 @@ TEST(RmmTest, ABatchOfGamesLearnsWhatEachGameAloneWould) {
 }
 
 TEST(RmmTest, TheCriticsValueLossFallsOnAFixedBatch) {
-  // A batch whose returns are far from the untrained critic's values (an untrained navigator that turns
-  // in place earns none, and then there is nothing to learn): the first initial weights that play one.
-  for (uint64_t init = 5; init < 25; ++init) {
-    auto trainer = MakeTrainer(SmallOptions(), init);
-    ASSERT_TRUE(trainer.ok()) << trainer.status();
-    RmmTrainer& t = **trainer;
-    const std::vector<const sim::Episode*> games = t.Games(1);
-    auto records = t.Play(games, t.options().game, {t.GameSeed(1, 0), t.GameSeed(1, 1)}, false);
-    ASSERT_TRUE(records.ok()) << records.status();
-    t.navigator()->eval();  // no dropout: the same batch gives the same loss
-    torch::optim::Adam critic_opt(t.navigator()->critic->parameters(), torch::optim::AdamOptions(1e-3));
-    auto loss = [&] {
-      torch::Tensor total = torch::zeros({});
-      for (size_t g = 0; g < games.size(); ++g) total = total + t.Losses(*games[g], (*records)[g]).value().critic;
-      return total;
-    };
-    const double first = loss().item<double>();
-    if (first < 0.1) continue;
-    // The target is bootstrapped (V(I_{t+k}) detached, and it moves as the critic learns), so the loss need
-    // not fall monotonically: its lowest point within 150 steps is what shows the values being learned.
-    double lowest = first;
-    for (int k = 0; k < 150; ++k) {
-      critic_opt.zero_grad();
-      torch::Tensor l = loss();
-      l.backward();
-      critic_opt.step();
-      lowest = std::min(lowest, loss().item<double>());
-    }
-    EXPECT_LT(lowest, 0.5 * first) << "initial weights " << init;
-    return;
+  auto trainer = MakeTrainer(SmallOptions());
+  ASSERT_TRUE(trainer.ok()) << trainer.status();
+  RmmTrainer& t = **trainer;
+  const std::vector<const sim::Episode*> games = t.Games(1);
+  auto records = t.Play(games, t.options().game, {t.GameSeed(1, 0), t.GameSeed(1, 1)}, false);
+  ASSERT_TRUE(records.ok()) << records.status();
+  t.navigator()->eval();  // no dropout: the same batch gives the same loss
+  torch::optim::Adam critic_opt(t.navigator()->critic->parameters(), torch::optim::AdamOptions(1e-3));
+  auto loss = [&] {
+    torch::Tensor total = torch::zeros({});
+    for (size_t g = 0; g < games.size(); ++g) total = total + t.Losses(*games[g], (*records)[g]).value().critic;
+    return total;
+  };
+  const double first = loss().item<double>();
+  ASSERT_GT(first, 0);
+  for (int k = 0; k < 60; ++k) {
+    critic_opt.zero_grad();
+    torch::Tensor l = loss();
+    l.backward();
+    critic_opt.step();
   }
-  FAIL() << "no initial weights in 5..24 played a batch with returns to learn";
+  EXPECT_LT(loss().item<double>(), 0.5 * first);
 }
 
 TEST(RmmTest, ATinyGameSetImprovesInGoalProgress) {
