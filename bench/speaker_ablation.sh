@@ -5,14 +5,14 @@
 # first direction and next room named, distinct answers) at every count of COUNTS; no unseen house is read.
 #   bench/speaker_ablation.sh TRAIN_OUT OUT
 # TRAIN_OUT is bench/train_real.sh's folder (its real3 training games, its real val_seen games).
-# VARIANTS: NAME=ARGS;... (default: the recipe's speaker and the ones tried against it); COUNTS: the
+# VARIANTS: NAME=ARGS;... (default: the recipe's speaker, the one before 0f272ac and the ones between); COUNTS: the
 # iteration counts scored (one resumed run a variant, each count's checkpoint scored as it is reached).
 # PARALLEL variants at once, one LibTorch thread each. Resumable. Writes OUT/<variant>/bleu.jsonl (one
 # line a count) and OUT/table.md.
 set -euo pipefail
 T=$1 OUT=$2
-VARIANTS=${VARIANTS:-"recipe=--answer-views navigator+path --lr 1e-4;relative=--answer-views relative --lr 1e-4;relative-lr1e-3=--answer-views relative --lr 1e-3;navigator+path-lr1e-3=--answer-views navigator+path --lr 1e-3"}
-COUNTS=${COUNTS:-"1000 2000 4000"} PARALLEL=${PARALLEL:-2}
+VARIANTS=${VARIANTS:-"old-recipe=--answer-views navigator+path --lr 1e-4;relative=--answer-views relative --lr 1e-4;recipe=--answer-views relative --lr 1e-3;navigator+path-lr1e-3=--answer-views navigator+path --lr 1e-3"}
+COUNTS=${COUNTS:-"1000 3000"} PARALLEL=${PARALLEL:-2}
 NAVCHAT=${NAVCHAT:-build/clients/navchat}
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 G=$T/real3
