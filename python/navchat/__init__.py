@@ -7,8 +7,9 @@ beside these modules."""
 from navchat.errors import Error
 from navchat.simulator import ACTIONS, Simulator, action_of, action_name
 from navchat.coordinator import Coordinator, game_options
-from navchat.agents import AgentServer, EpisodeInfo, Limits, serve_guide, serve_navigator
+from navchat.agents import AgentServer, EpisodeInfo, GuideClient, Limits, NavigatorClient, health, serve_guide, serve_navigator
 
 __all__ = ["Error", "ACTIONS", "Simulator", "action_of", "action_name", "Coordinator", "game_options",
-           "AgentServer", "EpisodeInfo", "Limits", "serve_navigator", "serve_guide"]
+           "AgentServer", "EpisodeInfo", "Limits", "serve_navigator", "serve_guide", "NavigatorClient", "GuideClient",
+           "health"]
 __version__ = "0.1.0"

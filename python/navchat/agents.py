@@ -27,7 +27,7 @@ from navchat.simulator import ACTIONS, Simulator, action_of
 from navchat.v1 import agents_pb2 as apb
 from navchat.v1 import agents_pb2_grpc as apb_grpc
 
-__all__ = ["serve_navigator", "serve_guide", "AgentServer", "EpisodeInfo", "Limits"]
+__all__ = ["serve_navigator", "serve_guide", "AgentServer", "EpisodeInfo", "Limits", "NavigatorClient", "GuideClient", "health", "main"]
 
 
 @dataclass
@@ -105,7 +105,7 @@ class _Callers:
                 raise _Abort(grpc.StatusCode.UNAUTHENTICATED, "%s: unknown credential" % rpc)
             if who[1] != "admin" and who[1] not in roles:
                 raise _Abort(grpc.StatusCode.PERMISSION_DENIED,
-                             "%s needs the %s role; %s is a %s" % (rpc, " or ".join(roles), who[0], who[1]))
+                             "%s needs the %s role; the credential %s has role %s" % (rpc, " or ".join(roles), who[0], who[1]))
         return token
 
 
@@ -125,7 +125,7 @@ def _guarded(rpc, context, body):
 def _sample(log_probs, rng):
     """An index drawn from log-probabilities (normalised here)."""
     top = max(log_probs)
-    weights = [math.exp(lp - top) for lp in log_probs]
+    weights = [math.exp(lp - top) if lp != float("-inf") else 0.0 for lp in log_probs]
     return rng.choices(range(len(log_probs)), weights=weights)[0]
 
 
@@ -218,6 +218,11 @@ class _Navigator(apb_grpc.NavigatorServicer):
                     lps = list(policy.log_probs(obs))
                     if len(lps) != len(ACTIONS):
                         raise ValueError("log_probs gave %d values, expected %d (%s)" % (len(lps), len(ACTIONS), ", ".join(ACTIONS)))
+                    if not obs.navigable:  # forward cannot move: masked and the rest renormalised, as C++'s learned navigator does
+                        lps[4] = float("-inf")
+                        top = max(lps)
+                        norm = top + math.log(sum(math.exp(lp - top) for lp in lps if lp != float("-inf")))
+                        lps = [lp - norm for lp in lps]
                     i = _sample(lps, rng) if request.sample else max(range(len(lps)), key=lambda j: lps[j])
                     action, lp = i + 1, float(lps[i])
                 else:
@@ -424,3 +429,52 @@ def main(policy, kind="navigator", argv=None, description=None):
     done.wait()
     server.stop(5.0)
     sys.exit(0)
+
+
+class NavigatorClient:
+    """A client of any navchat Navigator service (C++ or Python) under a navigator credential. Methods
+    take the request's fields as keywords and raise navchat.Error ("Navigator.<Rpc>", code, field)."""
+
+    def __init__(self, address, token=None, token_file=None, *, channel=None, timeout=60.0):
+        self.channel = channel or _channel.make_channel(address)
+        self.stub = apb_grpc.NavigatorStub(self.channel)
+        self.md = _channel.metadata(_channel.read_token(token, token_file, "navigator"))
+        self.timeout = timeout
+
+    def describe(self):
+        return _channel.call("Navigator.Describe", self.stub.Describe, apb.DescribeRequest(), self.md, self.timeout)
+
+    def ask(self, **fields):
+        return _channel.call("Navigator.Ask", self.stub.Ask, apb.AskRequest(**fields), self.md, self.timeout)
+
+    def rollout(self, **fields):
+        return _channel.call("Navigator.Rollout", self.stub.Rollout, apb.RolloutRequest(**fields), self.md, self.timeout)
+
+
+class GuideClient:
+    """A client of any navchat Guide service under a navigator credential (the session's owner)."""
+
+    def __init__(self, address, token=None, token_file=None, *, channel=None, timeout=60.0):
+        self.channel = channel or _channel.make_channel(address)
+        self.stub = apb_grpc.GuideStub(self.channel)
+        self.md = _channel.metadata(_channel.read_token(token, token_file, "navigator"))
+        self.timeout = timeout
+
+    def describe(self):
+        return _channel.call("Guide.Describe", self.stub.Describe, apb.DescribeRequest(), self.md, self.timeout)
+
+    def answer(self, **fields):
+        return _channel.call("Guide.Answer", self.stub.Answer, apb.AnswerRequest(**fields), self.md, self.timeout)
+
+
+def health(address, service="", timeout=5.0):
+    """grpc.health.v1 Check of any navchat server: "SERVING", "NOT_SERVING", ..."""
+    ch = _channel.make_channel(address)
+    try:
+        check = ch.unary_unary("/grpc.health.v1.Health/Check",
+                               request_serializer=health_pb2.HealthCheckRequest.SerializeToString,
+                               response_deserializer=health_pb2.HealthCheckResponse.FromString)
+        r = _channel.call("Health.Check", check, health_pb2.HealthCheckRequest(service=service), (), timeout)
+        return health_pb2.HealthCheckResponse.ServingStatus.Name(r.status)
+    finally:
+        ch.close()
