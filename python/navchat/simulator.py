@@ -51,6 +51,7 @@ class Simulator:
         self.stub = pb_grpc.SimulatorStub(self.channel)
         self.keep_states = keep_states
         self.timeout = timeout
+        self.max_batch = 256  # navchat-sim's --max-batch default: Close's ids per call
         self.states = {}
         self.md = _channel.metadata(self.token, keep_states)
 
@@ -137,9 +138,11 @@ class Simulator:
         return [self._seen(o) for o in r.observations]
 
     def close(self, session_ids):
-        """Closes sessions (a list, or one id); the number closed."""
+        """Closes sessions (a list, or one id; sent max_batch, 256, at a time); the number closed."""
         ids = [session_ids] if isinstance(session_ids, str) else list(session_ids)
-        n = self._call("Close", pb.CloseRequest(session_ids=ids)).closed
+        n = 0
+        for k in range(0, len(ids), self.max_batch):  # the server takes at most --max-batch ids a call
+            n += self._call("Close", pb.CloseRequest(session_ids=ids[k:k + self.max_batch])).closed
         for sid in ids:
             self.states.pop(sid, None)
         return n
