@@ -17,6 +17,7 @@ packages=(
   python3-yaml docker-compose prometheus openssl  # DeployManifestsTest: compose config, promtool, certificates
   clang-14 libfuzzer-14-dev                       # bench/sanitize.sh, bench/fuzz.sh: ASan + UBSan, libFuzzer
   debootstrap                                     # bench/fresh_root.sh: a bare Debian 12 root
+  python3-torch python3-opencv                    # python/: the PyTorch example navigator, python -m navchat eval's plot
 )
 # kubectl for `kubectl kustomize`: any one already installed will do, else Debian's (1.20).
 command -v kubectl > /dev/null || packages+=(kubernetes-client)
