@@ -32,13 +32,16 @@ logs = os.path.join(tmp, "logs")
 servers = fx.Servers(tmp)
 try:
     _, up = servers.start("up", [NAVCHAT, "up", "--data", world, "--navigator-policy", "forward", "--log-dir", logs])
+    creds = os.path.join(logs, "callers.json")  # navchat up's callers file for its agents (or, before it had one, credentials.json)
+    if not os.path.exists(creds):
+        creds = os.path.join(logs, "credentials.json")
     _, nav = servers.start("py-navigator", [sys.executable, os.path.join(fx.ROOT, "python", "examples", "forward_navigator.py"),
-                                            "--sim", up["simulator"], "--credentials", os.path.join(logs, "credentials.json")],
+                                            "--sim", up["simulator"], "--credentials", creds],
                            env=fx.python_env(a.bin))
     _, co = servers.start("coordinator", [fx.binary(a.bin, "navchat-coordinator"), "--address", "127.0.0.1:0", "--sim",
                                           up["simulator"], "--navigator", nav["listening"], "--guide", up["guide"],
                                           "--navigator-token-file", os.path.join(logs, "navigator.token"), "--guide-name",
-                                          "guide", "--credentials", os.path.join(logs, "credentials.json")])
+                                          "guide", "--credentials", creds])
     rates = {"cpp": [], "python": []}
     for r in range(a.rounds):
         for who, addr in (("cpp", up["coordinator"]), ("python", co["listening"])):

@@ -42,7 +42,7 @@ def coordinator(name, sim, navigator, guide):
     _, info = servers.start(name, [fx.binary(args.bin, "navchat-coordinator"), "--address", "127.0.0.1:0", "--sim", sim,
                                    "--navigator", navigator, "--guide", guide, "--navigator-token-file",
                                    os.path.join(logs, "navigator.token"), "--guide-name", "guide", "--credentials",
-                                   os.path.join(logs, "credentials.json"), "--shutdown-grace-seconds", "1"])
+                                   creds, "--shutdown-grace-seconds", "1"])
     return navchat.Coordinator(info["listening"], token_file=os.path.join(logs, "tokens.json"))
 
 
@@ -63,7 +63,10 @@ def expect_error(f, rpc, code, field):
 try:
     _, up = servers.start("up", [NAVCHAT, "up", "--data", world, "--navigator-policy", "forward", "--hidden-splits",
                                  "val_unseen,test", "--log-dir", logs])
-    creds = os.path.join(logs, "credentials.json")
+    # the callers file navchat up gives its agents (hashed tokens), or, before it had one, its credentials
+    creds = os.path.join(logs, "callers.json")
+    if not os.path.exists(creds):
+        creds = os.path.join(logs, "credentials.json")
     py_nav = {}
     for name in ("forward_navigator", "torch_navigator"):
         _, info = servers.start(name, [sys.executable, os.path.join(args.examples, name + ".py"), "--sim", up["simulator"],

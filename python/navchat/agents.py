@@ -9,6 +9,7 @@ rollout loop (up to max_actions actions, the state blob handed back, the state a
 actions), answers Describe and gRPC health checks, and serves over TLS or mutual TLS when asked.
 docs/python.md has the policy contract."""
 import copy
+import hashlib
 import inspect
 import json
 import math
@@ -87,11 +88,19 @@ class _Callers:
     """The credentials file (the simulator's format) the server checks its callers against, or None."""
 
     def __init__(self, path):
-        self.by_token = None
+        self.by_token, self.by_hash = None, {}
         if path:
             with open(path) as f:
                 creds = json.load(f).get("credentials", [])
-            self.by_token = {c["token"]: (c["name"], c["role"]) for c in creds}
+            # Each entry names its token itself ("token") or by its SHA-256 ("token_sha256", hex).
+            self.by_token = {c["token"]: (c["name"], c["role"]) for c in creds if "token" in c}
+            self.by_hash = {c["token_sha256"]: (c["name"], c["role"]) for c in creds if "token_sha256" in c}
+
+    def lookup(self, token):
+        who = self.by_token.get(token)
+        if who is None and self.by_hash:
+            who = self.by_hash.get(hashlib.sha256(token.encode()).hexdigest())
+        return who
 
     def token(self, context, rpc, roles):
         auth = dict(context.invocation_metadata()).get("authorization", "")
@@ -100,7 +109,7 @@ class _Callers:
                          "%s: no bearer token (the agent reaches the simulator with its caller's credential)" % rpc)
         token = auth[len("Bearer "):]
         if self.by_token is not None:
-            who = self.by_token.get(token)
+            who = self.lookup(token)
             if who is None:
                 raise _Abort(grpc.StatusCode.UNAUTHENTICATED, "%s: unknown credential" % rpc)
             if who[1] != "admin" and who[1] not in roles:
