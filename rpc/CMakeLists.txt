@@ -7,8 +7,8 @@ target_include_directories(navchat_rpc PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(navchat_rpc
   PUBLIC absl::status absl::statusor absl::strings absl::time absl::flat_hash_map gRPC::grpc++ gRPC::grpc++_reflection
          CLI11::CLI11
-  PRIVATE nlohmann_json::nlohmann_json spdlog::spdlog PkgConfig::httplib)
+  PRIVATE nlohmann_json::nlohmann_json spdlog::spdlog PkgConfig::httplib OpenSSL::Crypto)
 
-add_executable(rpc_test status_test.cc channel_test.cc)
+add_executable(rpc_test status_test.cc channel_test.cc auth_test.cc)
 target_link_libraries(rpc_test PRIVATE navchat::rpc GTest::gtest_main GTest::gmock nlohmann_json::nlohmann_json)
 gtest_discover_tests(rpc_test DISCOVERY_TIMEOUT 60)

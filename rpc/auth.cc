@@ -1,6 +1,12 @@
 #include "rpc/auth.h"
 
+#include <openssl/evp.h>
+
+#include <algorithm>
+
 #include "absl/status/status.h"
+#include "absl/strings/ascii.h"
+#include "absl/strings/escaping.h"
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
@@ -30,11 +36,29 @@ absl::StatusOr<Role> ParseRole(absl::string_view name) {
       absl::StrCat("role '", name, "': expected navigator, guide, evaluator or admin"));
 }
 
-absl::Status Authenticator::Add(std::string token, Principal principal, absl::string_view where) {
+namespace {
+
+std::string Sha256(absl::string_view text) {
+  unsigned char digest[EVP_MAX_MD_SIZE];
+  unsigned int size = 0;
+  EVP_Digest(text.data(), text.size(), digest, &size, EVP_sha256(), nullptr);
+  return std::string(reinterpret_cast<const char*>(digest), size);
+}
+
+// The token's digest; InvalidArgument naming `where` for a token too short to be a secret.
+absl::StatusOr<std::string> DigestOfToken(absl::string_view token, absl::string_view where) {
   if (token.size() < 8) return absl::InvalidArgumentError(absl::StrCat(where, ".token: shorter than 8 characters"));
+  return Sha256(token);
+}
+
+}  // namespace
+
+std::string TokenSha256Hex(absl::string_view token) { return absl::BytesToHexString(Sha256(token)); }
+
+absl::Status Authenticator::Add(std::string digest, Principal principal, absl::string_view where) {
   if (principal.name.empty()) return absl::InvalidArgumentError(absl::StrCat(where, ".name: empty"));
-  if (!by_token_.emplace(std::move(token), std::move(principal)).second) {
-    return absl::InvalidArgumentError(absl::StrCat(where, ".token: given twice"));
+  if (!by_digest_.emplace(std::move(digest), std::move(principal)).second) {
+    return absl::InvalidArgumentError(absl::StrCat(where, ": its token is given twice"));
   }
   return absl::OkStatus();
 }
@@ -49,10 +73,33 @@ absl::StatusOr<Authenticator> Authenticator::FromJson(absl::string_view text, ab
   size_t i = 0;
   for (const auto& c : doc["credentials"]) {
     const std::string where = absl::StrCat(source, ": credentials[", i++, "]");
-    for (const char* key : {"name", "role", "token"}) {
+    if (!c.is_object()) return absl::InvalidArgumentError(absl::StrCat(where, ": expected an object"));
+    for (const char* key : {"name", "role"}) {
       if (!c.contains(key) || !c[key].is_string()) {
         return absl::InvalidArgumentError(absl::StrCat(where, ".", key, ": expected a string"));
       }
+    }
+    for (const char* key : {"trusted", "oracle"}) {
+      if (c.contains(key) && !c[key].is_boolean()) {
+        return absl::InvalidArgumentError(absl::StrCat(where, ".", key, ": expected true or false"));
+      }
+    }
+    // The token itself, or only its SHA-256 (a file that carries no secret).
+    absl::StatusOr<std::string> digest;
+    if (c.contains("token") == c.contains("token_sha256")) {
+      return absl::InvalidArgumentError(absl::StrCat(where, c.contains("token") ? ": give token or token_sha256, not both"
+                                                                                : ".token: expected a string (or token_sha256)"));
+    } else if (c.contains("token")) {
+      if (!c["token"].is_string()) return absl::InvalidArgumentError(absl::StrCat(where, ".token: expected a string"));
+      digest = DigestOfToken(c["token"].get<std::string>(), where);
+      if (!digest.ok()) return digest.status();
+    } else {
+      const nlohmann::json& h = c["token_sha256"];
+      std::string hex = h.is_string() ? h.get<std::string>() : "";
+      if (hex.size() != 64 || !std::all_of(hex.begin(), hex.end(), [](char ch) { return absl::ascii_isxdigit(ch); })) {
+        return absl::InvalidArgumentError(absl::StrCat(where, ".token_sha256: expected 64 hex digits (the token's SHA-256)"));
+      }
+      digest = absl::HexStringToBytes(hex);
     }
     absl::StatusOr<Role> role = ParseRole(c["role"].get<std::string>());
     if (!role.ok()) return absl::InvalidArgumentError(absl::StrCat(where, ".role: ", role.status().message()));
@@ -63,7 +110,7 @@ absl::StatusOr<Authenticator> Authenticator::FromJson(absl::string_view text, ab
     if (p.trusted && p.oracle) {
       return absl::InvalidArgumentError(absl::StrCat(where, ": an oracle credential cannot be trusted (hidden splits)"));
     }
-    absl::Status st = auth.Add(c["token"].get<std::string>(), std::move(p), where);
+    absl::Status st = auth.Add(*std::move(digest), std::move(p), where);
     if (!st.ok()) return st;
   }
   return auth;
@@ -89,7 +136,9 @@ absl::StatusOr<Authenticator> Authenticator::FromSpecs(const std::vector<std::st
     if ((trusted || oracle) && *role != Role::kGuide) {
       return absl::InvalidArgumentError(absl::StrCat(where, ": +trusted and +oracle are for guide credentials"));
     }
-    absl::Status st = auth.Add(parts[2], Principal{parts[1], *role, trusted, oracle}, where);
+    absl::StatusOr<std::string> digest = DigestOfToken(parts[2], where);
+    if (!digest.ok()) return digest.status();
+    absl::Status st = auth.Add(*std::move(digest), Principal{parts[1], *role, trusted, oracle}, where);
     if (!st.ok()) return st;
   }
   return auth;
@@ -99,8 +148,9 @@ absl::StatusOr<Principal> Authenticator::Authenticate(absl::string_view header) 
   constexpr absl::string_view kBearer = "Bearer ";
   if (header.empty()) return absl::UnauthenticatedError("missing 'authorization: Bearer <token>' metadata");
   if (!absl::StartsWith(header, kBearer)) return absl::UnauthenticatedError("authorization metadata is not 'Bearer <token>'");
-  auto it = by_token_.find(header.substr(kBearer.size()));
-  if (it == by_token_.end()) return absl::UnauthenticatedError("unknown bearer token");
+  // Looked up by digest: the map's comparisons see hashes, never the presented token's prefix.
+  auto it = by_digest_.find(Sha256(header.substr(kBearer.size())));
+  if (it == by_digest_.end()) return absl::UnauthenticatedError("unknown bearer token");
   return it->second;
 }
 

@@ -1,5 +1,6 @@
 // Credentials and roles. A caller presents "authorization: Bearer <token>"; the token maps to a named
-// principal with one role. Loaded once; thread-safe to read.
+// principal with one role. Tokens are kept only as their SHA-256, so a credentials file may hold the
+// hashes alone (a callers file that carries no secret). Loaded once; thread-safe to read.
 #ifndef NAVCHAT_RPC_AUTH_H_
 #define NAVCHAT_RPC_AUTH_H_
 
@@ -36,19 +37,24 @@ struct Principal {
 class Authenticator {
  public:
   // JSON: {"credentials": [{"name": "nav1", "role": "navigator", "token": "...", "trusted": false,
-  // "oracle": false}]}; trusted and oracle are for guides, and not both.
+  // "oracle": false}]}; trusted and oracle are for guides, and not both. In place of "token" an entry
+  // may give "token_sha256": TokenSha256Hex(token), 64 hex digits. InvalidArgument naming `source` and
+  // the field for a malformed entry, a token shorter than 8 characters, or one token given twice.
   static absl::StatusOr<Authenticator> FromJson(absl::string_view json_text, absl::string_view source);
   // "role:name:token" entries (flags); role may end in +trusted or +oracle (guides).
   static absl::StatusOr<Authenticator> FromSpecs(const std::vector<std::string>& specs);
 
   // Unauthenticated for a missing or unknown token.
   absl::StatusOr<Principal> Authenticate(absl::string_view authorization_header) const;
-  size_t size() const { return by_token_.size(); }
+  size_t size() const { return by_digest_.size(); }
 
  private:
-  absl::Status Add(std::string token, Principal principal, absl::string_view where);
-  absl::flat_hash_map<std::string, Principal> by_token_;
+  absl::Status Add(std::string digest, Principal principal, absl::string_view where);
+  absl::flat_hash_map<std::string, Principal> by_digest_;  // the token's SHA-256 (32 bytes) -> who
 };
+
+// The SHA-256 of `token` as 64 lower-case hex digits: a credentials entry's "token_sha256".
+std::string TokenSha256Hex(absl::string_view token);
 
 // The credentials file (the simulator's format) a server checks its callers against; null for an empty
 // path. Errors name the file.
