@@ -8,6 +8,8 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cerrno>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <random>
@@ -15,6 +17,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "nlohmann/json.hpp"
+#include "rpc/auth.h"
 #include "simulator/metrics.h"
 
 namespace navchat::clients {
@@ -141,41 +144,87 @@ int Child::Stop(absl::Duration grace) {
 
 Child::~Child() { Stop(); }
 
+namespace {
+
+// Writes `text` to `path` readable by its owner only from the first byte (then renamed into place).
+absl::Status WriteSecret(const std::string& path, const std::string& text) {
+  const std::string tmp = absl::StrCat(path, ".tmp.", ::getpid());
+  ::unlink(tmp.c_str());
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
+  if (fd < 0) return absl::PermissionDeniedError(absl::StrCat(path, ": cannot write: ", std::strerror(errno)));
+  const bool ok = ::write(fd, text.data(), text.size()) == static_cast<ssize_t>(text.size()) && ::fsync(fd) == 0;
+  ::close(fd);
+  if (!ok || ::rename(tmp.c_str(), path.c_str()) != 0) {
+    ::unlink(tmp.c_str());
+    return absl::PermissionDeniedError(absl::StrCat(path, ": cannot write: ", std::strerror(errno)));
+  }
+  return absl::OkStatus();
+}
+
+struct Credential {
+  const char* name;
+  const char* role;
+  const std::string* token;
+  bool trusted = false, oracle = false;
+};
+
+// A credentials file of `entries` that names each token by its SHA-256 only: it lets a server check its
+// callers and holds no secret.
+std::string HashedCredentials(const std::vector<Credential>& entries) {
+  nlohmann::json list = nlohmann::json::array();
+  for (const Credential& c : entries) {
+    nlohmann::json e = {{"name", c.name}, {"role", c.role}, {"token_sha256", rpc::TokenSha256Hex(*c.token)}};
+    if (c.trusted) e["trusted"] = true;
+    if (c.oracle) e["oracle"] = true;
+    list.push_back(std::move(e));
+  }
+  return nlohmann::json{{"credentials", list}}.dump(2) + "\n";
+}
+
+}  // namespace
+
 absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
   auto stack = std::unique_ptr<Stack>(new Stack());
   stack->log_dir_ = o.log_dir;
   std::error_code ec;
-  std::filesystem::create_directories(o.log_dir, ec);
+  if (std::filesystem::create_directories(o.log_dir, ec)) ::chmod(o.log_dir.c_str(), 0700);
   if (ec) return absl::PermissionDeniedError(absl::StrCat(o.log_dir, ": cannot create: ", ec.message()));
   Tokens& t = stack->tokens_;
   t = {RandomToken(), RandomToken(), RandomToken(), RandomToken(), RandomToken()};
+  // Least privilege (docs/security.md): the plain tokens are in the operator's tokens.json and in one token
+  // file per process that presents it; the servers get hashes only. The simulator: the token key and
+  // credentials.json (every credential, hashed); the agents and the coordinator: callers.json (the
+  // credentials they check their callers against, hashed, no admin); the guide its token, the coordinator
+  // the navigator token, the teacher the oracle token; no process the evaluator or admin token.
   const std::string tokens_json = nlohmann::json{{"navigator", t.navigator}, {"guide", t.guide},
                                                  {"evaluator", t.evaluator}, {"admin", t.admin}}.dump(2);
-  if (absl::Status st = sim::WriteFileAtomically(stack->tokens_file(), tokens_json + "\n"); !st.ok()) return st;
-  ::chmod(stack->tokens_file().c_str(), 0600);
-  // Credentials reach the simulator in a file, never on a command line.
-  const std::string creds = o.log_dir + "/credentials.json";
-  const nlohmann::json c = {{"credentials",
-                             {{{"name", "coordinator"}, {"role", "navigator"}, {"token", t.navigator}},
-                              {{"name", "guide"}, {"role", "guide"}, {"token", t.guide}, {"trusted", true}},
-                              {{"name", "eval"}, {"role", "evaluator"}, {"token", t.evaluator}},
-                              {{"name", "oracle"}, {"role", "guide"}, {"token", t.oracle}, {"oracle", true}},
-                              {{"name", "admin"}, {"role", "admin"}, {"token", t.admin}}}}};
-  if (absl::Status st = sim::WriteFileAtomically(creds, c.dump(2) + "\n"); !st.ok()) return st;
-  ::chmod(creds.c_str(), 0600);
-  auto write_token = [&](const std::string& file, const std::string& token) {
-    absl::Status st = sim::WriteFileAtomically(file, token + "\n");
-    ::chmod(file.c_str(), 0600);
-    return st;
-  };
-  const std::string guide_token = o.log_dir + "/guide.token", nav_token = o.log_dir + "/navigator.token",
-                    oracle_token = o.log_dir + "/oracle.token";
-  for (absl::Status st : {write_token(guide_token, t.guide), write_token(nav_token, t.navigator), write_token(oracle_token, t.oracle)}) {
-    if (!st.ok()) return st;
+  const std::vector<Credential> callers = {{"coordinator", "navigator", &t.navigator},
+                                           {"guide", "guide", &t.guide, /*trusted=*/true},
+                                           {"eval", "evaluator", &t.evaluator},
+                                           {"oracle", "guide", &t.oracle, false, /*oracle=*/true}};
+  std::vector<Credential> all = callers;
+  all.push_back({"admin", "admin", &t.admin});
+  const std::string creds = o.log_dir + "/credentials.json", callers_file = o.log_dir + "/callers.json",
+                    guide_token = o.log_dir + "/guide.token", nav_token = o.log_dir + "/navigator.token",
+                    oracle_token = o.log_dir + "/oracle.token", token_key = o.log_dir + "/token-key",
+                    ledger = o.log_dir + "/ledger", audit = o.log_dir + "/audit.jsonl";
+  for (const auto& [file, text] : std::vector<std::pair<std::string, std::string>>{
+           {stack->tokens_file(), tokens_json + "\n"}, {creds, HashedCredentials(all)},
+           {callers_file, HashedCredentials(callers)}, {guide_token, t.guide + "\n"},
+           {nav_token, t.navigator + "\n"}, {oracle_token, t.oracle + "\n"},
+           {token_key, RandomToken() + "\n"}}) {  // the key of this stack's session states and run ids
+    if (absl::Status st = WriteSecret(file, text); !st.ok()) return st;
+  }
+  // The score ledger is this stack's: the runs it holds were signed with a key that is gone.
+  std::filesystem::remove_all(ledger, ec);
+  if (std::filesystem::create_directory(ledger, ec); ec) {
+    return absl::PermissionDeniedError(absl::StrCat(ledger, ": cannot create: ", ec.message()));
   }
   const std::string any = absl::StrCat(o.host, ":0");
   std::vector<std::string> data = o.data.empty() ? std::vector<std::string>{} : std::vector<std::string>{"--data", o.data};
-  std::vector<std::string> sim_args = {"--address", any, "--credentials", creds};
+  // Audited, with a ledger and a key file, as a deployment's simulator is.
+  std::vector<std::string> sim_args = {"--address", any, "--credentials", creds, "--token-key-file", token_key,
+                                       "--score-ledger", ledger, "--audit-log", audit};
   sim_args.insert(sim_args.end(), data.begin(), data.end());
   for (const std::string& e : o.episodes) sim_args.insert(sim_args.end(), {"--episodes", e});
   if (!o.hidden_splits.empty()) sim_args.insert(sim_args.end(), {"--hidden-splits", absl::StrJoin(o.hidden_splits, ",")});
@@ -188,9 +237,9 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
   };
   if (absl::Status st = spawn("sim", sim_args); !st.ok()) return st;
   const std::string sim = stack->children_[0]->address();
-  // Every server checks its callers against the same credentials file.
+  // Every server checks its callers, against their hashes.
   std::vector<std::string> nav_args = {"--address", any, "--sim", sim, "--policy", o.navigator_policy,
-                                       "--questioner", o.questioner, "--credentials", creds};
+                                       "--questioner", o.questioner, "--credentials", callers_file};
   // Least privilege: only the teacher (an oracle baseline) gets a planner-view credential, and that one
   // reads no hidden split; no agent gets the admin credential.
   if (o.navigator_policy == "teacher") nav_args.insert(nav_args.end(), {"--oracle-token-file", oracle_token});
@@ -198,7 +247,7 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
   if (absl::Status st = spawn("navigator", nav_args); !st.ok()) return st;
   if (o.human_guide.empty()) {
     std::vector<std::string> guide_args = {"--address", any, "--sim", sim, "--policy", o.guide_policy, "--token-file", guide_token,
-                                           "--credentials", creds};
+                                           "--credentials", callers_file};
     guide_args.insert(guide_args.end(), data.begin(), data.end());
     if (absl::Status st = spawn("guide", guide_args); !st.ok()) return st;
     stack->guide_address_ = stack->children_[2]->address();
@@ -207,7 +256,7 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
   }
   std::vector<std::string> coordinator_args = {"--address", any, "--sim", sim, "--navigator", stack->children_[1]->address(),
                                                "--guide", stack->guide_address_, "--navigator-token-file", nav_token,
-                                               "--guide-name", "guide", "--credentials", creds};
+                                               "--guide-name", "guide", "--credentials", callers_file};
   if (!o.human_guide.empty()) coordinator_args.insert(coordinator_args.end(), {"--call-deadline-seconds", "900"});
   if (absl::Status st = spawn("coordinator", coordinator_args); !st.ok()) return st;
   const nlohmann::json addresses = {{"simulator", sim}, {"navigator", stack->children_[1]->address()},

@@ -51,7 +51,8 @@ x-navigator: &navigator
   - --sim-tls-client-cert=/run/secrets/navigator_crt
   - --sim-tls-client-key=/run/secrets/navigator_key
   - --data=/opt/navchat/world
-  - --policy=teacher  # the oracle baseline, no checkpoint needed; learned:CKPT with a volume holding CKPT
+  - --policy=teacher  # the oracle baseline, no checkpoint needed; learned:CKPT with a volume holding CKPT,
+                      # and then neither --oracle-token-file nor the oracle_token secret (docs/security.md)
   - --questioner=scripted
   - --oracle-token-file=/run/secrets/oracle_token
   - --credentials=/run/secrets/callers
@@ -201,7 +202,8 @@ volumes:
   results: {}  # the evaluation's shards and their merge (docker-compose cp eval-merge:... or a bind mount)
   ledger: {}   # the simulator replicas' shared score ledger
 
-# make-secrets.sh's files, bind-mounted read-only at /run/secrets/NAME.
+# make-secrets.sh's files, bind-mounted read-only at /run/secrets/NAME; each service lists only the ones it
+# needs (credentials and callers hold token hashes, no token; DeployManifestsTest checks every mount).
 secrets:
   credentials: {file: "${NAVCHAT_SECRETS:?NAVCHAT_SECRETS: the folder deploy/k8s/make-secrets.sh made}/credentials.json"}
   callers: {file: "${NAVCHAT_SECRETS:?}/callers.json"}

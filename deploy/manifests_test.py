@@ -18,6 +18,13 @@
    the shards' --out folders; the RMM Job's WORLD_SIZE is its completions and MASTER_ADDR a Service that
    selects rank 0 alone; Prometheus scrapes every compose server's --metrics-address; the Dockerfile
    copies every binary the manifests run; the base's Secrets are placeholders, the overlay's are not.
+4. Least privilege: everything a container is given (every key of each Secret mounted, each compose
+   secret, its env and command line) holds no secret it does not need, and the ones it needs. Secrets:
+   make-secrets.sh's five tokens, the token key and the private keys. Needs: navchat-sim the token key and
+   sim.key (its credentials file holds token hashes only); a navigator its key and, with --policy=teacher,
+   the oracle token; the guide its key and token; the coordinator its key and the navigator token;
+   `navchat eval` eval.key and the evaluator token; the merge and training nothing. The hashed files load
+   (navchat-sim, navchat-coordinator serve on them), and an older folder with tokens in clear is refused.
 
 usage: /usr/bin/python3 manifests_test.py --build BUILD_DIR --repo REPO_DIR
 """
@@ -66,6 +73,7 @@ class Mount:
     kind: str                 # secret | volume | file (a compose secret)
     keys: set = None          # a Kubernetes Secret's keys
     secret: str = ""          # its name
+    sources: tuple = ()       # the Secrets whose keys it shows (one; several for a projected volume)
 
 
 @dataclass
@@ -82,6 +90,7 @@ class Container:
     image: str = ""
     names: set = field(default_factory=set)         # compose: the service's name and aliases
     secret_files: dict = field(default_factory=dict)  # compose: secret name -> file
+    secret_env: list = field(default_factory=list)    # Kubernetes: (Secret, key or None for all) its env reads
 
     @property
     def program(self):
@@ -205,14 +214,19 @@ def k8s_containers(source, docs, secrets, files):
                 v = volumes.get(m["name"], {})
                 if "secret" in v:
                     sname = v["secret"]["secretName"]
-                    mounts[m["mountPath"].rstrip("/")] = Mount("secret", secrets.get(sname, set()), sname)
+                    mounts[m["mountPath"].rstrip("/")] = Mount("secret", secrets.get(sname, set()), sname, (sname,))
                 elif "projected" in v:
-                    keys = set()
+                    keys, names = set(), []
                     for src in v["projected"].get("sources", []):
-                        keys |= secrets.get(src.get("secret", {}).get("name"), set())
-                    mounts[m["mountPath"].rstrip("/")] = Mount("secret", keys)
+                        if "secret" in src:
+                            names.append(src["secret"].get("name"))
+                            keys |= secrets.get(names[-1], set())
+                    mounts[m["mountPath"].rstrip("/")] = Mount("secret", keys, sources=tuple(names))
                 else:
                     mounts[m["mountPath"].rstrip("/")] = Mount("volume")
+            secret_env = [(e["valueFrom"]["secretKeyRef"]["name"], e["valueFrom"]["secretKeyRef"]["key"])
+                          for e in c.get("env", []) if "secretKeyRef" in e.get("valueFrom", {})]
+            secret_env += [(e["secretRef"]["name"], None) for e in c.get("envFrom", []) if "secretRef" in e]
             for index in indices:
                 env = {}
                 for e in c.get("env", []):
@@ -231,7 +245,8 @@ def k8s_containers(source, docs, secrets, files):
                 where = f"{source}: {obj['kind']}/{name}" + (f" (index {index})" if index is not None else "")
                 probes = {p: c[p] for p in ("startupProbe", "readinessProbe", "livenessProbe") if p in c}
                 out.append(Container(where, c["name"], argv, env, mounts, labels,
-                                     obj["metadata"].get("namespace", ""), probes, index, c.get("image", "")))
+                                     obj["metadata"].get("namespace", ""), probes, index, c.get("image", ""),
+                                     secret_env=secret_env))
     return out
 
 
@@ -417,6 +432,103 @@ def check_compose(checks, containers, prometheus):
                          f"deploy/prometheus.yml does not scrape its --metrics-address (:{port})")
 
 
+# ---- least privilege ----------------------------------------------------------------------------------
+
+# Each process's own private key (make-secrets.sh's NAME.key).
+OWN_KEY = {"navchat-sim": "sim.key", "navchat-navigator": "navigator.key", "navchat-guide": "guide.key",
+           "navchat-coordinator": "coordinator.key"}
+
+
+def secrets_made(secrets_dir):
+    """name -> value: make-secrets.sh's tokens (the operator's tokens.json, oracle.token), the token key and
+    the private keys: everything that must reach only the processes that need it."""
+    def read(name):
+        with open(os.path.join(secrets_dir, name)) as f:
+            return f.read().strip()
+    tokens = json.loads(read("tokens.json"))
+    out = {"navigator token": tokens["navigator"], "guide token": tokens["guide"], "evaluator token": tokens["evaluator"],
+           "admin token": tokens["admin"], "oracle token": read("oracle.token"), "token-key": read("token-key")}
+    for key in ("ca.key", "sim.key", "navigator.key", "guide.key", "coordinator.key", "eval.key"):
+        out[key] = read(key)
+    return out
+
+
+def needs(c):
+    """The secrets (names as in secrets_made) container `c` needs for the command it runs."""
+    if c.program == "navchat-sim":
+        return {"token-key", "sim.key"}
+    if c.program == "navchat-navigator":
+        return {"navigator.key"} | ({"oracle token"} if c.flag("--policy") == "teacher" else set())
+    if c.program == "navchat-guide":
+        return {"guide.key", "guide token"}
+    if c.program == "navchat-coordinator":
+        return {"coordinator.key", "navigator token"}
+    if c.program == "navchat" and c.argv[1:2] == ["eval"] and c.argv[2:3] != ["merge"]:
+        return {"eval.key", "evaluator token"}
+    return set()  # the merge, training
+
+
+def check_least_privilege(checks, label, containers, given, secrets):
+    """`given(c)`: (where, text) for everything container c is given besides its command line and env."""
+    for c in containers:
+        things = [("its command line", " ".join(c.argv)), ("its env", json.dumps(c.env))] + given(c)
+        held = {n for n, v in secrets.items() if any(v in text for _, text in things)}
+        for n in sorted(held - needs(c)):
+            checks.fail(c.where, f"container {c.name} is given the {n}, which it does not need (in "
+                                 f"{', '.join(sorted({w for w, text in things if secrets[n] in text}))})")
+        missing = needs(c) - held
+        checks.check(not missing, c.where, f"container {c.name} lacks {sorted(missing)}: given {[w for w, _ in things]}")
+    print(f"least privilege, {label}: {len(containers)} containers checked", flush=True)
+
+
+def k8s_given(secret_data):
+    def given(c):
+        out = []
+        for path, m in c.mounts.items():
+            for name in m.sources:
+                out += [(f"Secret/{name} key {k} at {path}", v) for k, v in secret_data.get(name, {}).items()]
+        for name, key in c.secret_env:
+            out += [(f"Secret/{name} key {k} in env", v) for k, v in secret_data.get(name, {}).items() if key in (None, k)]
+        return out
+    return given
+
+
+def compose_given(c):
+    out = []
+    for name, path in c.secret_files.items():
+        with open(path) as f:
+            out.append((f"secret {name} ({os.path.basename(path)})", f.read()))
+    return out
+
+
+def check_secret_files_load(checks, build, secrets_dir):
+    """make-secrets.sh's hashed files are ones the servers take: navchat-sim serves on credentials.json and
+    token-key, navchat-coordinator on callers.json; and an older folder whose credentials.json holds tokens
+    in clear is refused, not silently kept."""
+    def serves(program, *args):
+        p = subprocess.Popen([os.path.join(build, BINARIES[program]), "--address", "127.0.0.1:0", *args],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            line = p.stdout.readline()
+            return "listening" in line, line or p.stderr.read()[-400:]
+        finally:
+            p.terminate()
+            p.wait(30)
+    f = lambda name: os.path.join(secrets_dir, name)
+    ok, said = serves("navchat-sim", "--credentials", f("credentials.json"), "--token-key-file", f("token-key"))
+    checks.check(ok, "make-secrets.sh", f"navchat-sim does not serve on its credentials.json: {said}")
+    ok, said = serves("navchat-coordinator", "--sim", "127.0.0.1:1", "--navigator", "127.0.0.1:1", "--guide", "127.0.0.1:1",
+                      "--navigator-token-file", f("navigator.token"), "--credentials", f("callers.json"))
+    checks.check(ok, "make-secrets.sh", f"navchat-coordinator does not serve on its callers.json: {said}")
+    old = tempfile.mkdtemp(prefix="navchat_old_secrets_")
+    with open(os.path.join(old, "credentials.json"), "w") as out:
+        json.dump({"credentials": [{"name": "eval", "role": "evaluator", "token": "a-token-in-clear"}]}, out)
+    r = run(["bash", os.path.join(os.path.dirname(os.path.abspath(__file__)), "k8s", "make-secrets.sh"), old])
+    checks.check(r.returncode != 0 and "in clear" in r.stderr, "make-secrets.sh",
+                 f"keeps a credentials.json with tokens in clear (exit {r.returncode}: {r.stderr.strip()})")
+    shutil.rmtree(old, ignore_errors=True)
+
+
 # ---- common -------------------------------------------------------------------------------------------
 
 def san_names(pem):
@@ -505,6 +617,10 @@ def main():
     # The overlay's containers are the base's: its own are read only for the certificates it holds.
     check_k8s_wiring(checks, containers, all_docs + [d for d in overlay if d.get("kind") == "Secret"], overlay_secrets)
     check_jobs(checks, all_docs, containers)
+    made = secrets_made(secrets_dir) if os.path.exists(os.path.join(secrets_dir, "tokens.json")) else {}
+    if made:
+        check_secret_files_load(checks, build, secrets_dir)
+    check_least_privilege(checks, "Kubernetes", [c for c in containers if c.program in BINARIES], k8s_given(overlay_secrets), made)
     check_merge(checks, "deploy/k8s/jobs/eval", [c for c in containers if c.flag("--shard")],
                 [c for c in containers if c.argv[1:3] == ["eval", "merge"]])
 
@@ -520,6 +636,7 @@ def main():
     composed = compose_containers("deploy/compose.yaml", config)
     print(f"docker-compose config deploy/compose.yaml: {len(composed)} services", flush=True)
     check_compose(checks, [c for c in composed if c.program in BINARIES], prometheus)
+    check_least_privilege(checks, "compose", [c for c in composed if c.program in BINARIES], compose_given, made)
     check_merge(checks, "deploy/compose.yaml", [c for c in composed if c.flag("--shard")],
                 [c for c in composed if c.argv[1:3] == ["eval", "merge"]])
 

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Makes real secret material for compose and Kubernetes in OUT (outside the repository; never commit it):
 # a CA, one certificate per server (also its client certificate towards its upstreams) and one for
-# `navchat eval`, the simulator's token key and credentials, each agent's token file, and
+# `navchat eval`, the simulator's token key and credentials (token hashes), the callers file (hashes), each
+# process's token file, tokens.json (all tokens: for people, never mounted), and
 # OUT/kustomization.yaml: an overlay of deploy/k8s whose Secrets hold these files instead of placeholders.
 #   deploy/k8s/make-secrets.sh OUT [NAMESPACE]      (NAMESPACE: navchat, as deploy/k8s sets it)
 #   NAVCHAT_SECRETS=OUT docker-compose -f deploy/compose.yaml up
@@ -17,25 +18,32 @@ cd "$OUT"
 umask 022
 
 token() { head -c 32 /dev/urandom | od -An -tx1 | tr -d ' \n'; }
+sha256() { printf '%s' "$1" | sha256sum | cut -d' ' -f1; }
 [ -s token-key ] || token > token-key  # 64 bytes of hex: the HMAC key of session tokens, shared by every simulator replica
+if [ -s credentials.json ] && grep -q '"token":' credentials.json; then
+  echo "make-secrets: $OUT/credentials.json holds tokens in clear (made by an older make-secrets.sh); delete" \
+       "credentials.json and callers.json to remake them with token hashes (docs/security.md)" >&2
+  exit 1
+fi
 if [ ! -s credentials.json ]; then
   NAV=$(token) GUIDE=$(token) EVAL=$(token) ORACLE=$(token) ADMIN=$(token)
   printf '%s\n' "$NAV" > navigator.token; printf '%s\n' "$GUIDE" > guide.token
   printf '%s\n' "$EVAL" > evaluator.token; printf '%s\n' "$ORACLE" > oracle.token
   # The roles of deploy/up.sh: the coordinator owns the games' sessions (navigator), the guide is trusted,
   # the oracle credential (guide, oracle) is for the teacher navigator only; the admin one stays here.
+  # Least privilege: the simulator checks tokens against their SHA-256 and holds none of them.
   cat > credentials.json <<JSON
 {"credentials": [
-  {"name": "coordinator", "role": "navigator", "token": "$NAV"},
-  {"name": "guide", "role": "guide", "token": "$GUIDE", "trusted": true},
-  {"name": "eval", "role": "evaluator", "token": "$EVAL"},
-  {"name": "oracle", "role": "guide", "token": "$ORACLE", "oracle": true},
-  {"name": "admin", "role": "admin", "token": "$ADMIN"}]}
+  {"name": "coordinator", "role": "navigator", "token_sha256": "$(sha256 "$NAV")"},
+  {"name": "guide", "role": "guide", "token_sha256": "$(sha256 "$GUIDE")", "trusted": true},
+  {"name": "eval", "role": "evaluator", "token_sha256": "$(sha256 "$EVAL")"},
+  {"name": "oracle", "role": "guide", "token_sha256": "$(sha256 "$ORACLE")", "oracle": true},
+  {"name": "admin", "role": "admin", "token_sha256": "$(sha256 "$ADMIN")"}]}
 JSON
-  # What the agents and the coordinator check their callers against: the same, without the admin entry.
-  grep -v '"admin"' credentials.json | sed '$ s/,$/]}/' > callers.json
   printf '{"navigator": "%s", "guide": "%s", "evaluator": "%s", "admin": "%s"}\n' "$NAV" "$GUIDE" "$EVAL" "$ADMIN" > tokens.json
 fi
+# What the agents and the coordinator check their callers against: the same hashes, without the admin entry.
+[ -s callers.json ] || grep -v '"admin"' credentials.json | sed '$ s/,$/]}/' > callers.json
 
 # The CA (ca.key never leaves OUT) and its certificates: EC P-256, names for compose and for the namespace.
 ec=(-newkey ec -pkeyopt ec_paramgen_curve:prime256v1 -nodes)

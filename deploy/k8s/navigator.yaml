@@ -30,8 +30,9 @@ spec:
         - --sim-tls-client-key=/etc/navchat/tls.key
         - --data=/opt/navchat/world
         # The teacher (an oracle baseline: the oracle credential, no hidden split) runs with no checkpoint.
-        # A trained navigator: --policy=learned:/ckpt/nav with navchat-checkpoints mounted at /ckpt, and no
-        # --oracle-token-file (least privilege: docs/security.md).
+        # A trained navigator: --policy=learned:/ckpt/nav with navchat-checkpoints mounted at /ckpt, no
+        # --oracle-token-file and no oracle.token in Secret/navchat-navigator (least privilege:
+        # docs/security.md; DeployManifestsTest fails a learned navigator that is given it).
         - --policy=teacher
         - --questioner=scripted
         - --oracle-token-file=/etc/navchat/oracle.token
