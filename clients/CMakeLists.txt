@@ -8,11 +8,11 @@ add_custom_command(OUTPUT ${NAVCHAT_PAGE_CC}
           -P ${CMAKE_CURRENT_SOURCE_DIR}/embed_page.cmake
   DEPENDS human_page/index.html human_page/app.js human_page/app.css embed_page.cmake
   COMMENT "human_page.cc: the play page")
-add_library(navchat_clients map_render.cc evaluation.cc launcher.cc play_commands.cc plot.cc
+add_library(navchat_clients map_render.cc evaluation.cc launcher.cc play_commands.cc plot.cc player_input.cc
   human.cc human_web.cc human_commands.cc ${NAVCHAT_PAGE_CC})
 add_library(navchat::clients ALIAS navchat_clients)
 target_link_libraries(navchat_clients PUBLIC navchat::engine navchat::rpc navchat::proto absl::statusor absl::time
-  PRIVATE ${OpenCV_LIBS} nlohmann_json::nlohmann_json CLI11::CLI11 PkgConfig::httplib)
+  PRIVATE ${OpenCV_LIBS} nlohmann_json::nlohmann_json CLI11::CLI11 PkgConfig::httplib OpenSSL::Crypto)
 target_include_directories(navchat_clients SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 
 add_executable(navchat navchat_main.cc)

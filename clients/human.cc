@@ -310,31 +310,6 @@ std::vector<std::string> GuideLines(const GuideView& g) {
   return out;
 }
 
-absl::StatusOr<std::string> CleanUtterance(const std::string& text) {
-  std::string out;
-  bool space = false;
-  for (unsigned char c : text) {
-    if (c < 0x20 || c == 0x7f) {
-      if (c == '\t' || c == '\n' || c == '\r') space = true;
-      continue;
-    }
-    if (c == ' ') {
-      space = true;
-      continue;
-    }
-    if (space && !out.empty()) out += ' ';
-    space = false;
-    out += static_cast<char>(c);
-  }
-  if (out.size() > static_cast<size_t>(kMaxUtteranceBytes)) {
-    size_t cut = kMaxUtteranceBytes;
-    while (cut > 0 && (static_cast<unsigned char>(out[cut]) & 0xC0) == 0x80) --cut;  // not inside a UTF-8 sequence
-    out.resize(cut);
-  }
-  if (out.empty()) return absl::InvalidArgumentError("empty: say something");
-  return out;
-}
-
 // ---- Ports ----
 
 HumanNavigator::HumanNavigator(std::shared_ptr<const sim::World> world, engine::SimulatorPort* sim, Seat* seat,

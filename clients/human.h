@@ -17,6 +17,7 @@
 
 #include "absl/status/statusor.h"
 #include "absl/synchronization/mutex.h"
+#include "clients/player_input.h"
 #include "engine/ports.h"
 #include "grpcpp/grpcpp.h"
 #include "navchat/v1/agents.grpc.pb.h"
@@ -26,7 +27,6 @@
 
 namespace navchat::clients::human {
 
-inline constexpr int kMaxUtteranceBytes = 500;  // a person's question or answer
 
 // A neighbour the navigator can move to, and the actions that take it there from the current view.
 struct Move {
@@ -96,10 +96,6 @@ class Seat {
   // The person waits for the other player (shown as waiting, not as a failure).
   virtual void Waiting(const std::string& what) { (void)what; }
 };
-
-// A person's utterance as the game takes it: control characters dropped, white space collapsed, at
-// most kMaxUtteranceBytes (cut at a UTF-8 boundary); InvalidArgument when nothing is left.
-absl::StatusOr<std::string> CleanUtterance(const std::string& text);
 
 // The navigator port a person plays (N = 1: one question an Ask). Moves and turns act on the session
 // through `sim` (not owned), the navigator's own credential.

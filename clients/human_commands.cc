@@ -11,6 +11,7 @@
 #include <iostream>
 #include <thread>
 
+#include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/time/clock.h"
@@ -303,6 +304,7 @@ struct WebFlags {
   GameFlags g;
   std::string listen = "127.0.0.1:8080";
   std::string tls_cert, tls_key, tls_client_ca;
+  std::vector<std::string> allowed_hosts;
   double idle_seconds = 300;
   int max_games = 8;
 };
@@ -323,6 +325,16 @@ int RunWeb(WebFlags f) {
   o.tls_cert_file = f.tls_cert;
   o.tls_key_file = f.tls_key;
   o.tls_client_ca_file = f.tls_client_ca;
+  // Loopback names, the --listen host when it names one, and what --allowed-hosts adds.
+  if (o.host != "0.0.0.0" && o.host != "::" && o.host != "[::]" && !o.host.empty()) {
+    o.allowed_hosts.push_back(absl::AsciiStrToLower(o.host));
+  }
+  for (const std::string& h : f.allowed_hosts) {
+    if (h.empty() || h.find_first_of(" /:@") != std::string::npos) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat("--allowed-hosts '", h, "': a host name or address, no port")));
+    }
+    o.allowed_hosts.push_back(absl::AsciiStrToLower(h));
+  }
   absl::StatusOr<std::shared_ptr<const sim::World>> world = f.s.World();
   if (!world.ok()) return Fail(world.status());
   o.world = *world;
@@ -460,6 +472,10 @@ void AddHumanCommands(CLI::App& app, std::function<int()>* run) {
   web_cmd->add_option("--tls-cert", web->tls_cert, "PEM certificate chain: serve the page over HTTPS only");
   web_cmd->add_option("--tls-key", web->tls_key, "PEM private key of --tls-cert");
   web_cmd->add_option("--tls-client-ca", web->tls_client_ca, "PEM CA: players' browsers must present a certificate it signed");
+  web_cmd->add_option("--allowed-hosts", web->allowed_hosts,
+                      "host names (or addresses) the page answers to besides loopback and the --listen host, "
+                      "e.g. the study machine's name when players reach it over the network")
+      ->delimiter(',');
   web_cmd->add_option("--idle-seconds", web->idle_seconds, "a prompt unanswered this long ends the game as abandoned")->capture_default_str();
   web_cmd->add_option("--max-games", web->max_games, "games running at once")->capture_default_str();
   web_cmd->callback([web, run] { *run = [web] { return RunWeb(*web); }; });

@@ -108,6 +108,68 @@ TEST(HumanViewsTest, UtterancesAreCleanedAndBounded) {
   EXPECT_EQ(*CleanUtterance("<script>x</script>"), "<script>x</script>");  // text stays text; the page escapes
 }
 
+// SecurityRegression: U+202E (right-to-left override) survived cleaning and could reverse what the other
+// player read; bidi controls, zero-width and invisible characters, C1 controls and invalid UTF-8 go.
+TEST(HumanViewsTest, UtterancesLoseBidiOverridesInvisibleCharactersAndInvalidUtf8) {
+  EXPECT_EQ(*CleanUtterance("go \xe2\x80\xae" "tfel then"), "go tfel then");                 // U+202E
+  EXPECT_EQ(*CleanUtterance("a\xe2\x81\xa6" "b\xe2\x81\xa9" "c\xe2\x80\x8f" "d"), "abcd");     // U+2066, U+2069, U+200F
+  EXPECT_EQ(*CleanUtterance("zero\xe2\x80\x8bwidth\xef\xbb\xbf"), "zerowidth");              // U+200B, U+FEFF
+  EXPECT_EQ(*CleanUtterance("c1\xc2\x85line\xe2\x80\xa8sep"), "c1 line sep");                 // U+0085, U+2028: spaces
+  EXPECT_EQ(*CleanUtterance("bad\xff\xc3(utf8\xed\xa0\x80"), "bad(utf8");                      // invalid, surrogate
+  EXPECT_EQ(*CleanUtterance("caf\xc3\xa9 \xe2\x86\x90 \xf0\x9f\x98\x80"), "caf\xc3\xa9 \xe2\x86\x90 \xf0\x9f\x98\x80");
+  EXPECT_FALSE(CleanUtterance("\xe2\x80\xae\xe2\x80\x8b").ok());
+}
+
+// SecurityRegression: wrongly typed fields ({"stop":1}, {"prompt":N,"ask":"x"}, {"navigator":5}) answered
+// HTTP 500 with the JSON library's exception text; a move of 4294967297 wrapped to move 1.
+TEST(HumanViewsTest, WebBodiesAreCheckedFieldByFieldNamingTheField) {
+  EXPECT_EQ(*ParseActBody(R"({"prompt":7,"move":2})", "move", 7, 3), R"({"move":2})");
+  EXPECT_EQ(*ParseActBody(R"({"prompt":7,"stop":true})", "move", 7, 3), R"({"stop":true})");
+  EXPECT_EQ(*ParseActBody(R"({"prompt":7,"action":"left"})", "move", 7, 3), R"({"action":"left"})");
+  EXPECT_EQ(*ParseActBody(R"({"prompt":7,"text":"  where\u202e now "})", "question", 7, 0), R"({"text":"where now"})");
+  struct Case {
+    const char* body;
+    const char* kind;
+    const char* says;
+  } cases[] = {
+      {R"({"prompt":7,"stop":1})", "move", "stop: true or left out"},
+      {R"({"prompt":7,"ask":"x"})", "move", "ask: true or left out"},
+      {R"({"prompt":7,"move":4294967297})", "move", "move: an integer from 1 to 3"},
+      {R"({"prompt":7,"move":0})", "move", "move: an integer from 1 to 3"},
+      {R"({"prompt":7,"move":-1})", "move", "move: an integer from 1 to 3"},
+      {R"({"prompt":7,"move":1.5})", "move", "move: an integer from 1 to 3"},
+      {R"({"prompt":7,"action":"stop"})", "move", "action: left, right"},
+      {R"({"prompt":7,"action":3})", "move", "action: left, right"},
+      {R"({"prompt":7,"move":1,"stop":true})", "move", "one of move, action, ask or stop"},
+      {R"({"prompt":7})", "move", "one of move, action, ask or stop"},
+      {R"({"prompt":"7","move":1})", "move", "prompt: an integer"},
+      {R"({"move":1})", "move", "prompt: missing"},
+      {R"({"prompt":7,"move":1,"x":1})", "move", "unknown field 'x'"},
+      {R"({"prompt":7,"text":5})", "answer", "text: a string"},
+      {R"({"prompt":7,"text":" "})", "answer", "text: empty"},
+      {R"([1])", "move", "not a JSON object"},
+      {R"({"prompt":)", "move", "not JSON"},
+  };
+  for (const Case& c : cases) {
+    absl::StatusOr<std::string> r = ParseActBody(c.body, c.kind, 7, 3);
+    EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument) << c.body;
+    EXPECT_THAT(r.status().message(), HasSubstr(c.says)) << c.body;
+  }
+  EXPECT_EQ(ParseActBody(R"({"prompt":6,"move":1})", "move", 7, 3).status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(ParseActBody(R"({"prompt":18446744073709551615,"move":1})", "move", 7, 3).status().code(),
+            absl::StatusCode::kFailedPrecondition);
+
+  absl::StatusOr<CreateGameBody> created = ParseCreateGameBody(R"({"episode":"e1","navigator":"agent"})");
+  ASSERT_TRUE(created.ok());
+  EXPECT_EQ(created->episode, "e1");
+  EXPECT_FALSE(created->person[0]);
+  EXPECT_TRUE(created->person[1]);
+  EXPECT_THAT(ParseCreateGameBody(R"({"episode":"e1","navigator":5})").status().message(),
+              HasSubstr("navigator: \"person\" or \"agent\""));
+  EXPECT_THAT(ParseCreateGameBody(R"({"episode":3})").status().message(), HasSubstr("episode:"));
+  EXPECT_THAT(ParseCreateGameBody(R"({"episode":"e","seat":"x"})").status().message(), HasSubstr("unknown field 'seat'"));
+}
+
 TEST(HumanViewsTest, AnExportedGameLoadsBackAsACvdnGameWithItsDialogueAndGoal) {
   std::shared_ptr<const sim::World> world = Sample();
   absl::StatusOr<std::vector<sim::Episode>> eps = sim::ParseEpisodes(sim::SampleWorldFiles().episodes_json, "sample", *world);

@@ -19,6 +19,9 @@
 #include "engine/game.h"
 #include "engine/grpc_ports.h"
 #include "nlohmann/json.hpp"
+#include "openssl/crypto.h"
+#include "openssl/sha.h"
+#include "rpc/http_front.h"
 #include "rpc/status.h"
 #include "simulator/nav_state.h"
 #include "simulator/scripted.h"
@@ -36,6 +39,9 @@ namespace {
 using json = nlohmann::json;
 
 enum SeatIndex { kNavigatorSeat = 0, kGuideSeat = 1 };
+constexpr int kWorkers = 64;           // the HTTP front's threads
+constexpr int kPolls = kWorkers / 2;   // long polls waiting at once, in all
+constexpr int kPollsPerSeat = 4;       // and per seat (a page keeps one)
 const char* SeatName(int seat) { return seat == kNavigatorSeat ? "navigator" : "guide"; }
 
 json DialogueJson(const std::vector<engine::Turn>& dialogue) {
@@ -256,15 +262,17 @@ struct Game {
 struct WebServer::Impl {
   WebOptions o;
   std::string host_token = RandomToken();
-  std::unique_ptr<httplib::Server> owned_http;  // an httplib::SSLServer with TLS
-  httplib::Server& http() { return *owned_http; }
-  std::thread listener;
+  std::unique_ptr<rpc::HttpFront> front;
+  httplib::Server& http() { return front->routes(); }
   int port = 0;
   engine::Executor executor{2};
   absl::Mutex mu;
   std::map<std::string, std::unique_ptr<Game>> games ABSL_GUARDED_BY(mu);
   std::deque<std::string> order ABSL_GUARDED_BY(mu);  // game ids, oldest first
-  absl::flat_hash_map<std::string, std::pair<Game*, int>> seats ABSL_GUARDED_BY(mu);  // token -> (game, seat)
+  // SHA-256 of a seat token -> (game, seat): a lookup compares digests, never the token itself.
+  absl::flat_hash_map<std::string, std::pair<Game*, int>> seats ABSL_GUARDED_BY(mu);
+  absl::flat_hash_map<std::string, int> polls_by_seat ABSL_GUARDED_BY(mu);  // digest -> long polls waiting
+  int polls ABSL_GUARDED_BY(mu) = 0;                                          // long polls waiting in all
   int next_game ABSL_GUARDED_BY(mu) = 1;
   absl::Mutex log_mu;
   absl::Mutex episodes_mu;
@@ -280,8 +288,14 @@ struct WebServer::Impl {
     res.set_content(j.dump(), "application/json");
   }
 
+  static std::string Digest(const std::string& token) {
+    unsigned char d[SHA256_DIGEST_LENGTH];
+    SHA256(reinterpret_cast<const unsigned char*>(token.data()), token.size(), d);
+    return std::string(reinterpret_cast<const char*>(d), sizeof(d));
+  }
   bool Host(const httplib::Request& req, httplib::Response& res) {
-    if (req.get_param_value("host") != host_token) {
+    const std::string given = req.get_param_value("host");
+    if (given.size() != host_token.size() || CRYPTO_memcmp(given.data(), host_token.data(), given.size()) != 0) {
       Error(res, 403, "host: not this server's host token (use the host link navchat human web printed)");
       return false;
     }
@@ -290,7 +304,7 @@ struct WebServer::Impl {
   // The game and seat a seat token opens; 403 otherwise.
   std::pair<Game*, int> Seat(const httplib::Request& req, httplib::Response& res) {
     absl::MutexLock lock(&mu);
-    auto it = seats.find(req.get_param_value("seat"));
+    auto it = seats.find(Digest(req.get_param_value("seat")));
     if (it == seats.end()) {
       Error(res, 403, "seat: no game has this seat token");
       return {nullptr, 0};
@@ -328,8 +342,9 @@ struct WebServer::Impl {
   void Routes() {
     httplib::Server& http = this->http();
     http.Get("/", [](const httplib::Request&, httplib::Response& res) {
-      res.set_header("Content-Security-Policy", "default-src 'self'; img-src 'self'; object-src 'none'; base-uri 'none'");
-      res.set_header("X-Content-Type-Options", "nosniff");
+      res.set_header("Content-Security-Policy",
+                     "default-src 'self'; img-src 'self'; object-src 'none'; base-uri 'none'; frame-ancestors 'none'; "
+                     "form-action 'self'");
       res.set_content(kPageHtml, "text/html; charset=utf-8");
     });
     http.Get("/app.js", [](const httplib::Request&, httplib::Response& res) {
@@ -345,47 +360,44 @@ struct WebServer::Impl {
       if (req.has_param("since") && !absl::SimpleAtoi(req.get_param_value("since"), &since)) {
         return Error(res, 400, "since: not a number");
       }
+      // A long poll holds a worker: a seat may hold kPollsPerSeat, all seats kPolls (half the workers);
+      // beyond that a poll is answered at once, so the page and the host's calls always find a worker.
+      const std::string digest = Digest(req.get_param_value("seat"));
+      bool wait = false;
       {
-        absl::MutexLock lock(&g->board.mu);
-        auto changed = [&]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(g->board.mu) { return g->board.version > since || g->board.leaving; };
-        g->board.mu.AwaitWithTimeout(absl::Condition(&changed), absl::Seconds(20));
+        absl::MutexLock lock(&mu);
+        int& mine = polls_by_seat[digest];
+        if (mine < kPollsPerSeat && polls < kPolls) {
+          ++mine;
+          ++polls;
+          wait = true;
+        }
+      }
+      if (wait) {
+        {
+          absl::MutexLock lock(&g->board.mu);
+          auto changed = [&]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(g->board.mu) { return g->board.version > since || g->board.leaving; };
+          g->board.mu.AwaitWithTimeout(absl::Condition(&changed), absl::Seconds(20));
+        }
+        absl::MutexLock lock(&mu);
+        if (--polls_by_seat[digest] == 0) polls_by_seat.erase(digest);
+        --polls;
       }
       Json(res, SeatState(*g, seat));
     });
     http.Post("/api/act", [this](const httplib::Request& req, httplib::Response& res) {
       auto [g, seat] = Seat(req, res);
       if (g == nullptr) return;
-      json body = json::parse(req.body, nullptr, false);
-      if (!body.is_object()) return Error(res, 400, "body: not a JSON object");
       absl::MutexLock lock(&g->board.mu);
       Board::Prompt& p = g->board.prompt[seat];
       if (p.kind.empty() || p.replied) return Error(res, 409, "not your turn");
-      if (!body.contains("prompt") || !body["prompt"].is_number_integer() || body["prompt"].get<int64_t>() != p.id) {
-        return Error(res, 409, "prompt: not the one waiting (reload the page)");
-      }
-      json reply;
-      if (p.kind == "question" || p.kind == "answer") {
-        if (!body.contains("text") || !body["text"].is_string()) return Error(res, 400, "text: missing");
-        absl::StatusOr<std::string> text = CleanUtterance(body["text"].get<std::string>());
-        if (!text.ok()) return Error(res, 400, absl::StrCat("text: ", text.status().message()));
-        reply = {{"text", *text}};
-      } else if (body.contains("move") && body["move"].is_number_integer()) {
-        const int n = body["move"].get<int>();
-        if (n < 1 || n > static_cast<int>(p.view["moves"].size())) return Error(res, 400, "move: no such move");
-        reply = {{"move", n}};
-      } else if (body.contains("action") && body["action"].is_string()) {
-        absl::StatusOr<sim::Action> a = sim::ParseAction(body["action"].get<std::string>());
-        if (!a.ok() || *a == sim::Action::kStop) return Error(res, 400, "action: left, right, up, down or forward");
-        reply = {{"action", body["action"]}};
-      } else if (body.value("ask", false)) {
-        reply = {{"ask", true}};
-      } else if (body.value("stop", false)) {
-        reply = {{"stop", true}};
-      } else {
-        return Error(res, 400, "body: a move, action, ask or stop");
+      absl::StatusOr<std::string> reply = ParseActBody(req.body, p.kind, p.id, static_cast<int>(p.view["moves"].size()));
+      if (!reply.ok()) {
+        return Error(res, reply.status().code() == absl::StatusCode::kFailedPrecondition ? 409 : 400,
+                     std::string(reply.status().message()));
       }
       p.replied = true;
-      p.reply = reply;
+      p.reply = json::parse(*reply);
       Json(res, {{"ok", true}});
     });
     http.Get("/api/map.png", [this](const httplib::Request& req, httplib::Response& res) {
@@ -434,17 +446,9 @@ struct WebServer::Impl {
     });
     http.Post("/api/games", [this](const httplib::Request& req, httplib::Response& res) {
       if (!Host(req, res)) return;
-      json body = json::parse(req.body, nullptr, false);
-      if (!body.is_object() || !body.contains("episode") || !body["episode"].is_string()) {
-        return Error(res, 400, "body: {\"episode\": ID, \"navigator\": \"person\"|\"agent\", \"guide\": ...}");
-      }
-      bool person[2];
-      for (int s : {0, 1}) {
-        const std::string who = body.value(SeatName(s), "person");
-        if (who != "person" && who != "agent") return Error(res, 400, absl::StrCat(SeatName(s), ": person or agent"));
-        person[s] = who == "person";
-      }
-      absl::StatusOr<json> created = Create(body["episode"].get<std::string>(), person);
+      absl::StatusOr<CreateGameBody> body = ParseCreateGameBody(req.body);
+      if (!body.ok()) return Error(res, 400, std::string(body.status().message()));
+      absl::StatusOr<json> created = Create(body->episode, body->person);
       if (!created.ok()) {
         const int code = created.status().code() == absl::StatusCode::kResourceExhausted ? 429
                          : created.status().code() == absl::StatusCode::kNotFound ? 404 : 400;
@@ -496,7 +500,7 @@ struct WebServer::Impl {
       if (person[s]) {
         g.seats[s] = std::make_unique<WebSeat>(&g.board, s, o.idle);
         g.tokens[s] = RandomToken();
-        seats[g.tokens[s]] = {&g, s};
+        seats[Digest(g.tokens[s])] = {&g, s};
         links[SeatName(s)] = absl::StrCat("/?seat=", g.tokens[s]);
         g.players[s] = "person";
       } else {
@@ -512,7 +516,9 @@ struct WebServer::Impl {
       if (it == order.end()) break;
       Game& old = *games[*it];
       if (old.thread.joinable()) old.thread.join();
-      for (int s : {0, 1}) seats.erase(old.tokens[s]);
+      for (int s : {0, 1}) {
+        if (!old.tokens[s].empty()) seats.erase(Digest(old.tokens[s]));
+      }
       games.erase(*it);
       order.erase(it);
     }
@@ -584,41 +590,29 @@ absl::StatusOr<std::unique_ptr<WebServer>> WebServer::Start(WebOptions options) 
   auto impl = std::make_unique<Impl>();
   impl->o = std::move(options);
   Impl& i = *impl;
-  if (i.o.tls_cert_file.empty() != i.o.tls_key_file.empty() || (i.o.tls_cert_file.empty() && !i.o.tls_client_ca_file.empty())) {
-    return absl::InvalidArgumentError("HTTPS needs both --tls-cert and --tls-key (and --tls-client-ca needs them)");
-  }
-  if (i.o.tls_cert_file.empty()) {
-    i.owned_http = std::make_unique<httplib::Server>();
-  } else {
-    for (const auto& [flag, file] : {std::pair{"--tls-cert", &i.o.tls_cert_file}, std::pair{"--tls-key", &i.o.tls_key_file},
-                                     std::pair{"--tls-client-ca", &i.o.tls_client_ca_file}}) {
-      if (!file->empty() && !std::ifstream(*file).good()) {
-        return absl::InvalidArgumentError(absl::StrCat(flag, ": cannot read ", *file));
-      }
-    }
-    auto ssl = std::make_unique<httplib::SSLServer>(
-        i.o.tls_cert_file.c_str(), i.o.tls_key_file.c_str(),
-        i.o.tls_client_ca_file.empty() ? nullptr : i.o.tls_client_ca_file.c_str());
-    if (!ssl->is_valid()) {
-      return absl::InvalidArgumentError(absl::StrCat("--tls-cert/--tls-key/--tls-client-ca: ", i.o.tls_cert_file,
-                                                     " and its key (and CA) are not usable PEM files"));
-    }
-    i.owned_http = std::move(ssl);
-  }
-  i.http().new_task_queue = [] { return new httplib::ThreadPool(48); };
-  i.http().set_payload_max_length(16 * 1024);
-  i.http().set_read_timeout(30, 0);
-  i.http().set_write_timeout(30, 0);
+  rpc::HttpFrontOptions front;
+  front.name = "navchat human web";
+  front.host = i.o.host;
+  front.port = i.o.port;
+  front.tls_cert_file = i.o.tls_cert_file;
+  front.tls_key_file = i.o.tls_key_file;
+  front.tls_client_ca_file = i.o.tls_client_ca_file;
+  front.allowed_hosts = i.o.allowed_hosts;
+  front.max_head_bytes = 16 * 1024;
+  front.max_body_bytes = 16 * 1024;
+  front.request_deadline = absl::Seconds(10);
+  front.max_connections = 1024;
+  front.workers = kWorkers;
+  front.max_waiting = 256;
+  i.front = std::make_unique<rpc::HttpFront>(std::move(front));
   i.Routes();
-  if (i.o.port == 0) {
-    i.port = i.http().bind_to_any_port(i.o.host);
-  } else {
-    i.port = i.http().bind_to_port(i.o.host, i.o.port) ? i.o.port : -1;
+  if (absl::Status st = i.front->Start(); !st.ok()) {
+    if (st.code() == absl::StatusCode::kUnavailable) {
+      return absl::UnavailableError(absl::StrCat("--listen ", i.o.host, ":", i.o.port, ": cannot listen there (in use?)"));
+    }
+    return st;
   }
-  if (i.port <= 0) {
-    return absl::UnavailableError(absl::StrCat("--listen ", i.o.host, ":", i.o.port, ": cannot listen there (in use?)"));
-  }
-  i.listener = std::thread([&i] { i.http().listen_after_bind(); });
+  i.port = i.front->port();
   return std::unique_ptr<WebServer>(new WebServer(std::move(impl)));
 }
 
@@ -638,8 +632,7 @@ void WebServer::Stop() {
   for (Game* g : all) {
     if (g->thread.joinable()) g->thread.join();
   }
-  i.http().stop();
-  if (i.listener.joinable()) i.listener.join();
+  i.front->Stop();
 }
 
 int WebServer::port() const { return impl_->port; }

@@ -1,5 +1,5 @@
 // `navchat human web`: one page for both seats of games between people and agents, served over HTTP
-// (cpp-httplib). The server runs each game on the GameEngine itself, like `navchat eval` without a
+// (rpc/http_front.h: bounded requests, then cpp-httplib's routing). The server runs each game on the GameEngine itself, like `navchat eval` without a
 // coordinator: the simulator under the navigator credential, agent seats over gRPC (navchat-navigator,
 // navchat-guide), person seats as human.h ports whose prompts wait for the page.
 //
@@ -14,6 +14,7 @@
 
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
@@ -28,6 +29,8 @@ struct WebOptions {
   int port = 8080;                                    // 0: any free port
   std::string tls_cert_file, tls_key_file;            // PEM: HTTPS only
   std::string tls_client_ca_file;                     // PEM: browsers must present a certificate it signed
+  // Host header values the page answers to (DNS rebinding): names or addresses, the port ignored.
+  std::vector<std::string> allowed_hosts = {"localhost", "127.0.0.1", "::1"};
   std::shared_ptr<const sim::World> world;            // the simulator's scenes (for views and maps)
   std::shared_ptr<grpc::Channel> simulator;
   std::shared_ptr<grpc::Channel> navigator, guide;    // agent seats; null: only a person can take it

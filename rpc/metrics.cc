@@ -131,22 +131,29 @@ absl::StatusOr<std::unique_ptr<MetricsHttpServer>> MetricsHttpServer::Start(cons
   }
   const std::string host = address.substr(0, colon);
   auto server = std::unique_ptr<MetricsHttpServer>(new MetricsHttpServer());
-  server->http_ = std::make_unique<httplib::Server>();
-  server->http_->Get("/metrics", [render](const httplib::Request&, httplib::Response& res) {
+  HttpFrontOptions o;
+  o.name = "metrics";
+  o.host = host;
+  o.port = port;
+  o.max_head_bytes = 8 * 1024;
+  o.max_body_bytes = 1024;  // GET only
+  o.max_connections = 256;
+  o.workers = 2;
+  o.max_waiting = 64;
+  server->http_ = std::make_unique<HttpFront>(std::move(o));
+  server->http_->routes().Get("/metrics", [render](const httplib::Request&, httplib::Response& res) {
     res.set_content(render(), "text/plain; version=0.0.4; charset=utf-8");
   });
-  server->http_->Get("/healthz", [](const httplib::Request&, httplib::Response& res) {
+  server->http_->routes().Get("/healthz", [](const httplib::Request&, httplib::Response& res) {
     res.set_content("ok\n", "text/plain");
   });
-  server->port_ = port == 0 ? server->http_->bind_to_any_port(host) : (server->http_->bind_to_port(host, port) ? port : -1);
-  if (server->port_ <= 0) return absl::UnavailableError(absl::StrCat("metrics: cannot listen on ", address));
-  server->thread_ = std::thread([http = server->http_.get()] { http->listen_after_bind(); });
+  if (absl::Status st = server->http_->Start(); !st.ok()) {
+    return absl::UnavailableError(absl::StrCat("metrics: ", st.message()));
+  }
+  server->port_ = server->http_->port();
   return server;
 }
 
-MetricsHttpServer::~MetricsHttpServer() {
-  http_->stop();
-  if (thread_.joinable()) thread_.join();
-}
+MetricsHttpServer::~MetricsHttpServer() { http_->Stop(); }
 
 }  // namespace navchat::rpc

@@ -1,6 +1,6 @@
 // RPC counters and latency histograms in the Prometheus text format, lock-free on the hot path; a
 // server interceptor that records every call of a server's services; and a small HTTP server
-// (cpp-httplib) that serves them at /metrics.
+// (rpc/http_front.h) that serves them at /metrics.
 #ifndef NAVCHAT_RPC_METRICS_H_
 #define NAVCHAT_RPC_METRICS_H_
 
@@ -17,10 +17,7 @@
 #include "absl/strings/string_view.h"
 #include "absl/time/time.h"
 #include "grpcpp/support/server_interceptor.h"
-
-namespace httplib {
-class Server;
-}
+#include "rpc/http_front.h"
 
 namespace navchat::rpc {
 
@@ -82,8 +79,7 @@ class MetricsHttpServer {
 
  private:
   MetricsHttpServer() = default;
-  std::unique_ptr<httplib::Server> http_;
-  std::thread thread_;
+  std::unique_ptr<HttpFront> http_;
   int port_ = 0;
 };
 

@@ -1,0 +1,196 @@
+#include "clients/player_input.h"
+
+#include "absl/strings/str_cat.h"
+#include "nlohmann/json.hpp"
+
+namespace navchat::clients::human {
+namespace {
+
+using json = nlohmann::json;
+
+// The next code point of valid UTF-8 at `i` (advancing `i`); -1 for an invalid byte (skipped alone).
+int32_t NextCodePoint(const std::string& s, size_t& i) {
+  const auto b = [&](size_t k) { return static_cast<unsigned char>(s[k]); };
+  const unsigned char c = b(i);
+  int len = 0;
+  int32_t cp = 0, min = 0;
+  if (c < 0x80) {
+    ++i;
+    return c;
+  } else if ((c & 0xE0) == 0xC0) {
+    len = 2, cp = c & 0x1F, min = 0x80;
+  } else if ((c & 0xF0) == 0xE0) {
+    len = 3, cp = c & 0x0F, min = 0x800;
+  } else if ((c & 0xF8) == 0xF0) {
+    len = 4, cp = c & 0x07, min = 0x10000;
+  } else {
+    ++i;
+    return -1;
+  }
+  if (i + len > s.size()) {
+    ++i;
+    return -1;
+  }
+  for (int k = 1; k < len; ++k) {
+    if ((b(i + k) & 0xC0) != 0x80) {
+      ++i;
+      return -1;
+    }
+    cp = (cp << 6) | (b(i + k) & 0x3F);
+  }
+  if (cp < min || cp > 0x10FFFF || (cp >= 0xD800 && cp <= 0xDFFF)) {
+    ++i;
+    return -1;
+  }
+  i += len;
+  return cp;
+}
+
+bool IsSpace(int32_t cp) {
+  return cp == ' ' || cp == '\t' || cp == '\n' || cp == '\r' || cp == 0x85 || cp == 0xA0 || cp == 0x2028 ||
+         cp == 0x2029 || cp == 0x3000 || (cp >= 0x2000 && cp <= 0x200A) || cp == 0x202F || cp == 0x205F ||
+         cp == 0x1680;
+}
+
+// Controls, bidirectional controls, and characters that render as nothing.
+bool IsDropped(int32_t cp) {
+  return cp < 0x20 || (cp >= 0x7F && cp <= 0x9F) || cp == 0xAD || cp == 0x061C || cp == 0x180E ||
+         (cp >= 0x200B && cp <= 0x200F) || (cp >= 0x202A && cp <= 0x202E) || (cp >= 0x2060 && cp <= 0x206F) ||
+         cp == 0xFEFF || (cp >= 0xFFF9 && cp <= 0xFFFB) || (cp >= 0xE0000 && cp <= 0xE007F);
+}
+
+void AppendUtf8(std::string& out, int32_t cp) {
+  if (cp < 0x80) {
+    out += static_cast<char>(cp);
+  } else if (cp < 0x800) {
+    out += static_cast<char>(0xC0 | (cp >> 6));
+    out += static_cast<char>(0x80 | (cp & 0x3F));
+  } else if (cp < 0x10000) {
+    out += static_cast<char>(0xE0 | (cp >> 12));
+    out += static_cast<char>(0x80 | ((cp >> 6) & 0x3F));
+    out += static_cast<char>(0x80 | (cp & 0x3F));
+  } else {
+    out += static_cast<char>(0xF0 | (cp >> 18));
+    out += static_cast<char>(0x80 | ((cp >> 12) & 0x3F));
+    out += static_cast<char>(0x80 | ((cp >> 6) & 0x3F));
+    out += static_cast<char>(0x80 | (cp & 0x3F));
+  }
+}
+
+absl::Status Invalid(const std::string& message) { return absl::InvalidArgumentError(message); }
+
+absl::StatusOr<json> ParseObject(const std::string& body, const std::initializer_list<const char*>& fields) {
+  json j = json::parse(body, nullptr, /*allow_exceptions=*/false);
+  if (j.is_discarded()) return Invalid("body: not JSON");
+  if (!j.is_object()) return Invalid("body: not a JSON object");
+  for (const auto& [key, value] : j.items()) {
+    bool known = false;
+    for (const char* f : fields) known = known || key == f;
+    if (!known) return Invalid(absl::StrCat("body: unknown field '", key.substr(0, 40), "'"));
+  }
+  return j;
+}
+
+// `field` is absent or true; InvalidArgument otherwise.
+absl::StatusOr<bool> TrueFlag(const json& j, const char* field) {
+  if (!j.contains(field)) return false;
+  if (!j[field].is_boolean() || !j[field].get<bool>()) return Invalid(absl::StrCat(field, ": true or left out"));
+  return true;
+}
+
+}  // namespace
+
+absl::StatusOr<std::string> CleanUtterance(const std::string& text) {
+  std::string out;
+  bool space = false;
+  for (size_t i = 0; i < text.size();) {
+    const int32_t cp = NextCodePoint(text, i);
+    if (cp < 0) continue;
+    if (IsSpace(cp)) {
+      space = true;
+      continue;
+    }
+    if (IsDropped(cp)) continue;
+    std::string piece;
+    if (space && !out.empty()) piece += ' ';
+    AppendUtf8(piece, cp);
+    if (out.size() + piece.size() > static_cast<size_t>(kMaxUtteranceBytes)) break;
+    space = false;
+    out += piece;
+  }
+  if (out.empty()) return Invalid("empty: say something");
+  return out;
+}
+
+absl::StatusOr<std::string> ParseActBody(const std::string& body, const std::string& kind, int64_t prompt_id,
+                                         int moves) {
+  absl::StatusOr<json> parsed = ParseObject(body, {"prompt", "text", "move", "action", "ask", "stop"});
+  if (!parsed.ok()) return parsed.status();
+  const json& j = *parsed;
+  if (!j.contains("prompt")) return Invalid("prompt: missing (the id of the prompt answered)");
+  if (!j["prompt"].is_number_integer()) return Invalid("prompt: an integer");
+  if (j["prompt"].is_number_unsigned() ? j["prompt"].get<uint64_t>() != static_cast<uint64_t>(prompt_id)
+                                       : j["prompt"].get<int64_t>() != prompt_id) {
+    return absl::FailedPreconditionError("prompt: not the one waiting (reload the page)");
+  }
+  if (kind == "question" || kind == "answer") {
+    if (j.size() != 2 || !j.contains("text")) return Invalid("body: a text (and the prompt), nothing else");
+    if (!j["text"].is_string()) return Invalid("text: a string");
+    absl::StatusOr<std::string> text = CleanUtterance(j["text"].get<std::string>());
+    if (!text.ok()) return Invalid(absl::StrCat("text: ", text.status().message()));
+    return json{{"text", *text}}.dump();
+  }
+  if (kind != "move") return absl::FailedPreconditionError("not your turn");
+  if (j.size() != 2) return Invalid("body: one of move, action, ask or stop (and the prompt)");
+  if (j.contains("move")) {
+    const json& m = j["move"];
+    const bool in_range = m.is_number_unsigned()  ? m.get<uint64_t>() >= 1 && m.get<uint64_t>() <= static_cast<uint64_t>(moves)
+                          : m.is_number_integer() ? m.get<int64_t>() >= 1 && m.get<int64_t>() <= moves
+                                                  : false;
+    if (!in_range) {
+      return Invalid(absl::StrCat("move: an integer from 1 to ", moves));
+    }
+    return json{{"move", m.get<int64_t>()}}.dump();
+  }
+  if (j.contains("action")) {
+    const json& a = j["action"];
+    static constexpr const char* kActions[] = {"left", "right", "up", "down", "forward"};
+    if (a.is_string()) {
+      for (const char* name : kActions) {
+        if (a.get<std::string>() == name) return json{{"action", name}}.dump();
+      }
+    }
+    return Invalid("action: left, right, up, down or forward");
+  }
+  for (const char* flag : {"ask", "stop"}) {
+    if (!j.contains(flag)) continue;
+    absl::StatusOr<bool> on = TrueFlag(j, flag);
+    if (!on.ok()) return on.status();
+    return json{{flag, true}}.dump();
+  }
+  return Invalid("body: one of move, action, ask or stop (and the prompt)");
+}
+
+absl::StatusOr<CreateGameBody> ParseCreateGameBody(const std::string& body) {
+  absl::StatusOr<json> parsed = ParseObject(body, {"episode", "navigator", "guide"});
+  if (!parsed.ok()) return parsed.status();
+  const json& j = *parsed;
+  CreateGameBody out;
+  if (!j.contains("episode") || !j["episode"].is_string() || j["episode"].get<std::string>().empty()) {
+    return Invalid("episode: the id of an episode (a string)");
+  }
+  out.episode = j["episode"].get<std::string>();
+  if (out.episode.size() > 256) return Invalid("episode: longer than 256 bytes");
+  const char* seats[2] = {"navigator", "guide"};
+  for (int s : {0, 1}) {
+    if (!j.contains(seats[s])) continue;
+    const json& who = j[seats[s]];
+    if (!who.is_string() || (who.get<std::string>() != "person" && who.get<std::string>() != "agent")) {
+      return Invalid(absl::StrCat(seats[s], ": \"person\" or \"agent\""));
+    }
+    out.person[s] = who.get<std::string>() == "person";
+  }
+  return out;
+}
+
+}  // namespace navchat::clients::human
