@@ -12,6 +12,7 @@
 #include "absl/time/clock.h"
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/health_check_service_interface.h"
+#include "grpcpp/support/server_interceptor.h"
 #include "rpc/channel.h"
 
 namespace navchat::rpc {
@@ -38,6 +39,36 @@ sigset_t StopSignals() {
   sigaddset(&s, SIGINT);
   return s;
 }
+
+// gRPC answers a request it cannot parse INTERNAL with an empty message (the parse error of a proto3
+// message is empty) before any handler runs: a client's garbage is no server bug. This says so, naming
+// the method: INVALID_ARGUMENT "<method>: the request is not a valid protobuf of its type".
+class MalformedRequestInterceptor final : public grpc::experimental::Interceptor {
+ public:
+  explicit MalformedRequestInterceptor(grpc::experimental::ServerRpcInfo* info) : method_(info->method()) {}
+  void Intercept(grpc::experimental::InterceptorBatchMethods* methods) override {
+    if (methods->QueryInterceptionHookPoint(grpc::experimental::InterceptionHookPoints::PRE_SEND_STATUS)) {
+      const grpc::Status st = methods->GetSendStatus();
+      if (st.error_code() == grpc::StatusCode::INTERNAL &&
+          (st.error_message().empty() || st.error_message() == "No payload")) {
+        methods->ModifySendStatus(grpc::Status(
+            grpc::StatusCode::INVALID_ARGUMENT,
+            absl::StrCat(method_, ": the request is not a valid protobuf of its type (a malformed message)")));
+      }
+    }
+    methods->Proceed();
+  }
+
+ private:
+  std::string method_;
+};
+
+class MalformedRequestFactory final : public grpc::experimental::ServerInterceptorFactoryInterface {
+ public:
+  grpc::experimental::Interceptor* CreateServerInterceptor(grpc::experimental::ServerRpcInfo* info) override {
+    return new MalformedRequestInterceptor(info);
+  }
+};
 
 }  // namespace
 
@@ -86,11 +117,10 @@ absl::StatusOr<std::unique_ptr<grpc::Server>> StartGrpcServer(const ListenOption
   quota.SetMaxThreads(options.max_threads);
   builder.SetResourceQuota(quota);
   for (grpc::Service* s : services) builder.RegisterService(s);
-  if (intercepted != nullptr) {
-    std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> creators;
-    creators.push_back(RpcMetrics::Interceptor(intercepted));
-    builder.experimental().SetInterceptorCreators(std::move(creators));
-  }
+  std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> creators;
+  creators.push_back(std::make_unique<MalformedRequestFactory>());
+  if (intercepted != nullptr) creators.push_back(RpcMetrics::Interceptor(intercepted));
+  builder.experimental().SetInterceptorCreators(std::move(creators));
   std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
   if (server == nullptr || *port == 0) {
     return absl::UnavailableError(absl::StrCat("cannot listen on ", options.address,

@@ -63,6 +63,27 @@ int main(int argc, char** argv) {
   app.add_option("--max-session-actions", core_options.max_session_actions, "actions one session may take")
       ->capture_default_str();
   app.add_option("--idle-seconds", idle_seconds)->capture_default_str();
+  int stream_idle_seconds = 300;
+  app.add_option("--max-streams-per-credential", options.streams.per_credential,
+                 "Play streams one credential may hold open (each holds a server thread); 0: --max-threads / 8")
+      ->capture_default_str();
+  app.add_option("--max-streams", options.streams.total, "Play streams open at once in all; 0: --max-threads / 2")
+      ->capture_default_str();
+  app.add_option("--stream-idle-seconds", stream_idle_seconds, "a Play stream with no request this long is closed")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 86400));
+  app.add_option("--guide-min-ask-every", core_options.guide_min_ask_every,
+                 "the guide answers a session at most every this many actions, whatever its game says")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 80));
+  app.add_option("--guide-max-exchanges", core_options.guide_max_exchanges,
+                 "questions the guide answers a session at most, whatever its game says")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 40));
+  app.add_option("--guide-max-answers-per-question", core_options.guide_max_answers_per_question,
+                 "planner views the guide reads at one question (RMM's N answers)")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 4));
   app.add_option("--token-key-file", token_key_file,
                  "HMAC key (>= 32 bytes) for session tokens; replicas that share it resume each other's "
                  "sessions. Default: a random key, tokens resume on this process only");
@@ -84,6 +105,7 @@ int main(int argc, char** argv) {
   spdlog::set_level(spdlog::level::from_str(log_level));
   core_options.idle_timeout = absl::Seconds(idle_seconds);
   options.token_ttl = absl::Seconds(token_ttl_seconds);
+  options.streams.idle = absl::Seconds(stream_idle_seconds);
   core_options.hidden_splits = hidden;
 
   if (!data.empty()) {

@@ -19,10 +19,22 @@ namespace {
 
 constexpr char kPrefix[] = "v1";
 constexpr char kRunPrefix[] = "r1";
+constexpr char kGamePrefix[] = "g1";
 constexpr int kVersion = 1;
 
 absl::Status Malformed(absl::string_view why) {
   return absl::InvalidArgumentError(absl::StrCat("token: ", why));
+}
+
+// Base64url exactly as Sign writes it: the url-safe alphabet, no padding, canonical trailing bits. A
+// token is one text only: standard base64 ('+', '/', '=') or another spelling of the same bytes is refused.
+bool StrictWebSafeUnescape(absl::string_view text, std::string* out) {
+  for (char c : text) {
+    const bool ok = (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '-' || c == '_';
+    if (!ok) return false;
+  }
+  if (!absl::WebSafeBase64Unescape(text, out)) return false;
+  return absl::WebSafeBase64Escape(*out) == text;
 }
 
 }  // namespace
@@ -74,6 +86,13 @@ std::string TokenSigner::Sign(const SessionSnapshot& s, absl::Time issued, absl:
   t.set_run(s.run);
   t.set_fork(!s.root);
   t.set_session_id(s.id);
+  t.set_game(s.game);
+  t.set_ask_every(s.rules.ask_every);
+  t.set_max_exchanges(s.rules.max_exchanges);
+  t.set_answers_per_question(s.rules.answers_per_question);
+  t.set_exchanges(s.count.exchanges);
+  t.set_answered_at_step(s.count.answered_at_step);
+  t.set_answers_at_step(s.count.answers_at_step);
   t.set_issued_unix(absl::ToUnixSeconds(issued));
   t.set_expires_unix(absl::ToUnixSeconds(expires));
   const std::string payload = absl::StrCat(kPrefix, ".", absl::WebSafeBase64Escape(t.SerializeAsString()));
@@ -88,8 +107,8 @@ absl::StatusOr<SessionSnapshot> TokenSigner::Verify(absl::string_view token, abs
   }
   const absl::string_view signed_part = token.substr(0, parts[0].size() + 1 + parts[1].size());
   std::string mac, bytes;
-  if (!absl::WebSafeBase64Unescape(parts[2], &mac) || !absl::WebSafeBase64Unescape(parts[1], &bytes)) {
-    return Malformed("not base64url");
+  if (!StrictWebSafeUnescape(parts[2], &mac) || !StrictWebSafeUnescape(parts[1], &bytes)) {
+    return Malformed("not base64url (the url-safe alphabet, unpadded, as the server wrote it)");
   }
   const std::string expected = Mac(signed_part);
   if (mac.size() != expected.size() || CRYPTO_memcmp(mac.data(), expected.data(), mac.size()) != 0) {
@@ -115,6 +134,9 @@ absl::StatusOr<SessionSnapshot> TokenSigner::Verify(absl::string_view token, abs
   s.run = t.run();
   s.root = !t.fork();
   s.id = t.session_id();
+  s.game = t.game();
+  s.rules = {t.ask_every(), t.max_exchanges(), t.answers_per_question()};
+  s.count = {t.exchanges(), t.answered_at_step(), t.answers_at_step()};
   return s;
 }
 
@@ -137,8 +159,8 @@ absl::StatusOr<RunInfo> TokenSigner::VerifyRun(absl::string_view id) const {
     return absl::NotFoundError(absl::StrCat("run_id: '", id.substr(0, 40), "' is not an evaluation run's id (CreateRun)"));
   }
   std::string mac, bytes;
-  if (!absl::WebSafeBase64Unescape(parts[2], &mac) || !absl::WebSafeBase64Unescape(parts[1], &bytes)) {
-    return absl::InvalidArgumentError("run_id: not base64url");
+  if (!StrictWebSafeUnescape(parts[2], &mac) || !StrictWebSafeUnescape(parts[1], &bytes)) {
+    return absl::InvalidArgumentError("run_id: not base64url (the url-safe alphabet, unpadded, as the server wrote it)");
   }
   const std::string expected = Mac(id.substr(0, parts[0].size() + 1 + parts[1].size()));
   if (mac.size() != expected.size() || CRYPTO_memcmp(mac.data(), expected.data(), mac.size()) != 0) {
@@ -148,6 +170,42 @@ absl::StatusOr<RunInfo> TokenSigner::VerifyRun(absl::string_view id) const {
   v1::RunToken t;
   if (!t.ParseFromString(bytes) || t.version() != kVersion) return absl::InvalidArgumentError("run_id: unreadable");
   return RunInfo{std::string(id), t.split(), t.evaluator(), absl::FromUnixSeconds(t.created_unix()), t.max_actions(), t.hidden()};
+}
+
+std::string TokenSigner::SignGame(const Game& game, absl::Time issued) const {
+  v1::GameToken t;
+  t.set_version(kVersion);
+  t.set_game(game.game);
+  t.set_coordinator(game.coordinator);
+  t.set_issued_unix(absl::ToUnixSeconds(issued));
+  t.set_expires_unix(absl::ToUnixSeconds(game.expires));
+  const std::string payload = absl::StrCat(kGamePrefix, ".", absl::WebSafeBase64Escape(t.SerializeAsString()));
+  return absl::StrCat(payload, ".", absl::WebSafeBase64Escape(Mac(payload)));
+}
+
+absl::StatusOr<TokenSigner::Game> TokenSigner::VerifyGame(absl::string_view token, absl::Time now) const {
+  std::vector<absl::string_view> parts = absl::StrSplit(token, '.');
+  if (parts.size() != 3 || parts[0] != kGamePrefix) {
+    return absl::InvalidArgumentError("game token: not a navchat game token (expected g1.<payload>.<signature>)");
+  }
+  std::string mac, bytes;
+  if (!StrictWebSafeUnescape(parts[2], &mac) || !StrictWebSafeUnescape(parts[1], &bytes)) {
+    return absl::InvalidArgumentError("game token: not base64url (the url-safe alphabet, unpadded)");
+  }
+  const std::string expected = Mac(token.substr(0, parts[0].size() + 1 + parts[1].size()));
+  if (mac.size() != expected.size() || CRYPTO_memcmp(mac.data(), expected.data(), mac.size()) != 0) {
+    return absl::InvalidArgumentError(
+        "game token: signature does not match: altered, or made with another token key");
+  }
+  v1::GameToken t;
+  if (!t.ParseFromString(bytes) || t.version() != kVersion || t.game().empty()) {
+    return absl::InvalidArgumentError("game token: unreadable payload");
+  }
+  const absl::Time expires = absl::FromUnixSeconds(t.expires_unix());
+  if (expires < now) {
+    return absl::FailedPreconditionError(absl::StrCat("game token: expired at ", absl::FormatTime(expires)));
+  }
+  return Game{t.game(), t.coordinator(), expires};
 }
 
 }  // namespace navchat::server

@@ -34,6 +34,17 @@ class TokenSigner {
   // or signed with another key.
   absl::StatusOr<RunInfo> VerifyRun(absl::string_view id) const;
 
+  // A game-scoped navigator token, "g1.<payload>.<mac>" (server/auth.h Principal::game).
+  struct Game {
+    std::string game;
+    bool coordinator = false;
+    absl::Time expires;
+  };
+  std::string SignGame(const Game& game, absl::Time issued) const;
+  // InvalidArgument for a malformed, altered or foreign-key token; FailedPrecondition once expired.
+  absl::StatusOr<Game> VerifyGame(absl::string_view token, absl::Time now) const;
+  static bool IsGameToken(absl::string_view token) { return token.substr(0, 3) == "g1."; }
+
  private:
   explicit TokenSigner(std::string key) : key_(std::move(key)) {}
   std::string Mac(absl::string_view payload) const;

@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <tuple>
 #include <cerrno>
 #include <random>
 
@@ -15,6 +16,15 @@
 #include "simulator/planner.h"
 
 namespace navchat::server {
+namespace {
+
+// The later of two counts of one session's guide reads (they only grow).
+GuideCount LaterCount(const GuideCount& a, const GuideCount& b) {
+  auto key = [](const GuideCount& c) { return std::make_tuple(c.exchanges, c.answered_at_step, c.answers_at_step); };
+  return key(a) >= key(b) ? a : b;
+}
+
+}  // namespace
 
 SimulatorCore::SimulatorCore(std::shared_ptr<const sim::World> world, std::vector<SplitEpisodes> splits,
                              CoreOptions options)
@@ -125,45 +135,58 @@ absl::StatusOr<SimulatorCore::Session*> SimulatorCore::FindLocked(const std::str
 }
 
 absl::Status SimulatorCore::CheckOwner(const Principal& who, const Session& s, const std::string& id) const {
-  if (who.role == Role::kAdmin || s.owner == who.name) return absl::OkStatus();
-  return absl::PermissionDeniedError(absl::StrCat("session '", id, "' belongs to another navigator"));
+  if (who.role == Role::kAdmin) return absl::OkStatus();
+  if (!who.game.empty()) {  // a game token: the game's sessions, whoever started them
+    if (s.game == who.game) return absl::OkStatus();
+    return absl::PermissionDeniedError(absl::StrCat("session '", id, "' is not a session of the game this game token is for"));
+  }
+  if (s.owner != who.name) return absl::PermissionDeniedError(absl::StrCat("session '", id, "' belongs to another navigator"));
+  return absl::OkStatus();
 }
 
-absl::Status SimulatorCore::MakeRoomLocked(int count) {
-  if (static_cast<int>(sessions_.size()) + count <= options_.max_sessions) return absl::OkStatus();
-  ExpireIdleLocked();
+size_t SimulatorCore::EvictOwnLocked(const std::string& owner, size_t need, const std::string& keep) {
+  // Least recently used first, an eighth of them at a time so the scan is paid rarely. Their clients'
+  // next calls bring them back from their states.
+  std::vector<std::pair<absl::Time, std::string>> held;
+  for (const auto& [id, session] : sessions_) {
+    if (session.client_held && session.owner == owner && id != keep) held.emplace_back(session.last_used, id);
+  }
+  const size_t drop = std::min(held.size(), std::max(need, held.size() / 8));
+  if (drop == 0) return 0;
+  std::nth_element(held.begin(), held.begin() + static_cast<std::ptrdiff_t>(drop - 1), held.end());
+  for (size_t k = 0; k < drop; ++k) EraseLocked(held[k].second);
+  counters_.evicted += drop;
+  return drop;
+}
+
+absl::Status SimulatorCore::MakeRoomLocked(const std::string& owner, int count, const std::string& keep) {
+  auto owned = [&] {
+    auto it = per_owner_.find(owner);
+    return it == per_owner_.end() ? 0 : it->second;
+  };
+  if (static_cast<int>(sessions_.size()) + count > options_.max_sessions) ExpireIdleLocked();
   if (static_cast<int>(sessions_.size()) + count > options_.max_sessions) {
-    // Drop client-held sessions, least recently used first: an eighth of them at a time, so the scan
-    // is paid rarely. Their clients' next calls bring them back from their states.
-    std::vector<std::pair<absl::Time, std::string>> held;
-    for (const auto& [id, session] : sessions_) {
-      if (session.client_held) held.emplace_back(session.last_used, id);
-    }
-    const size_t need = static_cast<size_t>(static_cast<int>(sessions_.size()) + count - options_.max_sessions);
-    const size_t drop = std::min(held.size(), std::max(need, held.size() / 8));
-    std::nth_element(held.begin(), held.begin() + static_cast<std::ptrdiff_t>(drop > 0 ? drop - 1 : 0), held.end());
-    for (size_t k = 0; k < drop; ++k) EraseLocked(held[k].second);
-    counters_.evicted += drop;
+    // Only the owner's own client-held sessions make room: one credential never churns another's.
+    EvictOwnLocked(owner, static_cast<size_t>(static_cast<int>(sessions_.size()) + count - options_.max_sessions), keep);
   }
   if (static_cast<int>(sessions_.size()) + count > options_.max_sessions) {
     return absl::ResourceExhaustedError(absl::StrCat("the server holds its limit of ", options_.max_sessions,
                                                      " sessions; close some"));
   }
+  if (owned() + count > options_.max_sessions_per_principal) {
+    EvictOwnLocked(owner, static_cast<size_t>(owned() + count - options_.max_sessions_per_principal), keep);
+  }
+  if (owned() + count > options_.max_sessions_per_principal) {
+    return absl::ResourceExhaustedError(absl::StrCat("'", owner, "' holds its limit of ", options_.max_sessions_per_principal,
+                                                     " sessions (--max-sessions-per-credential); close some"));
+  }
   return absl::OkStatus();
 }
 
 absl::StatusOr<std::string> SimulatorCore::InsertLocked(Session session, std::string id) {
-  if (absl::Status st = MakeRoomLocked(1); !st.ok()) return st;
-  if (session.client_held) {
-    ++held_;
-  } else {
-    int& owned = per_owner_[session.owner];
-    if (owned >= options_.max_sessions_per_principal) {
-      return absl::ResourceExhaustedError(absl::StrCat("'", session.owner, "' holds its limit of ",
-                                                       options_.max_sessions_per_principal, " sessions; close some"));
-    }
-    ++owned;
-  }
+  if (absl::Status st = MakeRoomLocked(session.owner, 1); !st.ok()) return st;
+  if (session.client_held) ++held_;
+  ++per_owner_[session.owner];
   if (id.empty()) id = NewId();
   sessions_.insert_or_assign(id, std::move(session));
   return id;
@@ -172,17 +195,13 @@ absl::StatusOr<std::string> SimulatorCore::InsertLocked(Session session, std::st
 void SimulatorCore::EraseLocked(const std::string& id) {
   auto it = sessions_.find(id);
   if (it == sessions_.end()) return;
-  if (it->second.client_held) {
-    --held_;
-  } else if (--per_owner_[it->second.owner] <= 0) {
-    per_owner_.erase(it->second.owner);
-  }
+  if (it->second.client_held) --held_;
+  if (--per_owner_[it->second.owner] <= 0) per_owner_.erase(it->second.owner);
   sessions_.erase(it);
 }
 
 void SimulatorCore::MarkHeldLocked(Session& s) {
   if (s.client_held) return;
-  if (--per_owner_[s.owner] <= 0) per_owner_.erase(s.owner);
   s.client_held = true;
   ++held_;
 }
@@ -209,6 +228,9 @@ SessionSnapshot SimulatorCore::SnapshotOf(const std::string& id, const Session& 
   snap.stopped = s.state.stopped();
   snap.run = s.run;
   snap.root = s.root;
+  snap.game = s.game;
+  snap.rules = s.rules;
+  snap.count = s.count;
   return snap;
 }
 
@@ -341,15 +363,35 @@ absl::StatusOr<RunInfo> SimulatorCore::CreateRun(const Principal& who, const std
 }
 
 absl::StatusOr<SessionView> SimulatorCore::Start(const Principal& who, const std::string& episode_id,
-                                                 const std::string& guide, const std::string& run) {
+                                                 const std::string& guide, const std::string& run,
+                                                 const GuideRules& requested, const std::string& game) {
   if (absl::Status st = CheckRole(who, {Role::kNavigator}, "StartSession"); !st.ok()) return st;
+  if (!who.game.empty()) {
+    return absl::PermissionDeniedError("StartSession: a game token starts no sessions (its game's are started for it)");
+  }
+  auto range = [](absl::string_view field, int v, int hi) -> absl::Status {
+    if (v < 0 || v > hi) return absl::InvalidArgumentError(absl::StrCat("StartSession: rules.", field, ": ", v, ", expected 0..", hi));
+    return absl::OkStatus();
+  };
+  for (absl::Status st : {range("ask_every", requested.ask_every, 80), range("max_exchanges", requested.max_exchanges, 40),
+                          range("answers_per_question", requested.answers_per_question, 4)}) {
+    if (!st.ok()) return st;
+  }
+  // The stricter of the game's rules and the server's bounds.
+  const GuideRules rules{std::max(requested.ask_every, options_.guide_min_ask_every),
+                         requested.max_exchanges > 0 ? std::min(requested.max_exchanges, options_.guide_max_exchanges)
+                                                     : options_.guide_max_exchanges,
+                         requested.answers_per_question > 0
+                             ? std::min(requested.answers_per_question, options_.guide_max_answers_per_question)
+                             : options_.guide_max_answers_per_question};
   absl::StatusOr<EpisodeRef> ref = FindEpisode(episode_id);
   if (!ref.ok()) return ref.status();
   const sim::Episode& ep = *ref->episode;
   const sim::Scene* scene = world_->Find(ep.view.scan);
   absl::StatusOr<sim::NavState> state = sim::NavState::Start(scene, ep.view.start_viewpoint, ep.view.start_heading);
   if (!state.ok()) return state.status();
-  Session s{*ref, *state, {ep.view.start_viewpoint}, who.name, guide, options_.clock(), run, true, who.keeps_states};
+  Session s{*ref, *state, {ep.view.start_viewpoint}, who.name, guide, options_.clock(), run, true, who.keeps_states,
+            game, rules, {}};
   absl::MutexLock lock(&mu_);
   if (!run.empty()) {
     absl::StatusOr<Run*> r = FindRunLocked(run);
@@ -418,11 +460,10 @@ absl::StatusOr<std::vector<SessionView>> SimulatorCore::Fork(const Principal& wh
   Session original = **s;  // copy: making room or inserting may move the original
   original.root = false;   // a fork is never scored on a hidden split
   original.client_held = original.client_held || who.keeps_states;
-  if (absl::Status st = MakeRoomLocked(count); !st.ok()) return st;
-  if (!original.client_held && per_owner_[original.owner] + count > options_.max_sessions_per_principal) {
+  if (absl::Status st = MakeRoomLocked(original.owner, count, id); !st.ok()) {
     return absl::ResourceExhaustedError(absl::StrCat("forking ", count, " copies would pass the session limit (",
                                                      options_.max_sessions, " in all, ",
-                                                     options_.max_sessions_per_principal, " per credential)"));
+                                                     options_.max_sessions_per_principal, " per credential): ", st.message()));
   }
   std::vector<SessionView> out;
   for (int k = 0; k < count; ++k) {
@@ -457,7 +498,8 @@ absl::StatusOr<int> SimulatorCore::Close(const Principal& who, const std::vector
   return closed;
 }
 
-absl::StatusOr<PlannerResult> SimulatorCore::Planner(const Principal& who, const std::string& id, int hops) {
+absl::StatusOr<PlannerResult> SimulatorCore::Planner(const Principal& who, const std::string& id, int hops,
+                                                     const Principal* asker) {
   if (absl::Status st = CheckRole(who, {Role::kGuide}, "PlannerView"); !st.ok()) return st;
   if (hops < 0 || hops > sim::kPlannerHops) {
     return absl::InvalidArgumentError(absl::StrCat("hops: ", hops, ", expected 0..", sim::kPlannerHops));
@@ -466,7 +508,16 @@ absl::StatusOr<PlannerResult> SimulatorCore::Planner(const Principal& who, const
   absl::MutexLock lock(&mu_);
   absl::StatusOr<Session*> s = FindLocked(id);
   if (!s.ok()) return s.status();
-  const Session& session = **s;
+  Session& session = **s;
+  if (asker != nullptr) {  // the navigator the guide answers must be one who may observe the session
+    if (asker->role != Role::kNavigator && asker->role != Role::kAdmin) {
+      return absl::PermissionDeniedError(absl::StrCat("PlannerView: asker: '", asker->name, "' is a ",
+                                                      RoleName(asker->role), ", not the session's navigator"));
+    }
+    if (absl::Status st = CheckOwner(*asker, session, id); !st.ok()) {
+      return absl::PermissionDeniedError(absl::StrCat("PlannerView: asker: ", st.message()));
+    }
+  }
   if (who.oracle) {  // an oracle baseline: any session, never a hidden split
     if (session.ref.hidden) {
       return absl::PermissionDeniedError(absl::StrCat("session '", id, "' is on hidden split '", *session.ref.split,
@@ -480,6 +531,7 @@ absl::StatusOr<PlannerResult> SimulatorCore::Planner(const Principal& who, const
       return absl::PermissionDeniedError(absl::StrCat("session '", id, "' is on hidden split '", *session.ref.split,
                                                       "': only a trusted guide may read its planner view"));
     }
+    if (absl::Status st = CountAnswerLocked(session, id, asker); !st.ok()) return st;
   }
   const sim::Scene& scene = session.state.scene();
   PlannerResult r;
@@ -491,7 +543,44 @@ absl::StatusOr<PlannerResult> SimulatorCore::Planner(const Principal& who, const
     if (!view.ok()) return view.status();
     r.views.push_back(*view);
   }
+  if (options_.snapshots && who.keeps_states) r.snapshot = SnapshotOf(id, session);
   return r;
+}
+
+absl::Status SimulatorCore::CountAnswerLocked(Session& session, const std::string& id, const Principal* asker) {
+  const std::string where = absl::StrCat("PlannerView: session '", id, "'");
+  if (session.state.stopped()) {
+    return absl::FailedPreconditionError(absl::StrCat(where, " has stopped: its guide answers no more"));
+  }
+  if (!session.root) {
+    const bool coordinator = asker != nullptr && asker->coordinator && !asker->game.empty() && asker->game == session.game;
+    if (!coordinator) {
+      return absl::PermissionDeniedError(absl::StrCat(
+          where, " is a fork: its guide answers on forks only for the coordinator's own token of the session's game"));
+    }
+  }
+  const GuideRules& rules = session.rules;
+  GuideCount& count = session.count;
+  const int steps = session.state.steps();
+  if (count.exchanges > 0 && steps == count.answered_at_step) {  // another read at the same question (RMM's N)
+    if (count.answers_at_step >= rules.answers_per_question) {
+      return absl::ResourceExhaustedError(absl::StrCat(where, ": the question after action ", steps, " has had its ",
+                                                       rules.answers_per_question, " answers (the game's answers_per_question)"));
+    }
+    ++count.answers_at_step;
+    return absl::OkStatus();
+  }
+  if (count.exchanges >= rules.max_exchanges) {
+    return absl::ResourceExhaustedError(
+        absl::StrCat(where, ": its game's ", rules.max_exchanges, " questions (max_exchanges) are answered"));
+  }
+  if (count.exchanges > 0 && steps - count.answered_at_step < rules.ask_every) {
+    return absl::FailedPreconditionError(absl::StrCat(where, " is not at a question: ", steps - count.answered_at_step,
+                                                      " actions since the last answer, and its game asks every ",
+                                                      rules.ask_every));
+  }
+  count = {count.exchanges + 1, steps, 1};
+  return absl::OkStatus();
 }
 
 absl::StatusOr<sim::ItemScore> SimulatorCore::Score(const Principal& who, const std::string& id) {
@@ -569,6 +658,7 @@ absl::StatusOr<SessionSnapshot> SimulatorCore::Export(const Principal& who, cons
 
 absl::StatusOr<SessionView> SimulatorCore::Resume(const Principal& who, const SessionSnapshot& snap) {
   if (absl::Status st = CheckRole(who, {Role::kNavigator}, "ResumeSession"); !st.ok()) return st;
+  if (!who.game.empty()) return absl::PermissionDeniedError("ResumeSession: a game token resumes no sessions");
   if (who.role != Role::kAdmin && snap.owner != who.name) {
     return absl::PermissionDeniedError(
         absl::StrCat("token: the session belongs to '", snap.owner, "', not to '", who.name, "'"));
@@ -604,6 +694,7 @@ absl::Status SimulatorCore::Adopt(const SessionSnapshot& snap) {
     if (it != sessions_.end()) {
       if (SameState(it->second, snap)) {
         MarkHeldLocked(it->second);
+        it->second.count = LaterCount(it->second.count, snap.count);
         it->second.last_used = options_.clock();
         return absl::OkStatus();  // the same state: nothing to take
       }
@@ -614,6 +705,10 @@ absl::Status SimulatorCore::Adopt(const SessionSnapshot& snap) {
   session->client_held = true;
   absl::MutexLock lock(&mu_);
   if (absl::Status st = CheckRunLocked(snap, *session->ref.split); !st.ok()) return st;
+  if (auto it = sessions_.find(snap.id); it != sessions_.end() && it->second.owner == snap.owner &&
+                                         it->second.game == snap.game) {
+    session->count = LaterCount(it->second.count, snap.count);  // a rewind does not give the guide back
+  }
   EraseLocked(snap.id);  // another state of it, if any
   absl::StatusOr<std::string> id = InsertLocked(*std::move(session), snap.id);
   if (!id.ok()) return id.status();
@@ -624,6 +719,9 @@ absl::Status SimulatorCore::Adopt(const SessionSnapshot& snap) {
 bool SimulatorCore::SameState(const Session& here, const SessionSnapshot& snap) {
   const sim::Scene& scene = here.state.scene();
   if (here.owner != snap.owner || *here.ref.id != snap.episode_id || here.run != snap.run || here.root != snap.root ||
+      here.game != snap.game || here.rules.ask_every != snap.rules.ask_every ||
+      here.rules.max_exchanges != snap.rules.max_exchanges ||
+      here.rules.answers_per_question != snap.rules.answers_per_question ||
       here.state.steps() != snap.steps || here.state.stopped() != snap.stopped ||
       here.state.heading_step() != snap.heading_step || here.state.elevation_level() != snap.elevation_level ||
       here.trajectory.size() != snap.trajectory.size()) {
@@ -655,7 +753,11 @@ absl::StatusOr<SimulatorCore::Session> SimulatorCore::FromSnapshot(const Session
     return *v;
   };
   Session s{*ref, sim::NavState::Start(scene, ref->episode->view.start_viewpoint, 0.0).value(), {}, snap.owner,
-            snap.guide, options_.clock(), snap.run, snap.root};
+            snap.guide, options_.clock(), snap.run, snap.root, false, snap.game, snap.rules, snap.count};
+  if (snap.rules.ask_every < 1 || snap.rules.max_exchanges < 0 || snap.rules.answers_per_question < 1) {
+    // A state made before the guide's rules (or by another build): the server's bounds.
+    s.rules = {options_.guide_min_ask_every, options_.guide_max_exchanges, options_.guide_max_answers_per_question};
+  }
   for (const std::string& vp : snap.trajectory) {
     absl::StatusOr<int> v = index(vp);
     if (!v.ok()) return v.status();

@@ -49,6 +49,25 @@ struct CoreOptions {
   // and back; unset: "run-<random>", known only here.
   std::function<std::string(const RunInfo&)> sign_run;
   std::function<absl::StatusOr<RunInfo>(const std::string&)> verify_run;
+  // The bounds of a session's GuideRules: a game may ask no more often than every guide_min_ask_every
+  // actions, answer at most guide_max_exchanges questions and guide_max_answers_per_question reads at
+  // one; a session started without rules gets these.
+  int guide_min_ask_every = 1;
+  int guide_max_exchanges = 40;
+  int guide_max_answers_per_question = 4;
+};
+
+// The game a session is played in, as the guide is held to it (StartSessionRequest.rules, resolved
+// against the server's bounds at Start), and the guide's reads so far. Travels in the signed state.
+struct GuideRules {
+  int ask_every = 1;             // actions between questions
+  int max_exchanges = 40;        // questions answered at most
+  int answers_per_question = 4;  // planner views read at one question (RMM's N answers)
+};
+struct GuideCount {
+  int exchanges = 0;         // questions answered
+  int answered_at_step = 0;  // the session's steps at the last one
+  int answers_at_step = 0;   // planner views read at it
 };
 
 struct SplitEpisodes {
@@ -72,6 +91,9 @@ struct SessionSnapshot {
   bool stopped = false;
   std::string run;    // the evaluation run it belongs to, if any
   bool root = true;   // false for a fork (or a fork's resumption)
+  std::string game;   // the game it belongs to (a game token's), if any
+  GuideRules rules;
+  GuideCount count;
 };
 
 // What a handler converts into an Observation.
@@ -99,6 +121,7 @@ struct SessionCounters {
 struct PlannerResult {
   std::vector<int> path;
   std::vector<sim::NavState> views;  // at each node, facing the next one
+  std::optional<SessionSnapshot> snapshot;  // the session after the read (its question counted), as SessionView's
 };
 
 class SimulatorCore {
@@ -121,15 +144,26 @@ class SimulatorCore {
   // Evaluator: a new evaluation run of `split` whose sessions act at most `max_actions` times.
   // ResourceExhausted past max_runs_per_principal.
   absl::StatusOr<RunInfo> CreateRun(const Principal& who, const std::string& split, int max_actions);
-  // `run`: empty, or a run of the episode's split the session belongs to.
+  // `run`: empty, or a run of the episode's split the session belongs to. `rules`: the game's, 0 for
+  // the server's bound (InvalidArgument outside 0..80, 0..40, 0..4; the stricter of them and the
+  // server's bounds hold). `game`: the game the session and its forks belong to (a verified game
+  // token's, whose owner is `who`). A game-scoped caller starts none (PermissionDenied).
   absl::StatusOr<SessionView> Start(const Principal& who, const std::string& episode_id, const std::string& guide,
-                                    const std::string& run = "");
+                                    const std::string& run = "", const GuideRules& rules = {0, 0, 0},
+                                    const std::string& game = "");
   absl::StatusOr<SessionView> Observe(const Principal& who, const std::string& id);
   absl::StatusOr<SessionView> Act(const Principal& who, const std::string& id, sim::Action action);
   absl::StatusOr<std::vector<SessionView>> Fork(const Principal& who, const std::string& id, int count);
   // `missing_ok` (a client that holds its sessions' states): ids this replica lacks are skipped.
   absl::StatusOr<int> Close(const Principal& who, const std::vector<std::string>& ids, bool missing_ok = false);
-  absl::StatusOr<PlannerResult> Planner(const Principal& who, const std::string& id, int hops);
+  // The guide's read, held to the session's game (GuideRules): not after stop (FailedPrecondition), on a
+  // fork only when `asker` is the coordinator's own token of the session's game (PermissionDenied), at
+  // a question only: the first, or ask_every actions after the last (FailedPrecondition), at most
+  // max_exchanges questions and answers_per_question reads at one (ResourceExhausted). `asker` (the
+  // navigator the guide answers; null when the guide did not say) must be able to observe the session.
+  // Admins and oracle credentials (the teacher: never a hidden split) read without these rules.
+  absl::StatusOr<PlannerResult> Planner(const Principal& who, const std::string& id, int hops,
+                                        const Principal* asker = nullptr);
   absl::StatusOr<sim::ItemScore> Score(const Principal& who, const std::string& id);
   // The owner's session as a snapshot; `close` removes it.
   absl::StatusOr<SessionSnapshot> Export(const Principal& who, const std::string& id, bool close);
@@ -138,9 +172,12 @@ class SimulatorCore {
   absl::StatusOr<SessionView> Resume(const Principal& who, const SessionSnapshot& snapshot);
   // A call's `state` (a verified snapshot with its session id): the session here takes it when missing
   // or in another state, so the call is served as on the replica that made the state. Adopted sessions
-  // are client-held: counted in no credential's limit, and dropped, least recently used first, when
-  // the server's limit is reached (the client's next call brings them back); so are the sessions a
-  // caller that keeps states (Principal::keeps_states) starts, forks, resumes or acts on.
+  // are client-held: counted in their owner's limit (the owner in the signed state), and dropped, the
+  // owner's least recently used first, when that owner's or the server's limit is reached by the same
+  // owner (the client's next call brings them back); so are the sessions a caller that keeps states
+  // (Principal::keeps_states) starts, forks, resumes or acts on. One credential never evicts another's.
+  // The guide's count (GuideCount) of a session held here never goes back: a state with an older count
+  // takes the count held here.
   // FailedPrecondition when this server lacks its episode, viewpoints or run.
   absl::Status Adopt(const SessionSnapshot& snapshot);
 
@@ -185,7 +222,10 @@ class SimulatorCore {
     absl::Time last_used;
     std::string run;    // its evaluation run, if any
     bool root = true;   // false for forks
-    bool client_held = false;  // its client keeps its state (see Adopt): in no per-credential count, evictable
+    bool client_held = false;  // its client keeps its state (see Adopt): evictable, its owner's first
+    std::string game;          // the game it belongs to (Principal::game), if any
+    GuideRules rules;
+    GuideCount count;
   };
   struct Run {
     RunInfo info;
@@ -201,15 +241,25 @@ class SimulatorCore {
   // The session if it exists and has not expired. Caller holds mu_.
   absl::StatusOr<Session*> FindLocked(const std::string& id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::Status CheckOwner(const Principal& who, const Session& s, const std::string& id) const;
-  // `id` empty: a new one. Makes room by expiring idle and evicting client-held sessions.
+  // `id` empty: a new one. Makes room by expiring idle sessions and evicting the owner's own client-held
+  // ones (never another credential's).
   absl::StatusOr<std::string> InsertLocked(Session session, std::string id = "") ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
-  absl::Status MakeRoomLocked(int count) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Room for `count` more sessions of `owner`, in the server's and in the owner's limit; `keep`: a
+  // session not to evict (the one being forked).
+  absl::Status MakeRoomLocked(const std::string& owner, int count, const std::string& keep = "")
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Drops at least `need` of `owner`'s client-held sessions (an eighth of them when more), least
+  // recently used first, but `keep`; returns how many.
+  size_t EvictOwnLocked(const std::string& owner, size_t need, const std::string& keep) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // The run `id` names: known here, or (with CoreOptions::verify_run) verified and learnt.
   absl::StatusOr<Run*> FindRunLocked(const std::string& id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // With CoreOptions::snapshots and a caller that keeps states: the view's snapshot too.
   SessionView ViewLocked(const Principal& who, const std::string& id, const Session& s) const
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   void MarkHeldLocked(Session& s) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Counts a guide's read of the session as an answer to its game's question, or says why it is none.
+  absl::Status CountAnswerLocked(Session& session, const std::string& id, const Principal* asker)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // The session here is in the snapshot's state (same owner, episode, run, position and path).
   static bool SameState(const Session& here, const SessionSnapshot& snap);
   // A snapshot of a run's session fits its run (known or verified here): split and action limit.
@@ -235,7 +285,7 @@ class SimulatorCore {
 
   mutable absl::Mutex mu_;
   absl::flat_hash_map<std::string, Session> sessions_ ABSL_GUARDED_BY(mu_);
-  absl::flat_hash_map<std::string, int> per_owner_ ABSL_GUARDED_BY(mu_);  // sessions not client-held
+  absl::flat_hash_map<std::string, int> per_owner_ ABSL_GUARDED_BY(mu_);  // sessions by owner, client-held too
   int held_ ABSL_GUARDED_BY(mu_) = 0;                                     // client-held sessions
   absl::flat_hash_map<std::string, Run> runs_ ABSL_GUARDED_BY(mu_);
   absl::flat_hash_map<std::string, int> runs_per_principal_ ABSL_GUARDED_BY(mu_);

@@ -52,13 +52,84 @@ absl::Status SimulatorService::AdoptState(const std::string& session_id, const s
   return core_->Adopt(*snapshot);
 }
 
+absl::StatusOr<Principal> SimulatorService::PrincipalOf(absl::string_view token) const {
+  if (TokenSigner::IsGameToken(token)) {
+    absl::StatusOr<TokenSigner::Game> game = signer_->VerifyGame(token, absl::Now());
+    if (!game.ok()) return absl::UnauthenticatedError(game.status().message());
+    Principal p;
+    p.name = absl::StrCat("game:", game->game);
+    p.role = Role::kNavigator;
+    p.game = game->game;
+    p.coordinator = game->coordinator;
+    return p;
+  }
+  absl::StatusOr<rpc::Principal> who = auth_->Authenticate(absl::StrCat("Bearer ", token));
+  if (!who.ok()) return who.status();
+  return Principal::Of(*std::move(who));
+}
+
 absl::StatusOr<Principal> SimulatorService::Caller(const grpc::ServerContext* context) const {
   const auto& md = context->client_metadata();
   auto it = md.find("authorization");
-  absl::StatusOr<Principal> who =
-      auth_->Authenticate(it == md.end() ? "" : absl::string_view(it->second.data(), it->second.size()));
+  const absl::string_view header = it == md.end() ? "" : absl::string_view(it->second.data(), it->second.size());
+  absl::StatusOr<Principal> who;
+  if (header.substr(0, 7) == "Bearer " && TokenSigner::IsGameToken(header.substr(7))) {
+    who = PrincipalOf(header.substr(7));
+  } else {
+    absl::StatusOr<rpc::Principal> p = auth_->Authenticate(header);
+    if (!p.ok()) return p.status();
+    who = Principal::Of(*std::move(p));
+  }
   if (who.ok()) who->keeps_states = ClientHeld(context);
   return who;
+}
+
+absl::Status SimulatorService::OpenStream(const Principal& who, grpc::ServerContext* context) {
+  absl::MutexLock lock(&streams_mu_);
+  if (static_cast<int>(open_.size()) >= streams_.total) {
+    return absl::ResourceExhaustedError(absl::StrCat("Play: the server has its limit of ", streams_.total,
+                                                     " open streams; use unary calls or try later"));
+  }
+  int& mine = streams_per_[who.name];
+  if (mine >= streams_.per_credential) {
+    return absl::ResourceExhaustedError(absl::StrCat("Play: '", who.name, "' has its limit of ", streams_.per_credential,
+                                                     " open streams (--max-streams-per-credential); close one"));
+  }
+  ++mine;
+  open_[context] = absl::Now();
+  return absl::OkStatus();
+}
+
+void SimulatorService::CloseStream(const Principal& who, grpc::ServerContext* context) {
+  absl::MutexLock lock(&streams_mu_);
+  open_.erase(context);
+  auto it = streams_per_.find(who.name);
+  if (it != streams_per_.end() && --it->second <= 0) streams_per_.erase(it);
+}
+
+void SimulatorService::TouchStream(grpc::ServerContext* context) {
+  absl::MutexLock lock(&streams_mu_);
+  auto it = open_.find(context);
+  if (it != open_.end()) it->second = absl::Now();
+}
+
+int SimulatorService::CloseIdleStreams() {
+  const absl::Time now = absl::Now();
+  int closed = 0;
+  absl::MutexLock lock(&streams_mu_);  // held while cancelling: a stream leaves open_ before its context dies
+  for (auto& [context, last] : open_) {
+    if (now - last > streams_.idle) {
+      context->TryCancel();
+      last = absl::InfiniteFuture();  // cancelled once
+      ++closed;
+    }
+  }
+  return closed;
+}
+
+int SimulatorService::open_streams() const {
+  absl::MutexLock lock(&streams_mu_);
+  return static_cast<int>(open_.size());
 }
 
 template <typename Body>
@@ -146,12 +217,27 @@ grpc::Status SimulatorService::ListEpisodes(grpc::ServerContext* context, const 
     });                                                                                                 \
   }
 
-NAVCHAT_VIEW_RPC(StartSession, StartSessionRequest, StartSessionResponse,
-                 core_->Start(who, request->episode_id(), request->guide(), request->run_id()))
+NAVCHAT_VIEW_RPC(StartSession, StartSessionRequest, StartSessionResponse, StartOn(who, *request))
 NAVCHAT_VIEW_RPC(Observe, ObserveRequest, ObserveResponse, ObserveOn(who, request->session_id(), request->state()))
 NAVCHAT_VIEW_RPC(Act, ActRequest, ActResponse, ActOn(who, request->session_id(), request->action(), request->state()))
 NAVCHAT_VIEW_RPC(ResumeSession, ResumeSessionRequest, ResumeSessionResponse, Resume(who, request->token()))
 #undef NAVCHAT_VIEW_RPC
+
+absl::StatusOr<SessionView> SimulatorService::StartOn(const Principal& who, const v1::StartSessionRequest& request) {
+  const GuideRules rules{request.rules().ask_every(), request.rules().max_exchanges(),
+                         request.rules().answers_per_question()};
+  std::string game;
+  if (!request.game_token().empty()) {
+    absl::StatusOr<TokenSigner::Game> g = signer_->VerifyGame(request.game_token(), absl::Now());
+    if (!g.ok()) return absl::Status(g.status().code(), absl::StrCat("StartSession: ", g.status().message()));
+    if (!g->coordinator) {
+      return absl::PermissionDeniedError(
+          "StartSession: game_token: a game's navigator token; its session is started with the coordinator's own");
+    }
+    game = g->game;
+  }
+  return core_->Start(who, request.episode_id(), request.guide(), request.run_id(), rules, game);
+}
 
 absl::StatusOr<SessionView> SimulatorService::ObserveOn(const Principal& who, const std::string& session_id,
                                                         const std::string& state) {
@@ -211,9 +297,17 @@ grpc::Status SimulatorService::Play(grpc::ServerContext* context,
         !st.ok()) {
       return Refused(st);
     }
+    if (absl::Status st = OpenStream(who, context); !st.ok()) return Refused(st);
+    struct Release {
+      SimulatorService* service;
+      const Principal& who;
+      grpc::ServerContext* context;
+      ~Release() { service->CloseStream(who, context); }
+    } release{this, who, context};
     v1::PlayRequest request;
     v1::PlayResponse response;
     while (stream->Read(&request)) {
+      TouchStream(context);
       response.Clear();
       absl::StatusOr<SessionView> v = request.action() == v1::ACTION_UNSPECIFIED
                                           ? ObserveOn(who, request.session_id(), request.state())
@@ -226,7 +320,7 @@ grpc::Status SimulatorService::Play(grpc::ServerContext* context,
       }
       if (!stream->Write(response)) break;
     }
-    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "Play cancelled by the client");
+    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "Play cancelled (by the client, or idle past --stream-idle-seconds)");
     return grpc::Status::OK;
   });
 }
@@ -257,10 +351,21 @@ grpc::Status SimulatorService::Close(grpc::ServerContext* context, const v1::Clo
 grpc::Status SimulatorService::PlannerView(grpc::ServerContext* context, const v1::PlannerViewRequest* request,
                                            v1::PlannerViewResponse* response) {
   return Handle(kPlannerView, context, [&](const Principal& who) {
+    std::optional<Principal> asker;
+    if (!request->asker().empty()) {
+      absl::StatusOr<Principal> a = PrincipalOf(request->asker());
+      if (!a.ok()) return Refused(absl::UnauthenticatedError(absl::StrCat("PlannerView: asker: ", a.status().message())));
+      asker = *std::move(a);
+    }
     if (absl::Status st = AdoptState(request->session_id(), request->state()); !st.ok()) return Refused(st);
-    absl::StatusOr<PlannerResult> r = core_->Planner(who, request->session_id(), request->hops());
+    absl::StatusOr<PlannerResult> r =
+        core_->Planner(who, request->session_id(), request->hops(), asker ? &*asker : nullptr);
     if (!r.ok()) return Refused(r.status());
     server::ToProto(request->session_id(), *r, response);
+    if (r->snapshot.has_value()) {
+      const absl::Time now = absl::Now();
+      response->set_state(signer_->Sign(*r->snapshot, now, now + token_ttl_));
+    }
     return grpc::Status::OK;
   });
 }
@@ -350,9 +455,15 @@ absl::StatusOr<std::unique_ptr<Server>> Server::BuildAndStart(const Options& opt
                                 absl::StrCat("Sessions ", name, " (actions: actions applied)."), "counter",
                                 [c = counter] { return static_cast<double>(c->load()); }});
   }
+  StreamLimits streams = options.streams;
+  if (streams.per_credential <= 0) streams.per_credential = std::max(1, options.listen.max_threads / 8);
+  if (streams.total <= 0) streams.total = std::max(1, options.listen.max_threads / 2);
   server->service_ = std::make_unique<SimulatorService>(server->core_.get(), server->auth_.get(),
                                                         server->signer_.get(), server->metrics_.get(),
-                                                        options.token_ttl);
+                                                        options.token_ttl, streams);
+  SimulatorService* svc = server->service_.get();
+  server->metrics_->AddExtra({"navchat_play_streams", "Play streams open now.", "gauge",
+                              [svc] { return static_cast<double>(svc->open_streams()); }});
   std::vector<grpc::Service*> services = {server->service_.get()};
   services.insert(services.end(), options.extra_services.begin(), options.extra_services.end());
   rpc::ListenOptions listen = options.listen;
@@ -366,6 +477,10 @@ absl::StatusOr<std::unique_ptr<Server>> Server::BuildAndStart(const Options& opt
   server->sweeper_ = std::thread([s = server.get(), sweep] {
     while (!s->stop_sweeper_.WaitForNotificationWithTimeout(sweep)) s->core_->ExpireIdle();
   });
+  const absl::Duration reap = std::clamp(streams.idle / 4, absl::Milliseconds(50), absl::Seconds(1));
+  server->reaper_ = std::thread([s = server.get(), reap] {
+    while (!s->stop_sweeper_.WaitForNotificationWithTimeout(reap)) s->service_->CloseIdleStreams();
+  });
   return server;
 }
 
@@ -374,6 +489,7 @@ void Server::Shutdown(absl::Duration deadline) { serving_->Shutdown(deadline); }
 Server::~Server() {
   if (!stop_sweeper_.HasBeenNotified()) stop_sweeper_.Notify();
   if (sweeper_.joinable()) sweeper_.join();
+  if (reaper_.joinable()) reaper_.join();
 }
 
 }  // namespace navchat::server

@@ -6,6 +6,8 @@
 #include <string>
 #include <thread>
 
+#include "absl/container/flat_hash_map.h"
+#include "absl/synchronization/mutex.h"
 #include "absl/synchronization/notification.h"
 
 #include "grpcpp/grpcpp.h"
@@ -20,14 +22,26 @@ namespace navchat::server {
 
 using rpc::RpcMetrics;
 
+// Bounds on open Play streams: each holds a server thread while open, so one credential's streams must
+// not take the threads other credentials' calls need.
+struct StreamLimits {
+  int per_credential = 0;  // open at once per credential (0: --max-threads / 8)
+  int total = 0;           // open at once in all (0: --max-threads / 2)
+  absl::Duration idle = absl::Minutes(5);  // a stream with no request this long is closed (CANCELLED)
+};
+
 class SimulatorService final : public navchat::v1::Simulator::Service {
  public:
   // The RPC names, in the order RpcMetrics counts them.
   static std::vector<std::string> MethodNames();
 
   SimulatorService(SimulatorCore* core, const Authenticator* auth, const TokenSigner* signer, RpcMetrics* metrics,
-                   absl::Duration token_ttl)
-      : core_(core), auth_(auth), signer_(signer), metrics_(metrics), token_ttl_(token_ttl) {}
+                   absl::Duration token_ttl, StreamLimits streams = {})
+      : core_(core), auth_(auth), signer_(signer), metrics_(metrics), token_ttl_(token_ttl), streams_(streams) {}
+
+  // Cancels the Play streams idle longer than StreamLimits::idle; returns how many.
+  int CloseIdleStreams();
+  int open_streams() const;
 
   grpc::Status ListScenes(grpc::ServerContext*, const v1::ListScenesRequest*, v1::ListScenesResponse*) override;
   grpc::Status ListEpisodes(grpc::ServerContext*, const v1::ListEpisodesRequest*, v1::ListEpisodesResponse*) override;
@@ -50,6 +64,14 @@ class SimulatorService final : public navchat::v1::Simulator::Service {
  private:
   enum Method : int;
   absl::StatusOr<Principal> Caller(const grpc::ServerContext* context) const;
+  // A bearer token (no "Bearer "): a credential, or a game token of this server's key.
+  absl::StatusOr<Principal> PrincipalOf(absl::string_view token) const;
+  // A Play stream's slot (ResourceExhausted past the limits), and its release.
+  absl::Status OpenStream(const Principal& who, grpc::ServerContext* context);
+  void CloseStream(const Principal& who, grpc::ServerContext* context);
+  void TouchStream(grpc::ServerContext* context);
+  // StartSession: the game's rules, and its game token verified (the caller's own coordinator token).
+  absl::StatusOr<SessionView> StartOn(const Principal& who, const v1::StartSessionRequest& request);
   // Observe and Act after taking the request's `state` (AdoptState).
   absl::StatusOr<SessionView> ObserveOn(const Principal& who, const std::string& session_id, const std::string& state);
   absl::StatusOr<SessionView> ActOn(const Principal& who, const std::string& session_id, v1::Action action,
@@ -70,6 +92,10 @@ class SimulatorService final : public navchat::v1::Simulator::Service {
   const TokenSigner* signer_;
   RpcMetrics* metrics_;
   absl::Duration token_ttl_;
+  StreamLimits streams_;
+  mutable absl::Mutex streams_mu_;
+  absl::flat_hash_map<std::string, int> streams_per_ ABSL_GUARDED_BY(streams_mu_);
+  absl::flat_hash_map<grpc::ServerContext*, absl::Time> open_ ABSL_GUARDED_BY(streams_mu_);  // last request
 };
 
 // Owns the core, the service and the grpc::Server.
@@ -80,6 +106,7 @@ class Server {
     // server's own: every call is counted by its handler).
     rpc::ListenOptions listen;
     absl::Duration token_ttl = absl::Hours(24);
+    StreamLimits streams;  // 0s resolved from listen.max_threads
     std::vector<grpc::Service*> extra_services;  // served beside Simulator (benchmark baselines); not owned
   };
   // The core and authenticator are moved in; `bound_port` is set once started.
@@ -105,6 +132,7 @@ class Server {
   std::unique_ptr<rpc::Serving> serving_;
   absl::Notification stop_sweeper_;
   std::thread sweeper_;  // drops idle sessions now and then, so they do not wait for a limit
+  std::thread reaper_;   // closes idle Play streams
   int port_ = 0;
 };
 

@@ -86,3 +86,9 @@ set_tests_properties(SoakTest PROPERTIES TIMEOUT 120 ENVIRONMENT "BUILD=${PROJEC
 if(NAVCHAT_FUZZ)
   add_subdirectory(fuzz)
 endif()
+
+# Issue #30's gRPC regressions (the guide held to the game, per-credential limits, malformed input).
+add_executable(security_regression_test security_regression_test.cc)
+target_link_libraries(security_regression_test PRIVATE navchat::sim_client navchat::server navchat::coordinator
+                      GTest::gtest_main GTest::gmock)
+gtest_discover_tests(security_regression_test DISCOVERY_TIMEOUT 60)

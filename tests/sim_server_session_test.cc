@@ -408,10 +408,17 @@ TEST_F(SimServerTest, AnyReplicaSharingTheKeyServesASessionFromItsState) {
   guide.Remember(id, again->state());
   EXPECT_TRUE(guide.PlannerView(id).ok());
 
-  // Client-held sessions make room at the limit; the plain client's never go.
+  // Client-held sessions make room at the limit, for their own credential only; the plain client's never go.
   server::CoreOptions small;
   small.max_sessions = 3;
   Restart(small);
+  auto plain = AsPlain(kNav2);
+  std::vector<std::string> plain_ids;
+  for (int k = 0; k < 2; ++k) {
+    auto s = plain.Start("0");
+    ASSERT_TRUE(s.ok()) << k << ": " << s.status();
+    plain_ids.push_back(s->session_id());
+  }
   auto held = As(kNav);
   std::vector<v1::Observation> starts;
   for (int k = 0; k < 5; ++k) {
@@ -420,10 +427,9 @@ TEST_F(SimServerTest, AnyReplicaSharingTheKeyServesASessionFromItsState) {
     starts.push_back(*s);
   }
   EXPECT_LE(server_->core().num_sessions(), 3);
-  EXPECT_GE(server_->core().counters().evicted.load(), 2u);
+  EXPECT_GE(server_->core().counters().evicted.load(), 4u);
   for (const v1::Observation& s : starts) EXPECT_TRUE(held.Observe(s.session_id()).ok()) << "back from its state";
-  auto plain = AsPlain(kNav2);
-  for (int k = 0; k < 3; ++k) ASSERT_TRUE(plain.Start("0").ok()) << k;
+  for (const std::string& id : plain_ids) EXPECT_TRUE(plain.Observe(id).ok()) << "another credential's never evicts it";
   auto full = plain.Start("0").status();
   EXPECT_EQ(full.code(), absl::StatusCode::kResourceExhausted) << full;
   EXPECT_THAT(full.message(), HasSubstr("limit of 3 sessions"));
