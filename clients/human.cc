@@ -369,6 +369,10 @@ absl::StatusOr<engine::RolloutResult> HumanNavigator::Rollout(const engine::Roll
     view.actions_left = request.max_actions - static_cast<int>(out.actions.size());
     view.questions_left = request.questions_left;
     absl::StatusOr<Choice> choice = seat_->Choose(view, note);
+    if (!choice.ok() && choice.status().code() == absl::StatusCode::kAborted) {
+      out.abandoned = std::string(choice.status().message());  // the moves made so far are the game's
+      return out;
+    }
     if (!choice.ok()) return choice.status();
     note.clear();
     switch (choice->kind) {

@@ -30,7 +30,7 @@ absl::Status CheckRollout(const RolloutResult& r, int asked, bool may_ask = fals
   if (static_cast<int>(r.actions.size()) > asked) {
     return absl::InternalError(absl::StrCat("navigator Rollout: ", r.actions.size(), " actions, asked for at most ", asked));
   }
-  if (r.actions.empty() && !r.stopped && !(r.ask && may_ask)) {
+  if (r.actions.empty() && !r.stopped && !(r.ask && may_ask) && r.abandoned.empty()) {
     return absl::InternalError(r.ask ? "navigator Rollout: no action, and asks with no question left"
                                      : "navigator Rollout: no action and no stop");
   }
@@ -188,6 +188,10 @@ class GameEngine::Game {
       const bool may_ask = exchanges < o_.max_exchanges();
       if (absl::Status st = CheckRollout(*out, k, may_ask); !st.ok()) return st;
       Adopt(*out, static_cast<int>(out->actions.size()));
+      if (!out->abandoned.empty()) {
+        abandoned_ = true;
+        return rpc::Annotate(absl::AbortedError(out->abandoned), "navigator Rollout");
+      }
       state_ = out->state;
       since_question += static_cast<int>(out->actions.size());
       if (out->ask && may_ask && !stopped_) since_question = o_.ask_every();

@@ -91,6 +91,10 @@ class FakeNavigator final : public NavigatorPort {
     RolloutResult out;
     const int max_actions = ask_each ? 1 : r.max_actions;
     for (int k = 0; k < max_actions; ++k) {
+      if (leave_after > 0 && ++acted_ > leave_after) {
+        out.abandoned = "the person left";
+        return out;
+      }
       const Step s = policy_(r, k, *obs);
       obs = sim_->Act(r.session, s.action);
       if (!obs.ok()) return obs.status();
@@ -114,6 +118,7 @@ class FakeNavigator final : public NavigatorPort {
   bool malformed = false;  // answer with actions but no observations
   bool throws = false;     // throw from Rollout
   bool ask_each = false;   // one action a Rollout, then ask (as a person may)
+  int leave_after = 0;     // leave (RolloutResult.abandoned) after that many actions in all
   std::vector<AskRequest> asks;
   std::vector<RolloutRequest> rollouts;
 
@@ -121,6 +126,7 @@ class FakeNavigator final : public NavigatorPort {
   SimulatorPort* sim_;
   Policy policy_;
   std::mutex mu_;
+  int acted_ = 0;
 };
 
 class FakeGuide final : public GuidePort {
@@ -252,6 +258,32 @@ TEST(GameEngineTest, APlayerWhoLeavesEndsTheGameAsAbandonedWithTheRecordSoFar) {
   t.guide.abort_at = 0;
   t.guide.fail = true;
   EXPECT_FALSE(t.Play(o).ok());
+}
+
+// SecurityRegression: a person navigator who asked, moved and left mid-rollout got a record of 0
+// actions and a 1-point trajectory while its score counted every point the simulator saw.
+TEST(GameEngineTest, APlayerWhoLeavesMidRolloutKeepsTheActionsThatReachedTheSimulator) {
+  Table t;
+  t.navigator.leave_after = 5;
+  v1::GameOptions o;
+  o.set_ask_every(80);
+  auto r = t.Play(o);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->end_reason(), "abandoned");
+  EXPECT_THAT(r->abandoned(), HasSubstr("navigator Rollout: the person left"));
+  EXPECT_EQ(r->actions_size(), 5);
+  EXPECT_EQ(r->trajectory_size(), 6);
+  ASSERT_TRUE(r->has_score());
+  EXPECT_EQ(r->score().gp_per_point_size(), r->trajectory_size());  // the record and its score agree
+  // Leaving at the first choice of a rollout (no action in it) ends the game the same way.
+  Table at_question;
+  at_question.navigator.leave_after = 3;
+  o.set_ask_every(3);
+  r = at_question.Play(o);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->end_reason(), "abandoned");
+  EXPECT_EQ(r->actions_size(), 3);
+  EXPECT_EQ(r->score().gp_per_point_size(), 4);
 }
 
 TEST(GameEngineTest, RmmBranchesAreNTimesNTimesNForksWithOneArgmaxAndSampledRollouts) {

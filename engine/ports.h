@@ -102,6 +102,10 @@ struct RolloutResult {
   // The navigator asks now, before more actions (a person chose to): the next question comes next,
   // not after the usual spacing. Only while questions are left.
   bool ask = false;
+  // The player left during the rollout (why; in process only, e.g. a person's idle seat): the actions
+  // above reached the simulator and are the game's, then the game ends as abandoned. A rollout that fails
+  // instead loses its actions from the record while the simulator keeps them.
+  std::string abandoned;
 };
 
 class NavigatorPort {
