@@ -7,11 +7,26 @@
 namespace navchat::engine {
 
 GrpcSimulator::GrpcSimulator(std::shared_ptr<grpc::Channel> channel, std::string token, absl::Duration deadline)
-    : client_(std::move(channel), std::move(token), deadline) {}
+    : client_(channel, token, deadline), stub_(v1::Simulator::NewStub(channel)), token_(std::move(token)),
+      deadline_(deadline) {}
 
 absl::StatusOr<v1::Observation> GrpcSimulator::Start(const std::string& episode_id, const std::string& guide,
                                                      const std::string& run) {
-  return client_.Start(episode_id, guide, run);
+  if (!game_) return client_.Start(episode_id, guide, run);
+  v1::StartSessionRequest req;
+  req.set_episode_id(episode_id);
+  req.set_guide(guide);
+  req.set_run_id(run);
+  *req.mutable_rules() = rules_;
+  req.set_game_token(game_token_);
+  grpc::ClientContext context;
+  rpc::PrepareCall(&context, token_, deadline_);
+  context.AddMetadata("navchat-client-held", "1");
+  v1::StartSessionResponse out;
+  const grpc::Status st = stub_->StartSession(&context, req, &out);
+  if (!st.ok()) return rpc::FromGrpc(st);
+  client_.Remember(out.observation().session_id(), out.observation().state());
+  return out.observation();
 }
 absl::StatusOr<v1::Observation> GrpcSimulator::Observe(const std::string& session) { return client_.Observe(session); }
 absl::StatusOr<v1::Observation> GrpcSimulator::Act(const std::string& session, v1::Action action) {
@@ -22,7 +37,19 @@ absl::StatusOr<std::vector<v1::Observation>> GrpcSimulator::Fork(const std::stri
 }
 absl::Status GrpcSimulator::Close(const std::vector<std::string>& sessions) { return client_.Close(sessions).status(); }
 absl::StatusOr<v1::PlannerViewResponse> GrpcSimulator::PlannerView(const std::string& session) {
-  return client_.PlannerView(session);
+  if (asker_.empty()) return client_.PlannerView(session);
+  v1::PlannerViewRequest req;
+  req.set_session_id(session);
+  req.set_state(client_.StateOf(session));
+  req.set_asker(asker_);
+  grpc::ClientContext context;
+  rpc::PrepareCall(&context, token_, deadline_);
+  context.AddMetadata("navchat-client-held", "1");
+  v1::PlannerViewResponse out;
+  const grpc::Status st = stub_->PlannerView(&context, req, &out);
+  if (!st.ok()) return rpc::FromGrpc(st);
+  client_.Remember(session, out.state());
+  return out;
 }
 absl::StatusOr<v1::Score> GrpcSimulator::Score(const std::string& session) { return client_.Score(session); }
 
@@ -74,6 +101,7 @@ absl::StatusOr<std::vector<Utterance>> GrpcGuide::Answer(const AnswerRequest& re
   const v1::AnswerRequest req = ToProto(request);
   auto out = Call<v1::AnswerResponse>(token_, deadline_, [&](auto* c, auto* o) { return stub_->Answer(c, req, o); });
   if (!out.ok()) return out.status();
+  if (states_ != nullptr && !out->session_state().empty()) states_->Remember(request.session, out->session_state());
   return FromProto(out->answers());
 }
 

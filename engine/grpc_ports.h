@@ -31,8 +31,27 @@ class GrpcSimulator final : public SimulatorPort {
   std::string StateOf(const std::string& session) override { return client_.StateOf(session); }
   void Remember(const std::string& session, const std::string& state) override { client_.Remember(session, state); }
 
+  // A guide's port: its PlannerView calls name `asker_token` (the bearer token of the navigator it
+  // answers, PlannerViewRequest.asker), and the state they return (the question counted) is kept.
+  // Set before the port is shared.
+  void set_asker(std::string asker_token) { asker_ = std::move(asker_token); }
+  // A game's port: its Start calls carry the game's rules and the coordinator's game token
+  // (StartSessionRequest.rules, .game_token). Set before the port is shared.
+  void set_game(v1::GameRules rules, std::string game_token) {
+    rules_ = std::move(rules);
+    game_token_ = std::move(game_token);
+    game_ = true;
+  }
+
  private:
   sim_client::SimClient client_;
+  std::unique_ptr<v1::Simulator::Stub> stub_;
+  std::string token_;
+  absl::Duration deadline_;
+  std::string asker_;
+  v1::GameRules rules_;
+  std::string game_token_;
+  bool game_ = false;
 };
 
 class GrpcNavigator final : public NavigatorPort {
@@ -53,8 +72,12 @@ class GrpcGuide final : public GuidePort {
   GrpcGuide(std::shared_ptr<grpc::Channel> channel, std::string token, absl::Duration deadline = absl::Seconds(60));
   absl::StatusOr<v1::AgentInfo> Describe() override;
   absl::StatusOr<std::vector<Utterance>> Answer(const AnswerRequest& request) override;
+  // The session state an answer returns (AnswerResponse.session_state: the guide's read counted) is
+  // handed to `states` (the game's simulator port), so the game's next call carries the count. Not owned.
+  void set_state_sink(SimulatorPort* states) { states_ = states; }
 
  private:
+  SimulatorPort* states_ = nullptr;
   std::unique_ptr<v1::Guide::Stub> stub_;
   std::string token_;
   absl::Duration deadline_;

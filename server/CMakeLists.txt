@@ -19,7 +19,7 @@ target_link_libraries(navchat-sim PRIVATE navchat::server CLI11::CLI11 spdlog::s
 # navchat::coordinator — the Coordinator service over the game engine; navchat-coordinator.
 add_library(navchat_coordinator coordinator_service.cc)
 add_library(navchat::coordinator ALIAS navchat_coordinator)
-target_link_libraries(navchat_coordinator PUBLIC navchat::engine navchat::rpc)
+target_link_libraries(navchat_coordinator PUBLIC navchat::engine navchat::rpc navchat::server)
 
 add_executable(navchat-coordinator coordinator_main.cc)
 target_link_libraries(navchat-coordinator PRIVATE navchat::coordinator CLI11::CLI11 spdlog::spdlog)

@@ -47,6 +47,14 @@ int main(int argc, char** argv) {
   std::string callers_file;
   app.add_option("--credentials", callers_file,
                  "the simulator's credentials file: check callers here too (PlayGame: navigator or evaluator)");
+  std::string token_key_file;
+  int game_token_seconds = 3600;
+  app.add_option("--token-key-file", token_key_file,
+                 "the simulator replicas' token key: each game's navigator gets a token that reaches that game's "
+                 "sessions only (and the guide answers on the game's forks only for the coordinator's own)");
+  app.add_option("--game-token-seconds", game_token_seconds, "how long a game's tokens are good for")
+      ->capture_default_str()
+      ->check(CLI::Range(10, 86400));
   app.add_option("--log-level", log_level)->capture_default_str();
   app.set_config("--config", "", "a TOML/INI file of these flags (flag = value)");
   CLI11_PARSE(app, argc, argv);
@@ -72,6 +80,12 @@ int main(int argc, char** argv) {
   absl::StatusOr<std::shared_ptr<const rpc::Authenticator>> callers = rpc::LoadCallers(callers_file);
   if (!callers.ok()) return Fail(callers.status());
   options.callers = *callers;
+  if (!token_key_file.empty()) {
+    absl::StatusOr<navchat::server::TokenSigner> signer = navchat::server::TokenSigner::FromFile(token_key_file);
+    if (!signer.ok()) return Fail(signer.status());
+    options.game_signer = std::make_shared<const navchat::server::TokenSigner>(*std::move(signer));
+  }
+  options.game_token_ttl = absl::Seconds(game_token_seconds);
   navchat::server::CoordinatorService service(options);
   listen.metrics_services = {"navchat.v1.Coordinator"};
   auto server = rpc::Serving::Start(listen, {&service});

@@ -1,6 +1,12 @@
 #include "server/coordinator_service.h"
 
+#include <algorithm>
+#include <cmath>
+#include <random>
+
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "engine/options.h"
 #include "rpc/channel.h"
 #include "rpc/serve.h"
 #include "rpc/status.h"
@@ -10,6 +16,53 @@ namespace {
 
 absl::StatusOr<std::string> CallerToken(const grpc::ServerContext* context) {
   return rpc::BearerToken(context, "Coordinator", "the coordinator asks the simulator with it");
+}
+
+// A game's agent port whose Describe is the coordinator's (asked once for all games).
+class GameNavigator final : public engine::NavigatorPort {
+ public:
+  GameNavigator(engine::NavigatorPort* calls, const engine::GameEngine* describe) : calls_(calls), describe_(describe) {}
+  absl::StatusOr<v1::AgentInfo> Describe() override {
+    absl::StatusOr<v1::CoordinatorInfo> info = describe_->Describe();
+    if (!info.ok()) return info.status();
+    return info->navigator();
+  }
+  absl::StatusOr<std::vector<engine::Utterance>> Ask(const engine::AskRequest& r) override { return calls_->Ask(r); }
+  absl::StatusOr<engine::RolloutResult> Rollout(const engine::RolloutRequest& r) override { return calls_->Rollout(r); }
+
+ private:
+  engine::NavigatorPort* calls_;
+  const engine::GameEngine* describe_;
+};
+class GameGuide final : public engine::GuidePort {
+ public:
+  GameGuide(engine::GuidePort* calls, const engine::GameEngine* describe) : calls_(calls), describe_(describe) {}
+  absl::StatusOr<v1::AgentInfo> Describe() override {
+    absl::StatusOr<v1::CoordinatorInfo> info = describe_->Describe();
+    if (!info.ok()) return info.status();
+    return info->guide();
+  }
+  absl::StatusOr<std::vector<engine::Utterance>> Answer(const engine::AnswerRequest& r) override { return calls_->Answer(r); }
+
+ private:
+  engine::GuidePort* calls_;
+  const engine::GameEngine* describe_;
+};
+
+std::string NewGameId() {
+  static thread_local std::random_device device;
+  return absl::StrFormat("%08x%08x%08x%08x", device(), device(), device(), device());
+}
+
+void AddUsage(engine::Usage& to, const engine::Usage& from) {
+  to.simulator_calls += from.simulator_calls.load();
+  to.navigator_calls += from.navigator_calls.load();
+  to.guide_calls += from.guide_calls.load();
+  to.simulator_us += from.simulator_us.load();
+  to.navigator_us += from.navigator_us.load();
+  to.guide_us += from.guide_us.load();
+  to.ask_calls += from.ask_calls.load();
+  to.ask_us += from.ask_us.load();
 }
 
 }  // namespace
@@ -47,6 +100,9 @@ absl::StatusOr<v1::Episode> CoordinatorService::FindEpisode(const std::string& i
 
 grpc::Status CoordinatorService::PlayGame(grpc::ServerContext* context, const v1::PlayGameRequest* request,
                                           v1::GameRecord* response) {
+  if (const double t = request->options().temperature(); !std::isfinite(t)) {
+    return {grpc::StatusCode::INVALID_ARGUMENT, absl::StrCat("PlayGame: options.temperature: ", t, ", expected 0..10")};
+  }
   if (auto who = rpc::AuthorizeCall(options_.callers.get(), context, "PlayGame", {rpc::Role::kNavigator, rpc::Role::kEvaluator}); !who.ok()) {
     return rpc::ToGrpc(who.status());
   }
@@ -64,7 +120,32 @@ grpc::Status CoordinatorService::PlayGame(grpc::ServerContext* context, const v1
   }
   absl::StatusOr<v1::Episode> episode = FindEpisode(request->episode_id());
   if (!episode.ok()) return rpc::ToGrpc(episode.status());
-  absl::StatusOr<v1::GameRecord> record = engine_.Play(*episode, request->options(), &scorer);
+  // The game's own ports: its session started with its rules (and game token), its agents called with
+  // its tokens, the guide's counted reads carried on in the game's session states.
+  v1::GameRules rules;
+  if (absl::StatusOr<v1::GameOptions> o = engine::NormalizeGameOptions(request->options()); o.ok()) {
+    rules.set_ask_every(o->ask_every());
+    rules.set_max_exchanges(o->max_exchanges());
+    rules.set_answers_per_question(std::min(o->branches(), 4));
+  }  // else the engine refuses the options by name
+  std::string coordinator_token, navigator_token = options_.navigator_token;
+  if (options_.game_signer != nullptr) {
+    const absl::Time now = absl::Now();
+    const std::string game = NewGameId();
+    coordinator_token = options_.game_signer->SignGame({game, true, now + options_.game_token_ttl}, now);
+    navigator_token = options_.game_signer->SignGame({game, false, now + options_.game_token_ttl}, now);
+  }
+  engine::GrpcSimulator game_sim(options_.simulator, options_.navigator_token, options_.call_deadline);
+  game_sim.set_game(rules, coordinator_token);
+  engine::GrpcNavigator game_nav(options_.navigator, navigator_token, options_.call_deadline);
+  engine::GrpcGuide game_guide(options_.guide, coordinator_token.empty() ? options_.navigator_token : coordinator_token,
+                               options_.call_deadline);
+  game_guide.set_state_sink(&game_sim);
+  GameNavigator nav(&game_nav, &engine_);
+  GameGuide guide(&game_guide, &engine_);
+  engine::GameEngine game_engine({&game_sim, &nav, &guide, options_.guide_name}, &executor_);
+  absl::StatusOr<v1::GameRecord> record = game_engine.Play(*episode, request->options(), &scorer);
+  AddUsage(usage_, game_engine.usage());
   if (!record.ok()) {
     games_failed_.fetch_add(1, std::memory_order_relaxed);
     return rpc::ToGrpc(rpc::Annotate(record.status(), "PlayGame"));
@@ -98,7 +179,7 @@ void CoordinatorService::AddMetrics(rpc::RpcMetrics* metrics) {
     const std::atomic<int64_t>* c = counters[k].second;
     metrics->AddExtra({counters[k].first, help[k], "counter", [c] { return static_cast<double>(c->load()); }});
   }
-  const engine::Usage* u = &engine_.usage();
+  const engine::Usage* u = &usage_;
   const std::pair<const char*, const std::atomic<int64_t>*> calls[] = {
       {"simulator", &u->simulator_calls}, {"navigator", &u->navigator_calls}, {"guide", &u->guide_calls}};
   for (const auto& [port, counter] : calls) {

@@ -1,7 +1,10 @@
 // The Coordinator service (navchat-coordinator): plays games for remote callers on the game engine,
 // over gRPC ports to the simulator and the two agent servers. Sessions belong to the coordinator's own
 // navigator credential; a game's score is asked for with the caller's credential, so only an
-// evaluator caller gets one.
+// evaluator caller gets one. Each game's session is started with the game's rules (the guide is held
+// to them); with a token key each game also gets its own tokens (server/session_token.h SignGame): the
+// navigator agent gets one that reaches only that game's sessions, the guide is asked with the
+// coordinator's own for the game (which alone hears answers on the game's forks).
 #ifndef NAVCHAT_SERVER_COORDINATOR_SERVICE_H_
 #define NAVCHAT_SERVER_COORDINATOR_SERVICE_H_
 
@@ -20,6 +23,7 @@
 #include "grpcpp/grpcpp.h"
 #include "navchat/v1/agents.grpc.pb.h"
 #include "rpc/metrics.h"
+#include "server/session_token.h"
 
 namespace navchat::server {
 
@@ -32,6 +36,10 @@ struct CoordinatorOptions {
   // Set: the coordinator checks its callers itself — PlayGame needs a navigator or evaluator, CreateRun
   // an evaluator, ListEpisodes any credential (Describe is public); unset: the simulator alone checks them.
   std::shared_ptr<const rpc::Authenticator> callers;
+  // The simulator replicas' token key: set, each game's agents get game-scoped tokens instead of
+  // navigator_token (a participant-hosted navigator reaches only the game it plays).
+  std::shared_ptr<const TokenSigner> game_signer;
+  absl::Duration game_token_ttl = absl::Hours(1);
 };
 
 class CoordinatorService final : public v1::Coordinator::Service {
@@ -55,7 +63,8 @@ class CoordinatorService final : public v1::Coordinator::Service {
   engine::GrpcNavigator navigator_;
   engine::GrpcGuide guide_;
   engine::Executor executor_;
-  engine::GameEngine engine_;
+  engine::GameEngine engine_;  // Describe; each game plays on its own engine over its own ports
+  engine::Usage usage_;        // every game's port calls
   absl::Mutex mu_;
   absl::flat_hash_map<std::string, v1::Episode> episodes_ ABSL_GUARDED_BY(mu_);
   absl::flat_hash_map<std::string, int64_t> games_by_end_ ABSL_GUARDED_BY(mu_);

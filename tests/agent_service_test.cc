@@ -1,5 +1,6 @@
 // Both agent servers on loopback against a real simulator server: ask, answer, roll out (the state blob
 // continues a rollout exactly, and forks), and bad input refused with clear codes.
+#include <cmath>
 #include <filesystem>
 #include <future>
 
@@ -254,6 +255,48 @@ TEST_F(AgentServersTest, BadInputIsRefusedWithClearCodes) {
   st = Answer(session, "where?", &answers, kNav, 99);
   EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_THAT(st.error_message(), HasSubstr("n = 99"));
+}
+
+// Issue #30: the agent guide is held to the game (the simulator counts its reads), gives at most 3
+// answers a call, and neither agent takes a temperature that is not a number.
+TEST_F(AgentServersTest, TheGuideIsHeldToTheGameAndBothRefuseANanTemperature) {
+  Serve("teacher");
+  const std::string session = Start();
+  v1::AnswerResponse answers;
+  grpc::Status st = Answer(session, "where?", &answers, kNav, 4);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(st.error_message(), HasSubstr("Answer: n = 4, expected 0..3"));
+  v1::AskRequest ask;
+  ask.set_session_id(session);
+  ask.set_target("plant");
+  ask.set_temperature(std::nan(""));
+  v1::AskResponse questions;
+  st = nav_stub_->Ask(As(kNav).get(), ask, &questions);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(st.error_message(), HasSubstr("Ask: temperature = nan"));
+  v1::AnswerRequest nan;
+  nan.set_session_id(session);
+  nan.set_target("plant");
+  nan.set_question("where?");
+  nan.set_temperature(std::nan(""));
+  st = guide_stub_->Answer(As(kNav).get(), nan, &answers);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(st.error_message(), HasSubstr("Answer: temperature = nan"));
+  // A session started without rules: 4 reads at one question (RMM's N), the state after each counted.
+  for (int k = 0; k < 4; ++k) {
+    st = Answer(session, "where?", &answers);
+    ASSERT_TRUE(st.ok()) << k << ": " << st.error_message();
+    EXPECT_FALSE(answers.session_state().empty());
+  }
+  st = Answer(session, "where?", &answers);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << st.error_message();
+  EXPECT_THAT(st.error_message(), HasSubstr("answers_per_question"));
+  // Stopped: no more answers.
+  auto nav = sim_client::SimClient::Connect(sim_address_, kNav);
+  ASSERT_TRUE(nav.Act(session, v1::ACTION_STOP).ok());
+  st = Answer(session, "where?", &answers);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::FAILED_PRECONDITION) << st.error_message();
+  EXPECT_THAT(st.error_message(), HasSubstr("has stopped"));
 }
 
 // Concurrent encodings of histories of different lengths share a batch, and each equals the history

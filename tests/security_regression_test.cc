@@ -1,11 +1,16 @@
 // Regression tests of issue #30's gRPC weaknesses, each through a real simulator server on loopback:
 // the guide held to the game (reads at one question, forks, stopped sessions), per-credential limits
 // on client-held sessions and Play streams, malformed requests and token spellings.
+#include <cmath>
 #include <future>
 #include <thread>
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_replace.h"
 #include "grpcpp/generic/generic_stub.h"
+#include "engine/grpc_ports.h"
+#include "rpc/serve.h"
+#include "server/coordinator_service.h"
 #include "tests/sim_server_fixture.h"
 
 namespace navchat {
@@ -193,6 +198,213 @@ TEST_F(SecurityRegressionTest, IdlePlayStreamsAreClosedAfterStreamIdleSeconds) {
   auto late = idle->Step(obs->session_id(), v1::ACTION_UNSPECIFIED);
   EXPECT_EQ(late.status().code(), absl::StatusCode::kCancelled) << late.status();
   EXPECT_TRUE(busy->Finish().ok());
+}
+
+// StartSession with the game's rules and (optionally) a coordinator game token, as `token`.
+absl::StatusOr<v1::Observation> StartGame(const std::string& address, const char* token, const std::string& episode,
+                                          const std::string& guide, v1::GameRules rules, const std::string& game = "") {
+  auto stub = v1::Simulator::NewStub(grpc::CreateChannel(address, grpc::InsecureChannelCredentials()));
+  grpc::ClientContext context;
+  context.AddMetadata("authorization", absl::StrCat("Bearer ", token));
+  context.AddMetadata("navchat-client-held", "1");
+  v1::StartSessionRequest req;
+  req.set_episode_id(episode);
+  req.set_guide(guide);
+  *req.mutable_rules() = rules;
+  req.set_game_token(game);
+  v1::StartSessionResponse out;
+  grpc::Status st = stub->StartSession(&context, req, &out);
+  if (!st.ok()) return rpc::FromGrpc(st);
+  return out.observation();
+}
+
+v1::GameRules Rules(int ask_every, int max_exchanges, int answers) {
+  v1::GameRules r;
+  r.set_ask_every(ask_every);
+  r.set_max_exchanges(max_exchanges);
+  r.set_answers_per_question(answers);
+  return r;
+}
+
+TEST_F(SecurityRegressionTest, TheGuideHoldsToTheRulesItsGameStartedWithAndTheCountTravelsInTheState) {
+  auto bad = StartGame(address_, kNav, "0", "guide1", Rules(-1, 0, 0));
+  EXPECT_EQ(bad.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(bad.status().message(), HasSubstr("StartSession: rules.ask_every"));
+  auto obs = StartGame(address_, kNav, "0", "guide1", Rules(4, 2, 1));
+  ASSERT_TRUE(obs.ok()) << obs.status();
+  const std::string id = obs->session_id();
+  auto nav = As(kNav);
+  nav.Remember(id, obs->state());
+  auto channel = grpc::CreateChannel(address_, grpc::InsecureChannelCredentials());
+  engine::GrpcSimulator guide(channel, kGuide, absl::Seconds(10));
+  guide.set_asker(kNav);
+  guide.Remember(id, obs->state());
+  ASSERT_TRUE(guide.PlannerView(id).ok());
+  const std::string counted = guide.StateOf(id);
+  auto twice = guide.PlannerView(id);
+  EXPECT_EQ(twice.status().code(), absl::StatusCode::kResourceExhausted) << twice.status();
+  for (int k = 0; k < 3; ++k) ASSERT_TRUE(nav.Act(id, v1::ACTION_LEFT).ok());
+  guide.Remember(id, nav.StateOf(id));
+  auto early = guide.PlannerView(id);
+  EXPECT_EQ(early.status().code(), absl::StatusCode::kFailedPrecondition) << early.status();
+  EXPECT_THAT(early.status().message(), HasSubstr("not at a question: 3 actions since the last answer"));
+  ASSERT_TRUE(nav.Act(id, v1::ACTION_LEFT).ok());
+  guide.Remember(id, nav.StateOf(id));
+  EXPECT_TRUE(guide.PlannerView(id).ok());
+  for (int k = 0; k < 4; ++k) ASSERT_TRUE(nav.Act(id, v1::ACTION_LEFT).ok());
+  guide.Remember(id, nav.StateOf(id));
+  auto third = guide.PlannerView(id);
+  EXPECT_EQ(third.status().code(), absl::StatusCode::kResourceExhausted) << third.status();
+  EXPECT_THAT(third.status().message(), HasSubstr("2 questions (max_exchanges)"));
+
+  // On a replica that never saw the session, the guide's counted state keeps the count.
+  Restart({});
+  engine::GrpcSimulator other(grpc::CreateChannel(address_, grpc::InsecureChannelCredentials()), kGuide, absl::Seconds(10));
+  other.set_asker(kNav);
+  other.Remember(id, counted);
+  auto again = other.PlannerView(id);
+  EXPECT_EQ(again.status().code(), absl::StatusCode::kResourceExhausted) << again.status();
+  // And a state from before the answer, sent where the count is held, does not give it back.
+  other.Remember(id, obs->state());
+  EXPECT_EQ(other.PlannerView(id).status().code(), absl::StatusCode::kResourceExhausted);
+}
+
+TEST_F(SecurityRegressionTest, AGameTokenReachesOnlyItsGamesSessionsAndOnlyTheCoordinatorsHearsForks) {
+  const absl::Time now = absl::Now();
+  const std::string coordinator = signer_.SignGame({"game-1", true, now + absl::Hours(1)}, now);
+  const std::string navigator = signer_.SignGame({"game-1", false, now + absl::Hours(1)}, now);
+  auto game = StartGame(address_, kNav, "0", "house-guide", Rules(1, 0, 0), coordinator);
+  ASSERT_TRUE(game.ok()) << game.status();
+  auto nav = As(kNav);
+  auto elsewhere = nav.Start("0", "house-guide");  // the same credential's session of no game
+  ASSERT_TRUE(elsewhere.ok());
+  auto scoped = As(navigator.c_str());
+  scoped.Remember(game->session_id(), game->state());
+  EXPECT_TRUE(scoped.Act(game->session_id(), v1::ACTION_LEFT).ok());
+  auto other = scoped.Observe(elsewhere->session_id());
+  EXPECT_EQ(other.status().code(), absl::StatusCode::kPermissionDenied) << other.status();
+  EXPECT_THAT(other.status().message(), HasSubstr("not a session of the game"));
+  EXPECT_EQ(scoped.Start("0", "house-guide").status().code(), absl::StatusCode::kPermissionDenied);
+  // Only the coordinator's own token of a game starts its sessions.
+  EXPECT_EQ(StartGame(address_, kNav, "0", "house-guide", {}, navigator).status().code(),
+            absl::StatusCode::kPermissionDenied);
+  // Altered or foreign tokens are refused.
+  std::string altered = navigator;
+  altered[5] = altered[5] == 'A' ? 'B' : 'A';
+  EXPECT_EQ(As(altered.c_str()).Observe(game->session_id()).status().code(), absl::StatusCode::kUnauthenticated);
+  const std::string expired = signer_.SignGame({"game-1", false, now - absl::Seconds(5)}, now - absl::Hours(1));
+  auto late = As(expired.c_str()).Observe(game->session_id());
+  EXPECT_EQ(late.status().code(), absl::StatusCode::kUnauthenticated) << late.status();
+  EXPECT_THAT(late.status().message(), HasSubstr("expired"));
+
+  // A fork of the game: the guide answers on it for the coordinator's token only.
+  nav.Remember(game->session_id(), scoped.StateOf(game->session_id()));
+  auto forks = nav.Fork(game->session_id(), 1);
+  ASSERT_TRUE(forks.ok()) << forks.status();
+  const std::string fork = (*forks)[0].session_id();
+  auto channel = grpc::CreateChannel(address_, grpc::InsecureChannelCredentials());
+  for (const auto& [asker, code] : std::vector<std::pair<std::string, absl::StatusCode>>{
+           {navigator, absl::StatusCode::kPermissionDenied}, {kNav, absl::StatusCode::kPermissionDenied},
+           {coordinator, absl::StatusCode::kOk}, {kNav2, absl::StatusCode::kPermissionDenied},
+           {"no-such-token", absl::StatusCode::kUnauthenticated}}) {
+    engine::GrpcSimulator guide(channel, kTrustedGuide, absl::Seconds(10));
+    guide.set_asker(asker);
+    guide.Remember(fork, (*forks)[0].state());
+    EXPECT_EQ(guide.PlannerView(fork).status().code(), code) << asker << ": " << guide.PlannerView(fork).status();
+  }
+}
+
+// Navigator and Guide agents that keep the bearer tokens they were called with; the navigator stops.
+class RecordingAgents final : public v1::Navigator::Service, public v1::Guide::Service {
+ public:
+  explicit RecordingAgents(std::string sim) : sim_(std::move(sim)) {}
+  grpc::Status Ask(grpc::ServerContext* c, const v1::AskRequest*, v1::AskResponse* out) override {
+    Keep(c, &nav_tokens);
+    out->add_questions()->set_text("where?");
+    return grpc::Status::OK;
+  }
+  grpc::Status Rollout(grpc::ServerContext* c, const v1::RolloutRequest* req, v1::RolloutResponse* out) override {
+    const std::string token = Keep(c, &nav_tokens);
+    auto sim = sim_client::SimClient::Connect(sim_, token);
+    sim.Remember(req->session_id(), req->session_state());
+    auto stopped = sim.Act(req->session_id(), v1::ACTION_STOP);
+    if (!stopped.ok()) return rpc::ToGrpc(stopped.status());
+    out->add_actions(v1::ACTION_STOP);
+    out->add_log_probs(0);
+    *out->add_observations() = *stopped;
+    out->set_stopped(true);
+    return grpc::Status::OK;
+  }
+  grpc::Status Answer(grpc::ServerContext* c, const v1::AnswerRequest*, v1::AnswerResponse* out) override {
+    Keep(c, &guide_tokens);
+    out->add_answers()->set_text("go on");
+    return grpc::Status::OK;
+  }
+  grpc::Status Describe(grpc::ServerContext*, const v1::DescribeRequest*, v1::AgentInfo* info) override {
+    info->set_policy("recording");
+    return grpc::Status::OK;
+  }
+  absl::Mutex mu;
+  std::vector<std::string> nav_tokens, guide_tokens;
+
+ private:
+  std::string Keep(grpc::ServerContext* c, std::vector<std::string>* into) {
+    std::string token = rpc::BearerToken(c, "test", "").value_or("");
+    absl::MutexLock lock(&mu);
+    into->push_back(token);
+    return token;
+  }
+  std::string sim_;
+};
+
+TEST_F(SecurityRegressionTest, ACoordinatorsNavigatorGetsATokenOfItsGameOnlyAndPlayGameRefusesNanTemperature) {
+  auto nav = As(kNav);
+  auto mine = nav.Start("0", "guide1");  // the coordinator credential's session of another game
+  ASSERT_TRUE(mine.ok());
+  RecordingAgents agents(address_);
+  int agents_port = 0;
+  auto agents_server = rpc::StartGrpcServer({}, {static_cast<v1::Navigator::Service*>(&agents),
+                                                 static_cast<v1::Guide::Service*>(&agents)}, &agents_port);
+  ASSERT_TRUE(agents_server.ok()) << agents_server.status();
+  auto channel = [](const std::string& a) { return grpc::CreateChannel(a, grpc::InsecureChannelCredentials()); };
+  server::CoordinatorOptions o;
+  o.simulator = channel(address_);
+  o.navigator = o.guide = channel(absl::StrCat("127.0.0.1:", agents_port));
+  o.navigator_token = kNav;
+  o.guide_name = "guide1";
+  o.call_deadline = absl::Seconds(10);
+  o.game_signer = std::make_shared<const server::TokenSigner>(signer_);
+  server::CoordinatorService coordinator(o);
+  int port = 0;
+  auto coordinator_server = rpc::StartGrpcServer({}, {&coordinator}, &port);
+  ASSERT_TRUE(coordinator_server.ok());
+  auto stub = v1::Coordinator::NewStub(channel(absl::StrCat("127.0.0.1:", port)));
+  auto play = [&](double temperature, v1::GameRecord* record) {
+    grpc::ClientContext context;
+    context.AddMetadata("authorization", absl::StrCat("Bearer ", kNav));
+    v1::PlayGameRequest req;
+    req.set_episode_id("0");
+    req.mutable_options()->set_temperature(temperature);
+    return stub->PlayGame(&context, req, record);
+  };
+  v1::GameRecord record;
+  grpc::Status nan = play(std::nan(""), &record);
+  EXPECT_EQ(nan.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << nan.error_message();
+  EXPECT_THAT(nan.error_message(), HasSubstr("PlayGame: options.temperature"));
+  grpc::Status st = play(0, &record);
+  ASSERT_TRUE(st.ok()) << st.error_message();
+  EXPECT_EQ(record.end_reason(), "stopped");
+  absl::MutexLock lock(&agents.mu);
+  ASSERT_FALSE(agents.nav_tokens.empty());
+  for (const std::string& t : agents.nav_tokens) {
+    EXPECT_TRUE(absl::StartsWith(t, "g1.")) << "the navigator got the coordinator's credential";
+    auto reach = As(t.c_str()).Observe(mine->session_id());
+    EXPECT_EQ(reach.status().code(), absl::StatusCode::kPermissionDenied) << reach.status();
+  }
+  ASSERT_FALSE(agents.guide_tokens.empty());
+  EXPECT_NE(agents.guide_tokens[0], agents.nav_tokens[0]) << "the guide is asked with the coordinator's own";
+  coordinator_server.value()->Shutdown();
+  agents_server.value()->Shutdown();
 }
 
 }  // namespace

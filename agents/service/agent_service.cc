@@ -1,5 +1,8 @@
 #include "agents/service/agent_service.h"
 
+#include <cmath>
+
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "agents/local_agents.h"
 #include "agents/rollout.h"
@@ -45,11 +48,24 @@ grpc::Status CheckDialogue(absl::string_view rpc, const google::protobuf::Repeat
   return grpc::Status::OK;
 }
 
-grpc::Status CheckCount(absl::string_view rpc, int n, const AgentLimits& limits) {
-  if (n < 0 || n > limits.max_utterances) {
-    return Invalid(absl::StrCat(rpc, ": n = ", n, ", expected 0..", limits.max_utterances));
-  }
+grpc::Status CheckCount(absl::string_view rpc, int n, int most) {
+  if (n < 0 || n > most) return Invalid(absl::StrCat(rpc, ": n = ", n, ", expected 0..", most));
   return grpc::Status::OK;
+}
+
+// A sampling temperature: finite, 0 (the default) to 10 (NaN passes every comparison, so it is named).
+grpc::Status CheckTemperature(absl::string_view rpc, double t) {
+  if (!std::isfinite(t) || t < 0 || t > 10) return Invalid(absl::StrCat(rpc, ": temperature = ", t, ", expected 0..10"));
+  return grpc::Status::OK;
+}
+
+// The caller's own check (--credentials), but for a game token ("g1."): the coordinator minted it with
+// the simulator's key, which this server lacks, so the simulator checks it on the call's first use.
+absl::Status AuthorizeCaller(const rpc::Authenticator* callers, const grpc::ServerContext* context,
+                             absl::string_view rpc_name) {
+  absl::StatusOr<std::string> token = rpc::BearerToken(context, rpc_name, "this server checks its callers");
+  if (token.ok() && absl::StartsWith(*token, "g1.")) return absl::OkStatus();
+  return rpc::AuthorizeCall(callers, context, rpc_name, {rpc::Role::kNavigator}).status();
 }
 
 }  // namespace
@@ -71,10 +87,9 @@ grpc::Status NavigatorService::Ask(grpc::ServerContext* context, const v1::AskRe
   const AgentLimits& limits = options_.limits;
   if (request->session_id().empty()) return Invalid("Ask: session_id: empty");
   if (grpc::Status st = CheckText("Ask: target", request->target(), limits, true); !st.ok()) return st;
-  if (grpc::Status st = CheckCount("Ask", request->n(), limits); !st.ok()) return st;
-  if (auto who = rpc::AuthorizeCall(options_.callers.get(), context, "Ask", {rpc::Role::kNavigator}); !who.ok()) {
-    return rpc::ToGrpc(who.status());
-  }
+  if (grpc::Status st = CheckCount("Ask", request->n(), limits.max_utterances); !st.ok()) return st;
+  if (grpc::Status st = CheckTemperature("Ask", request->temperature()); !st.ok()) return st;
+  if (absl::Status st = AuthorizeCaller(options_.callers.get(), context, "Ask"); !st.ok()) return rpc::ToGrpc(st);
   absl::StatusOr<std::string> token = CallerToken(context, "Ask");
   if (!token.ok()) return rpc::ToGrpc(token.status());
   engine::GrpcSimulator sim(simulator_, *token, limits.sim_deadline);
@@ -101,9 +116,7 @@ grpc::Status NavigatorService::Rollout(grpc::ServerContext* context, const v1::R
   }
   absl::StatusOr<engine::RolloutRequest> req = engine::FromProto(*request);
   if (!req.ok()) return Failed("Rollout", req.status());
-  if (auto who = rpc::AuthorizeCall(options_.callers.get(), context, "Rollout", {rpc::Role::kNavigator}); !who.ok()) {
-    return rpc::ToGrpc(who.status());
-  }
+  if (absl::Status st = AuthorizeCaller(options_.callers.get(), context, "Rollout"); !st.ok()) return rpc::ToGrpc(st);
   absl::StatusOr<std::string> token = CallerToken(context, "Rollout");
   if (!token.ok()) return rpc::ToGrpc(token.status());
   engine::GrpcSimulator sim(simulator_, *token, limits.sim_deadline);
@@ -134,22 +147,24 @@ grpc::Status GuideService::Answer(grpc::ServerContext* context, const v1::Answer
   if (request->session_id().empty()) return Invalid("Answer: session_id: empty");
   if (grpc::Status st = CheckText("Answer: question", request->question(), limits, true); !st.ok()) return st;
   if (grpc::Status st = CheckText("Answer: target", request->target(), limits, true); !st.ok()) return st;
-  if (grpc::Status st = CheckCount("Answer", request->n(), limits); !st.ok()) return st;
+  if (grpc::Status st = CheckCount("Answer", request->n(), limits.max_answers); !st.ok()) return st;
+  if (grpc::Status st = CheckTemperature("Answer", request->temperature()); !st.ok()) return st;
   if (grpc::Status st = CheckDialogue("Answer", request->dialogue(), limits); !st.ok()) return st;
   absl::StatusOr<engine::AnswerRequest> req = engine::FromProto(*request);
   if (!req.ok()) return Failed("Answer", req.status());
-  if (auto who = rpc::AuthorizeCall(options_.callers.get(), context, "Answer", {rpc::Role::kNavigator}); !who.ok()) {
-    return rpc::ToGrpc(who.status());
-  }
+  if (absl::Status st = AuthorizeCaller(options_.callers.get(), context, "Answer"); !st.ok()) return rpc::ToGrpc(st);
   absl::StatusOr<std::string> token = CallerToken(context, "Answer");
   if (!token.ok()) return rpc::ToGrpc(token.status());
   // The caller must be able to see the session itself (its owner, or an admin).
   engine::GrpcSimulator caller(simulator_, *token, limits.sim_deadline);
+  // The simulator holds the read to the session's game, for this caller (PlannerViewRequest.asker).
   engine::GrpcSimulator own(simulator_, options_.token, limits.sim_deadline);
+  own.set_asker(*token);
   absl::StatusOr<std::vector<engine::Utterance>> answers =
       RunAnswer(*guide_, *world_, caller, own, *req);
   if (!answers.ok()) return Failed("Answer", answers.status());
   engine::ToProto(*answers, response->mutable_answers());
+  response->set_session_state(own.StateOf(request->session_id()));
   return grpc::Status::OK;
 }
 

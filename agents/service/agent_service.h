@@ -21,7 +21,8 @@ namespace navchat::agents::service {
 // Bounds on what one call may ask for; over them is INVALID_ARGUMENT (or RESOURCE_EXHAUSTED for sizes).
 struct AgentLimits {
   int max_actions = 80;        // per Rollout
-  int max_utterances = 16;     // n per Ask/Answer
+  int max_utterances = 16;     // n per Ask
+  int max_answers = 3;         // n per Answer (each answer is a reading of the hidden planner view)
   int max_turns = 64;          // dialogue turns per Rollout
   int max_text_bytes = 2000;   // per question, turn and target
   absl::Duration sim_deadline = absl::Seconds(20);
