@@ -60,6 +60,10 @@ add_test(NAME BrowserHumanWeb
   COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/browser/human_web_test.mjs --bin ${PROJECT_BINARY_DIR}
           --screenshots ${PROJECT_BINARY_DIR}/tests/screenshots)
 set_tests_properties(BrowserHumanWeb PROPERTIES TIMEOUT 300)
+# The HTTP ports through real sockets: SecurityRegression.* checks of issue #30's HTTP findings.
+add_test(NAME HttpSecurityRegressionTest
+  COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/http_security_test.py --bin ${PROJECT_BINARY_DIR})
+set_tests_properties(HttpSecurityRegressionTest PROPERTIES TIMEOUT 300)
 
 add_test(NAME LeastPrivilegeTest
   COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/least_privilege_test.py --bin ${PROJECT_BINARY_DIR}
