@@ -126,7 +126,8 @@ grpc::Status CoordinatorService::PlayGame(grpc::ServerContext* context, const v1
   if (absl::StatusOr<v1::GameOptions> o = engine::NormalizeGameOptions(request->options()); o.ok()) {
     rules.set_ask_every(o->ask_every());
     rules.set_max_exchanges(o->max_exchanges());
-    rules.set_answers_per_question(std::min(o->branches(), 4));
+    // N answers at a question under RMM, and room for a guide's read retried after it restarted mid-answer.
+    rules.set_answers_per_question(std::min(o->branches() + 2, 4));
   }  // else the engine refuses the options by name
   std::string coordinator_token, navigator_token = options_.navigator_token;
   if (options_.game_signer != nullptr) {
