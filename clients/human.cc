@@ -428,6 +428,8 @@ absl::StatusOr<std::vector<engine::Utterance>> HumanGuide::Answer(const engine::
   guide_view_->Remember(request.session, request.session_state);
   absl::StatusOr<engine::GuideSituation> at = engine::ObserveForGuide(*world_, *caller_, *guide_view_, request.session);
   if (!at.ok()) return at.status();
+  // The read was counted in the session's state: the game carries that state on.
+  caller_->Remember(request.session, guide_view_->StateOf(request.session));
   absl::StatusOr<std::string> a = seat_->Answer(DescribeGuideView(at->state, at->path, request));
   if (!a.ok()) return a.status();
   seat_->Waiting("the navigator's next question");
@@ -576,10 +578,12 @@ grpc::Status HumanGuideService::Answer(grpc::ServerContext* context, const v1::A
   if (!token.ok()) return rpc::ToGrpc(token.status());
   engine::GrpcSimulator caller(simulator_, *token, absl::Seconds(20));
   engine::GrpcSimulator own(simulator_, guide_token_, absl::Seconds(20));
+  own.set_asker(*token);  // the simulator holds the read to the caller's game (forks: the coordinator's own)
   HumanGuide guide(world_, &caller, &own, seat_, name_);
   absl::StatusOr<std::vector<engine::Utterance>> answers = guide.Answer(*req);
   if (!answers.ok()) return rpc::ToGrpc(answers.status());  // the caller names the RPC
   engine::ToProto(*answers, response->mutable_answers());
+  response->set_session_state(own.StateOf(request->session_id()));  // the read counted
   return grpc::Status::OK;
 }
 

@@ -528,6 +528,7 @@ struct WebServer::Impl {
   void Play(Game& g) {
     engine::GrpcSimulator owner(o.simulator, o.navigator_token, o.agent_deadline);
     engine::GrpcSimulator guide_view(o.simulator, o.guide_token, o.agent_deadline);
+    guide_view.set_asker(o.navigator_token);  // the person guide answers this game's navigator
     WatchedSimulator sim(&owner, &g.board, g.scene);
     std::unique_ptr<engine::NavigatorPort> nav;
     std::unique_ptr<engine::GuidePort> guide;
