@@ -168,6 +168,11 @@ TEST(HumanViewsTest, WebBodiesAreCheckedFieldByFieldNamingTheField) {
               HasSubstr("navigator: \"person\" or \"agent\""));
   EXPECT_THAT(ParseCreateGameBody(R"({"episode":3})").status().message(), HasSubstr("episode:"));
   EXPECT_THAT(ParseCreateGameBody(R"({"episode":"e","seat":"x"})").status().message(), HasSubstr("unknown field 'seat'"));
+  // An unknown field's name is shown in printable ASCII: cut inside a character, it once made the reply
+  // invalid UTF-8 (a 500).
+  const std::string name = std::string(39, 'a') + "\xe2\x82\xac";
+  EXPECT_THAT(ParseCreateGameBody("{\"" + name + "\":1}").status().message(),
+              HasSubstr("unknown field '" + std::string(39, 'a') + "?'"));
 }
 
 TEST(HumanViewsTest, AnExportedGameLoadsBackAsACvdnGameWithItsDialogueAndGoal) {

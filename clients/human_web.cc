@@ -267,10 +267,11 @@ struct WebServer::Impl {
   int port = 0;
   engine::Executor executor{2};
   absl::Mutex mu;
-  std::map<std::string, std::unique_ptr<Game>> games ABSL_GUARDED_BY(mu);
+  // Shared: a request in flight (a long poll) keeps its game alive after the game leaves the list.
+  std::map<std::string, std::shared_ptr<Game>> games ABSL_GUARDED_BY(mu);
   std::deque<std::string> order ABSL_GUARDED_BY(mu);  // game ids, oldest first
   // SHA-256 of a seat token -> (game, seat): a lookup compares digests, never the token itself.
-  absl::flat_hash_map<std::string, std::pair<Game*, int>> seats ABSL_GUARDED_BY(mu);
+  absl::flat_hash_map<std::string, std::pair<std::shared_ptr<Game>, int>> seats ABSL_GUARDED_BY(mu);
   absl::flat_hash_map<std::string, int> polls_by_seat ABSL_GUARDED_BY(mu);  // digest -> long polls waiting
   int polls ABSL_GUARDED_BY(mu) = 0;                                          // long polls waiting in all
   int next_game ABSL_GUARDED_BY(mu) = 1;
@@ -281,7 +282,7 @@ struct WebServer::Impl {
 
   static void Error(httplib::Response& res, int status, const std::string& message) {
     res.status = status;
-    res.set_content(json{{"error", message}}.dump(), "application/json");
+    res.set_content(json{{"error", message}}.dump(-1, ' ', false, json::error_handler_t::replace), "application/json");
   }
   static void Json(httplib::Response& res, const json& j) {
     res.set_header("Cache-Control", "no-store");
@@ -302,7 +303,7 @@ struct WebServer::Impl {
     return true;
   }
   // The game and seat a seat token opens; 403 otherwise.
-  std::pair<Game*, int> Seat(const httplib::Request& req, httplib::Response& res) {
+  std::pair<std::shared_ptr<Game>, int> Seat(const httplib::Request& req, httplib::Response& res) {
     absl::MutexLock lock(&mu);
     auto it = seats.find(Digest(req.get_param_value("seat")));
     if (it == seats.end()) {
@@ -490,7 +491,7 @@ struct WebServer::Impl {
     if (running >= o.max_games) {
       return absl::ResourceExhaustedError(absl::StrCat(running, " games are running, at most ", o.max_games));
     }
-    auto game = std::make_unique<Game>();
+    auto game = std::make_shared<Game>();
     Game& g = *game;
     g.id = absl::StrCat("g", next_game++);
     g.episode = *ep;
@@ -500,7 +501,7 @@ struct WebServer::Impl {
       if (person[s]) {
         g.seats[s] = std::make_unique<WebSeat>(&g.board, s, o.idle);
         g.tokens[s] = RandomToken();
-        seats[Digest(g.tokens[s])] = {&g, s};
+        seats[Digest(g.tokens[s])] = {game, s};
         links[SeatName(s)] = absl::StrCat("/?seat=", g.tokens[s]);
         g.players[s] = "person";
       } else {

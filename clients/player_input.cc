@@ -56,7 +56,8 @@ bool IsSpace(int32_t cp) {
 bool IsDropped(int32_t cp) {
   return cp < 0x20 || (cp >= 0x7F && cp <= 0x9F) || cp == 0xAD || cp == 0x061C || cp == 0x180E ||
          (cp >= 0x200B && cp <= 0x200F) || (cp >= 0x202A && cp <= 0x202E) || (cp >= 0x2060 && cp <= 0x206F) ||
-         cp == 0xFEFF || (cp >= 0xFFF9 && cp <= 0xFFFB) || (cp >= 0xE0000 && cp <= 0xE007F);
+         cp == 0xFEFF || (cp >= 0xFFF9 && cp <= 0xFFFB) || (cp >= 0xE0000 && cp <= 0xE007F) ||
+         (cp >= 0xFE00 && cp <= 0xFE0F) || cp == 0x115F || cp == 0x1160 || cp == 0x3164 || cp == 0xFFA0;
 }
 
 void AppendUtf8(std::string& out, int32_t cp) {
@@ -86,7 +87,11 @@ absl::StatusOr<json> ParseObject(const std::string& body, const std::initializer
   for (const auto& [key, value] : j.items()) {
     bool known = false;
     for (const char* f : fields) known = known || key == f;
-    if (!known) return Invalid(absl::StrCat("body: unknown field '", key.substr(0, 40), "'"));
+    if (!known) {
+      std::string shown;  // printable ASCII only: the message is JSON on the wire
+      for (char c : key.substr(0, 40)) shown += (c >= 0x20 && c < 0x7f) ? c : '?';
+      return Invalid(absl::StrCat("body: unknown field '", shown, "'"));
+    }
   }
   return j;
 }

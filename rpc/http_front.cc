@@ -88,7 +88,10 @@ absl::Status ParseHttpHead(absl::string_view head, HttpHead* out, HttpRefusal* r
     }
     out->headers.emplace_back(absl::AsciiStrToLower(line.substr(0, colon)), std::string(value));
   }
-  if (out->version == "HTTP/1.1" && out->Find("host") == nullptr) return Refuse(refusal, 400, "Host: missing");
+  int hosts = 0;
+  for (const auto& [k, v] : out->headers) hosts += k == "host" ? 1 : 0;
+  if (hosts > 1) return Refuse(refusal, 400, "Host: given twice");
+  if (out->version == "HTTP/1.1" && hosts == 0) return Refuse(refusal, 400, "Host: missing");
   return absl::OkStatus();
 }
 
@@ -129,13 +132,11 @@ absl::Status HttpFramingOf(const HttpHead& head, size_t max_body, HttpFraming* o
   return absl::OkStatus();
 }
 
-ChunkedResult DecodeChunked(absl::string_view raw, size_t max_body, std::string* body, size_t* used) {
-  body->clear();
-  size_t pos = 0;
-  for (;;) {
-    const size_t eol = raw.find("\r\n", pos);
-    if (eol == absl::string_view::npos) return raw.size() - pos > 64 ? ChunkedResult::kBad : ChunkedResult::kMore;
-    absl::string_view line = raw.substr(pos, eol - pos);
+ChunkedResult DecodeChunked(absl::string_view raw, size_t max_body, ChunkedState* st) {
+  while (!st->trailers) {
+    const size_t eol = raw.find("\r\n", st->pos);
+    if (eol == absl::string_view::npos) return raw.size() - st->pos > 64 ? ChunkedResult::kBad : ChunkedResult::kMore;
+    absl::string_view line = raw.substr(st->pos, eol - st->pos);
     line = line.substr(0, line.find(';'));  // chunk extensions are ignored
     line = absl::StripTrailingAsciiWhitespace(line);
     if (line.empty() || line.size() > 16) return ChunkedResult::kBad;
@@ -144,26 +145,36 @@ ChunkedResult DecodeChunked(absl::string_view raw, size_t max_body, std::string*
       if (!absl::ascii_isxdigit(static_cast<unsigned char>(c))) return ChunkedResult::kBad;
       size = size * 16 + (absl::ascii_isdigit(static_cast<unsigned char>(c)) ? c - '0' : (absl::ascii_tolower(c) - 'a' + 10));
     }
-    if (size > max_body || body->size() + size > max_body) return ChunkedResult::kTooLarge;
-    pos = eol + 2;
-    if (size == 0) break;
-    if (raw.size() < pos + size + 2) return ChunkedResult::kMore;
-    if (raw.substr(pos + size, 2) != "\r\n") return ChunkedResult::kBad;
-    const absl::string_view piece = raw.substr(pos, size);
-    body->append(piece.data(), piece.size());
-    pos += size + 2;
+    if (size > max_body || st->body.size() + size > max_body) return ChunkedResult::kTooLarge;
+    const size_t data = eol + 2;
+    if (size == 0) {
+      st->pos = data;
+      st->trailers = true;
+      break;
+    }
+    if (raw.size() < data + size + 2) return ChunkedResult::kMore;  // the chunk is not all there: O(1) to check
+    if (raw.substr(data + size, 2) != "\r\n") return ChunkedResult::kBad;
+    const absl::string_view piece = raw.substr(data, size);
+    st->body.append(piece.data(), piece.size());
+    st->pos = data + size + 2;
   }
   // Trailers, up to the blank line.
-  for (int n = 0;; ++n) {
-    const size_t eol = raw.find("\r\n", pos);
-    if (eol == absl::string_view::npos) return raw.size() - pos > 1024 ? ChunkedResult::kBad : ChunkedResult::kMore;
-    if (n > 16) return ChunkedResult::kBad;
-    const bool blank = eol == pos;
-    pos = eol + 2;
-    if (blank) break;
+  for (;;) {
+    const size_t eol = raw.find("\r\n", st->pos);
+    if (eol == absl::string_view::npos) return raw.size() - st->pos > 1024 ? ChunkedResult::kBad : ChunkedResult::kMore;
+    if (++st->trailer_lines > 17) return ChunkedResult::kBad;
+    const bool blank = eol == st->pos;
+    st->pos = eol + 2;
+    if (blank) return ChunkedResult::kDone;
   }
-  *used = pos;
-  return ChunkedResult::kDone;
+}
+
+ChunkedResult DecodeChunked(absl::string_view raw, size_t max_body, std::string* body, size_t* used) {
+  ChunkedState st;
+  const ChunkedResult r = DecodeChunked(raw, max_body, &st);
+  *body = std::move(st.body);
+  if (r == ChunkedResult::kDone) *used = st.pos;
+  return r;
 }
 
 std::vector<std::string> LoopbackHosts() { return {"localhost", "127.0.0.1", "::1", "[::1]"}; }
@@ -213,7 +224,8 @@ constexpr std::pair<const char*, const char*> kSecurityHeaders[] = {
     {"X-Content-Type-Options", "nosniff"}, {"X-Frame-Options", "DENY"}, {"Referrer-Policy", "no-referrer"}};
 
 std::string CannedResponse(int status, const std::string& message) {
-  const std::string body = nlohmann::json{{"error", message}}.dump();
+  // The message may quote the request (a Host value): invalid UTF-8 is replaced, never thrown.
+  const std::string body = nlohmann::json{{"error", message}}.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
   std::string out = absl::StrCat("HTTP/1.1 ", status, " ", Reason(status), "\r\nContent-Type: application/json\r\n",
                                  "Content-Length: ", body.size(), "\r\nConnection: close\r\nCache-Control: no-store\r\n");
   for (const auto& [k, v] : kSecurityHeaders) absl::StrAppend(&out, k, ": ", v, "\r\n");
@@ -303,6 +315,7 @@ struct HttpFront::Impl {
     size_t head_end = 0;  // bytes of the head, its blank line included
     HttpHead head;
     HttpFraming framing;
+    ChunkedState chunked;
     absl::Time deadline;
     size_t drained = 0;
   };
@@ -403,23 +416,45 @@ struct HttpFront::Impl {
       for (int i = 0; i < n; ++i) {
         const int fd = events[i].data.fd;
         if (fd == wake_fd) continue;
-        if (fd == listen_fd) {
-          Accept();
-          continue;
+        try {
+          if (fd == listen_fd) {
+            Accept();
+            continue;
+          }
+          auto it = conns.find(fd);
+          if (it != conns.end()) Readable(it->second);
+        } catch (const std::exception& e) {  // a bug must cost one connection, never the port
+          spdlog::error("{}: {}", o.name, e.what());
+          auto it = conns.find(fd);
+          if (it != conns.end()) Drop(it->second);
         }
-        auto it = conns.find(fd);
-        if (it != conns.end()) Readable(it->second);
       }
+      if (accept_paused && absl::Now() >= accept_resume) SetAccepting(true);
       Expire();
     }
     for (auto& [fd, c] : conns) Close(c);
     conns.clear();
   }
 
+  // Out of descriptors, the listening socket stays readable: accepting pauses 100 ms instead of spinning.
+  bool accept_paused = false;
+  absl::Time accept_resume;
+  void SetAccepting(bool on) {
+    epoll_event ev{};
+    ev.events = on ? EPOLLIN : 0;
+    ev.data.fd = listen_fd;
+    epoll_ctl(epoll_fd, EPOLL_CTL_MOD, listen_fd, &ev);
+    accept_paused = !on;
+    accept_resume = absl::Now() + absl::Milliseconds(100);
+  }
+
   void Accept() {
     for (;;) {
       const int fd = accept4(listen_fd, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
-      if (fd < 0) return;  // EAGAIN, or out of descriptors: try on the next wake-up
+      if (fd < 0) {
+        if (errno == EMFILE || errno == ENFILE || errno == ENOBUFS || errno == ENOMEM) SetAccepting(false);
+        return;  // EAGAIN: all accepted
+      }
       counters.accepted.fetch_add(1);
       const int one = 1;
       setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
@@ -454,6 +489,7 @@ struct HttpFront::Impl {
     for (;;) {
       ssize_t n;
       if (c.ssl != nullptr) {
+        ERR_clear_error();  // SSL_get_error reads the thread's queue: nothing of another connection's
         const int r = SSL_read(c.ssl, buf, sizeof(buf));
         if (r <= 0) {
           const int e = SSL_get_error(c.ssl, r);
@@ -534,8 +570,7 @@ struct HttpFront::Impl {
     absl::string_view rest = absl::string_view(c.in).substr(c.head_end);
     std::string body;
     if (c.framing.chunked) {
-      size_t used = 0;
-      switch (DecodeChunked(rest, o.max_body_bytes, &body, &used)) {
+      switch (DecodeChunked(rest, o.max_body_bytes, &c.chunked)) {
         case ChunkedResult::kMore:
           if (c.in.size() > o.max_head_bytes + 2 * o.max_body_bytes + 4096) {
             counters.too_large.fetch_add(1);
@@ -548,6 +583,7 @@ struct HttpFront::Impl {
         case ChunkedResult::kBad:
           return Answer(c, 400, "body: malformed chunked encoding");
         case ChunkedResult::kDone:
+          body = std::move(c.chunked.body);
           break;
       }
     } else {
@@ -570,7 +606,11 @@ struct HttpFront::Impl {
   }
 
   bool Send(Conn& c, absl::string_view bytes) {
-    if (c.ssl != nullptr) return SSL_write(c.ssl, bytes.data(), static_cast<int>(bytes.size())) == static_cast<int>(bytes.size());
+    if (c.ssl != nullptr) {
+      const bool whole = SSL_write(c.ssl, bytes.data(), static_cast<int>(bytes.size())) == static_cast<int>(bytes.size());
+      ERR_clear_error();
+      return whole;
+    }
     return ::send(c.fd, bytes.data(), bytes.size(), MSG_NOSIGNAL) == static_cast<ssize_t>(bytes.size());
   }
 
@@ -581,8 +621,16 @@ struct HttpFront::Impl {
       counters.bad_request.fetch_add(1);
     }
     Send(c, CannedResponse(status, message));
-    if (c.ssl != nullptr) SSL_shutdown(c.ssl);
+    if (c.ssl != nullptr) {
+      SSL_shutdown(c.ssl);
+      ERR_clear_error();
+    }
     ::shutdown(c.fd, SHUT_WR);
+    // Reading only from now on (a write-shut socket is always writable: EPOLLOUT would spin).
+    epoll_event ev{};
+    ev.events = EPOLLIN | EPOLLRDHUP;
+    ev.data.fd = c.fd;
+    epoll_ctl(epoll_fd, EPOLL_CTL_MOD, c.fd, &ev);
     c.phase = Phase::kLinger;
     c.in.clear();
     c.in.shrink_to_fit();
@@ -651,7 +699,7 @@ struct HttpFront::Impl {
         absl::MutexLock lock(&mu);
         auto ready = [this]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu) { return done || !jobs.empty(); };
         mu.Await(absl::Condition(&ready));
-        if (jobs.empty()) return;
+        if (done) return;  // Stop(): what still waits is closed there
         job = std::move(jobs.front());
         jobs.pop_front();
       }
@@ -670,6 +718,12 @@ struct HttpFront::Impl {
         SSL_free(job.ssl);
       }
       ::shutdown(job.fd, SHUT_WR);
+      // Bytes the client sent beyond its request (pipelined) would turn the close into a reset that can
+      // lose the response: read what is there first.
+      fcntl(job.fd, F_SETFL, flags | O_NONBLOCK);
+      char sink[4096];
+      for (int k = 0; k < 16 && ::recv(job.fd, sink, sizeof(sink), 0) > 0; ++k) {
+      }
       ::close(job.fd);
       open.fetch_sub(1);
     }

@@ -65,7 +65,8 @@ class HttpFront {
   // Binds and serves in the background: Unavailable naming the address when it cannot listen;
   // InvalidArgument naming the TLS file that cannot be used.
   absl::Status Start();
-  // Stops accepting, closes waiting connections and joins the workers (a handler in progress finishes).
+  // Stops accepting, closes connections not yet routed (requests waiting for a worker included) and joins
+  // the workers (a handler in progress finishes).
   void Stop();
   int port() const;
   const HttpFrontCounters& counters() const;
@@ -104,10 +105,20 @@ struct HttpFraming {
 };
 absl::Status HttpFramingOf(const HttpHead& head, size_t max_body, HttpFraming* out, HttpRefusal* refusal);
 
-// Decodes a chunked body from `raw` (the bytes after the head). kMore: not all there yet; kDone: `body`
-// holds it and `*used` the bytes it took (trailers included); kTooLarge: it decodes to more than
-// `max_body` (found as soon as a chunk size says so); kBad: malformed.
+// Decodes a chunked body from `raw` (the bytes after the head), resuming where `state` left off, so bytes
+// arriving a few at a time cost their own length, not the body's. kMore: not all there yet (call again
+// with more of `raw`, the same state); kDone: `state.body` holds it and `state.pos` the bytes it took
+// (trailers included); kTooLarge: it decodes to more than `max_body` (found as soon as a chunk size says
+// so); kBad: malformed.
 enum class ChunkedResult { kMore, kDone, kTooLarge, kBad };
+struct ChunkedState {
+  size_t pos = 0;        // bytes of `raw` consumed: whole chunks (and trailer lines) only
+  std::string body;      // decoded so far
+  bool trailers = false; // the last chunk was read; trailer lines follow
+  int trailer_lines = 0;
+};
+ChunkedResult DecodeChunked(absl::string_view raw, size_t max_body, ChunkedState* state);
+// All at once: `body` and `*used` as above.
 ChunkedResult DecodeChunked(absl::string_view raw, size_t max_body, std::string* body, size_t* used);
 
 // True when `host_header` (a Host value, port optional, IPv6 in brackets) names one of `allowed`.

@@ -44,6 +44,7 @@ TEST(HttpParsersTest, HeadsAreParsedAndMalformedOnesRefusedWithTheirStatus) {
       {"GET / HTTP/1.1\r\nHost: a\r\n folded", 400, "folding"},
       {"GET / HTTP/1.1\r\nHost a", 400, "NAME: VALUE"},
       {"GET / HTTP/1.1\r\nHost: a\x7f", 400, "control"},
+      {"GET / HTTP/1.1\r\nHost: a\r\nHost: b", 400, "Host: given twice"},
   };
   for (const Case& c : cases) {
     EXPECT_FALSE(ParseHttpHead(c.head, &head, &refusal).ok()) << c.head;
@@ -101,6 +102,15 @@ TEST(HttpParsersTest, ChunkedBodiesDecodeAndStopAtTheBoundAsSoonAsASizeSaysSo) {
   EXPECT_EQ(DecodeChunked("2\r\nabc\r\n", 100, &body, &used), ChunkedResult::kBad);
   EXPECT_EQ(DecodeChunked("11111111111111111\r\n", 100, &body, &used), ChunkedResult::kBad);
   EXPECT_EQ(DecodeChunked(std::string(100, '1'), 100, &body, &used), ChunkedResult::kBad);
+
+  // Resumed byte by byte on one state, it decodes the same body (and never re-reads a whole chunk).
+  ChunkedState state;
+  ChunkedResult r = ChunkedResult::kMore;
+  size_t fed = 0;
+  while (r == ChunkedResult::kMore && fed < raw.size()) r = DecodeChunked(raw.substr(0, ++fed), 100, &state);
+  ASSERT_EQ(r, ChunkedResult::kDone);
+  EXPECT_EQ(state.body, "hello world");
+  EXPECT_EQ(raw.substr(state.pos), "NEXT");
 }
 
 TEST(HttpParsersTest, HostsAreMatchedByNameWithoutPort) {
@@ -245,6 +255,8 @@ TEST_F(HttpFrontTest, WrongHostsHandlerExceptionsAndBadFramingGetClearAnswersWit
   const std::string host = Exchange(front_->port(), "GET /hi HTTP/1.1\r\nHost: attacker.example\r\n\r\n");
   EXPECT_THAT(host, StartsWith("HTTP/1.1 421"));
   EXPECT_THAT(host, HasSubstr("attacker.example"));
+  // A Host that is not UTF-8, quoted in the refusal, once ended the process (the JSON writer threw).
+  EXPECT_THAT(Exchange(front_->port(), "GET /hi HTTP/1.1\r\nHost: \xff\xfe\r\n\r\n"), StartsWith("HTTP/1.1 421"));
   const std::string thrown = Exchange(front_->port(), "GET /throw HTTP/1.1\r\nHost: localhost\r\n\r\n");
   EXPECT_THAT(thrown, StartsWith("HTTP/1.1 500"));
   EXPECT_THAT(thrown, Not(HasSubstr("secret detail")));
