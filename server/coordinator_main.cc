@@ -47,17 +47,26 @@ int main(int argc, char** argv) {
   std::string callers_file;
   app.add_option("--credentials", callers_file,
                  "the simulator's credentials file: check callers here too (PlayGame: navigator or evaluator)");
-  std::string token_key_file;
+  std::string token_key_file, game_token_key_file;
   int game_token_seconds = 3600;
+  app.add_option("--game-token-key-file", game_token_key_file,
+                 "the game-token key (navchat-sim --game-token-key-file): each game's navigator gets a token that "
+                 "reaches that game's sessions only (and the guide answers on the game's forks only for the "
+                 "coordinator's own); without it the navigator agent is called with --navigator-token");
   app.add_option("--token-key-file", token_key_file,
-                 "the simulator replicas' token key: each game's navigator gets a token that reaches that game's "
-                 "sessions only (and the guide answers on the game's forks only for the coordinator's own)");
+                 "refused: the simulator replicas' token key is theirs alone; use --game-token-key-file");
   app.add_option("--game-token-seconds", game_token_seconds, "how long a game's tokens are good for")
       ->capture_default_str()
       ->check(CLI::Range(10, 86400));
   app.add_option("--log-level", log_level)->capture_default_str();
   app.set_config("--config", "", "a TOML/INI file of these flags (flag = value)");
   CLI11_PARSE(app, argc, argv);
+  if (!token_key_file.empty()) {
+    return Fail(absl::InvalidArgumentError(
+        "--token-key-file: no longer taken: the simulator replicas' token key signs session states and run ids, "
+        "which a coordinator holding it could forge; give navchat-coordinator and navchat-sim "
+        "--game-token-key-file, a key of its own, instead"));
+  }
   if (navchat::rpc::CheckFlagsOnly("navchat-coordinator")) return 0;
   rpc::BlockStopSignals();
   spdlog::set_default_logger(spdlog::stderr_color_mt("navchat-coordinator"));
@@ -80,10 +89,11 @@ int main(int argc, char** argv) {
   absl::StatusOr<std::shared_ptr<const rpc::Authenticator>> callers = rpc::LoadCallers(callers_file);
   if (!callers.ok()) return Fail(callers.status());
   options.callers = *callers;
-  if (!token_key_file.empty()) {
-    absl::StatusOr<navchat::server::TokenSigner> signer = navchat::server::TokenSigner::FromFile(token_key_file);
+  if (!game_token_key_file.empty()) {
+    absl::StatusOr<navchat::server::GameTokenSigner> signer =
+        navchat::server::GameTokenSigner::FromFile(game_token_key_file);
     if (!signer.ok()) return Fail(signer.status());
-    options.game_signer = std::make_shared<const navchat::server::TokenSigner>(*std::move(signer));
+    options.game_signer = std::make_shared<const navchat::server::GameTokenSigner>(*std::move(signer));
   }
   options.game_token_ttl = absl::Seconds(game_token_seconds);
   navchat::server::CoordinatorService service(options);

@@ -133,8 +133,8 @@ grpc::Status CoordinatorService::PlayGame(grpc::ServerContext* context, const v1
   if (options_.game_signer != nullptr) {
     const absl::Time now = absl::Now();
     const std::string game = NewGameId();
-    coordinator_token = options_.game_signer->SignGame({game, true, now + options_.game_token_ttl}, now);
-    navigator_token = options_.game_signer->SignGame({game, false, now + options_.game_token_ttl}, now);
+    coordinator_token = options_.game_signer->Sign({game, true, now + options_.game_token_ttl}, now);
+    navigator_token = options_.game_signer->Sign({game, false, now + options_.game_token_ttl}, now);
   }
   engine::GrpcSimulator game_sim(options_.simulator, options_.navigator_token, options_.call_deadline);
   game_sim.set_game(rules, coordinator_token);

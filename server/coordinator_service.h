@@ -2,9 +2,9 @@
 // over gRPC ports to the simulator and the two agent servers. Sessions belong to the coordinator's own
 // navigator credential; a game's score is asked for with the caller's credential, so only an
 // evaluator caller gets one. Each game's session is started with the game's rules (the guide is held
-// to them); with a token key each game also gets its own tokens (server/session_token.h SignGame): the
-// navigator agent gets one that reaches only that game's sessions, the guide is asked with the
-// coordinator's own for the game (which alone hears answers on the game's forks).
+// to them); with a game-token key each game also gets its own tokens (server/session_token.h
+// GameTokenSigner): the navigator agent gets one that reaches only that game's sessions, the guide is
+// asked with the coordinator's own for the game (which alone hears answers on the game's forks).
 #ifndef NAVCHAT_SERVER_COORDINATOR_SERVICE_H_
 #define NAVCHAT_SERVER_COORDINATOR_SERVICE_H_
 
@@ -36,9 +36,9 @@ struct CoordinatorOptions {
   // Set: the coordinator checks its callers itself — PlayGame needs a navigator or evaluator, CreateRun
   // an evaluator, ListEpisodes any credential (Describe is public); unset: the simulator alone checks them.
   std::shared_ptr<const rpc::Authenticator> callers;
-  // The simulator replicas' token key: set, each game's agents get game-scoped tokens instead of
-  // navigator_token (a participant-hosted navigator reaches only the game it plays).
-  std::shared_ptr<const TokenSigner> game_signer;
+  // The game-token key (never the replicas' token key): set, each game's agents get game-scoped tokens
+  // instead of navigator_token (a participant-hosted navigator reaches only the game it plays).
+  std::shared_ptr<const GameTokenSigner> game_signer;
   absl::Duration game_token_ttl = absl::Hours(1);
 };
 

@@ -87,6 +87,10 @@ int main(int argc, char** argv) {
   app.add_option("--token-key-file", token_key_file,
                  "HMAC key (>= 32 bytes) for session tokens; replicas that share it resume each other's "
                  "sessions. Default: a random key, tokens resume on this process only");
+  std::string game_token_key_file;
+  app.add_option("--game-token-key-file", game_token_key_file,
+                 "HMAC key (>= 32 bytes, not the --token-key-file key) that game tokens (g1.) are verified with: "
+                 "the key navchat-coordinator --game-token-key-file mints them with. Default: game tokens are refused");
   app.add_option("--token-ttl-seconds", token_ttl_seconds)->capture_default_str();
   app.add_flag("--reuse-port", options.listen.reuse_port, "SO_REUSEPORT: let other processes listen on the same port (off: a port in use is an error)");
   app.add_option("--log-level", log_level, "trace|debug|info|warn|error|off (debug logs every refused call)")
@@ -151,6 +155,17 @@ int main(int argc, char** argv) {
       token_key_file.empty() ? server::TokenSigner::Random() : server::TokenSigner::FromFile(token_key_file);
   if (!signer.ok()) return Fail(signer.status());
   if (token_key_file.empty()) spdlog::info("no --token-key-file: exported sessions resume on this process only");
+  if (!game_token_key_file.empty()) {
+    absl::StatusOr<server::GameTokenSigner> game_tokens = server::GameTokenSigner::FromFile(game_token_key_file);
+    if (!game_tokens.ok()) return Fail(game_tokens.status());
+    // The coordinator holds the game-token key: were it the token key, it could sign session states and run ids.
+    if (!token_key_file.empty() && *server::ReadKeyFile(game_token_key_file) == *server::ReadKeyFile(token_key_file)) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat(
+          "--game-token-key-file ", game_token_key_file, " holds the same key as --token-key-file ", token_key_file,
+          ": the game-token key is the coordinator's, the token key the replicas' alone; give each its own")));
+    }
+    options.game_tokens = std::make_shared<const server::GameTokenSigner>(*std::move(game_tokens));
+  }
 
   auto core = std::make_unique<server::SimulatorCore>(*world, std::move(splits), core_options);
   absl::StatusOr<std::unique_ptr<server::Server>> srv =

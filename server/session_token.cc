@@ -172,7 +172,35 @@ absl::StatusOr<RunInfo> TokenSigner::VerifyRun(absl::string_view id) const {
   return RunInfo{std::string(id), t.split(), t.evaluator(), absl::FromUnixSeconds(t.created_unix()), t.max_actions(), t.hidden()};
 }
 
-std::string TokenSigner::SignGame(const Game& game, absl::Time issued) const {
+namespace {
+
+constexpr char kGameKeyLabel[] = "navchat game token v1";
+
+std::string HmacSha256(absl::string_view key, absl::string_view data) {
+  unsigned char out[EVP_MAX_MD_SIZE];
+  unsigned int len = 0;
+  HMAC(EVP_sha256(), key.data(), static_cast<int>(key.size()), reinterpret_cast<const unsigned char*>(data.data()),
+       data.size(), out, &len);
+  return std::string(reinterpret_cast<const char*>(out), len);
+}
+
+}  // namespace
+
+absl::StatusOr<GameTokenSigner> GameTokenSigner::FromKey(std::string key) {
+  if (key.size() < TokenSigner::kMinKeyBytes) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("game token key: ", key.size(), " bytes, at least ", TokenSigner::kMinKeyBytes, " needed"));
+  }
+  return GameTokenSigner(HmacSha256(key, kGameKeyLabel));
+}
+
+absl::StatusOr<GameTokenSigner> GameTokenSigner::FromFile(const std::string& path) {
+  absl::StatusOr<std::string> key = ReadKeyFile(path);
+  if (!key.ok()) return key.status();
+  return FromKey(*std::move(key));
+}
+
+std::string GameTokenSigner::Sign(const Game& game, absl::Time issued) const {
   v1::GameToken t;
   t.set_version(kVersion);
   t.set_game(game.game);
@@ -180,10 +208,10 @@ std::string TokenSigner::SignGame(const Game& game, absl::Time issued) const {
   t.set_issued_unix(absl::ToUnixSeconds(issued));
   t.set_expires_unix(absl::ToUnixSeconds(game.expires));
   const std::string payload = absl::StrCat(kGamePrefix, ".", absl::WebSafeBase64Escape(t.SerializeAsString()));
-  return absl::StrCat(payload, ".", absl::WebSafeBase64Escape(Mac(payload)));
+  return absl::StrCat(payload, ".", absl::WebSafeBase64Escape(HmacSha256(mac_key_, payload)));
 }
 
-absl::StatusOr<TokenSigner::Game> TokenSigner::VerifyGame(absl::string_view token, absl::Time now) const {
+absl::StatusOr<GameTokenSigner::Game> GameTokenSigner::Verify(absl::string_view token, absl::Time now) const {
   std::vector<absl::string_view> parts = absl::StrSplit(token, '.');
   if (parts.size() != 3 || parts[0] != kGamePrefix) {
     return absl::InvalidArgumentError("game token: not a navchat game token (expected g1.<payload>.<signature>)");
@@ -192,10 +220,11 @@ absl::StatusOr<TokenSigner::Game> TokenSigner::VerifyGame(absl::string_view toke
   if (!StrictWebSafeUnescape(parts[2], &mac) || !StrictWebSafeUnescape(parts[1], &bytes)) {
     return absl::InvalidArgumentError("game token: not base64url (the url-safe alphabet, unpadded)");
   }
-  const std::string expected = Mac(token.substr(0, parts[0].size() + 1 + parts[1].size()));
+  const std::string expected = HmacSha256(mac_key_, token.substr(0, parts[0].size() + 1 + parts[1].size()));
   if (mac.size() != expected.size() || CRYPTO_memcmp(mac.data(), expected.data(), mac.size()) != 0) {
     return absl::InvalidArgumentError(
-        "game token: signature does not match: altered, or made with another token key");
+        "game token: signature does not match: altered, or made with another key than this simulator's "
+        "--game-token-key-file (the coordinator's)");
   }
   v1::GameToken t;
   if (!t.ParseFromString(bytes) || t.version() != kVersion || t.game().empty()) {
@@ -206,6 +235,17 @@ absl::StatusOr<TokenSigner::Game> TokenSigner::VerifyGame(absl::string_view toke
     return absl::FailedPreconditionError(absl::StrCat("game token: expired at ", absl::FormatTime(expires)));
   }
   return Game{t.game(), t.coordinator(), expires};
+}
+
+absl::StatusOr<std::string> ReadKeyFile(const std::string& path) {
+  absl::StatusOr<std::string> key = sim::json::ReadFile(path);
+  if (!key.ok()) return key.status();
+  while (!key->empty() && (key->back() == '\n' || key->back() == '\r')) key->pop_back();
+  if (key->size() < TokenSigner::kMinKeyBytes) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(path, ": key of ", key->size(), " bytes, at least ", TokenSigner::kMinKeyBytes, " needed"));
+  }
+  return key;
 }
 
 }  // namespace navchat::server

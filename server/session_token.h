@@ -34,22 +34,41 @@ class TokenSigner {
   // or signed with another key.
   absl::StatusOr<RunInfo> VerifyRun(absl::string_view id) const;
 
-  // A game-scoped navigator token, "g1.<payload>.<mac>" (server/auth.h Principal::game).
-  struct Game {
-    std::string game;
-    bool coordinator = false;
-    absl::Time expires;
-  };
-  std::string SignGame(const Game& game, absl::Time issued) const;
-  // InvalidArgument for a malformed, altered or foreign-key token; FailedPrecondition once expired.
-  absl::StatusOr<Game> VerifyGame(absl::string_view token, absl::Time now) const;
-  static bool IsGameToken(absl::string_view token) { return token.substr(0, 3) == "g1."; }
-
  private:
   explicit TokenSigner(std::string key) : key_(std::move(key)) {}
   std::string Mac(absl::string_view payload) const;
   std::string key_;
 };
+
+// Game-scoped navigator tokens, "g1.<payload>.<mac>" (server/auth.h Principal::game), under the
+// game-token key: a key of its own, never the replicas' token key (the coordinator mints with it, the
+// simulators verify with it; neither key signs what the other does). Domain-separated: the mac is keyed
+// with HMAC-SHA256(key, "navchat game token v1"), so even one key's bytes given as both would make no
+// game token of a state or run id's signature, nor the other way round.
+class GameTokenSigner {
+ public:
+  struct Game {
+    std::string game;
+    bool coordinator = false;
+    absl::Time expires;
+  };
+  // InvalidArgument when the key is shorter than TokenSigner::kMinKeyBytes.
+  static absl::StatusOr<GameTokenSigner> FromKey(std::string key);
+  // The key is the file's bytes (trailing newline dropped); errors name the file.
+  static absl::StatusOr<GameTokenSigner> FromFile(const std::string& path);
+
+  std::string Sign(const Game& game, absl::Time issued) const;
+  // InvalidArgument for a malformed, altered or foreign-key token; FailedPrecondition once expired.
+  absl::StatusOr<Game> Verify(absl::string_view token, absl::Time now) const;
+  static bool IsGameToken(absl::string_view token) { return token.substr(0, 3) == "g1."; }
+
+ private:
+  explicit GameTokenSigner(std::string mac_key) : mac_key_(std::move(mac_key)) {}
+  std::string mac_key_;  // HMAC(key, "navchat game token v1")
+};
+
+// The key a file holds (trailing newline dropped), at least TokenSigner::kMinKeyBytes; errors name the file.
+absl::StatusOr<std::string> ReadKeyFile(const std::string& path);
 
 }  // namespace navchat::server
 

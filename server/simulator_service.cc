@@ -52,10 +52,21 @@ absl::Status SimulatorService::AdoptState(const std::string& session_id, const s
   return core_->Adopt(*snapshot);
 }
 
+absl::StatusOr<GameTokenSigner::Game> SimulatorService::VerifyGame(absl::string_view token) const {
+  if (game_tokens_ == nullptr) {
+    return absl::UnauthenticatedError(
+        "game token: this simulator verifies no game tokens: start it with --game-token-key-file (the key "
+        "navchat-coordinator --game-token-key-file mints them with)");
+  }
+  absl::StatusOr<GameTokenSigner::Game> game = game_tokens_->Verify(token, absl::Now());
+  if (!game.ok()) return absl::UnauthenticatedError(game.status().message());
+  return game;
+}
+
 absl::StatusOr<Principal> SimulatorService::PrincipalOf(absl::string_view token) const {
-  if (TokenSigner::IsGameToken(token)) {
-    absl::StatusOr<TokenSigner::Game> game = signer_->VerifyGame(token, absl::Now());
-    if (!game.ok()) return absl::UnauthenticatedError(game.status().message());
+  if (GameTokenSigner::IsGameToken(token)) {
+    absl::StatusOr<GameTokenSigner::Game> game = VerifyGame(token);
+    if (!game.ok()) return game.status();
     Principal p;
     p.name = absl::StrCat("game:", game->game);
     p.role = Role::kNavigator;
@@ -73,7 +84,7 @@ absl::StatusOr<Principal> SimulatorService::Caller(const grpc::ServerContext* co
   auto it = md.find("authorization");
   const absl::string_view header = it == md.end() ? "" : absl::string_view(it->second.data(), it->second.size());
   absl::StatusOr<Principal> who;
-  if (header.substr(0, 7) == "Bearer " && TokenSigner::IsGameToken(header.substr(7))) {
+  if (header.substr(0, 7) == "Bearer " && GameTokenSigner::IsGameToken(header.substr(7))) {
     who = PrincipalOf(header.substr(7));
   } else {
     absl::StatusOr<rpc::Principal> p = auth_->Authenticate(header);
@@ -228,7 +239,7 @@ absl::StatusOr<SessionView> SimulatorService::StartOn(const Principal& who, cons
                          request.rules().answers_per_question()};
   std::string game;
   if (!request.game_token().empty()) {
-    absl::StatusOr<TokenSigner::Game> g = signer_->VerifyGame(request.game_token(), absl::Now());
+    absl::StatusOr<GameTokenSigner::Game> g = VerifyGame(request.game_token());
     if (!g.ok()) return absl::Status(g.status().code(), absl::StrCat("StartSession: ", g.status().message()));
     if (!g->coordinator) {
       return absl::PermissionDeniedError(
@@ -436,6 +447,7 @@ absl::StatusOr<std::unique_ptr<Server>> Server::BuildAndStart(const Options& opt
   server->core_ = std::move(core);
   server->auth_ = std::make_unique<Authenticator>(std::move(auth));
   server->signer_ = std::make_unique<TokenSigner>(std::move(signer));
+  server->game_tokens_ = options.game_tokens;
   const TokenSigner* sign = server->signer_.get();
   server->core_->EnableStates(
       [sign](const RunInfo& run) { return sign->SignRun(run, run.id); },
@@ -460,7 +472,7 @@ absl::StatusOr<std::unique_ptr<Server>> Server::BuildAndStart(const Options& opt
   if (streams.total <= 0) streams.total = std::max(1, options.listen.max_threads / 2);
   server->service_ = std::make_unique<SimulatorService>(server->core_.get(), server->auth_.get(),
                                                         server->signer_.get(), server->metrics_.get(),
-                                                        options.token_ttl, streams);
+                                                        options.token_ttl, streams, server->game_tokens_.get());
   SimulatorService* svc = server->service_.get();
   server->metrics_->AddExtra({"navchat_play_streams", "Play streams open now.", "gauge",
                               [svc] { return static_cast<double>(svc->open_streams()); }});

@@ -35,9 +35,12 @@ class SimulatorService final : public navchat::v1::Simulator::Service {
   // The RPC names, in the order RpcMetrics counts them.
   static std::vector<std::string> MethodNames();
 
+  // `game_tokens`: the key game tokens are verified with (--game-token-key-file); null: every game token
+  // is refused (UNAUTHENTICATED).
   SimulatorService(SimulatorCore* core, const Authenticator* auth, const TokenSigner* signer, RpcMetrics* metrics,
-                   absl::Duration token_ttl, StreamLimits streams = {})
-      : core_(core), auth_(auth), signer_(signer), metrics_(metrics), token_ttl_(token_ttl), streams_(streams) {}
+                   absl::Duration token_ttl, StreamLimits streams = {}, const GameTokenSigner* game_tokens = nullptr)
+      : core_(core), auth_(auth), signer_(signer), game_tokens_(game_tokens), metrics_(metrics), token_ttl_(token_ttl),
+        streams_(streams) {}
 
   // Cancels the Play streams idle longer than StreamLimits::idle; returns how many.
   int CloseIdleStreams();
@@ -64,8 +67,10 @@ class SimulatorService final : public navchat::v1::Simulator::Service {
  private:
   enum Method : int;
   absl::StatusOr<Principal> Caller(const grpc::ServerContext* context) const;
-  // A bearer token (no "Bearer "): a credential, or a game token of this server's key.
+  // A bearer token (no "Bearer "): a credential, or a game token of this server's game-token key.
   absl::StatusOr<Principal> PrincipalOf(absl::string_view token) const;
+  // A game token verified with the game-token key; Unauthenticated naming the flag when there is none.
+  absl::StatusOr<GameTokenSigner::Game> VerifyGame(absl::string_view token) const;
   // A Play stream's slot (ResourceExhausted past the limits), and its release.
   absl::Status OpenStream(const Principal& who, grpc::ServerContext* context);
   void CloseStream(const Principal& who, grpc::ServerContext* context);
@@ -89,7 +94,8 @@ class SimulatorService final : public navchat::v1::Simulator::Service {
 
   SimulatorCore* core_;
   const Authenticator* auth_;
-  const TokenSigner* signer_;
+  const TokenSigner* signer_;             // session states and run ids (--token-key-file)
+  const GameTokenSigner* game_tokens_;    // game tokens (--game-token-key-file); null: none verified
   RpcMetrics* metrics_;
   absl::Duration token_ttl_;
   StreamLimits streams_;
@@ -108,6 +114,8 @@ class Server {
     absl::Duration token_ttl = absl::Hours(24);
     StreamLimits streams;  // 0s resolved from listen.max_threads
     std::vector<grpc::Service*> extra_services;  // served beside Simulator (benchmark baselines); not owned
+    // Verifies game tokens (--game-token-key-file, the coordinator's key); unset: game tokens are refused.
+    std::shared_ptr<const GameTokenSigner> game_tokens;
   };
   // The core and authenticator are moved in; `bound_port` is set once started.
   static absl::StatusOr<std::unique_ptr<Server>> BuildAndStart(const Options& options,
@@ -127,6 +135,7 @@ class Server {
   std::unique_ptr<SimulatorCore> core_;
   std::unique_ptr<Authenticator> auth_;
   std::unique_ptr<TokenSigner> signer_;
+  std::shared_ptr<const GameTokenSigner> game_tokens_;
   std::unique_ptr<RpcMetrics> metrics_;
   std::unique_ptr<SimulatorService> service_;
   std::unique_ptr<rpc::Serving> serving_;

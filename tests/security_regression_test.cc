@@ -5,11 +5,16 @@
 #include <future>
 #include <thread>
 
+#include <openssl/evp.h>
+#include <openssl/hmac.h>
+
+#include "absl/strings/escaping.h"
 #include "absl/strings/match.h"
 #include "absl/strings/str_replace.h"
 #include "grpcpp/generic/generic_stub.h"
 #include "engine/grpc_ports.h"
 #include "rpc/serve.h"
+#include "navchat/v1/session_token.pb.h"
 #include "server/coordinator_service.h"
 #include "tests/sim_server_fixture.h"
 
@@ -18,7 +23,16 @@ namespace {
 
 using ::testing::HasSubstr;
 
-class SecurityRegressionTest : public SimServerTest {};
+// The simulator verifies game tokens with its own game-token key (the coordinator's), not the token key.
+class SecurityRegressionTest : public SimServerTest {
+ protected:
+  void SetUp() override {
+    game_tokens_ = std::make_shared<const server::GameTokenSigner>(game_signer_);
+    Restart({});
+  }
+  const std::string game_key_ = std::string(32, 'g');
+  server::GameTokenSigner game_signer_ = server::GameTokenSigner::FromKey(game_key_).value();
+};
 
 // A raw call of `method` with `bytes` as its request body; `out`: the response's bytes.
 grpc::Status RawCall(const std::string& address, const std::string& method, const std::string& bytes,
@@ -271,8 +285,8 @@ TEST_F(SecurityRegressionTest, TheGuideHoldsToTheRulesItsGameStartedWithAndTheCo
 
 TEST_F(SecurityRegressionTest, AGameTokenReachesOnlyItsGamesSessionsAndOnlyTheCoordinatorsHearsForks) {
   const absl::Time now = absl::Now();
-  const std::string coordinator = signer_.SignGame({"game-1", true, now + absl::Hours(1)}, now);
-  const std::string navigator = signer_.SignGame({"game-1", false, now + absl::Hours(1)}, now);
+  const std::string coordinator = game_signer_.Sign({"game-1", true, now + absl::Hours(1)}, now);
+  const std::string navigator = game_signer_.Sign({"game-1", false, now + absl::Hours(1)}, now);
   auto game = StartGame(address_, kNav, "0", "house-guide", Rules(1, 0, 0), coordinator);
   ASSERT_TRUE(game.ok()) << game.status();
   auto nav = As(kNav);
@@ -292,7 +306,7 @@ TEST_F(SecurityRegressionTest, AGameTokenReachesOnlyItsGamesSessionsAndOnlyTheCo
   std::string altered = navigator;
   altered[5] = altered[5] == 'A' ? 'B' : 'A';
   EXPECT_EQ(As(altered.c_str()).Observe(game->session_id()).status().code(), absl::StatusCode::kUnauthenticated);
-  const std::string expired = signer_.SignGame({"game-1", false, now - absl::Seconds(5)}, now - absl::Hours(1));
+  const std::string expired = game_signer_.Sign({"game-1", false, now - absl::Seconds(5)}, now - absl::Hours(1));
   auto late = As(expired.c_str()).Observe(game->session_id());
   EXPECT_EQ(late.status().code(), absl::StatusCode::kUnauthenticated) << late.status();
   EXPECT_THAT(late.status().message(), HasSubstr("expired"));
@@ -312,6 +326,87 @@ TEST_F(SecurityRegressionTest, AGameTokenReachesOnlyItsGamesSessionsAndOnlyTheCo
     guide.Remember(fork, (*forks)[0].state());
     EXPECT_EQ(guide.PlannerView(fork).status().code(), code) << asker << ": " << guide.PlannerView(fork).status();
   }
+}
+
+// "<prefix>.<payload>.<mac>" with mac = HMAC-SHA256(key, "<prefix>.<payload>"): how the replicas sign
+// session states ("v1") and run ids ("r1"), and how a game token ("g1") was signed when the coordinator
+// held the replicas' key. Built here by hand, as a forger holding `key` would.
+std::string HmacSigned(const std::string& key, absl::string_view prefix, const std::string& payload) {
+  const std::string signed_part = absl::StrCat(prefix, ".", absl::WebSafeBase64Escape(payload));
+  unsigned char mac[EVP_MAX_MD_SIZE];
+  unsigned int len = 0;
+  HMAC(EVP_sha256(), key.data(), static_cast<int>(key.size()), reinterpret_cast<const unsigned char*>(signed_part.data()),
+       signed_part.size(), mac, &len);
+  return absl::StrCat(signed_part, ".", absl::WebSafeBase64Escape(std::string(reinterpret_cast<char*>(mac), len)));
+}
+
+std::string ForgedGameToken(const std::string& key, const std::string& game, bool coordinator) {
+  v1::GameToken t;
+  t.set_version(1);
+  t.set_game(game);
+  t.set_coordinator(coordinator);
+  t.set_issued_unix(absl::ToUnixSeconds(absl::Now()));
+  t.set_expires_unix(absl::ToUnixSeconds(absl::Now() + absl::Hours(1)));
+  return HmacSigned(key, "g1", t.SerializeAsString());
+}
+
+TEST_F(SecurityRegressionTest, AGameTokenSignedWithTheReplicasTokenKeyIsNoGameToken) {
+  const std::string replicas_key(32, 'k');  // the fixture's --token-key-file
+  auto nav = As(kNav);
+  auto elsewhere = nav.Start("0", "house-guide");
+  ASSERT_TRUE(elsewhere.ok());
+  // Signed with the replicas' key, as the coordinator signed them when it held that key: refused.
+  for (bool with_game_key : {true, false}) {
+    if (!with_game_key) {  // a simulator with no game-token key verifies none, and names the flag
+      game_tokens_ = nullptr;
+      Restart({});
+      elsewhere = As(kNav).Start("0", "house-guide");
+      ASSERT_TRUE(elsewhere.ok());
+    }
+    const char* why = with_game_key ? "signature does not match" : "start it with --game-token-key-file";
+    auto started = StartGame(address_, kNav, "0", "house-guide", Rules(1, 0, 0),
+                             ForgedGameToken(replicas_key, "game-1", true));
+    EXPECT_EQ(started.status().code(), absl::StatusCode::kUnauthenticated) << started.status();
+    EXPECT_THAT(started.status().message(), HasSubstr(why));
+    const std::string navigator = ForgedGameToken(replicas_key, "game-1", false);
+    auto reach = As(navigator.c_str()).Observe(elsewhere->session_id());
+    EXPECT_EQ(reach.status().code(), absl::StatusCode::kUnauthenticated) << reach.status();
+    EXPECT_THAT(reach.status().message(), HasSubstr(why));
+  }
+  // Domain separation: the game key's own bytes, used as a replica signs, make no game token either.
+  game_tokens_ = std::make_shared<const server::GameTokenSigner>(game_signer_);
+  Restart({});
+  auto forged = StartGame(address_, kNav, "0", "house-guide", {}, ForgedGameToken(game_key_, "game-1", true));
+  EXPECT_EQ(forged.status().code(), absl::StatusCode::kUnauthenticated) << forged.status();
+  const absl::Time now = absl::Now();
+  const std::string minted = game_signer_.Sign({"game-1", true, now + absl::Hours(1)}, now);
+  EXPECT_TRUE(StartGame(address_, kNav, "0", "house-guide", {}, minted).ok());
+  // And a game token's signature under the replicas' key verifies as none.
+  EXPECT_FALSE(server::GameTokenSigner::FromKey(replicas_key)->Verify(ForgedGameToken(replicas_key, "g", false), now).ok());
+}
+
+TEST_F(SecurityRegressionTest, TheCoordinatorsKeySignsNoSessionStateOrRunId) {
+  // What navchat-coordinator is given to mint game tokens, used as the replicas sign states and run ids.
+  auto signer = server::TokenSigner::FromKey(game_key_);
+  ASSERT_TRUE(signer.ok());
+  auto nav = As(kNav);
+  auto obs = nav.Start("0", "guide1");
+  ASSERT_TRUE(obs.ok());
+  auto exported = nav.Export(obs->session_id());
+  ASSERT_TRUE(exported.ok()) << exported.status();
+  auto snapshot = signer_.Verify(exported->token(), absl::Now());
+  ASSERT_TRUE(snapshot.ok()) << snapshot.status();
+  snapshot->viewpoint = snapshot->trajectory.front() == snapshot->viewpoint ? goal_ids_.front() : snapshot->viewpoint;
+  snapshot->trajectory = {snapshot->viewpoint};  // the session moved to the goal, as a forger would have it
+  const absl::Time now = absl::Now();
+  auto resumed = nav.Resume(signer->Sign(*snapshot, now, now + absl::Hours(1)));
+  EXPECT_EQ(resumed.status().code(), absl::StatusCode::kInvalidArgument) << resumed.status();
+  EXPECT_THAT(resumed.status().message(), HasSubstr("signature does not match"));
+  // A run id for the hidden split, minted with the coordinator's key, starts no session of it.
+  const std::string run = signer->SignRun({"", "test", "eval", now, 80, true}, "nonce-1");
+  auto hidden = As(kNav).Start("0", "guide1", run);
+  EXPECT_EQ(hidden.status().code(), absl::StatusCode::kInvalidArgument) << hidden.status();
+  EXPECT_THAT(hidden.status().message(), HasSubstr("signature does not match"));
 }
 
 // Navigator and Guide agents that keep the bearer tokens they were called with; the navigator stops.
@@ -373,7 +468,7 @@ TEST_F(SecurityRegressionTest, ACoordinatorsNavigatorGetsATokenOfItsGameOnlyAndP
   o.navigator_token = kNav;
   o.guide_name = "guide1";
   o.call_deadline = absl::Seconds(10);
-  o.game_signer = std::make_shared<const server::TokenSigner>(signer_);
+  o.game_signer = std::make_shared<const server::GameTokenSigner>(game_signer_);
   server::CoordinatorService coordinator(o);
   int port = 0;
   auto coordinator_server = rpc::StartGrpcServer({}, {&coordinator}, &port);

@@ -50,6 +50,7 @@ class SimServerTest : public ::testing::Test {
                                                   absl::StrCat("admin:root:", kAdmin)});
     ASSERT_TRUE(auth.ok()) << auth.status();
     auto core = std::make_unique<server::SimulatorCore>(*world, std::move(splits), options);
+    if (server_options.game_tokens == nullptr) server_options.game_tokens = game_tokens_;
     auto srv = server::Server::BuildAndStart(server_options, std::move(core), *std::move(auth), signer_);
     ASSERT_TRUE(srv.ok()) << srv.status();
     server_ = *std::move(srv);
@@ -91,7 +92,9 @@ class SimServerTest : public ::testing::Test {
     return actions;
   }
 
-  server::TokenSigner signer_ = server::TokenSigner::FromKey(std::string(32, 'k')).value();
+  server::TokenSigner signer_ = server::TokenSigner::FromKey(std::string(32, 'k')).value();  // --token-key-file
+  // --game-token-key-file: null, none (game tokens are refused); Restart serves with what it holds then.
+  std::shared_ptr<const server::GameTokenSigner> game_tokens_;
   absl::Time now_ = absl::FromUnixSeconds(1000000);
   std::unique_ptr<server::Server> server_;
   std::string address_;
