@@ -8,8 +8,15 @@ add_custom_command(OUTPUT ${NAVCHAT_PAGE_CC}
           -P ${CMAKE_CURRENT_SOURCE_DIR}/embed_page.cmake
   DEPENDS human_page/index.html human_page/app.js human_page/app.css embed_page.cmake
   COMMENT "human_page.cc: the play page")
+# The real data's manifest (clients/data_manifest.json) compiled in for `navchat data`.
+set(NAVCHAT_MANIFEST_CC ${CMAKE_CURRENT_BINARY_DIR}/data_manifest.cc)
+add_custom_command(OUTPUT ${NAVCHAT_MANIFEST_CC}
+  COMMAND ${CMAKE_COMMAND} -DIN=${CMAKE_CURRENT_SOURCE_DIR}/data_manifest.json -DOUT=${NAVCHAT_MANIFEST_CC}
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/embed_manifest.cmake
+  DEPENDS data_manifest.json embed_manifest.cmake
+  COMMENT "data_manifest.cc: the real data's manifest")
 add_library(navchat_clients map_render.cc evaluation.cc launcher.cc play_commands.cc plot.cc player_input.cc
-  human.cc human_web.cc human_commands.cc ${NAVCHAT_PAGE_CC})
+  human.cc human_web.cc human_commands.cc ${NAVCHAT_PAGE_CC} data_commands.cc ${NAVCHAT_MANIFEST_CC})
 add_library(navchat::clients ALIAS navchat_clients)
 target_link_libraries(navchat_clients PUBLIC navchat::engine navchat::rpc navchat::proto absl::statusor absl::time
   PRIVATE ${OpenCV_LIBS} nlohmann_json::nlohmann_json CLI11::CLI11 PkgConfig::httplib OpenSSL::Crypto)

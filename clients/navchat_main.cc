@@ -22,6 +22,7 @@
 #include "nlohmann/json.hpp"
 #include "clients/launcher.h"
 #include "clients/map_render.h"
+#include "clients/data_commands.h"
 #include "clients/human_commands.h"
 #include "clients/play_commands.h"
 #include "clients/plot.h"
@@ -601,6 +602,7 @@ int Main(int argc, char** argv) {
   std::function<int()> play_command;
   clients::AddPlayCommands(app, &play_command);
   clients::AddHumanCommands(app, &play_command);
+  clients::AddDataCommands(app, &play_command);
 
   CLI11_PARSE(app, argc, argv);
   if (navchat::rpc::CheckFlagsOnly("navchat")) return 0;
