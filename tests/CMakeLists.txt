@@ -1,11 +1,27 @@
+# The real data (docs/data.md): -DNAVCHAT_DATA_DIR=DIR, or NAVCHAT_DATA_DIR=DIR in cmake's environment
+# (default ../shared/data). Every real-data test reads it from there; RealDataPresent fails when it is missing.
+if(DEFINED ENV{NAVCHAT_DATA_DIR} AND NOT "$ENV{NAVCHAT_DATA_DIR}" STREQUAL "")
+  get_filename_component(_navchat_data "$ENV{NAVCHAT_DATA_DIR}" ABSOLUTE)
+  set(NAVCHAT_DATA_DIR "${_navchat_data}" CACHE PATH
+      "Real data folder (matterport/, cvdn/, ndh/) used by tests and benchmarks" FORCE)
+endif()
+add_test(NAME RealDataPresent COMMAND $<TARGET_FILE:navchat> data verify ${NAVCHAT_DATA_DIR})
+set_tests_properties(RealDataPresent PROPERTIES TIMEOUT 60)
+# navchat data fetch against a loopback mirror laid out like upstream (corrupted and interrupted files).
+add_test(NAME DataFetchTest
+  COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/data_fetch_test.py --navchat $<TARGET_FILE:navchat>
+          --manifest ${PROJECT_SOURCE_DIR}/clients/data_manifest.json --data ${NAVCHAT_DATA_DIR})
+set_tests_properties(DataFetchTest PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+
 add_executable(real_data_test real_data_test.cc)
 target_link_libraries(real_data_test PRIVATE navchat::simulator navchat::clients ${OpenCV_LIBS} nlohmann_json::nlohmann_json GTest::gtest_main GTest::gmock)
 target_include_directories(real_data_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 gtest_discover_tests(real_data_test
   DISCOVERY_TIMEOUT 60
-  PROPERTIES ENVIRONMENT "NAVCHAT_DATA=${NAVCHAT_DATA_DIR}")
+  PROPERTIES ENVIRONMENT "NAVCHAT_DATA_DIR=${NAVCHAT_DATA_DIR}")
 target_compile_definitions(real_data_test PRIVATE
-  NAVCHAT_PYTHON="${NAVCHAT_PYTHON}" NAVCHAT_NLTK_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/nltk_bleu.py")
+  NAVCHAT_PYTHON="${NAVCHAT_PYTHON}" NAVCHAT_NLTK_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/nltk_bleu.py"
+  NAVCHAT_DEFAULT_DATA_DIR="${NAVCHAT_DATA_DIR}")
 
 add_test(NAME cli_test
   COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.py --navchat $<TARGET_FILE:navchat> --data ${NAVCHAT_DATA_DIR})

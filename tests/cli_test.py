@@ -90,11 +90,9 @@ def main():
     check(rc == 0 and 0 < lines[0]["bleu"] < 1 and lines[0]["sentences"] == 2, "bleu scores paired files")
 
     data = a.data
-    if not os.path.isdir(data + "/matterport/connectivity"):
-        if os.environ.get("CI"):
-            check(False, "real data present at " + data)
-        else:
-            print("real data missing at %s: real-data checks not run" % data)
+    if not os.path.isdir(data + "/matterport/connectivity"):  # ctest's RealDataPresent fails on it
+        print("real data missing at '%s': run `navchat data fetch --out DIR`, then NAVCHAT_DATA_DIR=DIR cmake -S . "
+              "-B build (docs/data.md); real-data checks not run" % data)
         return
     conn, ndh = data + "/matterport/connectivity", data + "/ndh/val_seen.json"
     episodes = json.load(open(ndh))

@@ -1,5 +1,5 @@
-// Tests on the real data in ../shared/data (NAVCHAT_DATA). They fail, not skip, under CI when the data
-// is missing.
+// Tests on the real data (NAVCHAT_DATA_DIR, default ../shared/data). Without it they skip with one line
+// saying how to fetch it; ctest's RealDataPresent (`navchat data verify`) is the test that then fails.
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -31,16 +31,16 @@ namespace {
 namespace fs = std::filesystem;
 
 std::string DataDir() {
-  const char* env = std::getenv("NAVCHAT_DATA");
-  return env ? env : "";
+  const char* env = std::getenv("NAVCHAT_DATA_DIR");
+  return env && *env ? env : NAVCHAT_DEFAULT_DATA_DIR;  // the configured NAVCHAT_DATA_DIR
 }
 
-#define REQUIRE_DATA()                                                                         \
-  do {                                                                                         \
-    if (!fs::is_directory(DataDir() + "/matterport/connectivity")) {                           \
-      if (std::getenv("CI") != nullptr) FAIL() << "real data missing at '" << DataDir() << "'"; \
-      GTEST_SKIP() << "real data missing at '" << DataDir() << "' (set NAVCHAT_DATA)";          \
-    }                                                                                          \
+#define REQUIRE_DATA()                                                                                  \
+  do {                                                                                                  \
+    if (!fs::is_directory(DataDir() + "/matterport/connectivity")) {                                    \
+      GTEST_SKIP() << "real data missing at '" << DataDir() << "': run `navchat data fetch --out DIR`, " \
+                   << "then NAVCHAT_DATA_DIR=DIR cmake -S . -B build (docs/data.md)";                   \
+    }                                                                                                   \
   } while (false)
 
 class RealDataTest : public ::testing::Test {
