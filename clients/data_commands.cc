@@ -213,7 +213,8 @@ std::string UpstreamPath(const std::string& repo, const std::string& commit, con
 
 // Streams URL into PART, resuming from PART's size with a Range request (a server that answers 200 instead
 // restarts it). Returns once the transfer ends; the caller checks the bytes.
-absl::Status DownloadOnce(const Base& base, const std::string& path, const std::string& part) {
+absl::Status DownloadOnce(const Base& base, const std::string& path, const std::string& part,
+                          const std::string& ca_cert) {
   const std::string url = base.origin + base.prefix + path;
   std::error_code ec;
   const int64_t have = fs::exists(part, ec) ? static_cast<int64_t>(fs::file_size(part, ec)) : 0;
@@ -223,6 +224,9 @@ absl::Status DownloadOnce(const Base& base, const std::string& path, const std::
   cli.set_follow_location(true);
   cli.set_connection_timeout(15);
   cli.set_read_timeout(60);
+  // HTTPS: the server's certificate is verified (httplib's default) against Debian's CA bundle.
+  const std::string bundle = ca_cert.empty() ? "/etc/ssl/certs/ca-certificates.crt" : ca_cert;
+  if (base.origin.rfind("https://", 0) == 0 && fs::exists(bundle, ec)) cli.set_ca_cert_path(bundle.c_str());
   httplib::Headers headers;
   if (have > 0) headers.emplace("Range", absl::StrCat("bytes=", have, "-"));
   int status = 0;
@@ -264,14 +268,15 @@ absl::Status DownloadOnce(const Base& base, const std::string& path, const std::
     return absl::NotFoundError(absl::StrCat(url, ": HTTP ", status));
   }
   if (!res) {
-    return absl::UnavailableError(absl::StrCat(url, ": ", httplib::to_string(res.error()), " after ",
-                                               fs::file_size(part, ec), " bytes"));
+    return absl::UnavailableError(absl::StrCat(url, ": the transfer failed (httplib: ",
+                                               httplib::to_string(res.error()), ") with ", fs::file_size(part, ec),
+                                               " bytes held"));
   }
   return absl::OkStatus();
 }
 
 struct Options {
-  std::string out, only, from, mirror, manifest;
+  std::string out, only, from, mirror, manifest, ca_cert;
 };
 
 absl::StatusOr<std::set<std::string>> ParseOnly(const std::string& only) {
@@ -351,7 +356,7 @@ class Fetcher {
     for (int attempt = 0; attempt < kAttempts; ++attempt) {
       ++tries;
       const int64_t held = fs::exists(part, ec) ? static_cast<int64_t>(fs::file_size(part, ec)) : 0;
-      last = held == e.size ? absl::OkStatus() : DownloadOnce(base_, path, part);
+      last = held == e.size ? absl::OkStatus() : DownloadOnce(base_, path, part, opt_.ca_cert);
       if (last.ok()) {
         auto d = DigestFile(part);
         if (!d.ok()) return d.status();
@@ -389,7 +394,7 @@ class Fetcher {
       fs::remove(part, ec);
       absl::Status st;
       for (int attempt = 0; attempt < kAttempts; ++attempt) {
-        st = DownloadOnce(base_, UpstreamPath(s.repo, s.commit, s.upstream_path), part);
+        st = DownloadOnce(base_, UpstreamPath(s.repo, s.commit, s.upstream_path), part, opt_.ca_cert);
         if (st.ok() || absl::IsNotFound(st)) break;
       }
       std::string bytes;
@@ -470,26 +475,28 @@ int RunVerify(const std::string& dir, const std::string& only, const std::string
     return kExitError;
   }
   int ok = 0, bad = 0, missing = 0;
+  std::string problems;
   for (const Entry& e : manifest->files) {
     if (!groups->count(e.group)) continue;
     auto d = DigestFile(dir + "/" + e.path);
     if (!d.ok()) {
       ++missing;
       Print({{"path", e.path}, {"error", "missing"}});
-      std::cerr << "navchat data verify: " << dir << "/" << e.path << ": missing\n";
+      absl::StrAppend(&problems, "navchat data verify: ", dir, "/", e.path, ": missing\n");
       continue;
     }
     const std::string why = Mismatch(e.sha256, e.size, *d);
     if (!why.empty()) {
       ++bad;
       Print({{"path", e.path}, {"error", why}});
-      std::cerr << "navchat data verify: " << dir << "/" << e.path << ": " << why << "\n";
+      absl::StrAppend(&problems, "navchat data verify: ", dir, "/", e.path, ": ", why, "\n");
       continue;
     }
     ++ok;
   }
   Print({{"summary", {{"dir", dir}, {"verified", ok}, {"mismatched", bad}, {"missing", missing}}}});
-  if (bad + missing > 0 && ok == 0 && bad == 0) std::cerr << DataMissingHint(dir) << "\n";
+  // Nothing of it there: the one line saying how to fetch it; else each missing or changed file.
+  std::cerr << (missing > 0 && ok == 0 && bad == 0 ? DataMissingHint(dir) + "\n" : problems);
   return bad + missing ? kExitError : 0;
 }
 
@@ -512,6 +519,8 @@ void AddDataCommands(CLI::App& app, std::function<int()>* run) {
   fetch->add_option("--mirror", opt->mirror,
                     "base URL laid out like raw.githubusercontent.com (OWNER/REPO/COMMIT/PATH) in place of upstream");
   fetch->add_option("--manifest", opt->manifest, "a manifest file instead of the built-in one");
+  fetch->add_option("--ca-cert", opt->ca_cert,
+                    "CA certificates (PEM) for an https mirror (default: /etc/ssl/certs/ca-certificates.crt)");
   fetch->callback([run, opt] { *run = [opt] { return RunFetch(*opt); }; });
 
   auto vdir = std::make_shared<std::string>();

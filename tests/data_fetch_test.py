@@ -11,6 +11,7 @@ import http.server
 import json
 import os
 import shutil
+import ssl
 import subprocess
 import sys
 import tempfile
@@ -112,6 +113,30 @@ def same_tree(out, data, entries):
     want = sorted(e["path"] for e in entries)
     return written == want and all(filecmp.cmp(os.path.join(out, p), os.path.join(data, p), shallow=False)
                                    for p in want)
+
+
+def https_checks(nc, tmp, root, data, cvdn):
+    """The same mirror over HTTPS (a certificate for 127.0.0.1 made by openssl): fetched when navchat is given
+    the certificate, refused naming the URL when it is not (the server's certificate is verified)."""
+    cert, key = os.path.join(tmp, "cert.pem"), os.path.join(tmp, "key.pem")
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj", "/CN=127.0.0.1",
+                    "-addext", "subjectAltName=IP:127.0.0.1", "-keyout", key, "-out", cert],
+                   check=True, capture_output=True)
+    srv = Mirror(root)
+    ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    ctx.load_cert_chain(cert, key)
+    srv.socket = ctx.wrap_socket(srv.socket, server_side=True)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    mirror = "https://127.0.0.1:%d" % srv.server_address[1]
+    out = os.path.join(tmp, "out_https")
+    rc, lines, err = run(nc, "data", "fetch", "--out", out, "--only", "cvdn", "--mirror", mirror, "--ca-cert", cert)
+    check(rc == 0 and same_tree(out, data, cvdn), "fetch over HTTPS with the mirror's certificate " + err.strip()[-200:])
+    out = os.path.join(tmp, "out_https2")
+    rc, lines, err = run(nc, "data", "fetch", "--out", out, "--only", "cvdn", "--mirror", mirror,
+                         "--ca-cert", "/etc/ssl/certs/ca-certificates.crt")
+    check(rc == 1 and mirror in err and "SSL" in err and not any(fs for _, _, fs in os.walk(out)),
+          "an HTTPS mirror whose certificate is not trusted is refused: " + err.strip().splitlines()[0][:200])
+    srv.shutdown()
 
 
 def main():
@@ -243,8 +268,14 @@ def main():
     rc, lines, err = run(nc, "data", "verify", os.path.join(tmp, "nothing"))
     check(rc == 1 and err.count("\n") == 1 and "navchat data fetch --out DIR" in err and "NAVCHAT_DATA_DIR=DIR" in err,
           "verify on no data: one line saying how to fetch it: " + err.strip())
+    os.makedirs(os.path.join(tmp, "empty"))
+    rc, lines, err = run(nc, "data", "verify", os.path.join(tmp, "empty"))
+    check(rc == 1 and err.count("\n") == 1 and "navchat data fetch --out DIR" in err
+          and lines[-1]["summary"]["missing"] == len(entries), "verify on an empty folder: the same one line")
     rc, _, err = run(nc, "data", "fetch", "--out", out5, "--only", "maps")
     check(rc == 1 and "unknown group 'maps'" in err, "--only names an unknown group")
+
+    https_checks(nc, tmp, root, data, [e for e in entries if e["group"] == "cvdn"])
 
     srv.shutdown()
     shutil.rmtree(tmp)
