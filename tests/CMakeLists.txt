@@ -1,7 +1,11 @@
 # The real data (docs/data.md): -DNAVCHAT_DATA_DIR=DIR, or NAVCHAT_DATA_DIR=DIR in cmake's environment
 # (default ../shared/data). Every real-data test reads it from there; RealDataPresent fails when it is missing.
 if(DEFINED ENV{NAVCHAT_DATA_DIR} AND NOT "$ENV{NAVCHAT_DATA_DIR}" STREQUAL "")
-  get_filename_component(_navchat_data "$ENV{NAVCHAT_DATA_DIR}" ABSOLUTE)
+  set(_navchat_cwd "$ENV{PWD}")  # a relative path is the shell's, as with -D
+  if(_navchat_cwd STREQUAL "")
+    set(_navchat_cwd "${CMAKE_SOURCE_DIR}")
+  endif()
+  get_filename_component(_navchat_data "$ENV{NAVCHAT_DATA_DIR}" ABSOLUTE BASE_DIR "${_navchat_cwd}")
   set(NAVCHAT_DATA_DIR "${_navchat_data}" CACHE PATH
       "Real data folder (matterport/, cvdn/, ndh/) used by tests and benchmarks" FORCE)
 endif()
