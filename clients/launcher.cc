@@ -195,7 +195,9 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
   // file per process that presents it; the servers get hashes only. The simulator: the token key and
   // credentials.json (every credential, hashed); the agents and the coordinator: callers.json (the
   // credentials they check their callers against, hashed, no admin); the guide its token, the coordinator
-  // the navigator token, the teacher the oracle token; no process the evaluator or admin token.
+  // the navigator token, the teacher the oracle token; no process the evaluator or admin token. The
+  // game-token key (per-game navigator tokens) is the simulator's and the coordinator's only; the token
+  // key (session states, run ids) the simulator's alone.
   const std::string tokens_json = nlohmann::json{{"navigator", t.navigator}, {"guide", t.guide},
                                                  {"evaluator", t.evaluator}, {"admin", t.admin}}.dump(2);
   const std::vector<Credential> callers = {{"coordinator", "navigator", &t.navigator},
@@ -207,12 +209,14 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
   const std::string creds = o.log_dir + "/credentials.json", callers_file = o.log_dir + "/callers.json",
                     guide_token = o.log_dir + "/guide.token", nav_token = o.log_dir + "/navigator.token",
                     oracle_token = o.log_dir + "/oracle.token", token_key = o.log_dir + "/token-key",
+                    game_token_key = o.log_dir + "/game-token-key",
                     ledger = o.log_dir + "/ledger", audit = o.log_dir + "/audit.jsonl";
   for (const auto& [file, text] : std::vector<std::pair<std::string, std::string>>{
            {stack->tokens_file(), tokens_json + "\n"}, {creds, HashedCredentials(all)},
            {callers_file, HashedCredentials(callers)}, {guide_token, t.guide + "\n"},
            {nav_token, t.navigator + "\n"}, {oracle_token, t.oracle + "\n"},
-           {token_key, RandomToken() + "\n"}}) {  // the key of this stack's session states and run ids
+           {token_key, RandomToken() + "\n"},        // the key of this stack's session states and run ids
+           {game_token_key, RandomToken() + "\n"}}) {  // the key of its games' navigator tokens
     if (absl::Status st = WriteSecret(file, text); !st.ok()) return st;
   }
   // The score ledger is this stack's: the runs it holds were signed with a key that is gone.
@@ -224,7 +228,8 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
   std::vector<std::string> data = o.data.empty() ? std::vector<std::string>{} : std::vector<std::string>{"--data", o.data};
   // Audited, with a ledger and a key file, as a deployment's simulator is.
   std::vector<std::string> sim_args = {"--address", any, "--credentials", creds, "--token-key-file", token_key,
-                                       "--score-ledger", ledger, "--audit-log", audit};
+                                       "--game-token-key-file", game_token_key, "--score-ledger", ledger,
+                                       "--audit-log", audit};
   sim_args.insert(sim_args.end(), data.begin(), data.end());
   for (const std::string& e : o.episodes) sim_args.insert(sim_args.end(), {"--episodes", e});
   if (!o.hidden_splits.empty()) sim_args.insert(sim_args.end(), {"--hidden-splits", absl::StrJoin(o.hidden_splits, ",")});
@@ -256,7 +261,8 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
   }
   std::vector<std::string> coordinator_args = {"--address", any, "--sim", sim, "--navigator", stack->children_[1]->address(),
                                                "--guide", stack->guide_address_, "--navigator-token-file", nav_token,
-                                               "--guide-name", "guide", "--credentials", callers_file};
+                                               "--guide-name", "guide", "--credentials", callers_file,
+                                               "--game-token-key-file", game_token_key};  // the navigator gets game tokens
   if (!o.human_guide.empty()) coordinator_args.insert(coordinator_args.end(), {"--call-deadline-seconds", "900"});
   if (absl::Status st = spawn("coordinator", coordinator_args); !st.ok()) return st;
   const nlohmann::json addresses = {{"simulator", sim}, {"navigator", stack->children_[1]->address()},

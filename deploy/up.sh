@@ -19,9 +19,10 @@ NAV=$(token) GUIDE=$(token) EVAL=$(token) ADMIN=$(token) ORACLE=$(token)
 # human) and in the token file of the one process that presents each; the servers check callers against
 # hashes. navchat-sim: credentials.json (every credential, hashed) and the token key; the agents and the
 # coordinator: callers.json (hashed, no admin); the guide guide.token, the coordinator navigator.token, the
-# teacher oracle.token; no process gets the evaluator or admin token.
+# teacher oracle.token; no process gets the evaluator or admin token. game-token-key (the navigator's
+# per-game tokens): the simulator and the coordinator only; token-key (states, run ids): the simulator only.
 printf '%s\n' "$NAV" > "$LOGS/navigator.token"; printf '%s\n' "$GUIDE" > "$LOGS/guide.token"
-printf '%s\n' "$ORACLE" > "$LOGS/oracle.token"; token > "$LOGS/token-key"
+printf '%s\n' "$ORACLE" > "$LOGS/oracle.token"; token > "$LOGS/token-key"; token > "$LOGS/game-token-key"
 printf '{"navigator": "%s", "guide": "%s", "evaluator": "%s", "admin": "%s"}\n' "$NAV" "$GUIDE" "$EVAL" "$ADMIN" > "$LOGS/tokens.json"
 CALLERS='  {"name": "coordinator", "role": "navigator", "token_sha256": "'$(sha256 "$NAV")'"},
   {"name": "guide", "role": "guide", "token_sha256": "'$(sha256 "$GUIDE")'", "trusted": true},
@@ -30,7 +31,7 @@ CALLERS='  {"name": "coordinator", "role": "navigator", "token_sha256": "'$(sha2
 printf '{"credentials": [\n%s]}\n' "$CALLERS" > "$LOGS/callers.json"
 printf '{"credentials": [\n%s,\n  {"name": "admin", "role": "admin", "token_sha256": "%s"}]}\n' "$CALLERS" "$(sha256 "$ADMIN")" \
   > "$LOGS/credentials.json"
-chmod 600 "$LOGS"/*.json "$LOGS"/*.token "$LOGS/token-key"  # files an older run left keep their mode
+chmod 600 "$LOGS"/*.json "$LOGS"/*.token "$LOGS/token-key" "$LOGS/game-token-key"  # files an older run left keep their mode
 rm -rf "$LOGS/ledger" && mkdir "$LOGS/ledger"  # this stack's: the runs it claims were signed with its key
 
 pids=()
@@ -51,7 +52,7 @@ start() {
 }
 start sim "$BUILD/server/navchat-sim" --address 127.0.0.1:$SIM_PORT --data "$DATA" \
   --credentials "$LOGS/credentials.json" --hidden-splits val_unseen,test \
-  --token-key-file "$LOGS/token-key" --score-ledger "$LOGS/ledger" --audit-log "$LOGS/audit.jsonl"
+  --token-key-file "$LOGS/token-key" --game-token-key-file "$LOGS/game-token-key" --score-ledger "$LOGS/ledger" --audit-log "$LOGS/audit.jsonl"
 start navigator "$BUILD/agents/navchat-navigator" --address 127.0.0.1:$NAV_PORT --sim 127.0.0.1:$SIM_PORT \
   --data "$DATA" --policy "$NAV_POLICY" --questioner scripted --credentials "$LOGS/callers.json" \
   $([ "$NAV_POLICY" = teacher ] && echo --oracle-token-file "$LOGS/oracle.token")  # the teacher only
@@ -64,7 +65,8 @@ else
 fi
 start coordinator "$BUILD/server/navchat-coordinator" --address 127.0.0.1:$COORD_PORT --sim 127.0.0.1:$SIM_PORT \
   --navigator 127.0.0.1:$NAV_PORT --guide 127.0.0.1:$GUIDE_PORT --navigator-token-file "$LOGS/navigator.token" \
-  --guide-name guide --call-deadline-seconds $DEADLINE --credentials "$LOGS/callers.json"
+  --guide-name guide --call-deadline-seconds $DEADLINE --credentials "$LOGS/callers.json" \
+  --game-token-key-file "$LOGS/game-token-key"
 if [ "$GUIDE_POLICY" = human ]; then
   echo "the guide is you: $BUILD/clients/navchat human guide --listen 127.0.0.1:$GUIDE_PORT --sim 127.0.0.1:$SIM_PORT" \
        "--token-file $LOGS/tokens.json --data $DATA --coordinator 127.0.0.1:$COORD_PORT"

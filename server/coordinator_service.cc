@@ -65,13 +65,17 @@ void AddUsage(engine::Usage& to, const engine::Usage& from) {
   to.ask_us += from.ask_us.load();
 }
 
+// The token the coordinator's Describe calls present to the agents (Describe is public): none once games
+// run on game tokens, so that no agent ever sees the coordinator's own navigator credential.
+std::string DescribeToken(const CoordinatorOptions& o) { return o.game_signer != nullptr ? "" : o.navigator_token; }
+
 }  // namespace
 
 CoordinatorService::CoordinatorService(CoordinatorOptions options)
     : options_(std::move(options)), sim_(v1::Simulator::NewStub(options_.simulator)),
       simulator_(options_.simulator, options_.navigator_token, options_.call_deadline),
-      navigator_(options_.navigator, options_.navigator_token, options_.call_deadline),
-      guide_(options_.guide, options_.navigator_token, options_.call_deadline), executor_(options_.max_concurrency),
+      navigator_(options_.navigator, DescribeToken(options_), options_.call_deadline),
+      guide_(options_.guide, DescribeToken(options_), options_.call_deadline), executor_(options_.max_concurrency),
       engine_({&simulator_, &navigator_, &guide_, options_.guide_name}, &executor_) {}
 
 grpc::Status CoordinatorService::Describe(grpc::ServerContext*, const v1::DescribeRequest*, v1::CoordinatorInfo* info) {

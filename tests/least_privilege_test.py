@@ -7,13 +7,16 @@ environment, every file or folder any of its arguments names (the credentials or
 files, the ledger, the data root), and every regular file it holds open (/proc/PID/fd). In none of it
 may there be a secret the process does not need, and each secret it does need must be there:
 
-  navchat-sim          the token key (its credentials file holds token hashes, never tokens)
+  navchat-sim          the token key and the game-token key (its credentials file holds token hashes)
   navchat-navigator    the oracle token when its policy is the teacher; nothing otherwise
   navchat-guide        the trusted guide's token
-  navchat-coordinator  the navigator token its games run under
+  navchat-coordinator  the navigator token its games run under and the game-token key
 
 The secrets are the five tokens (navigator, trusted guide, evaluator, oracle, admin: the operator's
-tokens.json and oracle.token) and the token key. Then, against the running servers: an unknown token and
+tokens.json and oracle.token), the token key (session states, run ids) and the game-token key (per-game
+navigator tokens). After a game, the agents' memory (/proc/PID/mem) holds no navigator token: the
+navigator agent was called with a game token ("g1."), which reaches no other game's session, and
+the coordinator's own credential never reached an agent. Then, against the running servers: an unknown token and
 wrong roles are refused by the agent servers and the coordinator (UNAUTHENTICATED, PERMISSION_DENIED);
 the simulator knows all five credentials from their hashes; and `navchat up`'s simulator keeps an audit
 log, a score ledger and a token key in its log folder (an evaluation run appears in the first two).
@@ -23,6 +26,7 @@ Usage: least_privilege_test.py --bin BUILD_DIR --proto-dir PROTO_DIR
 import argparse
 import json
 import os
+import re
 import signal
 import stat
 import subprocess
@@ -37,10 +41,10 @@ SERVERS = ("navchat-sim", "navchat-navigator", "navchat-guide", "navchat-coordin
 
 def needs(program, policy):
     """The secrets `program` needs (names as in secrets_of)."""
-    return {"navchat-sim": {"token-key"},
+    return {"navchat-sim": {"token-key", "game-token-key"},
             "navchat-navigator": {"oracle"} if policy == "teacher" else set(),
             "navchat-guide": {"guide"},
-            "navchat-coordinator": {"navigator"}}[program]
+            "navchat-coordinator": {"navigator", "game-token-key"}}[program]
 
 
 def read(path):
@@ -49,12 +53,13 @@ def read(path):
 
 
 def secrets_of(logs):
-    """name -> value: the tokens the operator holds (tokens.json, oracle.token) and the token key."""
+    """name -> value: the tokens the operator holds (tokens.json, oracle.token) and the two keys."""
     tokens = json.loads(read(os.path.join(logs, "tokens.json")))
     out = {k: tokens[k] for k in ("navigator", "guide", "evaluator", "admin")}
     out["oracle"] = read(os.path.join(logs, "oracle.token"))
-    if os.path.exists(os.path.join(logs, "token-key")):
-        out["token-key"] = read(os.path.join(logs, "token-key"))
+    for key in ("token-key", "game-token-key"):
+        assert os.path.exists(os.path.join(logs, key)), f"{logs}: no {key}"
+        out[key] = read(os.path.join(logs, key))
     assert len(set(out.values())) == len(out), "two secrets are equal"
     return out
 
@@ -139,6 +144,80 @@ def check_holdings(label, servers, secrets, policy):
     assert not wrong, f"{label}:\n  " + "\n  ".join(wrong)
 
 
+def memory(pid):
+    """The bytes of process `pid`'s readable mappings (/proc/PID/mem; the test is its ancestor)."""
+    out = []
+    with open(f"/proc/{pid}/maps") as maps, open(f"/proc/{pid}/mem", "rb", 0) as mem:
+        for line in maps:
+            f = line.split()
+            if "r" not in f[1] or (len(f) > 5 and f[5] in ("[vvar]", "[vsyscall]")):
+                continue
+            start, end = (int(x, 16) for x in f[0].split("-"))
+            try:
+                mem.seek(start)
+                out.append(mem.read(end - start))
+            except (OSError, ValueError, OverflowError):
+                continue
+    return b"".join(out)
+
+
+GAME_TOKEN = re.compile(rb"g1\.[A-Za-z0-9_-]{8,}\.[A-Za-z0-9_-]{43}")
+
+
+def check_game_tokens(label, stack, servers, secrets):
+    """A game played through the coordinator: the navigator agent is called with game tokens only (found
+    in its memory; the navigator token in no agent's), and such a token reaches no other session."""
+    import grpc
+    pb, rpc, apb, arpc = STUBS
+    sim = rpc.SimulatorStub(grpc.insecure_channel(stack["simulator"]))
+    coord = arpc.CoordinatorStub(grpc.insecure_channel(stack["coordinator"]))
+    bearer = lambda token: [("authorization", "Bearer " + token), ("navchat-client-held", "1")]
+    first = sim.ListEpisodes(pb.ListEpisodesRequest(split=stack["split"], page_size=1), timeout=10,
+                             metadata=bearer(secrets["evaluator"])).episodes[0].episode_id
+    other = sim.StartSession(pb.StartSessionRequest(episode_id=first, guide="guide"), timeout=10,
+                             metadata=bearer(secrets["navigator"])).observation  # no game's session
+    record = coord.PlayGame(apb.PlayGameRequest(episode_id=first), timeout=120, metadata=bearer(secrets["evaluator"]))
+    agents = [p for p in ("navchat-navigator", "navchat-guide") if p in servers]
+    held = {p: memory(servers[p][0]) for p in agents}
+    for program, data in held.items():
+        assert secrets["navigator"].encode() not in data, \
+            f"{label}: {program} received the coordinator's navigator token (in its memory after a game)"
+    found = sorted({t.decode() for t in GAME_TOKEN.findall(held["navchat-navigator"])})
+    valid = []
+    for token in found:  # memory may hold torn copies: the simulator says which are tokens
+        try:
+            sim.ListScenes(pb.ListScenesRequest(), timeout=10, metadata=bearer(token))
+            valid.append(token)
+        except grpc.RpcError:
+            continue
+    assert valid, f"{label}: no game token in the navigator agent's memory after a game ({len(found)} candidates)"
+    for token in valid:
+        try:
+            sim.Observe(pb.ObserveRequest(session_id=other.session_id, state=other.state), timeout=10,
+                        metadata=bearer(token))
+            raise AssertionError(f"{label}: the navigator's game token observes another session")
+        except grpc.RpcError as e:
+            assert e.code() == grpc.StatusCode.PERMISSION_DENIED and "not a session of the game" in e.details(), \
+                (label, e.code(), e.details())
+    print(f"{label}: after a game ({record.end_reason}) the navigator agent holds {len(valid)} game token(s), "
+          f"which reach no other session; no agent holds the navigator token")
+
+
+def check_key_flags(bin_dir, tmp):
+    """The coordinator takes no token key; a simulator refuses one key for both purposes."""
+    key = os.path.join(tmp, "one-key")
+    with open(key, "w") as f:
+        f.write("k" * 64 + "\n")
+    coord = subprocess.run([os.path.join(bin_dir, "server", "navchat-coordinator"), "--navigator-token", "x",
+                            "--token-key-file", key], capture_output=True, text=True, timeout=30)
+    assert coord.returncode != 0 and "--game-token-key-file" in coord.stderr, (coord.returncode, coord.stderr)
+    sim = subprocess.run([os.path.join(bin_dir, "server", "navchat-sim"), "--credential", "admin:a:" + "t" * 32,
+                          "--token-key-file", key, "--game-token-key-file", key], capture_output=True, text=True,
+                         timeout=30)
+    assert sim.returncode != 0 and "same key as --token-key-file" in sim.stderr, (sim.returncode, sim.stderr)
+    print("navchat-coordinator refuses --token-key-file; navchat-sim refuses one key as both keys")
+
+
 def check_callers(stack, secrets):
     """The agents and the coordinator refuse unknown and wrong callers; the simulator knows everyone."""
     import grpc
@@ -185,11 +264,11 @@ def check_callers(stack, secrets):
 def check_records(logs, sim_argv):
     """navchat up's simulator audits, keeps a score ledger and a token key, all in its log folder."""
     flags = {sim_argv[i]: sim_argv[i + 1] for i in range(1, len(sim_argv) - 1) if sim_argv[i].startswith("--")}
-    for flag in ("--audit-log", "--score-ledger", "--token-key-file"):
+    for flag in ("--audit-log", "--score-ledger", "--token-key-file", "--game-token-key-file"):
         assert flag in flags, f"navchat up's simulator runs without {flag}: {sim_argv}"
         assert os.path.dirname(os.path.abspath(flags[flag])) == os.path.abspath(logs), f"{flag} {flags[flag]}: not in {logs}"
-    key = flags["--token-key-file"]
-    assert len(read(key)) >= 32 and stat.S_IMODE(os.stat(key).st_mode) == 0o600, key
+    for key in (flags["--token-key-file"], flags["--game-token-key-file"]):
+        assert len(read(key)) >= 32 and stat.S_IMODE(os.stat(key).st_mode) == 0o600, key
     with open(flags["--audit-log"]) as f:
         events = [json.loads(line) for line in f]
     assert any(e.get("event") == "run" and e.get("evaluator") == "eval" for e in events), events
@@ -229,6 +308,7 @@ def check_navchat_up(navchat, policy, tmp):
         servers = servers_of(up.pid)
         check_holdings(f"navchat up ({policy})", servers, secrets, policy)
         if policy == "random":
+            check_game_tokens(f"navchat up ({policy})", dict(stack, split="sample"), servers, secrets)
             check_callers(dict(stack, split="sample"), secrets)
             check_records(logs, servers["navchat-sim"][1])
     finally:
@@ -255,8 +335,10 @@ def check_up_sh(bin_dir, tmp):
         servers = servers_of(up.pid)
         check_holdings("deploy/up.sh (teacher)", servers, secrets, "teacher")
         at = lambda k: "127.0.0.1:" + ports[k]
-        check_callers({"simulator": at("SIM_PORT"), "navigator": at("NAV_PORT"), "guide": at("GUIDE_PORT"),
-                       "coordinator": at("COORD_PORT"), "split": "val_seen"}, secrets)
+        stack = {"simulator": at("SIM_PORT"), "navigator": at("NAV_PORT"), "guide": at("GUIDE_PORT"),
+                 "coordinator": at("COORD_PORT"), "split": "val_seen"}
+        check_game_tokens("deploy/up.sh (teacher)", stack, servers, secrets)
+        check_callers(stack, secrets)
     finally:
         stop(up, signal.SIGTERM, servers)
 
@@ -281,16 +363,17 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for name, check in (("navchat up (random)", lambda: check_navchat_up(navchat, "random", tmp)),
                             ("navchat up (teacher)", lambda: check_navchat_up(navchat, "teacher", tmp)),
-                            ("deploy/up.sh", lambda: check_up_sh(bin_dir, tmp))):
+                            ("deploy/up.sh", lambda: check_up_sh(bin_dir, tmp)),
+                            ("key flags", lambda: check_key_flags(bin_dir, tmp))):
             try:
                 check()
             except AssertionError as e:  # each launcher is checked even when another fails
                 print(f"FAIL {name}: {e}", flush=True)
                 failed.append(name)
     if failed:
-        print(f"least privilege: {len(failed)} of 3 stacks fail: {failed}")
+        print(f"least privilege: {len(failed)} of 4 checks fail: {failed}")
         return 1
-    print("least privilege: every process of the 3 stacks holds only the secrets it needs")
+    print("least privilege: every process of the 3 stacks holds only the secrets it needs; the keys' flags hold")
     return 0
 
 

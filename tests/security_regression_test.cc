@@ -435,12 +435,13 @@ class RecordingAgents final : public v1::Navigator::Service, public v1::Guide::S
     out->add_answers()->set_text("go on");
     return grpc::Status::OK;
   }
-  grpc::Status Describe(grpc::ServerContext*, const v1::DescribeRequest*, v1::AgentInfo* info) override {
+  grpc::Status Describe(grpc::ServerContext* c, const v1::DescribeRequest*, v1::AgentInfo* info) override {
+    Keep(c, &describe_tokens);
     info->set_policy("recording");
     return grpc::Status::OK;
   }
   absl::Mutex mu;
-  std::vector<std::string> nav_tokens, guide_tokens;
+  std::vector<std::string> nav_tokens, guide_tokens, describe_tokens;
 
  private:
   std::string Keep(grpc::ServerContext* c, std::vector<std::string>* into) {
@@ -498,6 +499,11 @@ TEST_F(SecurityRegressionTest, ACoordinatorsNavigatorGetsATokenOfItsGameOnlyAndP
   }
   ASSERT_FALSE(agents.guide_tokens.empty());
   EXPECT_NE(agents.guide_tokens[0], agents.nav_tokens[0]) << "the guide is asked with the coordinator's own";
+  // No call of the coordinator's to an agent, Describe included, carries its own navigator credential.
+  ASSERT_FALSE(agents.describe_tokens.empty());
+  for (const auto* calls : {&agents.nav_tokens, &agents.guide_tokens, &agents.describe_tokens}) {
+    for (const std::string& t : *calls) EXPECT_NE(t, kNav) << "an agent got the coordinator's navigator credential";
+  }
   coordinator_server.value()->Shutdown();
   agents_server.value()->Shutdown();
 }
