@@ -26,6 +26,7 @@ x-sim: &sim
   - --hidden-splits=val_unseen,test
   - --credentials=/run/secrets/credentials
   - --token-key-file=/run/secrets/token_key
+  - --game-token-key-file=/run/secrets/game_token_key  # verifies the coordinator's per-game navigator tokens
   - --tls-cert=/run/secrets/sim_crt
   - --tls-key=/run/secrets/sim_key
   - --tls-client-ca=/run/secrets/ca_crt
@@ -33,7 +34,7 @@ x-sim: &sim
   - --max-connection-age-seconds=300
   - --drain-seconds=5
   - --shutdown-grace-seconds=20
-  secrets: [credentials, token_key, sim_crt, sim_key, ca_crt]
+  secrets: [credentials, token_key, game_token_key, sim_crt, sim_key, ca_crt]
   volumes: [ledger:/var/lib/navchat/ledger]
   networks:
     navchat:
@@ -125,12 +126,13 @@ services:
     - --navigator-token-file=/run/secrets/navigator_token
     - --guide-name=guide
     - --credentials=/run/secrets/callers
+    - --game-token-key-file=/run/secrets/game_token_key  # the navigators get per-game tokens, not navigator_token
     - --tls-cert=/run/secrets/coordinator_crt
     - --tls-key=/run/secrets/coordinator_key
     - --tls-client-ca=/run/secrets/ca_crt
     - --drain-seconds=5
     - --shutdown-grace-seconds=20
-    secrets: [callers, navigator_token, coordinator_crt, coordinator_key, ca_crt]
+    secrets: [callers, navigator_token, game_token_key, coordinator_crt, coordinator_key, ca_crt]
     networks: [navchat]
     ports: ["127.0.0.1:50054:50054"]  # its certificate names localhost: navchat eval --coordinator localhost:50054
     depends_on: [navigator-1, navigator-2, guide]
@@ -208,6 +210,7 @@ secrets:
   credentials: {file: "${NAVCHAT_SECRETS:?NAVCHAT_SECRETS: the folder deploy/k8s/make-secrets.sh made}/credentials.json"}
   callers: {file: "${NAVCHAT_SECRETS:?}/callers.json"}
   token_key: {file: "${NAVCHAT_SECRETS:?}/token-key"}
+  game_token_key: {file: "${NAVCHAT_SECRETS:?}/game-token-key"}
   navigator_token: {file: "${NAVCHAT_SECRETS:?}/navigator.token"}
   guide_token: {file: "${NAVCHAT_SECRETS:?}/guide.token"}
   oracle_token: {file: "${NAVCHAT_SECRETS:?}/oracle.token"}

@@ -20,9 +20,10 @@
    copies every binary the manifests run; the base's Secrets are placeholders, the overlay's are not.
 4. Least privilege: everything a container is given (every key of each Secret mounted, each compose
    secret, its env and command line) holds no secret it does not need, and the ones it needs. Secrets:
-   make-secrets.sh's five tokens, the token key and the private keys. Needs: navchat-sim the token key and
-   sim.key (its credentials file holds token hashes only); a navigator its key and, with --policy=teacher,
-   the oracle token; the guide its key and token; the coordinator its key and the navigator token;
+   make-secrets.sh's five tokens, the token key, the game-token key and the private keys. Needs:
+   navchat-sim the token key, the game-token key and sim.key (its credentials file holds token hashes
+   only); a navigator its key and, with --policy=teacher, the oracle token; the guide its key and token;
+   the coordinator its key, the navigator token and the game-token key;
    `navchat eval` eval.key and the evaluator token; the merge and training nothing. The hashed files load
    (navchat-sim, navchat-coordinator serve on them), and an older folder with tokens in clear is refused.
 
@@ -447,7 +448,8 @@ def secrets_made(secrets_dir):
             return f.read().strip()
     tokens = json.loads(read("tokens.json"))
     out = {"navigator token": tokens["navigator"], "guide token": tokens["guide"], "evaluator token": tokens["evaluator"],
-           "admin token": tokens["admin"], "oracle token": read("oracle.token"), "token-key": read("token-key")}
+           "admin token": tokens["admin"], "oracle token": read("oracle.token"), "token-key": read("token-key"),
+           "game-token-key": read("game-token-key")}
     for key in ("ca.key", "sim.key", "navigator.key", "guide.key", "coordinator.key", "eval.key"):
         out[key] = read(key)
     return out
@@ -456,13 +458,13 @@ def secrets_made(secrets_dir):
 def needs(c):
     """The secrets (names as in secrets_made) container `c` needs for the command it runs."""
     if c.program == "navchat-sim":
-        return {"token-key", "sim.key"}
+        return {"token-key", "game-token-key", "sim.key"}
     if c.program == "navchat-navigator":
         return {"navigator.key"} | ({"oracle token"} if c.flag("--policy") == "teacher" else set())
     if c.program == "navchat-guide":
         return {"guide.key", "guide token"}
     if c.program == "navchat-coordinator":
-        return {"coordinator.key", "navigator token"}
+        return {"coordinator.key", "navigator token", "game-token-key"}
     if c.program == "navchat" and c.argv[1:2] == ["eval"] and c.argv[2:3] != ["merge"]:
         return {"eval.key", "evaluator token"}
     return set()  # the merge, training
@@ -515,10 +517,12 @@ def check_secret_files_load(checks, build, secrets_dir):
             p.terminate()
             p.wait(30)
     f = lambda name: os.path.join(secrets_dir, name)
-    ok, said = serves("navchat-sim", "--credentials", f("credentials.json"), "--token-key-file", f("token-key"))
+    ok, said = serves("navchat-sim", "--credentials", f("credentials.json"), "--token-key-file", f("token-key"),
+                      "--game-token-key-file", f("game-token-key"))
     checks.check(ok, "make-secrets.sh", f"navchat-sim does not serve on its credentials.json: {said}")
     ok, said = serves("navchat-coordinator", "--sim", "127.0.0.1:1", "--navigator", "127.0.0.1:1", "--guide", "127.0.0.1:1",
-                      "--navigator-token-file", f("navigator.token"), "--credentials", f("callers.json"))
+                      "--navigator-token-file", f("navigator.token"), "--credentials", f("callers.json"),
+                      "--game-token-key-file", f("game-token-key"))
     checks.check(ok, "make-secrets.sh", f"navchat-coordinator does not serve on its callers.json: {said}")
     old = tempfile.mkdtemp(prefix="navchat_old_secrets_")
     with open(os.path.join(old, "credentials.json"), "w") as out:

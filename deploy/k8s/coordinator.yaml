@@ -34,6 +34,7 @@ spec:
         - --navigator-token-file=/etc/navchat/navigator.token
         - --guide-name=guide
         - --credentials=/etc/navchat/callers.json
+        - --game-token-key-file=/etc/navchat/game-token-key  # the navigators get per-game tokens
         - --tls-cert=/etc/navchat/tls.crt
         - --tls-key=/etc/navchat/tls.key
         - --tls-client-ca=/etc/navchat/ca.crt

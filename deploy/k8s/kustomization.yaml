@@ -26,6 +26,7 @@ secretGenerator:
   literals:
   - credentials.json=PLACEHOLDER
   - token-key=PLACEHOLDER
+  - game-token-key=PLACEHOLDER
   - tls.crt=PLACEHOLDER
   - tls.key=PLACEHOLDER
   - ca.crt=PLACEHOLDER
@@ -47,6 +48,7 @@ secretGenerator:
   literals:
   - callers.json=PLACEHOLDER
   - navigator.token=PLACEHOLDER
+  - game-token-key=PLACEHOLDER
   - tls.crt=PLACEHOLDER
   - tls.key=PLACEHOLDER
   - ca.crt=PLACEHOLDER

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Makes real secret material for compose and Kubernetes in OUT (outside the repository; never commit it):
 # a CA, one certificate per server (also its client certificate towards its upstreams) and one for
-# `navchat eval`, the simulator's token key and credentials (token hashes), the callers file (hashes), each
-# process's token file, tokens.json (all tokens: for people, never mounted), and
+# `navchat eval`, the simulator's token key and credentials (token hashes), the game-token key (the
+# simulator's and the coordinator's), the callers file (hashes), each process's token file, tokens.json
+# (all tokens: for people, never mounted), and
 # OUT/kustomization.yaml: an overlay of deploy/k8s whose Secrets hold these files instead of placeholders.
 #   deploy/k8s/make-secrets.sh OUT [NAMESPACE]      (NAMESPACE: navchat, as deploy/k8s sets it)
 #   NAVCHAT_SECRETS=OUT docker-compose -f deploy/compose.yaml up
@@ -20,6 +21,9 @@ umask 022
 token() { head -c 32 /dev/urandom | od -An -tx1 | tr -d ' \n'; }
 sha256() { printf '%s' "$1" | sha256sum | cut -d' ' -f1; }
 [ -s token-key ] || token > token-key  # 64 bytes of hex: the HMAC key of session tokens, shared by every simulator replica
+# The key of the coordinator's per-game navigator tokens: the simulators verify them with it. Never the
+# token key: a coordinator holding that could sign session states and run ids.
+[ -s game-token-key ] || token > game-token-key
 if [ -s credentials.json ] && grep -q '"token":' credentials.json; then
   echo "make-secrets: $OUT/credentials.json holds tokens in clear (made by an older make-secrets.sh); delete" \
        "credentials.json and callers.json to remake them with token hashes (docs/security.md)" >&2
@@ -85,10 +89,10 @@ REL=$(realpath --relative-to="$OUT" "$K8S")
     shift
     for f in "$@"; do echo "  - $f"; done
   }
-  secret navchat-sim credentials.json token-key tls.crt=sim.crt tls.key=sim.key ca.crt
+  secret navchat-sim credentials.json token-key game-token-key tls.crt=sim.crt tls.key=sim.key ca.crt
   secret navchat-navigator callers.json oracle.token tls.crt=navigator.crt tls.key=navigator.key ca.crt
   secret navchat-guide callers.json guide.token tls.crt=guide.crt tls.key=guide.key ca.crt
-  secret navchat-coordinator callers.json navigator.token tls.crt=coordinator.crt tls.key=coordinator.key ca.crt
+  secret navchat-coordinator callers.json navigator.token game-token-key tls.crt=coordinator.crt tls.key=coordinator.key ca.crt
   secret navchat-eval evaluator.token tls.crt=eval.crt tls.key=eval.key ca.crt
 } > kustomization.yaml
 echo "make-secrets: $OUT (kubectl apply -k $OUT; NAVCHAT_SECRETS=$OUT docker-compose -f deploy/compose.yaml up)"

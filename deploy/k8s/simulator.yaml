@@ -38,6 +38,7 @@ spec:
         - --hidden-splits=val_unseen,test
         - --credentials=/etc/navchat/credentials.json
         - --token-key-file=/etc/navchat/token-key
+        - --game-token-key-file=/etc/navchat/game-token-key  # verifies the coordinator's per-game tokens
         - --tls-cert=/etc/navchat/tls.crt
         - --tls-key=/etc/navchat/tls.key
         - --tls-client-ca=/etc/navchat/ca.crt
