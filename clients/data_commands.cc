@@ -362,11 +362,16 @@ class Fetcher {
         if (!d.ok()) return d.status();
         const std::string bad = Mismatch(e.sha256, e.size, *d);
         if (bad.empty()) return RenameAtomically(part, dest);
-        fs::remove(part, ec);  // wrong bytes: the next try starts from the beginning
-        if (held == 0 && d->size >= e.size) {  // a whole fresh download that is wrong: refused
-          return absl::DataLossError(absl::StrCat(e.path, " from ", url, ": ", bad, "; not written"));
+        if (d->size < e.size) {  // the server ended early without an error: the next try resumes
+          last = absl::UnavailableError(absl::StrCat(url, ": the response ended after ", d->size, " of ", e.size,
+                                                     " bytes"));
+        } else {
+          fs::remove(part, ec);  // wrong bytes: the next try starts from the beginning
+          if (held == 0) {       // a whole fresh download that is wrong: refused
+            return absl::DataLossError(absl::StrCat(e.path, " from ", url, ": ", bad, "; not written"));
+          }
+          last = absl::DataLossError(absl::StrCat(e.path, " from ", url, ": ", bad));
         }
-        last = absl::DataLossError(absl::StrCat(e.path, " from ", url, ": ", bad));
       } else if (absl::IsNotFound(last)) {
         break;
       } else if (absl::IsOutOfRange(last)) {

@@ -49,7 +49,7 @@ class Mirror(http.server.ThreadingHTTPServer):
     whole file, half the body comes, then the connection closes). Every request is logged."""
 
     def __init__(self, root):
-        self.root, self.cut, self.log, self.lock = root, set(), [], threading.Lock()
+        self.root, self.cut, self.short, self.log, self.lock = root, set(), set(), [], threading.Lock()
         super().__init__(("127.0.0.1", 0), Handler)
 
 
@@ -84,9 +84,17 @@ class Handler(http.server.BaseHTTPRequestHandler):
             status = 206
         body = data[start:]
         with srv.lock:
-            cut = self.path in srv.cut
+            cut, short = self.path in srv.cut, self.path in srv.short
             srv.cut.discard(self.path)
+            srv.short.discard(self.path)
             srv.log.append((self.path, rng, status))
+        if short:  # no Content-Length: the body ends where the connection does, half-way
+            self.send_response(status)
+            self.send_header("Connection", "close")
+            self.end_headers()
+            self.wfile.write(body[: len(body) // 2])
+            self.close_connection = True
+            return
         self.send_response(status)
         self.send_header("Content-Length", str(len(body)))
         if status == 206:
@@ -204,6 +212,17 @@ def main():
           "the interrupted download resumed from byte %d: %s" % (half, reqs))
     check(lines[-1]["summary"].get("present") == 2, "the two cvdn files fetched before were kept, not downloaded")
     check(same_tree(out, data, entries), "the fetched root equals the real data byte for byte (%d files)" % len(entries))
+
+    # A response that ends early without an error (no Content-Length): resumed as well.
+    tuple_ = "cvdn/house_target_tuple.json"
+    os.remove(os.path.join(out, tuple_))
+    srv.short.add(url(tuple_))
+    srv.log.clear()
+    rc, lines, err = run(nc, "data", "fetch", "--out", out, "--only", "cvdn", "--mirror", mirror)
+    half = by_path[tuple_]["size"] // 2
+    check(rc == 0 and srv.log == [(url(tuple_), None, 200), (url(tuple_), "bytes=%d-" % half, 206)] and
+          filecmp.cmp(os.path.join(out, tuple_), os.path.join(data, tuple_), shallow=False),
+          "a response cut short without an error resumes: %s" % srv.log)
 
     # A second run downloads nothing; verify agrees.
     srv.log.clear()
