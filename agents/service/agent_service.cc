@@ -60,7 +60,8 @@ grpc::Status CheckTemperature(absl::string_view rpc, double t) {
 }
 
 // The caller's own check (--credentials), but for a game token ("g1."): the coordinator minted it with
-// the simulator's key, which this server lacks, so the simulator checks it on the call's first use.
+// the game-token key (--game-token-key-file of navchat-sim and navchat-coordinator), which this server
+// lacks, so the simulator checks it on the call's first use.
 absl::Status AuthorizeCaller(const rpc::Authenticator* callers, const grpc::ServerContext* context,
                              absl::string_view rpc_name) {
   absl::StatusOr<std::string> token = rpc::BearerToken(context, rpc_name, "this server checks its callers");
