@@ -249,23 +249,27 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
   // reads no hidden split; no agent gets the admin credential.
   if (o.navigator_policy == "teacher") nav_args.insert(nav_args.end(), {"--oracle-token-file", oracle_token});
   nav_args.insert(nav_args.end(), data.begin(), data.end());
-  if (absl::Status st = spawn("navigator", nav_args); !st.ok()) return st;
+  std::string navigator = o.navigator;
+  if (navigator.empty()) {
+    if (absl::Status st = spawn("navigator", nav_args); !st.ok()) return st;
+    navigator = stack->children_.back()->address();
+  }
   if (o.human_guide.empty()) {
     std::vector<std::string> guide_args = {"--address", any, "--sim", sim, "--policy", o.guide_policy, "--token-file", guide_token,
                                            "--credentials", callers_file};
     guide_args.insert(guide_args.end(), data.begin(), data.end());
     if (absl::Status st = spawn("guide", guide_args); !st.ok()) return st;
-    stack->guide_address_ = stack->children_[2]->address();
+    stack->guide_address_ = stack->children_.back()->address();
   } else {
     stack->guide_address_ = o.human_guide;
   }
-  std::vector<std::string> coordinator_args = {"--address", any, "--sim", sim, "--navigator", stack->children_[1]->address(),
+  std::vector<std::string> coordinator_args = {"--address", any, "--sim", sim, "--navigator", navigator,
                                                "--guide", stack->guide_address_, "--navigator-token-file", nav_token,
                                                "--guide-name", "guide", "--credentials", callers_file,
                                                "--game-token-key-file", game_token_key};  // the navigator gets game tokens
   if (!o.human_guide.empty()) coordinator_args.insert(coordinator_args.end(), {"--call-deadline-seconds", "900"});
   if (absl::Status st = spawn("coordinator", coordinator_args); !st.ok()) return st;
-  const nlohmann::json addresses = {{"simulator", sim}, {"navigator", stack->children_[1]->address()},
+  const nlohmann::json addresses = {{"simulator", sim}, {"navigator", navigator}, {"outside_navigator", !o.navigator.empty()},
                                     {"guide", stack->guide_address_}, {"coordinator", stack->coordinator().address()},
                                     {"human_guide", !o.human_guide.empty()},
                                     {"data", o.data.empty() ? "" : std::filesystem::absolute(o.data).string()},

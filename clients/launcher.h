@@ -45,6 +45,10 @@ struct StackOptions {
   // Non-empty (HOST:PORT): a person is the guide, served there by `navchat human guide`; no guide agent
   // is started and the coordinator's calls wait for people (15 minutes).
   std::string human_guide;
+  // Non-empty (HOST:PORT): a navigator served there (your own: a Python policy, a remote participant's),
+  // started by you with `--credentials LOG_DIR/callers.json`; no navigator agent is started. The
+  // coordinator calls it with per-game tokens only.
+  std::string navigator;
 };
 
 struct Tokens {

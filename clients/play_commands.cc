@@ -416,6 +416,9 @@ struct UpFlags {
     cmd->add_option("--guide-policy", stack.guide_policy, "scripted | learned:CKPT")->capture_default_str();
     cmd->add_option("--human-guide", stack.human_guide,
                     "HOST:PORT: a person is the guide (start `navchat human guide --stack LOG_DIR` there); no guide agent");
+    cmd->add_option("--navigator", stack.navigator,
+                    "HOST:PORT: your own navigator serves there (started with --credentials LOG_DIR/callers.json, e.g. "
+                    "a Python policy, docs/python.md); no navigator agent is started");
     cmd->add_option("--log-dir", stack.log_dir, "logs, credentials and tokens.json")->capture_default_str();
     cmd->add_option("--hidden-splits", stack.hidden_splits, "splits whose goals never leave the simulator")->delimiter(',');
     cmd->add_option("--episodes", stack.episodes, "SPLIT=FILE: another split for the simulator (CVDN or NDH), repeatable");

@@ -15,6 +15,7 @@ usage: /usr/bin/python3 python_agents_test.py --bin BUILD_DIR --examples python/
 import argparse
 import json
 import os
+import socket
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -39,10 +40,12 @@ env = fx.python_env(args.bin)
 
 
 def coordinator(name, sim, navigator, guide):
+    # As navchat up's own: with the game-token key, so the agents are called with per-game tokens only.
     _, info = servers.start(name, [fx.binary(args.bin, "navchat-coordinator"), "--address", "127.0.0.1:0", "--sim", sim,
                                    "--navigator", navigator, "--guide", guide, "--navigator-token-file",
                                    os.path.join(logs, "navigator.token"), "--guide-name", "guide", "--credentials",
-                                   creds, "--shutdown-grace-seconds", "1"])
+                                   creds, "--game-token-key-file", os.path.join(logs, "game-token-key"),
+                                   "--shutdown-grace-seconds", "1"])
     return navchat.Coordinator(info["listening"], token_file=os.path.join(logs, "tokens.json"))
 
 
@@ -100,6 +103,28 @@ try:
                          "torch_navigator: an N=2 game with sampled rollouts: %d branch choices, log-probabilities reach the record"
                          % len(rec.branch_choices))
             checks.check(navchat.health(addr) == "SERVING", "the Python navigator answers gRPC health checks: SERVING")
+    # navchat up with your own navigator (--navigator): the stack's coordinator plays the Python navigator,
+    # started after it with the stack's simulator and callers file, on per-game tokens.
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    logs2 = os.path.join(tmp, "logs-outside")
+    _, up2 = servers.start("up-outside", [NAVCHAT, "up", "--data", world, "--navigator", "127.0.0.1:%d" % port,
+                                          "--hidden-splits", "val_unseen,test", "--log-dir", logs2])
+    servers.start("forward_navigator-outside", [sys.executable, os.path.join(args.examples, "forward_navigator.py"),
+                                                "--address", "127.0.0.1:%d" % port, "--sim", up2["simulator"],
+                                                "--credentials", os.path.join(logs2, "callers.json")], env=env)
+    out = os.path.join(tmp, "outside")
+    s = pyeval.evaluate(navchat.Coordinator(up2["coordinator"], token_file=up2["tokens"]), "val_unseen", ["all"],
+                        out_dir=out, progress=None)
+    c = s["conditions"][0]
+    no_agent = not os.path.exists(os.path.join(logs2, "navigator.log"))
+    checks.check(no_agent and c["games"] >= 3 and c["scored"] == c["games"] and c["failed"] == 0
+                 and trajectories(out) == reference and s["navigator"] == "python:Forward",
+                 "navchat up --navigator: its own coordinator plays the Python navigator on hidden val_unseen, every game "
+                 "scored in a run and walking the C++ navigator's trajectory (%d games, %d scored, navigator %s, no "
+                 "agent started: %s)" % (c["games"], c["scored"], s["navigator"], no_agent))
+
     gcoord = coordinator("coord-guide", up["simulator"], up["navigator"], ginfo["listening"])
     rec = gcoord.play_game(gcoord.list_episodes("val_seen")[0].episode_id)
     answers = [e.answer for e in rec.exchanges]

@@ -108,6 +108,10 @@ class _Callers:
             raise _Abort(grpc.StatusCode.UNAUTHENTICATED,
                          "%s: no bearer token (the agent reaches the simulator with its caller's credential)" % rpc)
         token = auth[len("Bearer "):]
+        # A game token (the coordinator's, for one game's sessions only) is signed with the game-token key,
+        # which an agent does not hold: the simulator checks it on the call's first use.
+        if token.startswith("g1."):
+            return token
         if self.by_token is not None:
             who = self.lookup(token)
             if who is None:
