@@ -1,5 +1,5 @@
 // In-process simulator speed: random-walk steps and fork (a NavState copy), each beside a baseline
-// measured in the same run. Needs NAVCHAT_DATA (the real data folder) or runs on the built-in sample.
+// measured in the same run. Needs NAVCHAT_DATA_DIR (the real data folder) or runs on the built-in sample.
 #include <cstdlib>
 #include <random>
 
@@ -13,7 +13,7 @@ namespace {
 
 std::shared_ptr<const World> BenchWorld() {
   static std::shared_ptr<const World> world = [] {
-    const char* data = std::getenv("NAVCHAT_DATA");
+    const char* data = std::getenv("NAVCHAT_DATA_DIR");
     absl::StatusOr<std::shared_ptr<const World>> w =
         data ? LoadWorld({.connectivity_dir = std::string(data) + "/matterport/connectivity"})
              : LoadWorldFromFiles(SampleWorldFiles().world);

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Every real-house checkpoint of docs/agents.md#real-houses, from nothing but the real data:
-#   bench/train_real.sh OUT [DATA]          (DATA: ../shared/data, or $NAVCHAT_DATA)
+#   bench/train_real.sh OUT [DATA]          (DATA: ../shared/data, or $NAVCHAT_DATA_DIR)
 # 1. scripted games on the real set-ups: OUT/real (one variant a set-up: the evaluation splits) and
 #    OUT/real3 (three variants: the training games), with the human NDH val_seen split by game;
 # 2. four chains at once, one LibTorch thread each: the navigator under t_O, QA_{i-1} and QA_{1:i-1}
@@ -11,7 +11,7 @@
 # --log-every iterations); finished ones are skipped. Progress: one JSON line per 100 iterations, prefixed
 # by the chain, here and in OUT/logs/. Iterations: NAV_ITERS, SPEAKER_ITERS, FINETUNE_ITERS.
 set -euo pipefail
-OUT=$1 DATA=${2:-${NAVCHAT_DATA:-../shared/data}}
+OUT=$1 DATA=${2:-${NAVCHAT_DATA_DIR:-../shared/data}}
 NAV_ITERS=${NAV_ITERS:-1200} SPEAKER_ITERS=${SPEAKER_ITERS:-3000} FINETUNE_ITERS=${FINETUNE_ITERS:-400}
 NAV_LR=${NAV_LR:-5e-4} SPEAKER_LR=${SPEAKER_LR:-1e-3} ANSWER_VIEWS=${ANSWER_VIEWS:-relative}
 NAVCHAT=${NAVCHAT:-build/clients/navchat}
