@@ -85,5 +85,15 @@ def call(rpc, method, request, md, timeout):
         raise from_rpc_error(rpc, e) from None
 
 
+def all_pages(page, field):
+    """The items of a paged list RPC: `page(token)` answers one page ("" first); `field` names its items."""
+    out, token = [], ""
+    while True:
+        r = page(token)
+        out.extend(getattr(r, field))
+        token = r.next_page_token
+        if not token:
+            return out
 
-__all__ = ["read_token", "make_channel", "server_credentials", "metadata", "call", "Error"]
+
+__all__ = ["read_token", "make_channel", "server_credentials", "metadata", "call", "all_pages", "Error"]

@@ -93,13 +93,8 @@ class Coordinator:
         return self._call("Describe", apb.DescribeRequest())
 
     def list_episodes(self, split=""):
-        out, token = [], ""
-        while True:
-            r = self._call("ListEpisodes", pb.ListEpisodesRequest(split=split, page_token=token))
-            out.extend(r.episodes)
-            token = r.next_page_token
-            if not token:
-                return out
+        return _channel.all_pages(
+            lambda token: self._call("ListEpisodes", pb.ListEpisodesRequest(split=split, page_token=token)), "episodes")
 
     def create_run(self, split, max_actions=0):
         """An evaluation run of `split` under this (evaluator's) credential: the Run."""

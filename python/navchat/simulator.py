@@ -85,13 +85,8 @@ class Simulator:
 
     def list_episodes(self, split=""):
         """Every episode of `split` ("" for all), all pages, in the server's order (public fields only)."""
-        out, token = [], ""
-        while True:
-            r = self._call("ListEpisodes", pb.ListEpisodesRequest(split=split, page_token=token))
-            out.extend(r.episodes)
-            token = r.next_page_token
-            if not token:
-                return out
+        return _channel.all_pages(
+            lambda token: self._call("ListEpisodes", pb.ListEpisodesRequest(split=split, page_token=token)), "episodes")
 
     def start(self, episode_id, guide="", run_id=""):
         """A new session at the episode's start: its first Observation."""
