@@ -23,6 +23,7 @@
 #include "clients/launcher.h"
 #include "clients/map_render.h"
 #include "clients/data_commands.h"
+#include "clients/demo.h"
 #include "clients/human_commands.h"
 #include "clients/play_commands.h"
 #include "clients/plot.h"
@@ -601,6 +602,7 @@ int Main(int argc, char** argv) {
 
   std::function<int()> play_command;
   clients::AddPlayCommands(app, &play_command);
+  clients::AddDemoCommand(app, &play_command);
   clients::AddHumanCommands(app, &play_command);
   clients::AddDataCommands(app, &play_command);
 

@@ -1,7 +1,6 @@
 #include "clients/play_commands.h"
 
 #include <signal.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <filesystem>
@@ -458,83 +457,6 @@ int RunUp(const UpFlags& f) {
   return 0;
 }
 
-// Runs a navchat binary to completion (training), its output shown.
-int RunChild(const std::string& binary, std::vector<std::string> args) {
-  args.insert(args.begin(), binary);
-  std::vector<char*> argv;
-  for (std::string& a : args) argv.push_back(a.data());
-  argv.push_back(nullptr);
-  const pid_t pid = fork();
-  if (pid == 0) {
-    execv(binary.c_str(), argv.data());
-    _exit(127);
-  }
-  int status = 0;
-  waitpid(pid, &status, 0);
-  return WIFEXITED(status) ? WEXITSTATUS(status) : 1;
-}
-
-struct DemoFlags {
-  std::string dir = "navchat-demo";
-  int train_iterations = 300, limit = 20;
-  std::string navigator, guide = "scripted";
-  void Add(CLI::App* cmd) {
-    cmd->add_option("--dir", dir, "world, checkpoint, logs and results go here")->capture_default_str();
-    cmd->add_option("--navigator", navigator, "a navigator spec; default: learned, trained here first if needed");
-    cmd->add_option("--train-iterations", train_iterations, "of that first training")->capture_default_str();
-    cmd->add_option("--guide", guide, "scripted | learned:CKPT")->capture_default_str();
-    cmd->add_option("--limit", limit, "the first N episodes of val_unseen; 0: all")->capture_default_str();
-  }
-};
-
-int RunDemo(const DemoFlags& f) {
-  namespace fs = std::filesystem;
-  const std::string world = f.dir + "/world";
-  if (!fs::exists(world + "/cvdn/val_unseen.json")) {
-    std::cerr << "navchat demo: generating the built-in world in " << world << "\n";
-    if (RunChild(FindBinary("navchat"), {"world", "generate", "--out", world}) != 0) return 1;
-  }
-  std::string navigator = f.navigator;
-  if (navigator.empty()) {
-    const std::string ckpt = f.dir + "/nav";
-    if (!fs::exists(ckpt + "/manifest.json")) {
-      std::cerr << "navchat demo: training a navigator for " << f.train_iterations << " iterations into " << ckpt << "\n";
-      if (RunChild(FindBinary("navchat-train"), {"navigator", "--data", world, "--iterations", std::to_string(f.train_iterations),
-                                                  "--log-every", "50", "--out", ckpt}) != 0) {
-        return 1;
-      }
-    }
-    navigator = "learned:" + ckpt;
-  }
-  UpFlags up;
-  up.stack.data = world;
-  up.stack.navigator_policy = navigator;
-  up.stack.guide_policy = f.guide;
-  up.stack.log_dir = f.dir + "/logs";
-  up.stack.hidden_splits = {"val_unseen", "test"};
-  absl::StatusOr<std::unique_ptr<Stack>> stack = Stack::Launch(up.stack);
-  if (!stack.ok()) return Fail(stack.status());
-  std::cerr << "navchat demo: " << Addresses(**stack).dump() << "\n";
-  int rc = 0;
-  for (int n : {1, 3}) {
-    EvalFlags e;
-    e.target.coordinator = (*stack)->coordinator().address();
-    e.target.token = (*stack)->tokens().evaluator;
-    e.game.branches = n;
-    e.split = "val_unseen";
-    // N=1 under the three conditions of Table 2; N=3 (27 branches a question) under QA_{1:i-1}.
-    e.histories = n == 1 ? std::vector<std::string>{"target", "last-qa", "all"} : std::vector<std::string>{"all"};
-    e.out = absl::StrCat(f.dir, "/eval-N", n);
-    e.resume = true;
-    e.limit = f.limit;
-    e.parallel = 2;
-    e.references = world + "/cvdn/val_unseen.json";  // the generated dialogues, for BLEU
-    rc = std::max(rc, RunEval(e));
-  }
-  (*stack)->Stop();
-  return rc;
-}
-
 }  // namespace
 
 void AddPlayCommands(CLI::App& app, std::function<int()>* run) {
@@ -573,11 +495,6 @@ void AddPlayCommands(CLI::App& app, std::function<int()>* run) {
   auto* up_cmd = app.add_subcommand("up", "Start simulator, navigator, guide and coordinator; Ctrl-C stops them");
   up->Add(up_cmd);
   up_cmd->callback([up, run] { *run = [up] { return RunUp(*up); }; });
-
-  auto demo = std::make_shared<DemoFlags>();
-  auto* demo_cmd = app.add_subcommand("demo", "The built-in world end to end: generate, train, launch, evaluate (N=1, N=3)");
-  demo->Add(demo_cmd);
-  demo_cmd->callback([demo, run] { *run = [demo] { return RunDemo(*demo); }; });
 }
 
 }  // namespace navchat::clients

@@ -1,4 +1,4 @@
-// `navchat eval`, `navchat replay`, `navchat up` and `navchat demo`.
+// `navchat eval`, `navchat replay` and `navchat up` (`navchat demo`: clients/demo.h).
 #ifndef NAVCHAT_CLIENTS_PLAY_COMMANDS_H_
 #define NAVCHAT_CLIENTS_PLAY_COMMANDS_H_
 
