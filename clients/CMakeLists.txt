@@ -16,7 +16,7 @@ add_custom_command(OUTPUT ${NAVCHAT_MANIFEST_CC}
   DEPENDS data_manifest.json embed_manifest.cmake
   COMMENT "data_manifest.cc: the real data's manifest")
 add_library(navchat_clients map_render.cc evaluation.cc launcher.cc play_commands.cc demo.cc plot.cc player_input.cc
-  human.cc human_web.cc human_commands.cc ${NAVCHAT_PAGE_CC} data_commands.cc ${NAVCHAT_MANIFEST_CC})
+  human.cc human_web.cc human_commands.cc human_rate.cc ${NAVCHAT_PAGE_CC} data_commands.cc ${NAVCHAT_MANIFEST_CC})
 add_library(navchat::clients ALIAS navchat_clients)
 target_link_libraries(navchat_clients PUBLIC navchat::engine navchat::rpc navchat::proto absl::statusor absl::time
   PRIVATE ${OpenCV_LIBS} nlohmann_json::nlohmann_json CLI11::CLI11 PkgConfig::httplib OpenSSL::Crypto)

@@ -16,6 +16,7 @@
 #include "absl/strings/str_format.h"
 #include "absl/time/clock.h"
 #include "clients/human.h"
+#include "clients/human_rate.h"
 #include "clients/human_web.h"
 #include "engine/executor.h"
 #include "engine/game.h"
@@ -490,6 +491,8 @@ void AddHumanCommands(CLI::App& app, std::function<int()>* run) {
                       "only games that ended so: stopped, max_actions, abandoned, budget (repeatable or comma-separated)")
       ->delimiter(',');
   exp_cmd->callback([exp, run] { *run = [exp] { return RunExport(*exp); }; });
+
+  AddRateCommand(human, run);
 }
 
 }  // namespace navchat::clients
