@@ -8,6 +8,13 @@ add_custom_command(OUTPUT ${NAVCHAT_PAGE_CC}
           -P ${CMAKE_CURRENT_SOURCE_DIR}/embed_page.cmake
   DEPENDS human_page/index.html human_page/app.js human_page/app.css embed_page.cmake
   COMMENT "human_page.cc: the play page")
+# The rating page (clients/rate_page, navchat human rate) likewise.
+set(NAVCHAT_RATE_PAGE_CC ${CMAKE_CURRENT_BINARY_DIR}/rate_page.cc)
+add_custom_command(OUTPUT ${NAVCHAT_RATE_PAGE_CC}
+  COMMAND ${CMAKE_COMMAND} -DDIR=${CMAKE_CURRENT_SOURCE_DIR}/rate_page -DOUT=${NAVCHAT_RATE_PAGE_CC}
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/rate_page/embed.cmake
+  DEPENDS rate_page/index.html rate_page/app.js rate_page/app.css rate_page/embed.cmake
+  COMMENT "rate_page.cc: the rating page")
 # The real data's manifest (clients/data_manifest.json) compiled in for `navchat data`.
 set(NAVCHAT_MANIFEST_CC ${CMAKE_CURRENT_BINARY_DIR}/data_manifest.cc)
 add_custom_command(OUTPUT ${NAVCHAT_MANIFEST_CC}
@@ -16,7 +23,7 @@ add_custom_command(OUTPUT ${NAVCHAT_MANIFEST_CC}
   DEPENDS data_manifest.json embed_manifest.cmake
   COMMENT "data_manifest.cc: the real data's manifest")
 add_library(navchat_clients map_render.cc evaluation.cc launcher.cc play_commands.cc demo.cc plot.cc player_input.cc
-  human.cc human_web.cc human_commands.cc human_rate.cc ${NAVCHAT_PAGE_CC} data_commands.cc ${NAVCHAT_MANIFEST_CC})
+  human.cc human_web.cc human_commands.cc human_rate.cc ${NAVCHAT_RATE_PAGE_CC} ${NAVCHAT_PAGE_CC} data_commands.cc ${NAVCHAT_MANIFEST_CC})
 add_library(navchat::clients ALIAS navchat_clients)
 target_link_libraries(navchat_clients PUBLIC navchat::engine navchat::rpc navchat::proto absl::statusor absl::time
   PRIVATE ${OpenCV_LIBS} nlohmann_json::nlohmann_json CLI11::CLI11 PkgConfig::httplib OpenSSL::Crypto)
