@@ -1,5 +1,6 @@
 #include "engine/aggregate.h"
 
+#include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "engine/convert.h"
 #include "simulator/bleu.h"
@@ -40,8 +41,22 @@ std::vector<double> GpAfterEachQuestion(const v1::GameRecord& r) {
   return out;
 }
 
+absl::StatusOr<sim::NdhItem> NdhItemOf(const std::string& inst_idx, const v1::Score& score, sim::GoalKind goal) {
+  sim::ItemScore s;
+  s.inst_idx = inst_idx;
+  s.goal_progress = score.goal_progress();
+  s.path_length = score.path_length();
+  for (const v1::PathGoalScore& p : score.path_goals()) {
+    absl::StatusOr<sim::GoalKind> kind = sim::ParseGoalKind(p.goal());
+    if (!kind.ok()) return absl::InvalidArgumentError(absl::StrCat("inst_idx ", inst_idx, ": score.path_goals: ", kind.status().message()));
+    s.path_goals.push_back({*kind, p.nav_error(), p.oracle_nav_error(), p.shortest_length(), p.spl(), p.success(),
+                            p.oracle_success()});
+  }
+  return sim::NdhItemOf(s, goal);
+}
+
 ConditionSummary Aggregate(v1::HistoryCondition history, const std::vector<v1::Episode>& episodes,
-                           const std::function<const v1::GameRecord*(const v1::Episode&)>& record) {
+                           const std::function<const v1::GameRecord*(const v1::Episode&)>& record, sim::GoalKind ndh_goal) {
   ConditionSummary c;
   c.history = history;
   std::vector<std::vector<std::string>> hyp_q, hyp_a;
@@ -55,6 +70,8 @@ ConditionSummary Aggregate(v1::HistoryCondition history, const std::vector<v1::E
       ++c.failed;
       continue;
     }
+    const bool ndh = r->options().task() == v1::TASK_NDH;
+    c.ndh = c.ndh || ndh;
     c.stop_rate += r->end_reason() == "stopped" ? 1 : 0;
     c.mean_actions += r->actions_size();
     if (r->has_score()) {
@@ -70,7 +87,12 @@ ConditionSummary Aggregate(v1::HistoryCondition history, const std::vector<v1::E
         gp_sum[k] += curve[k];
         ++gp_count[k];
       }
+      if (ndh) {
+        absl::StatusOr<sim::NdhItem> item = NdhItemOf(ep.episode_id(), s, ndh_goal);
+        if (item.ok()) c.ndh_items.push_back(*std::move(item));
+      }
     }
+    if (ndh) continue;  // the dialogue was the human's: nothing to compare with it
     const std::string hq = Reference(ep, true), ha = Reference(ep, false);
     if (!hq.empty()) {
       hyp_q.push_back(sim::SplitSentence(Joined(*r, true)));
@@ -94,6 +116,7 @@ ConditionSummary Aggregate(v1::HistoryCondition history, const std::vector<v1::E
   if (!hyp_q.empty()) c.bleu_questions = sim::CorpusBleu(hyp_q, ref_q).bleu;
   if (!hyp_a.empty()) c.bleu_answers = sim::CorpusBleu(hyp_a, ref_a).bleu;
   for (size_t k = 0; k < gp_sum.size(); ++k) c.gp_per_question.push_back(gp_sum[k] / gp_count[k]);
+  c.ndh_summary = sim::SummarizeNdh(c.ndh_items);
   return c;
 }
 

@@ -8,7 +8,9 @@
 #include <string>
 #include <vector>
 
+#include "absl/status/statusor.h"
 #include "navchat/v1/agents.pb.h"
+#include "simulator/metrics.h"
 
 namespace navchat::engine {
 
@@ -19,7 +21,16 @@ struct ConditionSummary {
   double stop_rate = 0, mean_actions = 0;         // over the played games: how many the navigator stopped
   double bleu_questions = -1, bleu_answers = -1;  // -1: no reference dialogue to compare with
   std::vector<double> gp_per_question;            // mean GP after question k (games that asked k)
+  // NDH games (options.task): the leaderboard's figures of each scored instance (in split order) and
+  // their means; BLEU stays -1 (NDH asks nothing).
+  bool ndh = false;
+  std::vector<sim::NdhItem> ndh_items;
+  sim::NdhSummary ndh_summary;
 };
+
+// An NDH game's leaderboard figures from its score (goal progress, path length and the path goals);
+// FailedPrecondition naming the instance when the score has no path goals.
+absl::StatusOr<sim::NdhItem> NdhItemOf(const std::string& inst_idx, const v1::Score& score, sim::GoalKind goal);
 
 // GP after each question of a scored game: after question k, the GP where question k+1 was asked
 // (its nav_idx); after the last, the final GP. Empty without a score.
@@ -28,8 +39,11 @@ std::vector<double> GpAfterEachQuestion(const v1::GameRecord& record);
 // The figures of one condition over `episodes` (in split order); `record` gives the episode's finished
 // game or nullptr (a failed or missing game). BLEU compares each game's questions and answers with the
 // episode's `history` where it has one.
+// NDH games' success, errors and SPL are measured against `ndh_goal` (planner_path, player_path or
+// trusted_path).
 ConditionSummary Aggregate(v1::HistoryCondition history, const std::vector<v1::Episode>& episodes,
-                           const std::function<const v1::GameRecord*(const v1::Episode&)>& record);
+                           const std::function<const v1::GameRecord*(const v1::Episode&)>& record,
+                           sim::GoalKind ndh_goal = sim::GoalKind::kPlannerPathEnd);
 
 }  // namespace navchat::engine
 

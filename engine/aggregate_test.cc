@@ -98,5 +98,49 @@ TEST(AggregatorTest, BleuComparesWithTheEpisodesDialogue) {
   EXPECT_LE(c.bleu_answers, 1.0);
 }
 
+TEST(AggregatorTest, NdhGamesGiveTheLeaderboardFiguresFromTheirPathGoalsAndNoBleu) {
+  std::vector<v1::Episode> episodes = {Episode("7", true), Episode("8", true)};
+  std::map<std::string, v1::GameRecord> records;
+  for (const auto& [id, gp, planner_error, player_error] :
+       {std::tuple{"7", 4.0, 2.0, 6.0}, std::tuple{"8", -1.0, 5.0, 1.0}}) {
+    v1::GameRecord r = Game({}, {0, gp}, gp, gp, false, 0);
+    r.mutable_options()->set_task(v1::TASK_NDH);
+    r.mutable_score()->set_path_length(4);
+    for (const auto& [goal, error] : {std::pair{"planner_path", planner_error}, std::pair{"player_path", player_error},
+                                      std::pair{"trusted_path", player_error}}) {
+      v1::PathGoalScore* p = r.mutable_score()->add_path_goals();
+      p->set_goal(goal);
+      p->set_nav_error(error);
+      p->set_oracle_nav_error(error);
+      p->set_success(error < 3);
+      p->set_oracle_success(error < 3);
+      p->set_spl(error < 3 ? 0.5 : 0);
+      p->set_shortest_length(6);
+    }
+    records[id] = r;
+  }
+  auto find = [&](const v1::Episode& ep) { return &records.at(ep.episode_id()); };
+  ConditionSummary c = Aggregate(v1::HISTORY_ALL, episodes, find);  // against planner_path by default
+  EXPECT_TRUE(c.ndh);
+  EXPECT_DOUBLE_EQ(c.bleu_questions, -1);  // the dialogue was the people's own
+  EXPECT_DOUBLE_EQ(c.bleu_answers, -1);
+  ASSERT_EQ(c.ndh_items.size(), 2u);
+  EXPECT_EQ(c.ndh_items[0].inst_idx, "7");
+  EXPECT_DOUBLE_EQ(c.ndh_summary.dist_to_end_reduction, 1.5);
+  EXPECT_DOUBLE_EQ(c.ndh_summary.nav_error, 3.5);
+  EXPECT_DOUBLE_EQ(c.ndh_summary.success_rate, 0.5);
+  EXPECT_DOUBLE_EQ(c.ndh_summary.oracle_path_success_rate, 0.5);
+  EXPECT_DOUBLE_EQ(c.ndh_summary.spl, 0.25);
+  EXPECT_DOUBLE_EQ(c.ndh_summary.length, 4);
+  c = Aggregate(v1::HISTORY_ALL, episodes, find, sim::GoalKind::kPlayerPathEnd);
+  EXPECT_DOUBLE_EQ(c.ndh_summary.nav_error, 3.5);
+  EXPECT_TRUE(c.ndh_items[1].success);
+  EXPECT_FALSE(c.ndh_items[0].success);
+  EXPECT_TRUE(c.ndh_items[0].oracle_path_success);  // against planner_path[-1] whatever the goal
+  records["8"].mutable_score()->clear_path_goals();  // a score without them is no NDH figure
+  EXPECT_EQ(NdhItemOf("8", records["8"].score(), sim::GoalKind::kPlannerPathEnd).status().code(),
+            absl::StatusCode::kFailedPrecondition);
+}
+
 }  // namespace
 }  // namespace navchat::engine

@@ -12,6 +12,7 @@
 #include "absl/strings/str_cat.h"
 #include "rpc/status.h"
 #include "absl/time/clock.h"
+#include "engine/convert.h"
 #include "engine/options.h"
 #include "simulator/splitmix.h"
 
@@ -80,8 +81,20 @@ class GameEngine::Game {
     record_.set_scan(episode_.scan());
     record_.set_target(episode_.target());
     *record_.mutable_options() = o_;
+    // NDH: the instance's human dialogue is the game's, fixed; no question is asked, so no guide may
+    // read the session's planner view.
+    const bool ndh = o_.task() == v1::TASK_NDH;
+    if (ndh) {
+      absl::StatusOr<std::vector<Turn>> turns = ParseTurns(episode_.history());
+      if (!turns.ok()) {
+        return absl::InvalidArgumentError(absl::StrCat("episode ", episode_.episode_id(), ": history: ", turns.status().message()));
+      }
+      dialogue_ = *std::move(turns);
+      for (Turn& t : dialogue_) t.nav_idx = 0;  // said before the start
+    }
+    const std::string guide = ndh ? "" : e_->ports_.guide_name;
     absl::StatusOr<v1::Observation> started =
-        Sim("StartSession", [&] { return e_->ports_.simulator->Start(episode_.episode_id(), e_->ports_.guide_name, o_.run_id()); });
+        Sim("StartSession", [&] { return e_->ports_.simulator->Start(episode_.episode_id(), guide, o_.run_id()); });
     if (!started.ok()) return started.status();
     session_ = started->session_id();
     *record_.add_trajectory() = *started;
@@ -487,6 +500,9 @@ absl::StatusOr<v1::GameRecord> GameEngine::Play(const v1::Episode& episode, cons
                                                 SimulatorPort* scorer) const {
   absl::StatusOr<v1::GameOptions> o = NormalizeGameOptions(options);
   if (!o.ok()) return o.status();
+  if (ports_.guide == nullptr && o->task() != v1::TASK_NDH) {
+    return absl::FailedPreconditionError("no guide: only the NDH task (options.task) plays without one");
+  }
   if (o->rule() == v1::BRANCH_RULE_PROGRESS && o->branches() * o->branches() * o->rollouts() > 1 && scorer == nullptr) {
     return absl::FailedPreconditionError("options.rule: progress needs an evaluator's scores (no scorer given)");
   }
@@ -506,7 +522,13 @@ absl::StatusOr<v1::CoordinatorInfo> GameEngine::Describe() const {
   // Asked without the lock held: two games may both ask once; the answers are the same.
   absl::StatusOr<v1::AgentInfo> nav = ports_.navigator->Describe();
   if (!nav.ok()) return rpc::Annotate(nav.status(), "navigator Describe");
-  absl::StatusOr<v1::AgentInfo> guide = ports_.guide->Describe();
+  absl::StatusOr<v1::AgentInfo> guide = v1::AgentInfo();
+  if (ports_.guide != nullptr) {
+    guide = ports_.guide->Describe();
+  } else {  // an NDH-only engine
+    guide->set_kind("guide");
+    guide->set_policy("none");
+  }
   if (!guide.ok()) return rpc::Annotate(guide.status(), "guide Describe");
   v1::CoordinatorInfo info;
   *info.mutable_navigator() = *nav;

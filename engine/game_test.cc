@@ -526,6 +526,72 @@ TEST(GameEngineTest, AMalformedOrThrowingNavigatorFailsItsGameNotTheEngine) {
   EXPECT_EQ(t.core->num_sessions(), 0);
 }
 
+// NDH: the instance's human dialogue, fixed, under the condition asked; no question, no guide call.
+TEST(GameEngineTest, NdhHandsTheNavigatorTheInstancesDialogueAndNeverAsks) {
+  std::shared_ptr<server::SimulatorCore> core = SampleCore();
+  std::vector<absl::StatusCode> guide_reads;
+  Table t;  // its executor and guide
+  LocalSimulator sim(core, {"nav", server::Role::kNavigator});
+  LocalSimulator scorer(core, {"eval", server::Role::kEvaluator});
+  FakeNavigator navigator(&sim, [&](const RolloutRequest& r, int k, const v1::Observation& o) -> Step {
+    guide_reads.push_back(core->Planner({"guide", server::Role::kGuide}, r.session, 5).status().code());
+    if (o.steps() >= 6) return {v1::ACTION_STOP, -0.1};
+    return Wander(RolloutRequest{}, k, o);
+  });
+  GameEngine engine({&sim, &navigator, &t.guide, "guide"}, &t.executor);
+  v1::Episode ep = FirstEpisode(*core);
+  const std::vector<std::pair<std::string, std::string>> turns = {
+      {"navigator", "is the plant upstairs?"}, {"guide", "no, go through the door"},
+      {"navigator", "this one?"}, {"guide", "yes, then left"}};
+  for (const auto& [who, text] : turns) {
+    v1::DialogTurn* d = ep.add_history();
+    d->set_speaker(who);
+    d->set_message(text);
+    d->set_nav_idx(3);
+  }
+  v1::GameOptions o;
+  o.set_task(v1::TASK_NDH);
+  o.set_history(v1::HISTORY_LAST_QA);
+  auto r = engine.Play(ep, o, &scorer);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->end_reason(), "stopped");
+  EXPECT_EQ(r->actions_size(), 7);
+  EXPECT_EQ(r->exchanges_size(), 0);
+  EXPECT_EQ(r->options().max_exchanges(), 0);
+  EXPECT_EQ(r->options().task(), v1::TASK_NDH);
+  EXPECT_TRUE(navigator.asks.empty());
+  EXPECT_TRUE(t.guide.answers.empty());
+  EXPECT_TRUE(r->has_score());
+  ASSERT_FALSE(navigator.rollouts.empty());
+  EXPECT_EQ(navigator.rollouts[0].max_actions, 80);  // no question to stop at
+  for (const RolloutRequest& q : navigator.rollouts) {
+    EXPECT_EQ(q.history, v1::HISTORY_LAST_QA);
+    EXPECT_EQ(q.questions_left, 0);
+    ASSERT_EQ(q.dialogue.size(), 4u);  // the condition picks what is read of the whole dialogue
+    for (size_t i = 0; i < turns.size(); ++i) {
+      EXPECT_EQ(q.dialogue[i].speaker, i % 2 == 0 ? Speaker::kNavigator : Speaker::kGuide);
+      EXPECT_EQ(q.dialogue[i].text, turns[i].second);
+      EXPECT_EQ(q.dialogue[i].nav_idx, 0);  // said before the start
+    }
+  }
+  EXPECT_THAT(guide_reads, Each(absl::StatusCode::kPermissionDenied));
+  EXPECT_EQ(guide_reads.size(), 7u);
+
+  // An engine with no guide at all plays NDH, and nothing else.
+  GameEngine ndh_only({&sim, &navigator, nullptr, "guide"}, &t.executor);
+  auto alone = ndh_only.Play(ep, o, &scorer);
+  ASSERT_TRUE(alone.ok()) << alone.status();
+  EXPECT_EQ(alone->agents().guide().policy(), "none");
+  EXPECT_EQ(alone->actions_size(), 7);
+  EXPECT_THAT(ndh_only.Play(ep, v1::GameOptions(), &scorer).status().message(), HasSubstr("no guide"));
+  // There is no question to branch at.
+  o.set_branches(3);
+  EXPECT_THAT(engine.Play(ep, o, &scorer).status().message(), HasSubstr("options.branches: 3, the NDH task asks no questions"));
+  o.set_branches(1);
+  ep.mutable_history(1)->set_speaker("ghost");
+  EXPECT_THAT(engine.Play(ep, o, &scorer).status().message(), HasSubstr("history: dialogue[1].speaker"));
+}
+
 TEST(GameEngineTest, OptionsOutOfRangeAreRefusedNamingTheField) {
   Table t;
   v1::GameOptions o;

@@ -40,8 +40,27 @@ absl::StatusOr<v1::GameOptions> NormalizeGameOptions(const v1::GameOptions& in) 
   if (!v1::HistoryCondition_IsValid(o.history())) {
     return absl::InvalidArgumentError(absl::StrCat("options.history: ", o.history(), " is not a condition"));
   }
+  if (!v1::Task_IsValid(o.task())) return absl::InvalidArgumentError(absl::StrCat("options.task: ", o.task(), " is not a task"));
+  if (o.task() == v1::TASK_NDH) {
+    // NDH hands the navigator the instance's human dialogue and never asks: there is no question to
+    // branch at.
+    if (o.branches() != 1 || o.rollouts() != 1) {
+      return absl::InvalidArgumentError(absl::StrCat("options.", o.branches() != 1 ? "branches: " : "rollouts: ",
+                                                     o.branches() != 1 ? o.branches() : o.rollouts(),
+                                                     ", the NDH task asks no questions (1)"));
+    }
+    o.set_max_exchanges(0);
+  }
   return o;
 }
+
+absl::StatusOr<v1::Task> ParseTask(absl::string_view name) {
+  if (name == "game") return v1::TASK_UNSPECIFIED;
+  if (name == "ndh") return v1::TASK_NDH;
+  return absl::InvalidArgumentError(absl::StrCat("task '", name, "': expected game or ndh"));
+}
+
+std::string TaskName(v1::Task task) { return task == v1::TASK_NDH ? "ndh" : "game"; }
 
 absl::StatusOr<v1::HistoryCondition> ParseHistoryCondition(absl::string_view name) {
   if (name == "target") return v1::HISTORY_TARGET;

@@ -41,6 +41,16 @@ void ToProto(const sim::ItemScore& s, v1::Score* out) {
   out->set_path_length(s.path_length);
   for (double g : s.gp_curve) out->add_gp_curve(g);
   for (double g : s.gp_per_point) out->add_gp_per_point(g);
+  for (const sim::PathGoalScore& p : s.path_goals) {
+    v1::PathGoalScore* g = out->add_path_goals();
+    g->set_goal(sim::GoalKindName(p.goal));
+    g->set_nav_error(p.nav_error);
+    g->set_oracle_nav_error(p.oracle_nav_error);
+    g->set_success(p.success);
+    g->set_oracle_success(p.oracle_success);
+    g->set_spl(p.spl);
+    g->set_shortest_length(p.shortest_length);
+  }
 }
 
 void ToProto(const std::string& session_id, const PlannerResult& planner, v1::PlannerViewResponse* out) {

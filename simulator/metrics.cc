@@ -12,6 +12,7 @@
 
 #include "absl/container/flat_hash_map.h"
 #include "absl/status/status.h"
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "nlohmann/json.hpp"
 #include "simulator/json_util.h"
@@ -30,28 +31,67 @@ double GoalDistance(const Scene& scene, const Episode& ep, int v, GoalKind goal)
       return scene.Distance(v, ep.goal.planner_path.back());
     case GoalKind::kPlayerPathEnd:
       return scene.Distance(v, ep.goal.player_path.back());
+    case GoalKind::kTrustedPathEnd:
+      return scene.Distance(v, TrustedPath(ep).back());
   }
   return std::numeric_limits<double>::infinity();
 }
 
+bool HasPath(const Episode& ep, GoalKind goal) {
+  switch (goal) {
+    case GoalKind::kEndViewpoints: return true;
+    case GoalKind::kPlannerPathEnd: return !ep.goal.planner_path.empty();
+    case GoalKind::kPlayerPathEnd: return !ep.goal.player_path.empty();
+    case GoalKind::kTrustedPathEnd: return !TrustedPath(ep).empty();
+  }
+  return false;
+}
+
+// Success within 3 m, and SPL: shortest / max(walked, shortest); a goal at the start is reached only by
+// not moving (tasks/NDH/eval.py).
+double Spl(bool success, double walked, double shortest) {
+  if (!success) return 0;
+  const double denom = std::max(walked, shortest);
+  return denom > 0 ? shortest / denom : 1.0;
+}
+
 }  // namespace
+
+const std::vector<int>& TrustedPath(const Episode& ep) {
+  static const std::vector<int> kNone;
+  const std::vector<int>& planner = ep.goal.planner_path;
+  const std::vector<int>& player = ep.goal.player_path;
+  if (planner.empty() || player.empty()) return kNone;
+  return std::find(player.begin() + 1, player.end(), planner.back()) != player.end() ? player : planner;
+}
+
+std::string GoalKindName(GoalKind goal) {
+  switch (goal) {
+    case GoalKind::kEndViewpoints: return "end_panos";
+    case GoalKind::kPlannerPathEnd: return "planner_path";
+    case GoalKind::kPlayerPathEnd: return "player_path";
+    case GoalKind::kTrustedPathEnd: return "trusted_path";
+  }
+  return "?";
+}
 
 absl::StatusOr<GoalKind> ParseGoalKind(absl::string_view name) {
   if (name == "end_panos") return GoalKind::kEndViewpoints;
   if (name == "planner_path") return GoalKind::kPlannerPathEnd;
   if (name == "player_path") return GoalKind::kPlayerPathEnd;
+  if (name == "trusted_path") return GoalKind::kTrustedPathEnd;
   return absl::InvalidArgumentError(
-      absl::StrCat("goal '", name, "': expected end_panos, planner_path or player_path"));
+      absl::StrCat("goal '", name, "': expected end_panos, planner_path, player_path or trusted_path"));
 }
 
 absl::StatusOr<ItemScore> ScoreTrajectory(const Scene& scene, const Episode& ep, std::span<const int> traj,
                                           GoalKind goal) {
   const std::string& id = ep.view.id;
   if (traj.empty()) return absl::InvalidArgumentError(absl::StrCat("inst_idx ", id, ": empty trajectory"));
-  if ((goal == GoalKind::kPlannerPathEnd && ep.goal.planner_path.empty()) ||
-      (goal == GoalKind::kPlayerPathEnd && ep.goal.player_path.empty())) {
+  if (!HasPath(ep, goal)) {
     return absl::FailedPreconditionError(absl::StrCat("inst_idx ", id, ": the episode has no ",
-                                                      goal == GoalKind::kPlannerPathEnd ? "planner_path" : "player_path",
+                                                      goal == GoalKind::kPlayerPathEnd ? "player_path" : "planner_path",
+                                                      goal == GoalKind::kTrustedPathEnd ? " and player_path" : "",
                                                       " to measure success against"));
   }
   const int start = ep.view.start_viewpoint;
@@ -102,11 +142,111 @@ absl::StatusOr<ItemScore> ScoreTrajectory(const Scene& scene, const Episode& ep,
   s.nav_error = GoalDistance(scene, ep, final_vp, goal);
   s.success = s.nav_error < kSuccessRadius;
   s.oracle_success = s.oracle_nav_error < kSuccessRadius;
-  if (s.success) {
-    const double denom = std::max(s.path_length, s.shortest_length);
-    s.spl = denom > 0 ? s.shortest_length / denom : 1.0;
+  s.spl = Spl(s.success, s.path_length, s.shortest_length);
+  if (ep.view.kind == EpisodeKind::kNdh && !ep.goal.planner_path.empty() && !ep.goal.player_path.empty()) {
+    for (GoalKind g : {GoalKind::kPlannerPathEnd, GoalKind::kPlayerPathEnd, GoalKind::kTrustedPathEnd}) {
+      PathGoalScore p;
+      p.goal = g;
+      p.shortest_length = GoalDistance(scene, ep, start, g);
+      p.nav_error = GoalDistance(scene, ep, final_vp, g);
+      p.oracle_nav_error = std::numeric_limits<double>::infinity();
+      for (int v : traj) p.oracle_nav_error = std::min(p.oracle_nav_error, GoalDistance(scene, ep, v, g));
+      p.success = p.nav_error < kSuccessRadius;
+      p.oracle_success = p.oracle_nav_error < kSuccessRadius;
+      p.spl = Spl(p.success, s.path_length, p.shortest_length);
+      s.path_goals.push_back(p);
+    }
   }
   return s;
+}
+
+absl::StatusOr<NdhItem> NdhItemOf(const ItemScore& s, GoalKind goal) {
+  if (goal == GoalKind::kEndViewpoints) {
+    return absl::InvalidArgumentError("NDH success is measured against planner_path, player_path or trusted_path");
+  }
+  const PathGoalScore* at = nullptr;
+  const PathGoalScore* planner = nullptr;
+  for (const PathGoalScore& p : s.path_goals) {
+    if (p.goal == goal) at = &p;
+    if (p.goal == GoalKind::kPlannerPathEnd) planner = &p;
+  }
+  if (at == nullptr || planner == nullptr) {
+    return absl::FailedPreconditionError(absl::StrCat("inst_idx ", s.inst_idx, ": no ", GoalKindName(goal),
+                                                      " score (not an NDH instance with planner and player paths)"));
+  }
+  NdhItem n;
+  n.inst_idx = s.inst_idx;
+  n.dist_to_end_reduction = s.goal_progress;
+  n.length = s.path_length;
+  n.nav_error = at->nav_error;
+  n.oracle_error = at->oracle_nav_error;
+  n.shortest_length = at->shortest_length;
+  n.success = at->success;
+  n.oracle_success = at->oracle_success;
+  n.spl = at->spl;
+  n.oracle_path_success = planner->oracle_success;
+  return n;
+}
+
+NdhSummary SummarizeNdh(std::span<const NdhItem> items) {
+  NdhSummary m;
+  m.instances = static_cast<int>(items.size());
+  if (items.empty()) return m;
+  for (const NdhItem& s : items) {
+    m.length += s.length;
+    m.nav_error += s.nav_error;
+    m.oracle_error += s.oracle_error;
+    m.success_rate += s.success;
+    m.oracle_success_rate += s.oracle_success;
+    m.oracle_path_success_rate += s.oracle_path_success;
+    m.spl += s.spl;
+    m.dist_to_end_reduction += s.dist_to_end_reduction;
+  }
+  const double n = static_cast<double>(items.size());
+  for (double* v : {&m.length, &m.nav_error, &m.oracle_error, &m.success_rate, &m.oracle_success_rate,
+                    &m.oracle_path_success_rate, &m.spl, &m.dist_to_end_reduction}) {
+    *v /= n;
+  }
+  return m;
+}
+
+namespace {
+nlohmann::json IdJson(const std::string& id, bool numeric) {
+  int64_t n;
+  if (numeric && !id.empty() && id.size() < 18 && std::all_of(id.begin(), id.end(), [](char c) { return c >= '0' && c <= '9'; }) &&
+      absl::SimpleAtoi(id, &n)) {
+    return n;
+  }
+  return id;
+}
+}  // namespace
+
+std::string NdhScoresJson(GoalKind goal, std::span<const NdhItem> items) {
+  const NdhSummary m = SummarizeNdh(items);
+  nlohmann::json rows = nlohmann::json::array();
+  for (const NdhItem& s : items) {
+    rows.push_back({{"inst_idx", IdJson(s.inst_idx, true)},
+                    {"dist_to_end_reduction", s.dist_to_end_reduction},
+                    {"nav_error", s.nav_error},
+                    {"oracle_error", s.oracle_error},
+                    {"success", s.success},
+                    {"oracle_success", s.oracle_success},
+                    {"oracle_path_success", s.oracle_path_success},
+                    {"spl", s.spl},
+                    {"length", s.length},
+                    {"shortest_path_length", s.shortest_length}});
+  }
+  // The summary's keys are eval.py's score_summary's, "oracle error" added.
+  nlohmann::json summary = {{"instances", m.instances},
+                            {"dist_to_end_reduction", m.dist_to_end_reduction},
+                            {"nav_error", m.nav_error},
+                            {"oracle_error", m.oracle_error},
+                            {"success_rate", m.success_rate},
+                            {"oracle success_rate", m.oracle_success_rate},
+                            {"oracle path_success_rate", m.oracle_path_success_rate},
+                            {"spl", m.spl},
+                            {"length", m.length}};
+  return nlohmann::json{{"goal", GoalKindName(goal)}, {"summary", summary}, {"items", rows}}.dump(1) + "\n";
 }
 
 Summary Summarize(std::span<const ItemScore> items) {
@@ -181,12 +321,12 @@ absl::StatusOr<std::vector<ResultEntry>> ReadResults(const std::string& path) {
   return ParseResults(text, path);
 }
 
-std::string ResultsToJson(std::span<const ResultEntry> results) {
+std::string ResultsToJson(std::span<const ResultEntry> results, bool numeric_ids) {
   nlohmann::json out = nlohmann::json::array();
   for (const ResultEntry& r : results) {
     nlohmann::json traj = nlohmann::json::array();
     for (const TrajectoryPoint& p : r.trajectory) traj.push_back({p.viewpoint, p.heading, p.elevation});
-    out.push_back({{"inst_idx", r.inst_idx}, {"trajectory", std::move(traj)}});
+    out.push_back({{"inst_idx", IdJson(r.inst_idx, numeric_ids)}, {"trajectory", std::move(traj)}});
   }
   return out.dump();
 }
@@ -214,8 +354,8 @@ absl::Status WriteFileAtomically(const std::string& path, absl::string_view cont
   return absl::OkStatus();
 }
 
-absl::Status WriteResults(const std::string& path, std::span<const ResultEntry> results) {
-  return WriteFileAtomically(path, ResultsToJson(results));
+absl::Status WriteResults(const std::string& path, std::span<const ResultEntry> results, bool numeric_ids) {
+  return WriteFileAtomically(path, ResultsToJson(results, numeric_ids));
 }
 
 ScoreReport ScoreResults(const World& world, std::span<const Episode> episodes, std::span<const ResultEntry> results,

@@ -127,6 +127,97 @@ TEST_F(MetricsTest, ResultsFileRoundTripsAndIsWrittenWhole) {
   EXPECT_EQ((*numeric)[0].inst_idx, "3");
 }
 
+// NDH's figures by hand on the line (tasks/NDH/eval.py's definitions): planner a..d, human a..f.
+TEST_F(MetricsTest, NdhPathGoalsByHand) {
+  std::vector<int> traj = {0, 0, 1, 2, 2};  // a a b c c: 4 m walked, ends at c
+  auto s = ScoreTrajectory(*scene_, ep_, traj, GoalKind::kEndViewpoints);
+  ASSERT_TRUE(s.ok()) << s.status();
+  ASSERT_EQ(s->path_goals.size(), 3u);
+  // planner_path[-1] = d: 2 m from c, success; shortest 6 m, walked 4: SPL 6 / max(4, 6) = 1.
+  auto planner = NdhItemOf(*s, GoalKind::kPlannerPathEnd);
+  ASSERT_TRUE(planner.ok()) << planner.status();
+  EXPECT_DOUBLE_EQ(planner->dist_to_end_reduction, 4.0);  // 6 m to {d, e} at a, 2 m at c
+  EXPECT_DOUBLE_EQ(planner->nav_error, 2.0);
+  EXPECT_DOUBLE_EQ(planner->oracle_error, 2.0);
+  EXPECT_DOUBLE_EQ(planner->shortest_length, 6.0);
+  EXPECT_DOUBLE_EQ(planner->length, 4.0);
+  EXPECT_TRUE(planner->success);
+  EXPECT_TRUE(planner->oracle_path_success);
+  EXPECT_DOUBLE_EQ(planner->spl, 1.0);
+  // player_path[-1] = f: c-d-e-f is 6 m, a failure; shortest a..f 10 m.
+  auto player = NdhItemOf(*s, GoalKind::kPlayerPathEnd);
+  ASSERT_TRUE(player.ok());
+  EXPECT_DOUBLE_EQ(player->nav_error, 6.0);
+  EXPECT_DOUBLE_EQ(player->oracle_error, 6.0);
+  EXPECT_DOUBLE_EQ(player->shortest_length, 10.0);
+  EXPECT_FALSE(player->success);
+  EXPECT_FALSE(player->oracle_success);
+  EXPECT_TRUE(player->oracle_path_success);  // against planner_path[-1] whatever the goal
+  EXPECT_DOUBLE_EQ(player->spl, 0.0);
+  // The human passed d (planner_path[-1]) after the start: the trusted path is the human's.
+  EXPECT_EQ(&TrustedPath(ep_), &ep_.goal.player_path);
+  auto trusted = NdhItemOf(*s, GoalKind::kTrustedPathEnd);
+  ASSERT_TRUE(trusted.ok());
+  EXPECT_DOUBLE_EQ(trusted->nav_error, 6.0);
+  // A human who stopped at c never reached d: the trusted path is the planner's.
+  Episode short_human = ep_;
+  short_human.goal.player_path = {0, 1, 2};
+  EXPECT_EQ(TrustedPath(short_human), short_human.goal.planner_path);
+  s = ScoreTrajectory(*scene_, short_human, traj, GoalKind::kEndViewpoints);
+  trusted = NdhItemOf(*s, GoalKind::kTrustedPathEnd);
+  ASSERT_TRUE(trusted.ok());
+  EXPECT_DOUBLE_EQ(trusted->nav_error, 2.0);
+  EXPECT_TRUE(trusted->success);
+  EXPECT_EQ(NdhItemOf(*s, GoalKind::kEndViewpoints).status().code(), absl::StatusCode::kInvalidArgument);
+  // Not an NDH instance (no human path): no path goals, and NdhItemOf says so.
+  Episode game = ep_;
+  game.goal.player_path.clear();
+  s = ScoreTrajectory(*scene_, game, traj, GoalKind::kEndViewpoints);
+  EXPECT_TRUE(s->path_goals.empty());
+  EXPECT_THAT(NdhItemOf(*s, GoalKind::kPlannerPathEnd).status().message(), HasSubstr("inst_idx 1: no planner_path score"));
+}
+
+TEST_F(MetricsTest, NdhSplWithTheGoalAtTheStartCountsOnlyStayingPut) {
+  Episode ep = ep_;
+  ep.goal.planner_path = {0};  // the plan is not to move
+  std::vector<int> turned = {0, 0};
+  auto s = ScoreTrajectory(*scene_, ep, turned, GoalKind::kEndViewpoints);
+  ASSERT_TRUE(s.ok());
+  EXPECT_DOUBLE_EQ(NdhItemOf(*s, GoalKind::kPlannerPathEnd)->spl, 1.0);
+  std::vector<int> there_and_back = {0, 1, 0};
+  s = ScoreTrajectory(*scene_, ep, there_and_back, GoalKind::kEndViewpoints);
+  auto item = NdhItemOf(*s, GoalKind::kPlannerPathEnd);
+  EXPECT_TRUE(item->success);
+  EXPECT_DOUBLE_EQ(item->spl, 0.0);
+}
+
+TEST_F(MetricsTest, NdhScoresFileHasTheLeaderboardKeysAndIntegerIds) {
+  std::vector<NdhItem> items(2);
+  items[0].inst_idx = "7";
+  items[0].dist_to_end_reduction = 4;
+  items[0].success = true;
+  items[0].spl = 0.5;
+  items[1].inst_idx = "8";
+  items[1].dist_to_end_reduction = 1;
+  items[1].oracle_path_success = true;
+  const NdhSummary m = SummarizeNdh(items);
+  EXPECT_EQ(m.instances, 2);
+  EXPECT_DOUBLE_EQ(m.dist_to_end_reduction, 2.5);
+  EXPECT_DOUBLE_EQ(m.success_rate, 0.5);
+  EXPECT_DOUBLE_EQ(m.spl, 0.25);
+  EXPECT_DOUBLE_EQ(m.oracle_path_success_rate, 0.5);
+  const std::string text = NdhScoresJson(GoalKind::kPlannerPathEnd, items);
+  EXPECT_THAT(text, HasSubstr("\"oracle success_rate\""));
+  EXPECT_THAT(text, HasSubstr("\"oracle path_success_rate\""));
+  EXPECT_THAT(text, HasSubstr("\"goal\": \"planner_path\""));
+  EXPECT_THAT(text, HasSubstr("\"inst_idx\": 7,"));
+  // A submission names instances by the NDH file's integers; games keep their string ids.
+  std::vector<ResultEntry> results = {{"12", {{"a", 0.5, 0.0}}}, {"x1", {{"a", 0, 0}}}};
+  EXPECT_THAT(ResultsToJson(results, true), HasSubstr("\"inst_idx\":12,"));
+  EXPECT_THAT(ResultsToJson(results, true), HasSubstr("\"inst_idx\":\"x1\""));
+  EXPECT_THAT(ResultsToJson(results), HasSubstr("\"inst_idx\":\"12\""));
+}
+
 TEST_F(MetricsTest, PlannerTakesFewestNodesThenFirstInList) {
   // From a: e has 5 nodes, d has 4: d wins though e is listed first.
   EXPECT_EQ(PlannerEnd(*scene_, 0, ep_.goal.end_viewpoints), 3);
