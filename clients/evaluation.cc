@@ -143,9 +143,20 @@ json SummaryJson(const EvalSummary& s) {
                           {"bleu_questions", c.bleu_questions < 0 ? json() : json(c.bleu_questions)},
                           {"bleu_answers", c.bleu_answers < 0 ? json() : json(c.bleu_answers)},
                           {"gp_per_question", c.gp_per_question}});
+    if (c.ndh) {
+      const sim::NdhSummary& m = c.ndh_summary;
+      conditions.back()["ndh"] = {{"instances", m.instances}, {"dist_to_end_reduction", m.dist_to_end_reduction},
+                                  {"nav_error", m.nav_error}, {"oracle_error", m.oracle_error},
+                                  {"success_rate", m.success_rate}, {"oracle success_rate", m.oracle_success_rate},
+                                  {"oracle path_success_rate", m.oracle_path_success_rate}, {"spl", m.spl},
+                                  {"length", m.length}};
+    }
   }
-  return {{"split", s.split},        {"branches", s.branches}, {"game_options", OptionsJson(s.game)},
-          {"navigator", s.navigator}, {"guide", s.guide},       {"conditions", conditions}};
+  json out = {{"split", s.split},        {"branches", s.branches}, {"game_options", OptionsJson(s.game)},
+              {"navigator", s.navigator}, {"guide", s.guide},       {"conditions", conditions},
+              {"task", engine::TaskName(s.game.task())}};
+  if (s.game.task() == v1::TASK_NDH) out["ndh_goal"] = sim::GoalKindName(s.ndh_goal);
+  return out;
 }
 
 using GamesByKey = absl::flat_hash_map<std::string, v1::GameRecord>;
@@ -161,10 +172,14 @@ json ProtoJson(const google::protobuf::Message& m) {
 // A condition's figures (the engine's aggregator) and its files, over `episodes` in split order.
 absl::StatusOr<ConditionSummary> WriteCondition(v1::HistoryCondition h, const std::vector<v1::Episode>& episodes,
                                                 const GamesByKey& done, const std::string& out_dir, EvalSummary* summary) {
-  ConditionSummary c = engine::Aggregate(h, episodes, [&](const v1::Episode& ep) -> const v1::GameRecord* {
-    auto it = done.find(Key(h, ep.episode_id()));
-    return it == done.end() ? nullptr : &it->second;
-  });
+  ConditionSummary c = engine::Aggregate(
+      h, episodes,
+      [&](const v1::Episode& ep) -> const v1::GameRecord* {
+        auto it = done.find(Key(h, ep.episode_id()));
+        return it == done.end() ? nullptr : &it->second;
+      },
+      summary->ndh_goal);
+  const bool ndh = summary->game.task() == v1::TASK_NDH;
   std::vector<sim::ResultEntry> results;
   std::ostringstream csv;
   for (const v1::Episode& ep : episodes) {
@@ -185,8 +200,16 @@ absl::StatusOr<ConditionSummary> WriteCondition(v1::HistoryCondition h, const st
     }
   }
   const std::string name = HistoryConditionName(h);
-  if (absl::Status st = sim::WriteResults(absl::StrCat(out_dir, "/results_", name, ".json"), results); !st.ok()) {
+  if (absl::Status st = sim::WriteResults(absl::StrCat(out_dir, "/results_", name, ".json"), results, ndh); !st.ok()) {
     return st;
+  }
+  if (ndh) {
+    if (absl::Status st = sim::WriteFileAtomically(absl::StrCat(out_dir, "/ndh_", name, ".json"),
+                                                   sim::NdhScoresJson(summary->ndh_goal, c.ndh_items));
+        !st.ok()) {
+      return st;
+    }
+    return c;
   }
   if (absl::Status st = sim::WriteFileAtomically(absl::StrCat(out_dir, "/gps_", name, ".csv"),
                                                  absl::StrCat("inst_idx,gp_after_question_1,...,gp_after_the_last (the final GP)\n", csv.str()));
@@ -198,7 +221,9 @@ absl::StatusOr<ConditionSummary> WriteCondition(v1::HistoryCondition h, const st
 
 absl::Status WriteSummary(const EvalSummary& summary, const absl::flat_hash_map<std::string, std::string>& failures,
                           const std::string& out_dir) {
-  if (absl::Status st = WritePlot(out_dir + "/gp_per_question.png", summary); !st.ok()) return st;
+  if (summary.game.task() != v1::TASK_NDH) {
+    if (absl::Status st = WritePlot(out_dir + "/gp_per_question.png", summary); !st.ok()) return st;
+  }
   json s = SummaryJson(summary);
   json failed = json::object();
   for (const auto& [key, why] : failures) failed[key] = why;
@@ -235,6 +260,7 @@ absl::StatusOr<EvalSummary> Evaluate(const std::vector<v1::Episode>& all_episode
 
   EvalSummary summary;
   summary.split = config.split;
+  summary.ndh_goal = config.ndh_goal;
   absl::StatusOr<v1::GameOptions> normalized = engine::NormalizeGameOptions(config.game);
   if (!normalized.ok()) return normalized.status();
   summary.game = *normalized;
@@ -344,6 +370,7 @@ absl::StatusOr<EvalSummary> MergeShards(const std::vector<std::string>& dirs, co
   if (dirs.empty()) return absl::InvalidArgumentError("eval merge: no shard folders");
   std::vector<v1::Episode> episodes;
   json first_shard, first_options;
+  std::string first_ndh_goal;
   std::vector<std::string> seen;
   std::vector<v1::HistoryCondition> histories;
   GamesByKey done;
@@ -362,6 +389,7 @@ absl::StatusOr<EvalSummary> MergeShards(const std::vector<std::string>& dirs, co
     if (seen.empty()) {
       first_shard = shard;
       first_options = s["game_options"];
+      first_ndh_goal = s.value("ndh_goal", "");
       seen.resize(n);
       for (const json& e : shard["episodes"]) {
         v1::Episode ep;
@@ -372,6 +400,9 @@ absl::StatusOr<EvalSummary> MergeShards(const std::vector<std::string>& dirs, co
       }
       summary.split = shard.value("split", "");
       summary.branches = s.value("branches", 1);
+      absl::StatusOr<sim::GoalKind> goal = sim::ParseGoalKind(s.value("ndh_goal", "planner_path"));
+      if (!goal.ok()) return absl::DataLossError(absl::StrCat(dir, "/summary.json: ndh_goal: ", goal.status().message()));
+      summary.ndh_goal = *goal;
       if (!google::protobuf::util::JsonStringToMessage(shard["game"].dump(), &summary.game).ok()) {
         return absl::DataLossError(absl::StrCat(dir, "/shard.json: game: not GameOptions"));
       }
@@ -379,7 +410,7 @@ absl::StatusOr<EvalSummary> MergeShards(const std::vector<std::string>& dirs, co
                shard["episodes"] != first_shard["episodes"] || shard["game"] != first_shard["game"]) {
       return absl::InvalidArgumentError(absl::StrCat(dir, ": shard ", i, "/", n, " is not of the same sharded run as ",
                                                      dirs[0], " (split, shard count or episodes differ)"));
-    } else if (s["game_options"] != first_options) {
+    } else if (s["game_options"] != first_options || s.value("ndh_goal", "") != first_ndh_goal) {
       return absl::InvalidArgumentError(absl::StrCat(dir, ": its game options differ from ", dirs[0], "'s"));
     }
     if (i < 0 || i >= static_cast<int>(seen.size())) return absl::DataLossError(absl::StrCat(dir, "/shard.json: shard ", i, " of ", n));
@@ -428,7 +459,30 @@ absl::StatusOr<EvalSummary> MergeShards(const std::vector<std::string>& dirs, co
   return summary;
 }
 
+namespace {
+// NDH: one row per condition, the leaderboard's figures (goal progress first).
+std::string FormatNdhTable(const EvalSummary& s) {
+  std::ostringstream out;
+  out << "NDH · split " << s.split << " · navigator " << s.navigator << " · success, errors and SPL against "
+      << sim::GoalKindName(s.ndh_goal) << "[-1]\n";
+  out << absl::StrFormat("%-9s %-9s %-8s %-9s %-8s %-8s %-8s %-7s %-9s %-9s\n", "", "GP (m)", "nav err", "oracle err",
+                         "success", "oracle", "SPL", "length", "scored", "failed");
+  for (const ConditionSummary& c : s.conditions) {
+    const sim::NdhSummary& m = c.ndh_summary;
+    const bool have = m.instances > 0;
+    auto cell = [&](double x, double scale = 1) { return have ? Fixed(scale * x) : std::string("-"); };
+    out << absl::StrFormat("%-9s %-9s %-8s %-10s %-8s %-8s %-8s %-7s %-9s %-9s\n", HistoryConditionName(c.history),
+                           cell(m.dist_to_end_reduction), cell(m.nav_error), cell(m.oracle_error),
+                           cell(m.success_rate, 100), cell(m.oracle_success_rate, 100), cell(m.spl, 100),
+                           cell(m.length), absl::StrCat(m.instances, "/", c.games), absl::StrCat(c.failed));
+  }
+  out << "(success, oracle success and SPL in %; oracle path success and per-instance figures in ndh_<condition>.json)\n";
+  return out.str();
+}
+}  // namespace
+
 std::string FormatTable(const EvalSummary& s) {
+  if (s.game.task() == v1::TASK_NDH) return FormatNdhTable(s);
   auto cell = [](double x, bool have) { return have ? Fixed(x) : std::string("-"); };
   const ConditionSummary* by[4] = {nullptr, nullptr, nullptr, nullptr};
   for (const ConditionSummary& c : s.conditions) by[c.history] = &c;

@@ -4,6 +4,9 @@
 // where a killed run stopped), results_<condition>.json (the RMM/CVDN results format), gps_<condition>.csv
 // (GP after each question), gp_per_question.png (Figure 5), summary.json. Scores come from the
 // simulator under the caller's credential; the client never needs the goals.
+// The NDH task (game.task): results_<condition>.json is the CVDN leaderboard's submission (integer
+// inst_idx), ndh_<condition>.json its figures per instance and mean (sim::NdhScoresJson, what navchat
+// score --task ndh reproduces offline); no gps file or plot (NDH asks nothing).
 #ifndef NAVCHAT_CLIENTS_EVALUATION_H_
 #define NAVCHAT_CLIENTS_EVALUATION_H_
 
@@ -16,6 +19,7 @@
 #include "absl/strings/string_view.h"
 #include "engine/aggregate.h"
 #include "navchat/v1/agents.pb.h"
+#include "simulator/metrics.h"
 
 namespace navchat::clients {
 
@@ -35,6 +39,8 @@ struct EvalConfig {
   // each condition's games play in a run of their own, so a hidden split's games can be scored (once
   // each). Unset, or refused for want of the evaluator role: games play in no run.
   std::function<absl::StatusOr<std::string>(const std::string& split, int max_actions)> create_run;
+  // NDH games: what success, errors and SPL are measured against (planner_path, player_path, trusted_path).
+  sim::GoalKind ndh_goal = sim::GoalKind::kPlannerPathEnd;
 };
 
 using engine::ConditionSummary;
@@ -47,6 +53,7 @@ struct EvalSummary {
   std::vector<ConditionSummary> conditions;
   int played = 0;       // games played by this run (not kept from an earlier one)
   double seconds = 0;
+  sim::GoalKind ndh_goal = sim::GoalKind::kPlannerPathEnd;
 };
 
 // Plays one game; an error marks that episode failed (and the evaluation goes on).
@@ -69,7 +76,7 @@ std::string GameLogLine(v1::HistoryCondition history, const std::string& episode
                         const absl::StatusOr<v1::GameRecord>& record);
 
 // The paper's Table 2 layout: GP per conditioning, oracle-stopping GP, BLEU of questions and answers,
-// success, SPL.
+// success, SPL. For the NDH task, the leaderboard's figures, one row per condition.
 std::string FormatTable(const EvalSummary& summary);
 
 }  // namespace navchat::clients

@@ -201,16 +201,60 @@ json ScoreJson(const sim::ItemScore& s) {
           {"gp_curve", s.gp_curve}};
 }
 
+json NdhItemJson(const sim::NdhItem& s) {
+  return {{"inst_idx", s.inst_idx}, {"dist_to_end_reduction", s.dist_to_end_reduction}, {"nav_error", s.nav_error},
+          {"oracle_error", s.oracle_error}, {"success", s.success}, {"oracle_success", s.oracle_success},
+          {"oracle_path_success", s.oracle_path_success}, {"spl", s.spl}, {"length", s.length},
+          {"shortest_path_length", s.shortest_length}};
+}
+
+// navchat score --task ndh: the CVDN leaderboard's NDH figures (tasks/NDH/eval.py), success against
+// `goal`'s last viewpoint; `out`: the file navchat eval --task ndh writes as ndh_<condition>.json.
+int RunScoreNdh(const sim::World& world, const std::vector<sim::Episode>& episodes,
+                const std::vector<sim::ResultEntry>& results, sim::GoalKind goal, const std::string& out) {
+  if (goal == sim::GoalKind::kEndViewpoints) {
+    return Fail(absl::InvalidArgumentError("--task ndh: --goal is planner_path, player_path or trusted_path"));
+  }
+  sim::ScoreReport report = sim::ScoreResults(world, episodes, results, sim::GoalKind::kEndViewpoints);
+  std::vector<sim::NdhItem> items;
+  for (const sim::ItemScore& s : report.items) {
+    absl::StatusOr<sim::NdhItem> item = sim::NdhItemOf(s, goal);
+    if (!item.ok()) {
+      report.errors.push_back({s.inst_idx, std::string(item.status().message())});
+      continue;
+    }
+    Print(NdhItemJson(*item));
+    items.push_back(*std::move(item));
+  }
+  for (const sim::ItemError& e : report.errors) Print({{"inst_idx", e.inst_idx}, {"error", e.message}});
+  const sim::NdhSummary m = sim::SummarizeNdh(items);
+  Print({{"summary",
+          {{"task", "ndh"}, {"goal", sim::GoalKindName(goal)}, {"instances", m.instances},
+           {"invalid", report.summary.invalid}, {"missing", report.summary.missing},
+           {"dist_to_end_reduction", m.dist_to_end_reduction}, {"nav_error", m.nav_error},
+           {"oracle_error", m.oracle_error}, {"success_rate", m.success_rate},
+           {"oracle success_rate", m.oracle_success_rate}, {"oracle path_success_rate", m.oracle_path_success_rate},
+           {"spl", m.spl}, {"length", m.length}}}});
+  if (!out.empty()) {
+    if (absl::Status st = sim::WriteFileAtomically(out, sim::NdhScoresJson(goal, items)); !st.ok()) return Fail(st);
+  }
+  return report.errors.empty() ? 0 : kExitPartial;
+}
+
 int RunScore(const DataFlags& data, const std::string& episodes_path, const std::string& results_path,
-             const std::string& goal_name) {
+             std::string goal_name, const std::string& task, const std::string& out) {
+  if (task != "game" && task != "ndh") return Fail(absl::InvalidArgumentError(absl::StrCat("--task '", task, "': expected game or ndh")));
+  if (goal_name.empty()) goal_name = task == "ndh" ? "planner_path" : "end_panos";
   auto goal = sim::ParseGoalKind(goal_name);
   if (!goal.ok()) return Fail(goal.status());
+  if (task == "game" && !out.empty()) return Fail(absl::InvalidArgumentError("--out: only with --task ndh"));
   auto world = data.Load();
   if (!world.ok()) return Fail(world.status());
   auto episodes = LoadEpisodesOrSample(episodes_path, data, **world);
   if (!episodes.ok()) return Fail(episodes.status());
   auto results = sim::ReadResults(results_path);
   if (!results.ok()) return Fail(results.status());
+  if (task == "ndh") return RunScoreNdh(**world, *episodes, *results, *goal, out);
   sim::ScoreReport report = sim::ScoreResults(**world, *episodes, *results, *goal);
   for (const sim::ItemScore& s : report.items) Print(ScoreJson(s));
   for (const sim::ItemError& e : report.errors) Print({{"inst_idx", e.inst_idx}, {"error", e.message}});
@@ -528,13 +572,19 @@ int Main(int argc, char** argv) {
   walk->add_option("--actions", walk_actions, "comma-separated: left,right,up,down,forward,stop");
 
   DataFlags score_data;
-  std::string score_episodes, score_results, score_goal = "end_panos";
+  std::string score_episodes, score_results, score_goal, score_task = "game", score_out;
   auto* score = app.add_subcommand("score", "Score a results file; exit 3 when items are invalid or missing");
   score_data.Add(score);
   score->add_option("--episodes", score_episodes, "CVDN or NDH episode file");
   score->add_option("--results", score_results, "RMM/CVDN results JSON")->required();
-  score->add_option("--goal", score_goal, "success measured against end_panos|planner_path|player_path")
+  score->add_option("--goal", score_goal,
+                    "success measured against end_panos|planner_path|player_path|trusted_path (default: end_panos; "
+                    "planner_path with --task ndh, tasks/NDH/eval.py's)");
+  score->add_option("--task", score_task,
+                    "game | ndh: the CVDN leaderboard's NDH figures (dist_to_end_reduction, nav/oracle error, "
+                    "success, oracle and oracle path success, SPL, length)")
       ->capture_default_str();
+  score->add_option("--out", score_out, "--task ndh: also write them as navchat eval --task ndh's ndh_<condition>.json");
 
   std::string bleu_hyp, bleu_ref;
   auto* bleu = app.add_subcommand("bleu", "Corpus BLEU-4 (add-one smoothing, CVDN tokenisation)");
@@ -620,7 +670,7 @@ int Main(int argc, char** argv) {
   if (*scenes) return RunScenes(scenes_data);
   if (*planner) return RunPlanner(planner_data, planner_episodes, hops);
   if (*walk) return RunWalk(walk_data, walk_scan, walk_viewpoint, walk_heading, walk_elevation, walk_actions);
-  if (*score) return RunScore(score_data, score_episodes, score_results, score_goal);
+  if (*score) return RunScore(score_data, score_episodes, score_results, score_goal, score_task, score_out);
   if (*bleu) return RunBleu(bleu_hyp, bleu_ref);
   if (*plot) return RunPlot(plot_series, plot_progress, plot_title, plot_xlabel, plot_out);
   if (*sample) {

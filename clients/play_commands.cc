@@ -102,7 +102,8 @@ struct DirectPlay {
   std::unique_ptr<engine::GameEngine> engine;
 };
 
-absl::StatusOr<Player> Connect(const Target& t) {
+// `need_guide` false (the NDH task asks nothing): with --sim, --guide may be left out.
+absl::StatusOr<Player> Connect(const Target& t, bool need_guide = true) {
   absl::StatusOr<std::string> token = rpc::ReadCredential(t.token, t.token_file, "evaluator");
   if (!token.ok()) return token.status();
   if (token->empty()) return absl::InvalidArgumentError("--token or --token-file: your credential");
@@ -132,8 +133,9 @@ absl::StatusOr<Player> Connect(const Target& t) {
     p.keep = stub;
     return p;
   }
-  if (t.sim.empty() || t.navigator.empty() || t.guide.empty()) {
-    return absl::InvalidArgumentError("give --coordinator, or all of --sim, --navigator and --guide");
+  if (t.sim.empty() || t.navigator.empty() || (t.guide.empty() && need_guide)) {
+    return absl::InvalidArgumentError(need_guide ? "give --coordinator, or all of --sim, --navigator and --guide"
+                                                 : "give --coordinator, or --sim and --navigator");
   }
   absl::StatusOr<std::string> nav_token = rpc::ReadCredential(t.navigator_token, t.navigator_token_file, "navigator");
   if (!nav_token.ok()) return nav_token.status();
@@ -141,6 +143,7 @@ absl::StatusOr<Player> Connect(const Target& t) {
   std::shared_ptr<grpc::Channel> sim, navigator, guide;
   for (auto [flag, address, channel] : {std::tuple{"--sim", &t.sim, &sim}, std::tuple{"--navigator", &t.navigator, &navigator},
                                         std::tuple{"--guide", &t.guide, &guide}}) {
+    if (address->empty()) continue;  // no guide for NDH
     auto c = rpc::MakeChannel(*address, t.tls);
     if (!c.ok()) return c.status();
     if (absl::Status st = rpc::CheckConnects(*c, flag, *address); !st.ok()) return st;
@@ -151,7 +154,7 @@ absl::StatusOr<Player> Connect(const Target& t) {
   d->simulator = std::make_unique<engine::GrpcSimulator>(sim, *nav_token, deadline);
   d->scorer = std::make_unique<engine::GrpcSimulator>(sim, *token, deadline);
   d->navigator = std::make_unique<engine::GrpcNavigator>(navigator, *nav_token, deadline);
-  d->guide = std::make_unique<engine::GrpcGuide>(guide, *nav_token, deadline);
+  if (guide != nullptr) d->guide = std::make_unique<engine::GrpcGuide>(guide, *nav_token, deadline);
   d->executor = std::make_unique<engine::Executor>(t.max_concurrency);
   d->engine = std::make_unique<engine::GameEngine>(
       engine::GamePorts{d->simulator.get(), d->navigator.get(), d->guide.get(), t.guide_name}, d->executor.get());
@@ -175,7 +178,7 @@ absl::StatusOr<Player> Connect(const Target& t) {
 
 struct GameFlags {
   int branches = 1, rollouts = 0, budget = 0, horizon_actions = 5;
-  std::string rule = "confidence", horizon = "fixed";
+  std::string rule = "confidence", horizon = "fixed", task = "game";
   double temperature = 0.6;
   uint64_t seed = 1;
   void Add(CLI::App* cmd) {
@@ -191,6 +194,10 @@ struct GameFlags {
     cmd->add_option("--temperature", temperature, "sampled questions and answers")->capture_default_str();
     cmd->add_option("--budget", budget, "most calls per game; 0: no bound")->capture_default_str();
     cmd->add_option("--seed", seed)->capture_default_str();
+    cmd->add_option("--task", task,
+                    "game (questions and answers) | ndh (CVDN's Navigation from Dialog History: each NDH instance's "
+                    "human dialogue, no questions, no guide)")
+        ->capture_default_str();
   }
   absl::StatusOr<v1::GameOptions> Options() const {
     v1::GameOptions o;
@@ -206,6 +213,10 @@ struct GameFlags {
     absl::StatusOr<v1::Horizon> h = engine::ParseHorizon(horizon);
     if (!h.ok()) return rpc::Annotate(h.status(), "--horizon");
     o.set_horizon(*h);
+    absl::StatusOr<v1::Task> t = engine::ParseTask(task);
+    if (!t.ok()) return rpc::Annotate(t.status(), "--task");
+    o.set_task(*t);
+    if (*t == v1::TASK_NDH && rollouts == 0) o.set_rollouts(1);
     return engine::NormalizeGameOptions(o);
   }
 };
@@ -213,7 +224,7 @@ struct GameFlags {
 struct EvalFlags {
   Target target;
   GameFlags game;
-  std::string split = "val_unseen", out = "navchat-eval", data, references;
+  std::string split = "val_unseen", out = "navchat-eval", data, references, ndh_goal = "planner_path";
   std::vector<std::string> histories = {"all"}, maps;
   bool resume = false, quiet = false;
   int limit = 0, parallel = 1;
@@ -233,6 +244,10 @@ struct EvalFlags {
     cmd->add_option("--references", references,
                     "a CVDN/NDH file with the split's dialogues, for BLEU where the server keeps them (CVDN games)");
     cmd->add_flag("--quiet", quiet, "no progress bar");
+    cmd->add_option("--ndh-goal", ndh_goal,
+                    "--task ndh: success, errors and SPL against planner_path | player_path | trusted_path (its last "
+                    "viewpoint; tasks/NDH/eval.py's path_type)")
+        ->capture_default_str();
   }
 };
 
@@ -302,13 +317,20 @@ absl::Status AddReferences(const std::string& path, std::vector<v1::Episode>* ep
 }
 
 int RunEval(const EvalFlags& f, Player* given = nullptr) {
-  absl::StatusOr<Player> connected = given ? absl::StatusOr<Player>(*given) : Connect(f.target);
-  if (!connected.ok()) return Fail(connected.status());
   absl::StatusOr<v1::GameOptions> game = f.game.Options();
   if (!game.ok()) return Fail(game.status());
+  absl::StatusOr<sim::GoalKind> ndh_goal = sim::ParseGoalKind(f.ndh_goal);
+  if (!ndh_goal.ok() || *ndh_goal == sim::GoalKind::kEndViewpoints) {
+    return Fail(absl::InvalidArgumentError(
+        absl::StrCat("--ndh-goal '", f.ndh_goal, "': expected planner_path, player_path or trusted_path")));
+  }
+  absl::StatusOr<Player> connected =
+      given ? absl::StatusOr<Player>(*given) : Connect(f.target, game->task() != v1::TASK_NDH);
+  if (!connected.ok()) return Fail(connected.status());
   EvalConfig config;
   config.split = f.split;
   config.game = *game;
+  config.ndh_goal = *ndh_goal;
   config.out_dir = f.out;
   config.resume = f.resume;
   config.limit = f.limit;

@@ -53,6 +53,13 @@ add_test(NAME e2e_test
   COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/e2e_test.py --bin ${PROJECT_BINARY_DIR} --proto-dir ${PROJECT_SOURCE_DIR}/proto)
 set_tests_properties(e2e_test PROPERTIES TIMEOUT 300)
 
+# The NDH task on the real data: the scorer against tasks/NDH/eval.py's definitions on every val_seen
+# instance; eval --task ndh through the coordinator, --sim, shards, resume and a hidden split.
+add_test(NAME ndh_test
+  COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/ndh_test.py --bin ${PROJECT_BINARY_DIR}
+          --proto-dir ${PROJECT_SOURCE_DIR}/proto --data ${NAVCHAT_DATA_DIR})
+set_tests_properties(ndh_test PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
+
 # Both agent servers on loopback against a real simulator server.
 add_executable(agent_service_test agent_service_test.cc)
 target_link_libraries(agent_service_test PRIVATE navchat_agent_service navchat::server GTest::gtest_main GTest::gmock)
