@@ -3,6 +3,7 @@
 #include <fcntl.h>
 #include <pthread.h>
 #include <signal.h>
+#include <sys/file.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -477,7 +478,7 @@ absl::StatusOr<Study> BuildStudy(const StudyOptions& o) {
   for (const auto& [id, a] : src[kA]) {
     auto b = src[kB].find(id);
     if (b == src[kB].end()) {
-      skip("not ok in B");
+      skip("no ok game in B");
       continue;
     }
     if (a.scan != b->second.scan || a.target != b->second.target) {
@@ -509,7 +510,7 @@ absl::StatusOr<Study> BuildStudy(const StudyOptions& o) {
     paired.push_back(id);
   }
   for (const auto& [id, b] : src[kB]) {
-    if (!src[kA].count(id)) skip("not ok in A");
+    if (!src[kA].count(id)) skip("no ok game in A");
   }
   if (paired.empty()) {
     return absl::FailedPreconditionError(absl::StrCat("--games ", o.games[kA], " ", o.games[kB],
@@ -1171,6 +1172,18 @@ int Run(const RateFlags& f) {
   pthread_sigmask(SIG_BLOCK, &stop, nullptr);
   if (!f.games.empty() && f.games.size() != 2) {
     return Fail(absl::InvalidArgumentError(absl::StrCat("--games: two files (A and B), not ", f.games.size())));
+  }
+  if (!f.summary) {
+    if (::mkdir(f.study.c_str(), 0700) != 0 && errno != EEXIST) {
+      return Fail(absl::PermissionDeniedError(absl::StrCat("--study ", f.study, ": cannot make the folder (", std::strerror(errno), ")")));
+    }
+    // One server per study: two would each append judgements the other does not know of.
+    const std::string lock_path = f.study + "/serve.lock";
+    const int lock = ::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0600);
+    if (lock < 0 || ::flock(lock, LOCK_EX | LOCK_NB) != 0) {
+      return Fail(absl::FailedPreconditionError(
+          absl::StrCat("--study ", f.study, ": another navchat human rate serves this study (", lock_path, " is locked)")));
+    }
   }
   bool created = false;
   absl::StatusOr<Study> study = OpenStudy(f, &created);

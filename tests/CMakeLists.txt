@@ -87,6 +87,14 @@ add_test(NAME BrowserHumanWeb
   COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/browser/human_web_test.mjs --bin ${PROJECT_BINARY_DIR}
           --screenshots ${PROJECT_BINARY_DIR}/tests/screenshots)
 set_tests_properties(BrowserHumanWeb PROPERTIES TIMEOUT 300)
+# navchat human rate: the study, its files and figures (gtest), and the rating page with two raters in Chromium.
+add_executable(human_rate_test human_rate_test.cc)
+target_link_libraries(human_rate_test PRIVATE navchat::clients GTest::gtest_main GTest::gmock)
+gtest_discover_tests(human_rate_test DISCOVERY_TIMEOUT 60)
+add_test(NAME BrowserHumanRate
+  COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/browser/human_rate_test.mjs --bin ${PROJECT_BINARY_DIR}
+          --screenshots ${PROJECT_BINARY_DIR}/tests/screenshots)
+set_tests_properties(BrowserHumanRate PROPERTIES TIMEOUT 300)
 # The HTTP ports through real sockets: SecurityRegression.* checks of issue #30's HTTP findings.
 add_test(NAME HttpSecurityRegressionTest
   COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/http_security_test.py --bin ${PROJECT_BINARY_DIR})
