@@ -1096,6 +1096,22 @@ int RunSummary(const RateFlags& f, const Study& study) {
   return 0;
 }
 
+// One server per study (two would each append judgements the other does not know of): an exclusive lock
+// on DIR/serve.lock, held until the process ends.
+absl::Status LockStudy(const std::string& dir) {
+  if (::mkdir(dir.c_str(), 0700) != 0 && errno != EEXIST) {
+    return absl::PermissionDeniedError(absl::StrCat("--study ", dir, ": cannot make the folder (", std::strerror(errno), ")"));
+  }
+  const std::string path = dir + "/serve.lock";
+  const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0600);
+  if (fd < 0 || ::flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    if (fd >= 0) ::close(fd);
+    return absl::FailedPreconditionError(
+        absl::StrCat("--study ", dir, ": another navchat human rate serves this study (", path, " is locked)"));
+  }
+  return absl::OkStatus();  // the descriptor stays open: the lock lasts as long as this process
+}
+
 // The study in `f.study`: read (and checked against the flags given), or built and written.
 absl::StatusOr<Study> OpenStudy(const RateFlags& f, bool* created) {
   const std::string path = f.study + "/study.json";
@@ -1132,6 +1148,11 @@ absl::StatusOr<Study> OpenStudy(const RateFlags& f, bool* created) {
     if (f.given_lowercase && f.lowercase != s->options.lowercase) return differs("--lowercase");
     if (f.given_raters && f.raters != static_cast<int>(s->raters.size())) {
       if (absl::Status g = GrowRaters(*s, f.raters); !g.ok()) return g;
+      if (f.summary) return differs("--raters (add raters when serving, not with --summary)");
+    }
+    if (f.summary) return s;
+    if (absl::Status l = LockStudy(f.study); !l.ok()) return l;
+    if (f.given_raters) {
       if (absl::Status w = WriteWhole(path, StudyToJson(*s), 0600); !w.ok()) return w;
     }
     return s;
@@ -1152,8 +1173,9 @@ absl::StatusOr<Study> OpenStudy(const RateFlags& f, bool* created) {
   o.seed = f.given_seed ? f.seed : (static_cast<uint64_t>(std::random_device{}()) << 32) ^ std::random_device{}();
   absl::StatusOr<Study> s = BuildStudy(o);
   if (!s.ok()) return s.status();
-  if (::mkdir(f.study.c_str(), 0700) != 0 && errno != EEXIST) {
-    return absl::PermissionDeniedError(absl::StrCat("--study ", f.study, ": cannot make the folder (", std::strerror(errno), ")"));
+  if (absl::Status l = LockStudy(f.study); !l.ok()) return l;
+  if (::access(path.c_str(), F_OK) == 0) {
+    return absl::FailedPreconditionError(absl::StrCat(path, ": made by another navchat human rate meanwhile: run again to resume it"));
   }
   if (::access((f.study + "/judgements.jsonl").c_str(), F_OK) == 0) {
     return absl::FailedPreconditionError(absl::StrCat("--study ", f.study, ": judgements.jsonl is there without study.json: "
@@ -1172,18 +1194,6 @@ int Run(const RateFlags& f) {
   pthread_sigmask(SIG_BLOCK, &stop, nullptr);
   if (!f.games.empty() && f.games.size() != 2) {
     return Fail(absl::InvalidArgumentError(absl::StrCat("--games: two files (A and B), not ", f.games.size())));
-  }
-  if (!f.summary) {
-    if (::mkdir(f.study.c_str(), 0700) != 0 && errno != EEXIST) {
-      return Fail(absl::PermissionDeniedError(absl::StrCat("--study ", f.study, ": cannot make the folder (", std::strerror(errno), ")")));
-    }
-    // One server per study: two would each append judgements the other does not know of.
-    const std::string lock_path = f.study + "/serve.lock";
-    const int lock = ::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0600);
-    if (lock < 0 || ::flock(lock, LOCK_EX | LOCK_NB) != 0) {
-      return Fail(absl::FailedPreconditionError(
-          absl::StrCat("--study ", f.study, ": another navchat human rate serves this study (", lock_path, " is locked)")));
-    }
   }
   bool created = false;
   absl::StatusOr<Study> study = OpenStudy(f, &created);

@@ -18,7 +18,7 @@ namespace {
 
 using ::testing::HasSubstr;
 
-class RateTest : public ::testing::Test {
+class HumanRateTest : public ::testing::Test {
  protected:
   void SetUp() override {
     char tmpl[] = "/tmp/navchat-rate-test-XXXXXX";
@@ -47,7 +47,7 @@ class RateTest : public ::testing::Test {
   std::string dir_;
 };
 
-TEST(WilsonTest, MatchesTheScoreIntervalAtKnownPoints) {
+TEST(HumanRateWilsonTest, MatchesTheScoreIntervalAtKnownPoints) {
   // 57 of 100: the score interval's textbook value (0.4721, 0.6627).
   Proportion p = Wilson(57, 100);
   EXPECT_DOUBLE_EQ(p.p, 0.57);
@@ -62,7 +62,7 @@ TEST(WilsonTest, MatchesTheScoreIntervalAtKnownPoints) {
   EXPECT_DOUBLE_EQ(Wilson(0, 0).hi, 0);
 }
 
-TEST_F(RateTest, GamesFilesAreReadPerConditionAndRefusedNamingFileAndLine) {
+TEST_F(HumanRateTest, GamesFilesAreReadPerConditionAndRefusedNamingFileAndLine) {
   const std::string good = Write("a.jsonl", Game("1", "where now?", "go left") + Game("2", "", "", false) +
                                                Game("3", "q\\u0001  with\\ttabs", "a"));
   LoadStats stats;
@@ -98,7 +98,7 @@ TEST_F(RateTest, GamesFilesAreReadPerConditionAndRefusedNamingFileAndLine) {
   EXPECT_EQ(LoadGames(dir_ + "/none.jsonl", "", nullptr).status().code(), absl::StatusCode::kNotFound);
 }
 
-TEST_F(RateTest, AnNdhEpisodesHumanDialogueIsItsGamesTurnsFromItsStart) {
+TEST_F(HumanRateTest, AnNdhEpisodesHumanDialogueIsItsGamesTurnsFromItsStart) {
   // One game (game_idx 7) in three instances; each instance's dialog_history is what came before it.
   const std::string ndh = Write("ndh.json", R"([
     {"inst_idx": 10, "game_idx": 7, "scan": "s1", "target": "plant", "dialog_history": []},
@@ -125,7 +125,7 @@ TEST_F(RateTest, AnNdhEpisodesHumanDialogueIsItsGamesTurnsFromItsStart) {
               HasSubstr("bad.json: element 0: dialog_history[0].role 'pilot'"));
 }
 
-TEST_F(RateTest, RatersGetDistinctItemsInOrdersOfTheirOwnCoveringTheDeckEvenly) {
+TEST_F(HumanRateTest, RatersGetDistinctItemsInOrdersOfTheirOwnCoveringTheDeckEvenly) {
   std::string a, b;
   for (int i = 1; i <= 10; ++i) {
     a += Game(std::to_string(i), "where is the plant " + std::to_string(i) + "?", "go left");
@@ -175,7 +175,7 @@ TEST_F(RateTest, RatersGetDistinctItemsInOrdersOfTheirOwnCoveringTheDeckEvenly) 
   EXPECT_EQ(StudyToJson(*back), StudyToJson(*s));
 }
 
-TEST_F(RateTest, JudgementsAreReadInOrderOnceEachAndATornLastLineIsCut) {
+TEST_F(HumanRateTest, JudgementsAreReadInOrderOnceEachAndATornLastLineIsCut) {
   std::string a, b;
   for (int i = 1; i <= 3; ++i) {
     a += Game(std::to_string(i), "qa" + std::to_string(i), "aa");

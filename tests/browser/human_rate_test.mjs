@@ -281,7 +281,7 @@ try {
   fails(rateArgs, /another navchat human rate serves .*study/);
   fails(['human', 'rate', '--games', games.B, games.A, '--study', study], /study\.json was made with other --games/);
   fails(['human', 'rate', '--study', study, '--per-rater', '3'], /was made with other --per-rater/);
-  fails(['human', 'rate', '--study', study, '--raters', '1', '--summary'], /--raters 1: the study has 2 already/);
+  fails(['human', 'rate', '--study', study, '--raters', '1'], /--raters 1: the study has 2 already/);
   ok('a study is resumed only with the flags it was made with');
 
   // --- Both raters to the end.
