@@ -20,6 +20,7 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "clients/evaluation.h"
+#include "clients/map_render.h"
 #include "engine/convert.h"
 #include "engine/grpc_ports.h"
 #include "nlohmann/json.hpp"
@@ -46,16 +47,9 @@ double Bearing(const sim::Scene& scene, int a, int b) {
   return std::atan2(d.x(), d.y());
 }
 
-std::string Direction8(double rel) {
-  static const char* const kNames[] = {"ahead", "ahead right", "right", "behind right",
-                                       "behind", "behind left", "left", "ahead left"};
-  const int k = static_cast<int>(std::lround(Wrap(rel) / (std::numbers::pi / 4))) & 7;
-  return kNames[k];
-}
-
 int Quadrant(double rel) { return static_cast<int>(std::lround(Wrap(rel) / (std::numbers::pi / 2))) & 3; }
 
-std::string Room(const sim::Scene& scene, int v) { return sim::RoomWords(scene, v); }
+std::string Room(const sim::Scene& scene, int v) { return RegionName(scene, scene.viewpoint(v).room); }
 
 std::vector<std::string> RoomObjects(const sim::Scene& scene, int room) {
   std::vector<std::string> out;
@@ -99,14 +93,6 @@ std::vector<sim::Action> PlanMove(const sim::NavState& from, int target) {
   return {};
 }
 
-std::string TurnWords(double rel) {
-  const double a = std::abs(Wrap(rel));
-  if (a < 25 * kDeg) return "Go straight";
-  if (a > 150 * kDeg) return "Turn around and go";
-  const char* side = rel > 0 ? "right" : "left";
-  if (a < 60 * kDeg) return absl::StrCat("Bear ", side, " and go");
-  return absl::StrCat("Turn ", side, " and go");
-}
 
 std::string Metres(double d) { return absl::StrFormat("%.1f m", d); }
 
@@ -156,6 +142,13 @@ v1::AgentInfo PersonInfo(const std::string& kind, const std::string& name) {
 
 }  // namespace
 
+std::string Direction8(double rel) {
+  static const char* const kNames[] = {"ahead", "ahead right", "right", "behind right",
+                                       "behind", "behind left", "left", "ahead left"};
+  const int k = static_cast<int>(std::lround(Wrap(rel) / (std::numbers::pi / 4))) & 7;
+  return kNames[k];
+}
+
 NavigatorView DescribeNavigatorView(const sim::NavState& state, const std::string& target,
                                     std::vector<engine::Turn> dialogue) {
   const sim::Scene& scene = state.scene();
@@ -197,7 +190,8 @@ NavigatorView DescribeNavigatorView(const sim::NavState& state, const std::strin
   for (size_t k = 0; k < neighbours.size(); ++k) {
     const int u = neighbours[k];
     Move m;
-    m.direction = Direction8(Bearing(scene, here, u) - state.heading());
+    m.angle = Wrap(Bearing(scene, here, u) - state.heading());
+    m.direction = Direction8(m.angle);
     m.distance = lengths[k];
     m.room = Room(scene, u);
     m.door = scene.viewpoint(u).room != room;
@@ -218,15 +212,18 @@ GuideView DescribeGuideView(const sim::NavState& state, const std::vector<int>& 
   g.room = Room(scene, state.viewpoint());
   g.reachable = !path.empty();
   g.path = path;
+  g.navigator = DescribeNavigatorView(state, request.target, request.dialogue);
+  g.floor = g.navigator.floor;
+  g.floors = g.navigator.floors;
   double heading = state.heading();
   for (size_t k = 1; k < path.size();) {
     const int a = path[k - 1];
     const double h = Bearing(scene, a, path[k]);
-    const std::string turn = TurnWords(h - heading);
-    // Straight on within one room on one level: one step.
+    const std::string direction = Direction8(h - heading);
+    // Straight on within one room on one level: one step (the first step is always one hop: one move).
     double d = (scene.viewpoint(path[k]).position - scene.viewpoint(a).position).norm();
     size_t end = k;
-    while (end + 1 < path.size() && scene.viewpoint(path[end + 1]).room == scene.viewpoint(path[end]).room &&
+    while (k > 1 && end + 1 < path.size() && scene.viewpoint(path[end + 1]).room == scene.viewpoint(path[end]).room &&
            scene.viewpoint(path[end]).room == scene.viewpoint(a).room && Climb(scene, path[end], path[end + 1]) == 0 &&
            std::abs(Wrap(Bearing(scene, path[end], path[end + 1]) - h)) < 25 * kDeg) {
       d += (scene.viewpoint(path[end + 1]).position - scene.viewpoint(path[end]).position).norm();
@@ -246,11 +243,18 @@ GuideView DescribeGuideView(const sim::NavState& state, const std::vector<int>& 
                                                                              std::min<size_t>(4, objects.size())), ", "), ")");
       }
     } else {
-      where = absl::StrCat(" through the ", Room(scene, to));
+      where = absl::StrCat(" in the ", Room(scene, to));
     }
-    g.steps.push_back(absl::StrCat(g.steps.size() + 1, ". ", turn, " ", Metres(d), where, "."));
+    g.steps.push_back(absl::StrCat(g.steps.size() + 1, ". Go ", direction, " ", Metres(d), where, "."));
     heading = Bearing(scene, path[end - 1], to);
     k = end + 1;
+  }
+  if (path.size() >= 2) {
+    for (size_t i = 0; i < g.navigator.moves.size(); ++i) {
+      sim::NavState t = state;
+      for (sim::Action act : g.navigator.moves[i].actions) (void)t.Apply(act);
+      if (t.viewpoint() == path[1]) g.path_move = static_cast<int>(i);
+    }
   }
   if (path.size() == 1) {
     g.goal = absl::StrCat("The navigator is in the goal room (the ", g.room, "): the ", g.target, " is here.");
@@ -302,10 +306,19 @@ std::vector<std::string> GuideLines(const GuideView& g) {
   std::vector<std::string> out;
   out.push_back(absl::StrCat("== You are the guide: the navigator looks for the ", g.target, ". =="));
   DialogueLines(out, g.dialogue, "guide");
-  Wrapped(out, absl::StrCat("Only you see this. The navigator is in the ", g.room, ". ",
-                            g.reachable ? "Next steps of the shortest path:" : ""));
+  std::string where = absl::StrCat("Only you see this. The navigator is in the ", g.room);
+  if (g.floors > 1) absl::StrAppend(&where, " (floor ", g.floor + 1, " of ", g.floors, ")");
+  absl::StrAppend(&where, ". ", g.reachable ? "Next steps of the shortest path:" : "");
+  Wrapped(out, where);
   for (const std::string& s : g.steps) Wrapped(out, absl::StrCat("  ", s), 5);
   if (!g.goal.empty()) Wrapped(out, absl::StrCat("  ", g.goal), 4);
+  std::vector<std::string> moves;
+  for (size_t i = 0; i < g.navigator.moves.size(); ++i) {
+    const Move& m = g.navigator.moves[i];
+    moves.push_back(absl::StrCat(i + 1, ". ", m.direction, " ", Metres(m.distance), " ", m.room,
+                                 static_cast<int>(i) == g.path_move ? " (the path)" : ""));
+  }
+  if (!moves.empty()) Wrapped(out, absl::StrCat("The navigator's moves: ", absl::StrJoin(moves, "; "), "."), 4);
   Wrapped(out, absl::StrCat("Question: \"", g.question, "\""), 4);
   return out;
 }
@@ -551,9 +564,38 @@ absl::StatusOr<std::string> TerminalSeat::Answer(const GuideView& view) {
 // ---- The Guide service ----
 
 HumanGuideService::HumanGuideService(std::shared_ptr<const sim::World> world, std::shared_ptr<grpc::Channel> simulator,
-                                     std::string guide_token, Seat* seat, std::string name)
-    : world_(std::move(world)), simulator_(std::move(simulator)), guide_token_(std::move(guide_token)), seat_(seat),
-      name_(std::move(name)) {}
+                                     std::string guide_token, Seat* seat, std::string name, bool tell_end)
+    : tell_end_(tell_end), world_(std::move(world)), simulator_(std::move(simulator)), guide_token_(std::move(guide_token)),
+      seat_(seat), name_(std::move(name)) {}
+
+HumanGuideService::~HumanGuideService() {
+  std::vector<std::thread> watchers;
+  {
+    absl::MutexLock lock(&watch_mu_);
+    stopping_ = true;
+    watchers.swap(watchers_);
+  }
+  for (std::thread& t : watchers) t.join();
+}
+
+void HumanGuideService::Watch(std::string session, std::string token, int64_t generation) {
+  engine::GrpcSimulator caller(simulator_, token, absl::Seconds(10));
+  const absl::Time until = absl::Now() + absl::Minutes(30);
+  while (absl::Now() < until) {
+    {
+      absl::MutexLock lock(&watch_mu_);
+      auto moved_on = [&]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(watch_mu_) { return stopping_ || generation_ != generation; };
+      if (watch_mu_.AwaitWithTimeout(absl::Condition(&moved_on), absl::Seconds(1))) return;  // a new question came
+    }
+    absl::StatusOr<v1::Observation> obs = caller.Observe(session);
+    absl::MutexLock lock(&watch_mu_);
+    if (stopping_ || generation_ != generation) return;
+    if (obs.ok() && !obs->stopped()) continue;
+    seat_->Tell(obs.ok() ? "The navigator stopped: the game is over. (Waiting for the next game's question...)"
+                         : "The game is over: its session closed. (Waiting for the next game's question...)");
+    return;
+  }
+}
 
 grpc::Status HumanGuideService::Describe(grpc::ServerContext*, const v1::DescribeRequest*, v1::AgentInfo* info) {
   *info = PersonInfo("guide", name_);
@@ -579,9 +621,20 @@ grpc::Status HumanGuideService::Answer(grpc::ServerContext* context, const v1::A
   engine::GrpcSimulator caller(simulator_, *token, absl::Seconds(20));
   engine::GrpcSimulator own(simulator_, guide_token_, absl::Seconds(20));
   own.set_asker(*token);  // the simulator holds the read to the caller's game (forks: the coordinator's own)
+  int64_t generation = 0;
+  {
+    absl::MutexLock lock(&watch_mu_);
+    generation = ++generation_;  // the watcher of the last answer stops
+  }
   HumanGuide guide(world_, &caller, &own, seat_, name_);
   absl::StatusOr<std::vector<engine::Utterance>> answers = guide.Answer(*req);
   if (!answers.ok()) return rpc::ToGrpc(answers.status());  // the caller names the RPC
+  if (tell_end_) {
+    absl::MutexLock lock(&watch_mu_);
+    if (!stopping_) {
+      watchers_.emplace_back(&HumanGuideService::Watch, this, request->session_id(), *token, generation);
+    }
+  }
   engine::ToProto(*answers, response->mutable_answers());
   response->set_session_state(own.StateOf(request->session_id()));  // the read counted
   return grpc::Status::OK;
@@ -589,10 +642,9 @@ grpc::Status HumanGuideService::Answer(grpc::ServerContext* context, const v1::A
 
 // A record as one line of a games log: the shape navchat eval writes ({"history", "episode_id", "ok",
 // "record"}), one write then fsync, so a crash leaves whole lines only.
-absl::Status AppendRecordLine(const std::string& path, const v1::GameRecord& record) {
+absl::Status AppendLogLine(const std::string& path, const std::string& text) {
   if (path.empty()) return absl::OkStatus();
-  const std::string line =
-      GameLogLine(record.options().history(), record.episode_id(), absl::StatusOr<v1::GameRecord>(record)) + "\n";
+  const std::string line = text + "\n";
   const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
   if (fd < 0) return absl::PermissionDeniedError(absl::StrCat("--log ", path, ": cannot open for appending"));
   const bool whole = ::write(fd, line.data(), line.size()) == static_cast<ssize_t>(line.size());
@@ -601,10 +653,24 @@ absl::Status AppendRecordLine(const std::string& path, const v1::GameRecord& rec
   return whole ? absl::OkStatus() : absl::DataLossError(absl::StrCat("--log ", path, ": short write"));
 }
 
+absl::Status AppendRecordLine(const std::string& path, const v1::GameRecord& record, const std::string& web_game) {
+  if (path.empty()) return absl::OkStatus();
+  std::string line = GameLogLine(record.options().history(), record.episode_id(), absl::StatusOr<v1::GameRecord>(record));
+  if (!web_game.empty()) {
+    nlohmann::json j = nlohmann::json::parse(line, nullptr, false);
+    if (j.is_object()) {
+      j["web_game"] = web_game;
+      line = j.dump();
+    }
+  }
+  return AppendLogLine(path, line);
+}
+
 // ---- Export ----
 
 absl::StatusOr<std::string> ExportCvdn(const std::vector<v1::GameRecord>& records,
-                                       const std::vector<sim::Episode>& episodes, const sim::World& world) {
+                                       const std::vector<sim::Episode>& episodes, const sim::World& world,
+                                       const std::vector<Ratings>* ratings) {
   absl::flat_hash_map<std::string, const sim::Episode*> by_id;
   for (const sim::Episode& e : episodes) by_id.emplace(e.view.id, &e);
   nlohmann::json games = nlohmann::json::array();
@@ -643,7 +709,8 @@ absl::StatusOr<std::string> ExportCvdn(const std::vector<v1::GameRecord>& record
       for (int v : scene->Path(start, *end)) planner.push_back(scene->viewpoint(v).id);
     }
     for (int v : ep.goal.end_viewpoints) ends.push_back(scene->viewpoint(v).id);
-    games.push_back({{"idx", absl::StrCat(r.episode_id(), "-human-", i + 1)},
+    nlohmann::json game = {{"idx", static_cast<int>(i + 1)},
+                     {"source_episode", r.episode_id()},
                      {"scan", r.scan()},
                      {"target", r.target()},
                      {"start_pano", {{"pano", nav_steps[0]}, {"heading", start_heading}, {"elevation", 0.0}}},
@@ -653,7 +720,18 @@ absl::StatusOr<std::string> ExportCvdn(const std::vector<v1::GameRecord>& record
                      {"dialog_history", dialog},
                      {"end_reason", r.end_reason()},
                      {"navigator", r.agents().navigator().policy()},
-                     {"guide", r.agents().guide().policy()}});
+                     {"guide", r.agents().guide().policy()}};
+    if (ratings != nullptr && i < ratings->size()) {
+      const Ratings& q = (*ratings)[i];
+      if (q.navigator_game_quality > 0) game["navigator_game_quality"] = q.navigator_game_quality;
+      if (q.oracle_game_quality > 0) game["oracle_game_quality"] = q.oracle_game_quality;
+      for (const auto& [key, text] : {std::pair{"navigator_survey", &q.navigator_survey}, std::pair{"guide_survey", &q.guide_survey}}) {
+        if (text->empty()) continue;
+        nlohmann::json answers = nlohmann::json::parse(*text, nullptr, false);
+        if (answers.is_object()) game[key] = answers;
+      }
+    }
+    games.push_back(std::move(game));
   }
   return games.dump(1) + "\n";
 }

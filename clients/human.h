@@ -13,6 +13,7 @@
 #include <atomic>
 #include <memory>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "absl/status/statusor.h"
@@ -30,7 +31,8 @@ namespace navchat::clients::human {
 
 // A neighbour the navigator can move to, and the actions that take it there from the current view.
 struct Move {
-  std::string direction;  // "ahead", "ahead right", ..., relative to where the navigator faces
+  std::string direction;  // "ahead", "ahead right", ..., relative to where the navigator faces (Direction8)
+  double angle = 0;       // the same, in radians clockwise from straight ahead, in (-pi, pi]
   double distance = 0;    // metres
   std::string room;       // the room it is in ("kitchen", "room")
   bool door = false;      // in another room than the navigator's
@@ -64,11 +66,21 @@ struct GuideView {
   std::string target, question;
   std::vector<engine::Turn> dialogue;
   std::string room;                  // where the navigator stands
-  std::vector<std::string> steps;    // "Turn right and go 2.3 m into the hallway (door)."
+  // "Go ahead right 2.1 m through a door into the hallway.": directions in the navigator's words
+  // (Direction8), the first relative to where the navigator faces and one hop long (one of its moves),
+  // the later ones relative to the step before.
+  std::vector<std::string> steps;
   std::string goal;                  // "The kitchen at the end of step 3 is the goal room." or ""
   bool reachable = true;             // false: no goal room reachable from here
   std::vector<int> path;             // the planner view's viewpoints (for the guide's map)
+  NavigatorView navigator;           // what the navigator sees and may do now
+  int path_move = -1;                // the index in navigator.moves of the path's first hop; -1: none
+  int floor = 0, floors = 1;         // the navigator's
 };
+
+// The eight directions both seats use, relative to a heading: "ahead", "ahead right", "right", "behind
+// right", "behind", "behind left", "left", "ahead left" (`rel` radians, clockwise).
+std::string Direction8(double rel);
 // `path`: the planner view (the navigator's viewpoint first; empty when no goal is reachable); the path
 // ends in the goal room when it is shorter than the planner's reach.
 GuideView DescribeGuideView(const sim::NavState& state, const std::vector<int>& path, const engine::AnswerRequest& request);
@@ -95,6 +107,8 @@ class Seat {
   virtual absl::StatusOr<std::string> Answer(const GuideView& view) = 0;
   // The person waits for the other player (shown as waiting, not as a failure).
   virtual void Waiting(const std::string& what) { (void)what; }
+  // A line for the person between prompts ("The game is over.").
+  virtual void Tell(const std::string& what) { (void)what; }
 };
 
 // The navigator port a person plays (N = 1: one question an Ask). Moves and turns act on the session
@@ -142,6 +156,7 @@ class TerminalSeat final : public Seat {
   absl::StatusOr<Choice> Choose(const NavigatorView& view, const std::string& note) override;
   absl::StatusOr<std::string> Answer(const GuideView& view) override;
   void Waiting(const std::string& what) override;
+  void Tell(const std::string& what) override { Print(what); }
   void Leave(const std::string& why);
   void Print(const std::string& text);  // a line (or lines) between prompts
 
@@ -159,15 +174,26 @@ class TerminalSeat final : public Seat {
 };
 
 // The Guide service a person answers for (`navchat human guide`): the agent guide server's checks
-// (bounded request, the caller's credential must see the session), then the person's one answer.
+// (bounded request, the caller's credential must see the session), then the person's one answer. With
+// `tell_end` (a guide that only serves, and so never sees the game's record), after each answer it
+// watches the session with the caller's credential until the next question: when the navigator stops or
+// the session closes it tells the seat the game is over.
 class HumanGuideService final : public v1::Guide::Service {
  public:
   HumanGuideService(std::shared_ptr<const sim::World> world, std::shared_ptr<grpc::Channel> simulator,
-                    std::string guide_token, Seat* seat, std::string name);
+                    std::string guide_token, Seat* seat, std::string name, bool tell_end = false);
+  ~HumanGuideService() override;
   grpc::Status Describe(grpc::ServerContext*, const v1::DescribeRequest*, v1::AgentInfo*) override;
   grpc::Status Answer(grpc::ServerContext*, const v1::AnswerRequest*, v1::AnswerResponse*) override;
 
  private:
+  void Watch(std::string session, std::string token, int64_t generation);
+  bool tell_end_ = false;
+  absl::Mutex watch_mu_;
+  int64_t generation_ ABSL_GUARDED_BY(watch_mu_) = 0;  // bumped by each question: the watcher before it stops
+  bool stopping_ ABSL_GUARDED_BY(watch_mu_) = false;
+  std::vector<std::thread> watchers_ ABSL_GUARDED_BY(watch_mu_);
+
   std::shared_ptr<const sim::World> world_;
   std::shared_ptr<grpc::Channel> simulator_;
   std::string guide_token_;
@@ -177,14 +203,28 @@ class HumanGuideService final : public v1::Guide::Service {
 
 // Appends `record` to a games log as navchat eval writes one ({"history", "episode_id", "ok", "record"}):
 // one write, then fsync, so a crash leaves whole lines only. An empty path writes nothing.
-absl::Status AppendRecordLine(const std::string& path, const v1::GameRecord& record);
+// `web_game`, when not empty, is added to the line as "web_game": the key its ratings lines carry.
+absl::Status AppendRecordLine(const std::string& path, const v1::GameRecord& record, const std::string& web_game = "");
 
 // CVDN-format games (the data's train.json shape) from game records: dialog_history with nav_idx into
 // nav_steps, nav_steps (the viewpoints visited), planner_nav_steps (the shortest path from the start to
 // the goal room), end_panos, target, start_pano, scan, idx. Each record's episode is looked up in
 // `episodes` for its goal; InvalidArgument naming the record (line) whose episode or scan is unknown.
+// `ratings`, when given, is index-aligned with `records`: each game's post-game ratings, exported as CVDN's
+// quality fields. idx is the record's ordinal (1, 2, ...), an integer as in CVDN; source_episode names
+// the episode it was played from.
+struct Ratings {
+  int navigator_game_quality = 0;  // 1-5, the guide's rating of the navigator; 0: not rated
+  int oracle_game_quality = 0;     // 1-5, the navigator's rating of the guide; 0: not rated
+  std::string navigator_survey, guide_survey;  // each seat's survey answers, a JSON object's text; empty: none
+};
 absl::StatusOr<std::string> ExportCvdn(const std::vector<v1::GameRecord>& records,
-                                       const std::vector<sim::Episode>& episodes, const sim::World& world);
+                                       const std::vector<sim::Episode>& episodes, const sim::World& world,
+                                       const std::vector<Ratings>* ratings = nullptr);
+
+// Appends a seat's post-game rating to a games log, as one line {"rating": {"game": KEY, "seat",
+// "partner_quality", ...answers}} beside the game's record line (whose "web_game" is KEY).
+absl::Status AppendLogLine(const std::string& path, const std::string& line);
 
 }  // namespace navchat::clients::human
 

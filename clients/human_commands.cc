@@ -9,6 +9,7 @@
 #include <cerrno>
 #include <fstream>
 #include <iostream>
+#include <map>
 #include <thread>
 
 #include "absl/strings/ascii.h"
@@ -206,7 +207,8 @@ int RunGuide(GuideFlags f) {
   if (!options.ok()) return Fail(options.status());
 
   human::TerminalSeat seat(STDIN_FILENO, stdout);
-  human::HumanGuideService service(*world, *sim, *guide_token, &seat, "terminal");
+  // Serving only, it never sees the game's record: it watches the session to tell the person it ended.
+  human::HumanGuideService service(*world, *sim, *guide_token, &seat, "terminal", f.serve_only || f.s.coordinator.empty());
   rpc::ListenOptions listen = f.tls;
   listen.address = f.listen;
   int port = 0;
@@ -300,6 +302,38 @@ int RunNavigator(Services s, GameFlags g) {
   return rc;
 }
 
+// The episodes (with their goals) games were played from: `files`, else DATA/cvdn/{train,val_seen,
+// val_unseen,test}.json, else (no --data) the built-in sample's. A --data without such files and no
+// `files` is refused when `required`, else gives none.
+absl::StatusOr<std::vector<sim::Episode>> GoalEpisodes(const std::string& data, std::vector<std::string> files,
+                                                       const sim::World& world, bool required) {
+  std::vector<sim::Episode> episodes;
+  if (files.empty() && !data.empty()) {
+    for (const char* split : {"train", "val_seen", "val_unseen", "test"}) {
+      const std::string file = absl::StrCat(data, "/cvdn/", split, ".json");
+      if (std::ifstream(file).good()) files.push_back(file);
+    }
+  }
+  if (files.empty() && !data.empty()) {
+    if (!required) return episodes;
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--data ", data, ": no games in ", data, "/cvdn/{train,val_seen,val_unseen,test}.json; name the file(s) the "
+        "games were played from with --episodes (the simulator's --episodes, e.g. ", data, "/ndh/val_seen.json)"));
+  }
+  if (files.empty()) {
+    absl::StatusOr<std::vector<sim::Episode>> eps =
+        sim::ParseEpisodes(sim::SampleWorldFiles().episodes_json, "built-in sample games", world);
+    if (!eps.ok()) return eps.status();
+    return *std::move(eps);
+  }
+  for (const std::string& file : files) {
+    absl::StatusOr<std::vector<sim::Episode>> eps = sim::LoadEpisodes(file, world);
+    if (!eps.ok()) return absl::InvalidArgumentError(absl::StrCat("--episodes ", file, ": ", eps.status().message()));
+    episodes.insert(episodes.end(), eps->begin(), eps->end());
+  }
+  return episodes;
+}
+
 struct WebFlags {
   Services s;
   GameFlags g;
@@ -308,6 +342,7 @@ struct WebFlags {
   std::vector<std::string> allowed_hosts;
   double idle_seconds = 300;
   int max_games = 8;
+  std::vector<std::string> more_navigators, more_guides, episodes;
 };
 
 int RunWeb(WebFlags f) {
@@ -354,6 +389,16 @@ int RunWeb(WebFlags f) {
     if (!c.ok()) return Fail(c.status());
     *channel = *c;
   }
+  for (auto [addresses, channels] : {std::pair{&f.more_navigators, &o.more_navigators}, std::pair{&f.more_guides, &o.more_guides}}) {
+    for (const std::string& a : *addresses) {
+      absl::StatusOr<std::shared_ptr<grpc::Channel>> c = f.s.Channel(a, "--more-navigators/--more-guides");
+      if (!c.ok()) return Fail(c.status());
+      channels->push_back(*c);
+    }
+  }
+  absl::StatusOr<std::vector<sim::Episode>> goals = GoalEpisodes(f.s.data, f.episodes, **world, false);
+  if (!goals.ok()) return Fail(goals.status());
+  o.goals = *std::move(goals);
   absl::StatusOr<v1::GameOptions> options = f.g.Options();
   if (!options.ok()) return Fail(options.status());
   o.game = *options;
@@ -389,33 +434,13 @@ int RunExport(const ExportFlags& f) {
   }
   absl::StatusOr<std::shared_ptr<const sim::World>> world = WorldAt(f.data);
   if (!world.ok()) return Fail(world.status());
-  std::vector<sim::Episode> episodes;
-  std::vector<std::string> files = f.episodes;
-  if (files.empty() && !f.data.empty()) {
-    for (const char* split : {"train", "val_seen", "val_unseen", "test"}) {
-      const std::string file = absl::StrCat(f.data, "/cvdn/", split, ".json");
-      if (std::ifstream(file).good()) files.push_back(file);
-    }
-  }
-  if (files.empty() && !f.data.empty()) {
-    return Fail(absl::InvalidArgumentError(absl::StrCat(
-        "--data ", f.data, ": no games in ", f.data, "/cvdn/{train,val_seen,val_unseen,test}.json; name the file(s) the "
-        "games were played from with --episodes (the simulator's --episodes, e.g. ", f.data, "/ndh/val_seen.json)")));
-  }
-  if (files.empty()) {
-    absl::StatusOr<std::vector<sim::Episode>> eps =
-        sim::ParseEpisodes(sim::SampleWorldFiles().episodes_json, "built-in sample games", **world);
-    if (!eps.ok()) return Fail(eps.status());
-    episodes = *std::move(eps);
-  }
-  for (const std::string& file : files) {
-    absl::StatusOr<std::vector<sim::Episode>> eps = sim::LoadEpisodes(file, **world);
-    if (!eps.ok()) return Fail(eps.status());
-    episodes.insert(episodes.end(), eps->begin(), eps->end());
-  }
+  absl::StatusOr<std::vector<sim::Episode>> episodes = GoalEpisodes(f.data, f.episodes, **world, true);
+  if (!episodes.ok()) return Fail(episodes.status());
   std::ifstream in(f.log);
   if (!in) return Fail(absl::NotFoundError(absl::StrCat("--log ", f.log, ": cannot read")));
   std::vector<v1::GameRecord> records;
+  std::vector<std::string> keys;                         // each record's web_game, or ""
+  std::map<std::string, human::Ratings> rated;           // web_game -> its seats' ratings
   std::string line;
   int n = 0;
   while (std::getline(in, line)) {
@@ -423,6 +448,24 @@ int RunExport(const ExportFlags& f) {
     if (line.empty()) continue;
     json j = json::parse(line, nullptr, false);
     if (!j.is_object()) return Fail(absl::InvalidArgumentError(absl::StrCat(f.log, ":", n, ": not a JSON object")));
+    if (j.contains("rating")) {  // a seat's post-game rating: {"game", "seat", "partner", ...}
+      const json& r = j["rating"];
+      if (!r.is_object() || !r.contains("game") || !r["game"].is_string() || !r.contains("seat") ||
+          !r.contains("partner") || !r["partner"].is_number_integer()) {
+        return Fail(absl::InvalidArgumentError(absl::StrCat(f.log, ":", n, ": rating: needs game, seat and partner")));
+      }
+      human::Ratings& q = rated[r["game"].get<std::string>()];
+      json answers = r;
+      for (const char* k : {"game", "seat", "episode_id"}) answers.erase(k);
+      if (r["seat"] == "navigator") {
+        q.oracle_game_quality = r["partner"].get<int>();  // the navigator rates the guide
+        q.navigator_survey = answers.dump();
+      } else {
+        q.navigator_game_quality = r["partner"].get<int>();  // the guide rates the navigator
+        q.guide_survey = answers.dump();
+      }
+      continue;
+    }
     if (!j.value("ok", false)) continue;
     v1::GameRecord r;
     if (!j.contains("record") || !google::protobuf::util::JsonStringToMessage(j["record"].dump(), &r).ok()) {
@@ -433,8 +476,11 @@ int RunExport(const ExportFlags& f) {
       continue;
     }
     records.push_back(std::move(r));
+    keys.push_back(j.contains("web_game") && j["web_game"].is_string() ? j["web_game"].get<std::string>() : "");
   }
-  absl::StatusOr<std::string> text = human::ExportCvdn(records, episodes, **world);
+  std::vector<human::Ratings> ratings;
+  for (const std::string& key : keys) ratings.push_back(rated.count(key) ? rated[key] : human::Ratings{});
+  absl::StatusOr<std::string> text = human::ExportCvdn(records, *episodes, **world, &ratings);
   if (!text.ok()) return Fail(absl::InvalidArgumentError(absl::StrCat(f.log, ": ", text.status().message())));
   if (absl::Status st = sim::WriteFileAtomically(f.out, *text); !st.ok()) return Fail(st);
   std::cout << json{{"games", records.size()}, {"out", f.out}}.dump() << std::endl;
@@ -479,6 +525,12 @@ void AddHumanCommands(CLI::App& app, std::function<int()>* run) {
       ->delimiter(',');
   web_cmd->add_option("--idle-seconds", web->idle_seconds, "a prompt unanswered this long ends the game as abandoned")->capture_default_str();
   web_cmd->add_option("--max-games", web->max_games, "games running at once")->capture_default_str();
+  web_cmd->add_option("--more-navigators", web->more_navigators,
+                      "more navigator agents (HOST:PORT, each serving another policy) the host may choose")->delimiter(',');
+  web_cmd->add_option("--more-guides", web->more_guides, "more guide agents (HOST:PORT) the host may choose")->delimiter(',');
+  web_cmd->add_option("--episodes", web->episodes,
+                      "episode files with the games' goals, for the end screen's reveal (default: DATA/cvdn/*.json; "
+                      "e.g. DATA/ndh/val_seen.json)");
   web_cmd->callback([web, run] { *run = [web] { return RunWeb(*web); }; });
 
   auto exp = std::make_shared<ExportFlags>();

@@ -1,5 +1,8 @@
 #include "clients/human.h"
 
+#include "clients/map_render.h"
+#include "nlohmann/json.hpp"
+
 #include <algorithm>
 #include <set>
 
@@ -165,7 +168,7 @@ TEST(HumanViewsTest, WebBodiesAreCheckedFieldByFieldNamingTheField) {
   EXPECT_FALSE(created->person[0]);
   EXPECT_TRUE(created->person[1]);
   EXPECT_THAT(ParseCreateGameBody(R"({"episode":"e1","navigator":5})").status().message(),
-              HasSubstr("navigator: \"person\" or \"agent\""));
+              HasSubstr("navigator: \"person\", \"agent\" or \"agent:POLICY\""));
   EXPECT_THAT(ParseCreateGameBody(R"({"episode":3})").status().message(), HasSubstr("episode:"));
   EXPECT_THAT(ParseCreateGameBody(R"({"episode":"e","seat":"x"})").status().message(), HasSubstr("unknown field 'seat'"));
   // An unknown field's name is shown in printable ASCII: cut inside a character, it once made the reply
@@ -211,8 +214,16 @@ TEST(HumanViewsTest, AnExportedGameLoadsBackAsACvdnGameWithItsDialogueAndGoal) {
   x->set_question("now?");
   x->set_answer("stop");
   r.set_end_reason("stopped");
-  absl::StatusOr<std::string> text = ExportCvdn({r}, *eps, *world);
+  const std::vector<Ratings> ratings = {{.navigator_game_quality = 4, .oracle_game_quality = 5, .navigator_survey = R"({"partner":5,"difficulty":2})"}};
+  absl::StatusOr<std::string> text = ExportCvdn({r}, *eps, *world, &ratings);
   ASSERT_TRUE(text.ok()) << text.status();
+  const nlohmann::json game = nlohmann::json::parse(*text)[0];
+  EXPECT_TRUE(game["idx"].is_number_integer()) << game["idx"];  // CVDN's idx is an integer
+  EXPECT_EQ(game["source_episode"], ep.view.id);
+  EXPECT_EQ(game["navigator_game_quality"], 4);
+  EXPECT_EQ(game["oracle_game_quality"], 5);
+  EXPECT_EQ(game["navigator_survey"]["difficulty"], 2);
+  EXPECT_FALSE(game.contains("guide_survey"));
   absl::StatusOr<std::vector<sim::Episode>> back = sim::ParseEpisodes(*text, "export", *world);
   ASSERT_TRUE(back.ok()) << back.status();
   ASSERT_EQ(back->size(), 1u);
@@ -229,6 +240,99 @@ TEST(HumanViewsTest, AnExportedGameLoadsBackAsACvdnGameWithItsDialogueAndGoal) {
   // A record of an episode the files do not hold is refused, naming it.
   r.set_episode_id("nope");
   EXPECT_THAT(std::string(ExportCvdn({r}, *eps, *world).status().message()), HasSubstr("record 1 (episode 'nope')"));
+}
+
+// The guide's directions and the navigator's buttons speak one vocabulary: the guide's first step is one
+// of the navigator's moves, in the words and distance its button shows.
+TEST(HumanViewsTest, TheGuidesFirstStepIsOneOfTheNavigatorsMovesInItsWords) {
+  std::shared_ptr<const sim::World> world = Sample();
+  absl::StatusOr<std::vector<sim::Episode>> eps = sim::ParseEpisodes(sim::SampleWorldFiles().episodes_json, "sample", *world);
+  ASSERT_TRUE(eps.ok());
+  engine::AnswerRequest req;
+  req.target = "plant";
+  req.question = "where now?";
+  int checked = 0, unmatched = 0;
+  for (const sim::Episode& ep : *eps) {
+    const sim::Scene& scene = *world->Find(ep.view.scan);
+    for (int v = 0; v < scene.num_viewpoints(); ++v) {
+      if (!scene.viewpoint(v).included) continue;
+      const int heading = (v * 5) % sim::kHeadingSteps;
+      absl::StatusOr<sim::NavState> s = sim::NavState::Start(&scene, v, heading * sim::kAngleStep);
+      ASSERT_TRUE(s.ok());
+      const std::vector<int> path = sim::PlannerPath(scene, s->viewpoint(), ep.goal.end_viewpoints);
+      if (path.size() < 2) continue;
+      const GuideView g = DescribeGuideView(*s, path, req);
+      if (g.path_move < 0) {  // only when no move reaches the path's next viewpoint (forward never faces it)
+        for (const Move& m : g.navigator.moves) {
+          sim::NavState t = *s;
+          for (sim::Action a : m.actions) ASSERT_TRUE(t.Apply(a).ok());
+          EXPECT_NE(t.viewpoint(), path[1]) << ep.view.id << " viewpoint " << v << ": a move reaches the path, unmarked";
+        }
+        ++unmatched;
+        continue;
+      }
+      const Move& m = g.navigator.moves[g.path_move];
+      sim::NavState t = *s;
+      for (sim::Action a : m.actions) ASSERT_TRUE(t.Apply(a).ok());
+      EXPECT_EQ(t.viewpoint(), path[1]);
+      char metres[32];
+      std::snprintf(metres, sizeof metres, "%.1f m", m.distance);
+      EXPECT_THAT(g.steps[0], ::testing::StartsWith(std::string("1. Go ") + m.direction + " " + metres)) << g.steps[0];
+      EXPECT_EQ(Direction8(m.angle), m.direction);
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, 10);
+  EXPECT_LE(unmatched * 10, checked) << "the path's first hop is a move in at least 9 of 10 places";
+}
+
+// Regions without a type ("room" on every real house) are named by their landmarks, the same words in
+// the navigator's view, the guide's view and on the map.
+TEST(HumanViewsTest, RegionsWithoutATypeAreNamedByTheirLandmarksForBothSeats) {
+  sim::WorldFiles files = sim::SampleWorldFiles().world;
+  files.region_categories.clear();  // as the real houses: types only where their objects imply one
+  absl::StatusOr<std::shared_ptr<const sim::World>> world = sim::LoadWorldFromFiles(files);
+  ASSERT_TRUE(world.ok()) << world.status();
+  int unnamed = 0;
+  for (const auto& scene : (*world)->scenes()) {
+    for (size_t r = 0; r < scene->rooms().size(); ++r) {
+      const sim::Room& room = scene->rooms()[r];
+      if (!room.category.empty() || room.viewpoints.empty()) continue;
+      ++unnamed;
+      const std::string name = RegionName(*scene, static_cast<int>(r));
+      EXPECT_NE(name, "room");
+      EXPECT_THAT(name, ::testing::AnyOf(::testing::StartsWith("room with the "), ::testing::Eq("unnamed room")));
+      absl::StatusOr<sim::NavState> s = sim::NavState::Start(scene.get(), room.viewpoints[0], 0);
+      ASSERT_TRUE(s.ok());
+      EXPECT_EQ(DescribeNavigatorView(*s, "plant", {}).room, name);
+      engine::AnswerRequest req;
+      req.target = "plant";
+      req.question = "?";
+      EXPECT_EQ(DescribeGuideView(*s, {room.viewpoints[0]}, req).room, name);
+    }
+  }
+  EXPECT_GT(unnamed, 0) << "the sample has no region without a type to name";
+}
+
+TEST(HumanViewsTest, ConsentAndRatingBodiesAreCheckedAndQueuesAndPoliciesParsed) {
+  EXPECT_EQ(*ParseActBody(R"({"prompt":3,"consent":true})", "consent", 3, 0), R"({"consent":true})");
+  EXPECT_THAT(ParseActBody(R"({"prompt":3,"consent":false})", "consent", 3, 0).status().message(), HasSubstr("consent: true"));
+  EXPECT_EQ(*ParseActBody(R"({"prompt":3,"partner":4,"difficulty":2,"comment":" ok \u202e"})", "rate", 3, 0),
+            R"({"comment":"ok","difficulty":2,"partner":4})");
+  EXPECT_THAT(ParseActBody(R"({"prompt":3,"partner":6})", "rate", 3, 0).status().message(), HasSubstr("partner: an integer from 1 to 5"));
+  EXPECT_THAT(ParseActBody(R"({"prompt":3,"difficulty":2})", "rate", 3, 0).status().message(), HasSubstr("partner: missing"));
+  EXPECT_THAT(ParseActBody(R"({"prompt":3,"partner":2,"stop":true})", "rate", 3, 0).status().message(), HasSubstr("'stop'"));
+  EXPECT_THAT(ParseActBody(R"({"prompt":3,"partner":2})", "move", 3, 2).status().message(), HasSubstr("'partner'"));
+  absl::StatusOr<CreateGameBody> q = ParseCreateGameBody(R"({"episodes":["a","b"],"navigator":"agent:teacher","guide":"agent"})");
+  ASSERT_TRUE(q.ok()) << q.status();
+  EXPECT_EQ(q->episodes, (std::vector<std::string>{"a", "b"}));
+  EXPECT_FALSE(q->person[0]);
+  EXPECT_FALSE(q->person[1]);
+  EXPECT_EQ(q->agent[0], "teacher");
+  EXPECT_EQ(q->agent[1], "");
+  EXPECT_THAT(ParseCreateGameBody(R"({"episode":"a","episodes":["b"]})").status().message(), HasSubstr("one of the two"));
+  EXPECT_THAT(ParseCreateGameBody(R"({"episodes":[]})").status().message(), HasSubstr("episodes: a list of 1 to 20"));
+  EXPECT_THAT(ParseCreateGameBody(R"({"episodes":["a",3]})").status().message(), HasSubstr("episodes[1]"));
 }
 
 }  // namespace

@@ -3,6 +3,7 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <cmath>
 #include <cstdio>
 #include <deque>
 #include <map>
@@ -24,6 +25,7 @@
 #include "rpc/http_front.h"
 #include "rpc/status.h"
 #include "simulator/nav_state.h"
+#include "simulator/planner.h"
 #include "simulator/scripted.h"
 // Last: <resolv.h>, which httplib includes, defines _res, a name Eigen uses.
 #include <httplib.h>
@@ -58,8 +60,9 @@ json ViewJson(const NavigatorView& v) {
   for (const Sight& s : v.around) around.push_back({{"direction", s.direction}, {"rooms", s.rooms}, {"objects", s.objects}});
   for (size_t i = 0; i < v.moves.size(); ++i) {
     const Move& m = v.moves[i];
-    moves.push_back({{"n", i + 1}, {"direction", m.direction}, {"distance", std::round(m.distance * 10) / 10},
-                     {"room", m.room}, {"door", m.door}, {"climb", m.climb}, {"actions", m.actions.size()}});
+    moves.push_back({{"n", i + 1}, {"direction", m.direction}, {"angle", std::lround(m.angle * 180 / M_PI)},
+                     {"distance", std::round(m.distance * 10) / 10}, {"room", m.room}, {"door", m.door},
+                     {"climb", m.climb}, {"actions", m.actions.size()}});
   }
   return {{"room", v.room},       {"objects", v.objects}, {"floor", v.floor + 1},
           {"floors", v.floors},   {"facing", v.facing},   {"around", around},
@@ -68,33 +71,75 @@ json ViewJson(const NavigatorView& v) {
 }
 
 json ViewJson(const GuideView& g) {
-  return {{"room", g.room}, {"steps", g.steps}, {"goal", g.goal}, {"reachable", g.reachable}, {"question", g.question}};
+  return {{"room", g.room},         {"steps", g.steps},           {"goal", g.goal},
+          {"reachable", g.reachable}, {"question", g.question},   {"navigator", ViewJson(g.navigator)},
+          {"path_move", g.path_move + 1}, {"floor", g.floor + 1}, {"floors", g.floors}};
 }
 
-// What a game's two seats and the page share, under one mutex.
+// What a game's two seats and the page share, under one mutex: the episode being played of the game's
+// queue, and each seat's waiting prompt.
 struct Board {
   absl::Mutex mu;
   int64_t version ABSL_GUARDED_BY(mu) = 1;
+  int episode ABSL_GUARDED_BY(mu) = 0;                // index into the game's queue
+  const sim::Scene* scene ABSL_GUARDED_BY(mu) = nullptr;  // the episode's
   std::vector<int> trajectory ABSL_GUARDED_BY(mu);    // the session's viewpoints (maps)
+  double heading ABSL_GUARDED_BY(mu) = std::nan("");  // the navigator's, at the trajectory's end
   std::vector<int> planner_path ABSL_GUARDED_BY(mu);  // the last planner view the guide seat was shown
+  bool planner_at_goal ABSL_GUARDED_BY(mu) = false;   // that view ends in the goal room
+  std::vector<engine::Turn> prior ABSL_GUARDED_BY(mu);     // the episode's earlier dialogue (NDH)
   std::vector<engine::Turn> dialogue ABSL_GUARDED_BY(mu);
   std::string pending_question ABSL_GUARDED_BY(mu);
-  bool ended ABSL_GUARDED_BY(mu) = false;
+  bool ended ABSL_GUARDED_BY(mu) = false;             // the episode
+  bool done ABSL_GUARDED_BY(mu) = false;              // the whole queue
   json end ABSL_GUARDED_BY(mu);
-  bool leaving ABSL_GUARDED_BY(mu) = false;  // the server is stopping
+  std::vector<int> goal ABSL_GUARDED_BY(mu);          // revealed once the episode ended (maps)
+  std::vector<int> best ABSL_GUARDED_BY(mu);          // the shortest path from the start to the goal, revealed too
+  json results ABSL_GUARDED_BY(mu) = json::array();   // each played episode's end
+  bool leaving ABSL_GUARDED_BY(mu) = false;           // the server is stopping
   struct Prompt {
     int64_t id = 0;
-    std::string kind;  // "question", "move", "answer"; empty: none
+    std::string kind;  // "consent", "question", "move", "answer", "rate"; empty: none
     json view;
     std::string note;
     bool replied = false;
     json reply;
+    absl::Time deadline = absl::InfiniteFuture();  // the seat is idle after it
   };
   Prompt prompt[2] ABSL_GUARDED_BY(mu);
   int64_t next_prompt ABSL_GUARDED_BY(mu) = 1;
 
   void Changed() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu) { ++version; }
 };
+
+// Gives each of `seats` a prompt of `kind` at once and waits until all have replied (each reply in the
+// seat's index), at most `idle`. ABORTED naming the seat that was idle, or when the server stops.
+absl::StatusOr<std::vector<json>> Collect(Board& b, const std::vector<int>& seats, const std::string& kind,
+                                          const json& view, const std::string& note, absl::Duration idle) {
+  absl::MutexLock lock(&b.mu);
+  const absl::Time deadline = absl::Now() + idle;
+  for (int s : seats) b.prompt[s] = {b.next_prompt++, kind, view, note, false, json(), deadline};
+  b.Changed();
+  auto answered = [&]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(b.mu) {
+    if (b.leaving) return true;
+    for (int s : seats) {
+      if (!b.prompt[s].replied) return false;
+    }
+    return true;
+  };
+  b.mu.AwaitWithDeadline(absl::Condition(&answered), deadline);
+  std::vector<json> replies(2);
+  std::string idle_seat;
+  for (int s : seats) {
+    if (b.prompt[s].replied) replies[s] = b.prompt[s].reply;
+    else if (idle_seat.empty()) idle_seat = SeatName(s);
+    b.prompt[s] = Board::Prompt{};
+  }
+  b.Changed();
+  if (idle_seat.empty()) return replies;
+  if (b.leaving) return absl::AbortedError(absl::StrCat("the ", idle_seat, " left: the server stopped"));
+  return absl::AbortedError(absl::StrCat("the ", idle_seat, "'s seat was idle for ", absl::ToInt64Seconds(idle), " s"));
+}
 
 // A person's seat on the page: each prompt waits for POST /api/act, at most `idle`.
 class WebSeat final : public Seat {
@@ -120,6 +165,7 @@ class WebSeat final : public Seat {
     {
       absl::MutexLock lock(&board_->mu);
       board_->planner_path = view.path;
+      board_->planner_at_goal = !view.path.empty() && view.path.size() <= static_cast<size_t>(sim::kPlannerHops);
     }
     absl::StatusOr<json> reply = Post("answer", ViewJson(view), "");
     if (!reply.ok()) return reply.status();
@@ -128,22 +174,9 @@ class WebSeat final : public Seat {
 
  private:
   absl::StatusOr<json> Post(const std::string& kind, json view, const std::string& note) {
-    Board& b = *board_;
-    absl::MutexLock lock(&b.mu);
-    Board::Prompt& p = b.prompt[seat_];
-    p = {b.next_prompt++, kind, std::move(view), note, false, json()};
-    b.Changed();
-    auto answered = [&]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(b.mu) { return p.replied || b.leaving; };
-    const bool in_time = b.mu.AwaitWithTimeout(absl::Condition(&answered), idle_);
-    json reply = p.reply;
-    const bool replied = p.replied;
-    p = Board::Prompt{};
-    b.Changed();
-    if (replied) return reply;
-    if (b.leaving) return absl::AbortedError(absl::StrCat("the ", SeatName(seat_), " left: the server stopped"));
-    (void)in_time;
-    return absl::AbortedError(absl::StrCat("the ", SeatName(seat_), "'s seat was idle for ",
-                                           absl::ToInt64Seconds(idle_), " s"));
+    absl::StatusOr<std::vector<json>> replies = Collect(*board_, {seat_}, kind, view, note, idle_);
+    if (!replies.ok()) return replies.status();
+    return (*replies)[seat_];
   }
 
   Board* board_;
@@ -157,6 +190,7 @@ void SawAt(Board& board, const sim::Scene& scene, const v1::Observation& obs) {
   if (!v) return;
   absl::MutexLock lock(&board.mu);
   if (board.trajectory.empty() || board.trajectory.back() != *v) board.trajectory.push_back(*v);
+  board.heading = obs.heading();
   board.Changed();
 }
 
@@ -245,14 +279,16 @@ class WatchedGuide final : public engine::GuidePort {
   Board* board_;
 };
 
+// One pair of join links: a queue of episodes its seats play in turn.
 struct Game {
   std::string id;
-  v1::Episode episode;
-  const sim::Scene* scene = nullptr;
+  std::vector<v1::Episode> queue;
+  std::vector<const sim::Scene*> scenes;  // each episode's
   Board board;
   std::unique_ptr<WebSeat> seats[2];  // null: an agent plays it
   std::string tokens[2];
   std::string players[2];             // "person" or the agent's policy
+  std::shared_ptr<grpc::Channel> agents[2];
   std::thread thread;
   bool running = true;                // guarded by the server's mutex
 };
@@ -313,31 +349,69 @@ struct WebServer::Impl {
     return it->second;
   }
 
+  // The agents per seat: policy (from Describe) and channel, the first the default.
+  std::vector<std::pair<std::string, std::shared_ptr<grpc::Channel>>> agents[2];
+  std::string run_id = RandomToken().substr(0, 8);  // names this server's games in the log
+
+  void DescribeAgents() {
+    for (int s : {0, 1}) {
+      std::vector<std::shared_ptr<grpc::Channel>> channels;
+      if ((s == kNavigatorSeat ? o.navigator : o.guide) != nullptr) channels.push_back(s == kNavigatorSeat ? o.navigator : o.guide);
+      for (const auto& c : s == kNavigatorSeat ? o.more_navigators : o.more_guides) channels.push_back(c);
+      for (const auto& c : channels) {
+        absl::StatusOr<v1::AgentInfo> info = s == kNavigatorSeat
+            ? engine::GrpcNavigator(c, o.navigator_token, absl::Seconds(5)).Describe()
+            : engine::GrpcGuide(c, o.navigator_token, absl::Seconds(5)).Describe();
+        std::string policy = info.ok() && !info->policy().empty() ? info->policy() : absl::StrCat("agent ", agents[s].size() + 1);
+        agents[s].push_back({policy, c});
+      }
+    }
+  }
+
   json SeatState(Game& g, int seat) {
     absl::MutexLock lock(&g.board.mu);
     const Board& b = g.board;
     const Board::Prompt& p = b.prompt[seat];
     const int other = 1 - seat;
     std::string status;
-    if (b.ended) {
+    if (b.done) {
       status = "ended";
     } else if (!p.kind.empty()) {
       status = "your turn";
+    } else if (b.ended) {
+      status = absl::StrCat("waiting for the ", SeatName(other), " to rate the game");
     } else {
       status = absl::StrCat("waiting for the ", SeatName(other), g.seats[other] ? " (a person)" : " (an agent)");
     }
     json prompt = nullptr;
-    if (!p.kind.empty()) prompt = {{"id", p.id}, {"kind", p.kind}, {"view", p.view}, {"note", p.note}};
-    return {{"game", g.id},
-            {"seat", SeatName(seat)},
-            {"other", g.seats[other] ? "person" : g.players[other]},
-            {"version", b.version},
-            {"target", sim::ObjectWords(g.episode.target())},
-            {"status", status},
-            {"dialogue", DialogueJson(b.dialogue)},
-            {"pending_question", b.pending_question},
-            {"prompt", prompt},
-            {"end", b.ended ? b.end : json(nullptr)}};
+    if (!p.kind.empty()) {
+      const double left = absl::ToDoubleSeconds(p.deadline - absl::Now());
+      prompt = {{"id", p.id}, {"kind", p.kind}, {"view", p.view}, {"note", p.note},
+                {"idle_seconds_left", std::max<int64_t>(0, static_cast<int64_t>(left))}};
+    }
+    const v1::Episode& ep = g.queue[b.episode];
+    json out = {{"game", g.id},
+                {"seat", SeatName(seat)},
+                {"other", g.seats[other] ? "person" : g.players[other]},
+                {"version", b.version},
+                {"target", sim::ObjectWords(ep.target())},
+                {"episode", {{"number", b.episode + 1}, {"of", g.queue.size()}}},
+                {"status", status},
+                {"prior", DialogueJson(b.prior)},
+                {"dialogue", DialogueJson(b.dialogue)},
+                {"pending_question", b.pending_question},
+                {"prompt", prompt},
+                {"end", b.ended ? b.end : json(nullptr)},
+                {"done", b.done},
+                {"results", b.results}};
+    if (!b.trajectory.empty() && b.scene != nullptr) {
+      out["floor"] = {{"number", b.scene->viewpoint(b.trajectory.back()).floor + 1}, {"of", b.scene->num_floors()}};
+    }
+    // The guide sees what a person navigator sees and may do while it chooses (its own public view).
+    const Board::Prompt& nav = b.prompt[kNavigatorSeat];
+    if (seat == kGuideSeat && !nav.kind.empty() && nav.view.contains("moves")) out["navigator_view"] = nav.view;
+    if (seat == kGuideSeat) out["planner_at_goal"] = b.planner_at_goal && !b.ended;
+    return out;
   }
 
   void Routes() {
@@ -392,7 +466,8 @@ struct WebServer::Impl {
       absl::MutexLock lock(&g->board.mu);
       Board::Prompt& p = g->board.prompt[seat];
       if (p.kind.empty() || p.replied) return Error(res, 409, "not your turn");
-      absl::StatusOr<std::string> reply = ParseActBody(req.body, p.kind, p.id, static_cast<int>(p.view["moves"].size()));
+      const int moves = p.view.contains("moves") ? static_cast<int>(p.view["moves"].size()) : 0;
+      absl::StatusOr<std::string> reply = ParseActBody(req.body, p.kind, p.id, moves);
       if (!reply.ok()) {
         return Error(res, reply.status().code() == absl::StatusCode::kFailedPrecondition ? 409 : 400,
                      std::string(reply.status().message()));
@@ -405,20 +480,55 @@ struct WebServer::Impl {
       auto [g, seat] = Seat(req, res);
       if (g == nullptr) return;
       MapOptions m;
+      const sim::Scene* scene = nullptr;
+      bool ended = false;
       {
         absl::MutexLock lock(&g->board.mu);
-        m.trajectory = g->board.trajectory;
-        if (seat == kGuideSeat && !g->board.ended) m.planner_path = g->board.planner_path;
+        const Board& b = g->board;
+        scene = b.scene;
+        ended = b.ended;
+        m.trajectory = b.trajectory;
+        m.heading = b.heading;
+        if (seat == kGuideSeat && !b.ended) {
+          m.planner_path = b.planner_path;
+          // The goal room, once the guide's planner view reaches it.
+          if (b.planner_at_goal && !b.planner_path.empty()) {
+            const int room = scene->viewpoint(b.planner_path.back()).room;
+            if (room >= 0) m.goal_viewpoints = scene->rooms()[room].viewpoints;
+          }
+        }
+        if (b.ended) {  // the end screen's reveal, for both seats
+          m.goal_viewpoints = b.goal;
+          m.planner_path = b.best;
+        }
       }
-      if (m.trajectory.empty()) return Error(res, 404, "no position yet");
+      if (m.trajectory.empty() || scene == nullptr) return Error(res, 404, "no position yet");
       m.start = m.trajectory.front();
-      m.floor = g->scene->viewpoint(m.trajectory.back()).floor;
-      if (seat == kNavigatorSeat) m.only = m.trajectory;  // what the navigator has visited
+      m.floor = scene->viewpoint(m.trajectory.back()).floor;
+      if (req.has_param("floor")) {
+        int f = 0;
+        if (!absl::SimpleAtoi(req.get_param_value("floor"), &f) || f < 1 || f > scene->num_floors()) {
+          return Error(res, 400, absl::StrCat("floor: a number from 1 to ", scene->num_floors()));
+        }
+        m.floor = f - 1;
+      }
+      if (seat == kNavigatorSeat && !ended) m.only = m.trajectory;  // what the navigator has visited
       m.pixels_per_metre = 40;
-      absl::StatusOr<std::string> png = RenderMapPng(*g->scene, m);
-      if (!png.ok()) return Error(res, 500, std::string(png.status().message()));
+      m.title = false;  // the page names the floor
+      absl::StatusOr<std::string> png = RenderMapPng(*scene, m);
+      if (!png.ok()) return Error(res, 400, std::string(png.status().message()));
       res.set_header("Cache-Control", "no-store");
       res.set_content(*png, "image/png");
+    });
+    http.Get("/api/agents", [this](const httplib::Request& req, httplib::Response& res) {
+      if (!Host(req, res)) return;
+      json out = json::object();
+      for (int s : {0, 1}) {
+        json list = json::array();
+        for (const auto& [policy, c] : agents[s]) list.push_back(policy);
+        out[SeatName(s)] = list;
+      }
+      Json(res, out);
     });
     http.Get("/api/episodes", [this](const httplib::Request& req, httplib::Response& res) {
       if (!Host(req, res)) return;
@@ -426,7 +536,15 @@ struct WebServer::Impl {
       if (!eps.ok()) return Error(res, 502, std::string(eps.status().message()));
       json out = json::array();
       for (const v1::Episode& e : *eps) {
-        out.push_back({{"id", e.episode_id()}, {"split", e.split()}, {"scan", e.scan()}, {"target", e.target()}});
+        // A whole game starts where its players began (no earlier moves); an NDH instance carries on one,
+        // its earlier dialogue shown to both seats.
+        json prior = json::array();
+        for (const v1::DialogTurn& t : e.history()) {
+          prior.push_back({{"speaker", t.speaker() == "navigator" ? "navigator" : "guide"}, {"text", t.message()}});
+        }
+        out.push_back({{"id", e.episode_id()}, {"split", e.split()}, {"scan", e.scan()}, {"target", e.target()},
+                       {"kind", e.nav_history_size() == 0 && e.history_size() == 0 ? "game" : "instance"},
+                       {"prior", prior}});
       }
       Json(res, out);
     });
@@ -440,8 +558,17 @@ struct WebServer::Impl {
         for (int s : {0, 1}) {
           if (g.seats[s]) links[SeatName(s)] = absl::StrCat("/?seat=", g.tokens[s]);
         }
-        out.push_back({{"game", g.id}, {"episode", g.episode.episode_id()}, {"running", g.running},
-                       {"navigator", g.players[0]}, {"guide", g.players[1]}, {"links", links}});
+        json episodes = json::array(), results;
+        int at = 0;
+        for (const v1::Episode& e : g.queue) episodes.push_back(e.episode_id());
+        {
+          absl::MutexLock board(&g.board.mu);
+          results = g.board.results;
+          at = g.board.episode;
+        }
+        out.push_back({{"game", g.id}, {"episode", g.queue[at].episode_id()}, {"episodes", episodes}, {"playing", at + 1},
+                       {"running", g.running}, {"navigator", g.players[0]}, {"guide", g.players[1]}, {"links", links},
+                       {"results", results}});
       }
       Json(res, out);
     });
@@ -449,7 +576,7 @@ struct WebServer::Impl {
       if (!Host(req, res)) return;
       absl::StatusOr<CreateGameBody> body = ParseCreateGameBody(req.body);
       if (!body.ok()) return Error(res, 400, std::string(body.status().message()));
-      absl::StatusOr<json> created = Create(body->episode, body->person);
+      absl::StatusOr<json> created = Create(*body);
       if (!created.ok()) {
         const int code = created.status().code() == absl::StatusCode::kResourceExhausted ? 429
                          : created.status().code() == absl::StatusCode::kNotFound ? 404 : 400;
@@ -477,14 +604,32 @@ struct WebServer::Impl {
     return absl::NotFoundError(absl::StrCat("episode: '", id, "' is not on the simulator"));
   }
 
-  absl::StatusOr<json> Create(const std::string& episode_id, const bool person[2]) {
-    if (!person[0] && !person[1]) return absl::InvalidArgumentError("a game here has at least one person");
-    if (!person[0] && o.navigator == nullptr) return absl::InvalidArgumentError("navigator: no --navigator agent to play it");
-    if (!person[1] && o.guide == nullptr) return absl::InvalidArgumentError("guide: no --guide agent to play it");
-    absl::StatusOr<v1::Episode> ep = FindEpisode(episode_id);
-    if (!ep.ok()) return ep.status();
-    const sim::Scene* scene = o.world->Find(ep->scan());
-    if (scene == nullptr) return absl::NotFoundError(absl::StrCat("episode: scan ", ep->scan(), " is not in --data"));
+  absl::StatusOr<json> Create(const CreateGameBody& body) {
+    std::shared_ptr<grpc::Channel> agent[2];
+    std::string policy[2];
+    for (int s : {0, 1}) {
+      if (body.person[s]) continue;
+      if (agents[s].empty()) return absl::InvalidArgumentError(absl::StrCat(SeatName(s), ": no --", SeatName(s), " agent to play it"));
+      auto it = agents[s].begin();
+      if (!body.agent[s].empty()) {
+        it = std::find_if(agents[s].begin(), agents[s].end(), [&](const auto& a) { return a.first == body.agent[s]; });
+        if (it == agents[s].end()) {
+          return absl::InvalidArgumentError(absl::StrCat(SeatName(s), ": no agent serves the policy '", body.agent[s], "'"));
+        }
+      }
+      policy[s] = it->first;
+      agent[s] = it->second;
+    }
+    std::vector<v1::Episode> queue;
+    std::vector<const sim::Scene*> scenes;
+    for (const std::string& id : body.episodes) {
+      absl::StatusOr<v1::Episode> ep = FindEpisode(id);
+      if (!ep.ok()) return ep.status();
+      const sim::Scene* scene = o.world->Find(ep->scan());
+      if (scene == nullptr) return absl::NotFoundError(absl::StrCat("episode ", id, ": scan ", ep->scan(), " is not in --data"));
+      queue.push_back(*std::move(ep));
+      scenes.push_back(scene);
+    }
     absl::MutexLock lock(&mu);
     int running = 0;
     for (const auto& [id, g] : games) running += g->running ? 1 : 0;
@@ -494,21 +639,26 @@ struct WebServer::Impl {
     auto game = std::make_shared<Game>();
     Game& g = *game;
     g.id = absl::StrCat("g", next_game++);
-    g.episode = *ep;
-    g.scene = scene;
+    g.queue = std::move(queue);
+    g.scenes = std::move(scenes);
+    {
+      absl::MutexLock board(&g.board.mu);
+      g.board.scene = g.scenes[0];
+    }
     json links = json::object();
     for (int s : {0, 1}) {
-      if (person[s]) {
+      if (body.person[s]) {
         g.seats[s] = std::make_unique<WebSeat>(&g.board, s, o.idle);
         g.tokens[s] = RandomToken();
         seats[Digest(g.tokens[s])] = {game, s};
         links[SeatName(s)] = absl::StrCat("/?seat=", g.tokens[s]);
         g.players[s] = "person";
       } else {
-        g.players[s] = "agent";
+        g.players[s] = absl::StrCat("agent:", policy[s]);
+        g.agents[s] = agent[s];
       }
     }
-    g.thread = std::thread([this, &g] { Play(g); });
+    g.thread = std::thread([this, &g] { PlayQueue(g); });
     order.push_back(g.id);
     games[g.id] = std::move(game);
     // Keep the 256 latest games (finished ones are dropped first).
@@ -523,27 +673,113 @@ struct WebServer::Impl {
       games.erase(*it);
       order.erase(it);
     }
-    return json{{"game", g.id}, {"links", links}};
+    return json{{"game", g.id}, {"links", links}, {"episodes", body.episodes.size()}};
   }
 
-  void Play(Game& g) {
+  // The goal room's viewpoints of an episode: from --episodes' files, else the world's game set-ups
+  // when those of its scan and target name one goal room; empty when unknown.
+  std::vector<int> GoalOf(const v1::Episode& ep) const {
+    for (const sim::Episode& e : o.goals) {
+      if (e.view.id == ep.episode_id() && e.view.scan == ep.scan()) return e.goal.end_viewpoints;
+    }
+    std::vector<int> goal;
+    std::string region;
+    for (const sim::TargetTuple& t : o.world->TargetTuples(ep.scan())) {
+      if (t.target != ep.target()) continue;
+      if (!region.empty() && t.end_region != region) return {};
+      region = t.end_region;
+      goal = t.end_viewpoints;
+    }
+    return goal;
+  }
+
+  std::string GameKey(const Game& g, int episode) const { return absl::StrCat(run_id, "/", g.id, "/", episode + 1); }
+
+  void PlayQueue(Game& g) {
+    std::vector<int> people;
+    for (int s : {0, 1}) {
+      if (g.seats[s]) people.push_back(s);
+    }
+    auto finish = [&](const std::string& why) {
+      {
+        absl::MutexLock lock(&g.board.mu);
+        g.board.done = true;
+        if (!why.empty()) g.board.end = {{"reason", "abandoned"}, {"abandoned", why}, {"actions", 0}, {"exchanges", 0}};
+        if (!why.empty()) g.board.ended = true;
+        g.board.Changed();
+      }
+      absl::MutexLock lock(&mu);
+      g.running = false;
+    };
+    if (!people.empty()) {
+      // Each person reads the instructions and consents before the first episode.
+      absl::StatusOr<std::vector<json>> consent =
+          Collect(g.board, people, "consent", {{"episodes", g.queue.size()}}, "", o.idle);
+      if (!consent.ok()) return finish(std::string(consent.status().message()));
+      for (int s : people) {
+        WriteLine(json{{"consent", {{"game", GameKey(g, 0)}, {"seat", SeatName(s)}, {"time", absl::FormatTime(absl::Now())}}}}.dump());
+      }
+    }
+    for (size_t i = 0; i < g.queue.size(); ++i) {
+      const std::string reason = Play(g, static_cast<int>(i));
+      if (reason == "abandoned" || reason == "error") break;
+      if (people.empty()) continue;
+      // Each person rates their partner and answers the survey (CVDN's *_game_quality).
+      absl::StatusOr<std::vector<json>> ratings = Collect(g.board, people, "rate", json::object(), "", o.idle);
+      if (!ratings.ok()) break;  // the episode is recorded; its ratings are missing
+      for (int s : people) {
+        json r = (*ratings)[s];
+        r["game"] = GameKey(g, static_cast<int>(i));
+        r["seat"] = SeatName(s);
+        r["episode_id"] = g.queue[i].episode_id();
+        WriteLine(json{{"rating", r}}.dump());
+      }
+    }
+    finish("");
+  }
+
+  // Plays episode `i` of the game's queue; returns how it ended.
+  std::string Play(Game& g, int i) {
+    const v1::Episode& episode = g.queue[i];
+    const sim::Scene* scene = g.scenes[i];
+    {
+      absl::MutexLock lock(&g.board.mu);
+      Board& b = g.board;
+      b.episode = i;
+      b.scene = scene;
+      b.trajectory.clear();
+      b.heading = std::nan("");
+      b.planner_path.clear();
+      b.planner_at_goal = false;
+      b.prior.clear();
+      for (const v1::DialogTurn& t : episode.history()) {
+        b.prior.push_back({t.speaker() == "navigator" ? engine::Speaker::kNavigator : engine::Speaker::kGuide, t.message(), 0});
+      }
+      b.dialogue.clear();
+      b.pending_question.clear();
+      b.ended = false;
+      b.end = nullptr;
+      b.goal.clear();
+      b.best.clear();
+      b.Changed();
+    }
     engine::GrpcSimulator owner(o.simulator, o.navigator_token, o.agent_deadline);
     engine::GrpcSimulator guide_view(o.simulator, o.guide_token, o.agent_deadline);
     guide_view.set_asker(o.navigator_token);  // the person guide answers this game's navigator
-    WatchedSimulator sim(&owner, &g.board, g.scene);
+    WatchedSimulator sim(&owner, &g.board, scene);
     std::unique_ptr<engine::NavigatorPort> nav;
     std::unique_ptr<engine::GuidePort> guide;
     if (g.seats[kNavigatorSeat]) {
       nav = std::make_unique<HumanNavigator>(o.world, &sim, g.seats[kNavigatorSeat].get(), "web");
     } else {
-      nav = std::make_unique<engine::GrpcNavigator>(o.navigator, o.navigator_token, o.agent_deadline);
+      nav = std::make_unique<engine::GrpcNavigator>(g.agents[kNavigatorSeat], o.navigator_token, o.agent_deadline);
     }
     if (g.seats[kGuideSeat]) {
       guide = std::make_unique<HumanGuide>(o.world, &owner, &guide_view, g.seats[kGuideSeat].get(), "web");
     } else {
-      guide = std::make_unique<engine::GrpcGuide>(o.guide, o.navigator_token, o.agent_deadline);
+      guide = std::make_unique<engine::GrpcGuide>(g.agents[kGuideSeat], o.navigator_token, o.agent_deadline);
     }
-    WatchedNavigator watched_nav(nav.get(), &g.board, g.seats[kNavigatorSeat] ? nullptr : g.scene);
+    WatchedNavigator watched_nav(nav.get(), &g.board, g.seats[kNavigatorSeat] ? nullptr : scene);
     WatchedGuide watched_guide(guide.get(), &g.board);
     engine::GameEngine engine({&sim, &watched_nav, &watched_guide, o.guide_name}, &executor);
     v1::GameOptions options = o.game;
@@ -553,31 +789,58 @@ struct WebServer::Impl {
     if (g.seats[kNavigatorSeat] && options.ask_every() == 0) options.set_ask_every(options.max_actions() > 0 ? options.max_actions() : 80);
     std::unique_ptr<engine::GrpcSimulator> scorer;
     if (!o.evaluator_token.empty()) scorer = std::make_unique<engine::GrpcSimulator>(o.simulator, o.evaluator_token, o.agent_deadline);
-    absl::StatusOr<v1::GameRecord> record = engine.Play(g.episode, options, scorer.get());
+    absl::StatusOr<v1::GameRecord> record = engine.Play(episode, options, scorer.get());
     json end;
+    std::vector<int> goal, best;
     if (record.ok()) {
       end = {{"reason", record->end_reason()}, {"actions", record->actions_size()}, {"exchanges", record->exchanges_size()}};
       if (!record->abandoned().empty()) end["abandoned"] = record->abandoned();
       if (record->has_score()) {
         end["score"] = {{"goal_progress", record->score().goal_progress()}, {"success", record->score().success()}};
       }
-      WriteRecord(*record);
+      // The reveal: where the goal was, and the shortest way there from the start.
+      goal = GoalOf(episode);
+      std::optional<int> start = record->trajectory_size() > 0 ? scene->Find(record->trajectory(0).viewpoint()) : std::nullopt;
+      if (!goal.empty() && start) {
+        const int room = scene->viewpoint(goal[0]).room;
+        json reveal = {{"room", RegionName(*scene, room)}, {"floor", scene->viewpoint(goal[0]).floor + 1},
+                       {"floors", scene->num_floors()}};
+        if (std::optional<int> at = sim::PlannerEnd(*scene, *start, goal)) {
+          best = scene->Path(*start, *at);
+          double metres = 0;
+          for (size_t k = 1; k < best.size(); ++k) {
+            metres += (scene->viewpoint(best[k]).position - scene->viewpoint(best[k - 1]).position).norm();
+          }
+          reveal["shortest_m"] = std::round(metres * 10) / 10;
+        }
+        end["goal"] = reveal;
+      }
+      WriteRecord(*record, GameKey(g, i));
     } else {
       end = {{"reason", "error"}, {"error", std::string(record.status().message())}};
     }
+    end["episode"] = episode.episode_id();
     {
       absl::MutexLock lock(&g.board.mu);
       g.board.ended = true;
       g.board.end = end;
+      g.board.goal = goal;
+      g.board.best = best;
+      g.board.results.push_back(end);
       g.board.Changed();
     }
-    absl::MutexLock lock(&mu);
-    g.running = false;
+    return end["reason"].get<std::string>();
   }
 
-  void WriteRecord(const v1::GameRecord& record) {
+  void WriteRecord(const v1::GameRecord& record, const std::string& key) {
     absl::MutexLock lock(&log_mu);
-    if (absl::Status st = AppendRecordLine(o.log_path, record); !st.ok()) {
+    if (absl::Status st = AppendRecordLine(o.log_path, record, key); !st.ok()) {
+      std::fprintf(stderr, "navchat human web: %s\n", std::string(st.message()).c_str());
+    }
+  }
+  void WriteLine(const std::string& line) {
+    absl::MutexLock lock(&log_mu);
+    if (absl::Status st = AppendLogLine(o.log_path, line); !st.ok()) {
       std::fprintf(stderr, "navchat human web: %s\n", std::string(st.message()).c_str());
     }
   }
@@ -607,6 +870,7 @@ absl::StatusOr<std::unique_ptr<WebServer>> WebServer::Start(WebOptions options) 
   front.workers = kWorkers;
   front.max_waiting = 256;
   i.front = std::make_unique<rpc::HttpFront>(std::move(front));
+  i.DescribeAgents();
   i.Routes();
   if (absl::Status st = i.front->Start(); !st.ok()) {
     if (st.code() == absl::StatusCode::kUnavailable) {

@@ -5,8 +5,10 @@
 //
 // A host link (printed at start, carrying the host token) creates games and lists them; each person
 // seat of a game has its own join link with a random seat token, which opens that seat only. The page
-// long-polls GET /api/state (the seat's view, changed versions only) and posts the person's moves, questions
-// and answers to POST /api/act. The navigator seat's responses are built from the public view alone: no
+// long-polls GET /api/state (the seat's view, changed versions only) and posts the person's consent, moves,
+// questions, answers and post-game ratings to POST /api/act. A game is a queue of episodes the same two
+// seats play in turn; each person consents first, and rates their partner after each episode (a line
+// of the log beside the record). The navigator seat's responses are built from the public view alone: no
 // planner view, no goal room, no viewpoint ids. A seat with a prompt left unanswered for --idle-seconds
 // ends its game as abandoned (the record is still written). docs/human.md has the API.
 #ifndef NAVCHAT_CLIENTS_HUMAN_WEB_H_
@@ -20,6 +22,7 @@
 #include "absl/time/time.h"
 #include "grpcpp/grpcpp.h"
 #include "navchat/v1/agents.pb.h"
+#include "simulator/episode.h"
 #include "simulator/world.h"
 
 namespace navchat::clients::human {
@@ -34,6 +37,11 @@ struct WebOptions {
   std::shared_ptr<const sim::World> world;            // the simulator's scenes (for views and maps)
   std::shared_ptr<grpc::Channel> simulator;
   std::shared_ptr<grpc::Channel> navigator, guide;    // agent seats; null: only a person can take it
+  // More agents the host may choose per seat (each serving another policy); listed by GET /api/agents.
+  std::vector<std::shared_ptr<grpc::Channel>> more_navigators, more_guides;
+  // The episodes' goals, for the end screen's reveal (the goal room and the shortest path); an episode
+  // not here is revealed from the world's game set-ups when they name one goal room, else not at all.
+  std::vector<sim::Episode> goals;
   std::string navigator_token;                        // owns the sessions; the agents' caller credential
   std::string guide_token, guide_name = "guide";      // reads the planner view for a person guide
   std::string evaluator_token;                        // scores finished games; empty: none

@@ -7,6 +7,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "simulator/catalogue.h"
+#include "simulator/scripted.h"
 
 namespace navchat::clients {
 namespace {
@@ -21,6 +22,31 @@ cv::Scalar RoomColour(const std::string& category) {
 }
 
 }  // namespace
+
+std::string RegionName(const sim::Scene& scene, int room) {
+  if (room < 0 || room >= static_cast<int>(scene.rooms().size())) return "unnamed room";
+  const sim::Room& r = scene.rooms()[room];
+  if (!r.category.empty()) return r.category;
+  std::vector<std::string> marks;
+  for (int v : r.viewpoints) {
+    for (int u : scene.Neighbors(v)) {
+      if (std::abs(scene.viewpoint(u).position.z() - scene.viewpoint(v).position.z()) > 1.0 && marks.empty()) {
+        marks.push_back("stairs");
+      }
+    }
+  }
+  for (const sim::ObjectPlacement& o : scene.objects()) {
+    if (marks.size() >= 3) break;
+    if (std::find(o.rooms.begin(), o.rooms.end(), room) == o.rooms.end()) continue;
+    const std::string words = sim::ObjectWords(o.category);
+    if (std::find(marks.begin(), marks.end(), words) == marks.end()) marks.push_back(words);
+  }
+  if (marks.size() > 2) marks.resize(2);
+  if (marks.empty()) return "unnamed room";
+  std::string out = absl::StrCat("room with the ", marks[0]);
+  if (marks.size() > 1) absl::StrAppend(&out, " and the ", marks[1]);
+  return out;
+}
 
 absl::StatusOr<std::string> RenderMapPng(const sim::Scene& scene, const MapOptions& o) {
   auto check = [&](int v, const char* what) -> absl::Status {
@@ -61,11 +87,12 @@ absl::StatusOr<std::string> RenderMapPng(const sim::Scene& scene, const MapOptio
   }
   constexpr double kMargin = 2.0;
   const double scale = std::min(o.pixels_per_metre, 2000.0 / std::max(x1 - x0 + 2 * kMargin, y1 - y0 + 2 * kMargin));
-  const int width = static_cast<int>((x1 - x0 + 2 * kMargin) * scale), height = static_cast<int>((y1 - y0 + 2 * kMargin) * scale) + 30;
+  const int top = o.title ? 30 : 0;  // the title's band
+  const int width = static_cast<int>((x1 - x0 + 2 * kMargin) * scale), height = static_cast<int>((y1 - y0 + 2 * kMargin) * scale) + top;
   cv::Mat img(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
   auto px = [&](int v) {
     const auto& p = scene.viewpoint(v).position;
-    return cv::Point(static_cast<int>((p.x() - x0 + kMargin) * scale), static_cast<int>((y1 - p.y() + kMargin) * scale) + 30);
+    return cv::Point(static_cast<int>((p.x() - x0 + kMargin) * scale), static_cast<int>((y1 - p.y() + kMargin) * scale) + top);
   };
   const int pad = static_cast<int>(0.7 * scale);
   auto hull_of = [&](const std::vector<int>& vps) {
@@ -107,10 +134,17 @@ absl::StatusOr<std::string> RenderMapPng(const sim::Scene& scene, const MapOptio
       }
     }
   };
+  // The planner path wide and under the trajectory: where they share edges both show.
+  path_line(o.planner_path, cv::Scalar(0, 150, 255), 7);
   path_line(o.trajectory, cv::Scalar(200, 90, 20), 3);
-  path_line(o.planner_path, cv::Scalar(0, 150, 255), 3);
   if (!o.trajectory.empty() && scene.viewpoint(o.trajectory.back()).floor == floor) {
-    cv::circle(img, px(o.trajectory.back()), static_cast<int>(scale * 0.2), cv::Scalar(200, 90, 20), cv::FILLED, cv::LINE_AA);
+    const cv::Point now = px(o.trajectory.back());
+    cv::circle(img, now, static_cast<int>(scale * 0.2), cv::Scalar(200, 90, 20), cv::FILLED, cv::LINE_AA);
+    if (!std::isnan(o.heading)) {  // where the navigator faces: image y grows downwards, world y upwards
+      const double len = std::max(14.0, scale * 0.9);
+      const cv::Point tip(now.x + static_cast<int>(len * std::sin(o.heading)), now.y - static_cast<int>(len * std::cos(o.heading)));
+      cv::arrowedLine(img, now, tip, cv::Scalar(200, 90, 20), std::max(2, static_cast<int>(scale * 0.08)), cv::LINE_AA, 0, 0.4);
+    }
   }
   if (o.start >= 0 && scene.viewpoint(o.start).floor == floor) {
     cv::circle(img, px(o.start), static_cast<int>(scale * 0.25), cv::Scalar(40, 170, 40), cv::FILLED, cv::LINE_AA);
@@ -120,17 +154,20 @@ absl::StatusOr<std::string> RenderMapPng(const sim::Scene& scene, const MapOptio
     for (int v : room.viewpoints) {
       if (shown(v)) here.push_back(v);
     }
-    if (here.empty() || room.category.empty()) continue;
+    if (here.empty()) continue;
+    const std::string label = RegionName(scene, static_cast<int>(&room - scene.rooms().data()));
     cv::Point c(0, 0);
     for (int v : here) c += px(v);
     c = cv::Point(c.x / static_cast<int>(here.size()), c.y / static_cast<int>(here.size()));
     const double font = std::clamp(scale / 80.0, 0.35, 0.8);
-    const cv::Size size = cv::getTextSize(room.category, cv::FONT_HERSHEY_SIMPLEX, font, 1, nullptr);
-    cv::putText(img, room.category, cv::Point(c.x - size.width / 2, c.y - pad / 2), cv::FONT_HERSHEY_SIMPLEX, font,
+    const cv::Size size = cv::getTextSize(label, cv::FONT_HERSHEY_SIMPLEX, font, 1, nullptr);
+    cv::putText(img, label, cv::Point(c.x - size.width / 2, c.y - pad / 2), cv::FONT_HERSHEY_SIMPLEX, font,
                 cv::Scalar(40, 40, 40), 1, cv::LINE_AA);
   }
-  cv::putText(img, absl::StrCat(scene.scan(), "  floor ", floor, "/", scene.num_floors()), cv::Point(8, 20),
-              cv::FONT_HERSHEY_SIMPLEX, 0.55, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+  if (o.title) {
+    cv::putText(img, absl::StrCat(scene.scan(), "  floor ", floor + 1, " of ", scene.num_floors()), cv::Point(8, 20),
+                cv::FONT_HERSHEY_SIMPLEX, 0.55, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+  }
   std::vector<uchar> png;
   if (!cv::imencode(".png", img, png)) return absl::InternalError("OpenCV could not encode the PNG");
   return std::string(png.begin(), png.end());

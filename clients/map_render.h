@@ -4,6 +4,7 @@
 #ifndef NAVCHAT_CLIENTS_MAP_RENDER_H_
 #define NAVCHAT_CLIENTS_MAP_RENDER_H_
 
+#include <cmath>
 #include <string>
 #include <vector>
 
@@ -22,7 +23,14 @@ struct MapOptions {
   // Non-empty: draw only these viewpoints, their edges and the parts of rooms they make (the map of
   // what a navigator has visited); the floor's extent is theirs.
   std::vector<int> only;
+  double heading = std::nan("");      // radians, clockwise from +y: an arrow at the trajectory's end
+  bool title = true;                  // the scan and "floor F of N" across the top (the page has its own)
 };
+
+// How maps and players name a room: its type ("kitchen"), or for a region without one its landmarks
+// ("room with the stairs and the window": stairs first, then its first two objects), "unnamed room"
+// when it has none. The same words for every seat and every map.
+std::string RegionName(const sim::Scene& scene, int room);
 
 // PNG bytes; InvalidArgument naming the floor or viewpoint when out of range.
 absl::StatusOr<std::string> RenderMapPng(const sim::Scene& scene, const MapOptions& options);

@@ -129,7 +129,8 @@ absl::StatusOr<std::string> CleanUtterance(const std::string& text) {
 
 absl::StatusOr<std::string> ParseActBody(const std::string& body, const std::string& kind, int64_t prompt_id,
                                          int moves) {
-  absl::StatusOr<json> parsed = ParseObject(body, {"prompt", "text", "move", "action", "ask", "stop"});
+  absl::StatusOr<json> parsed =
+      ParseObject(body, {"prompt", "text", "move", "action", "ask", "stop", "consent", "partner", "difficulty", "comment"});
   if (!parsed.ok()) return parsed.status();
   const json& j = *parsed;
   if (!j.contains("prompt")) return Invalid("prompt: missing (the id of the prompt answered)");
@@ -145,7 +146,39 @@ absl::StatusOr<std::string> ParseActBody(const std::string& body, const std::str
     if (!text.ok()) return Invalid(absl::StrCat("text: ", text.status().message()));
     return json{{"text", *text}}.dump();
   }
+  if (kind == "consent") {
+    if (j.size() != 2 || !j.contains("consent")) return Invalid("body: consent (and the prompt), nothing else");
+    absl::StatusOr<bool> on = TrueFlag(j, "consent");
+    if (!on.ok()) return on.status();
+    return json{{"consent", true}}.dump();
+  }
+  if (kind == "rate") {
+    json out = json::object();
+    for (const char* field : {"partner", "difficulty"}) {
+      if (!j.contains(field)) {
+        if (std::string(field) == "partner") return Invalid("partner: missing (your partner, 1 to 5)");
+        continue;
+      }
+      const json& v = j[field];
+      if (!v.is_number_integer() || v.get<int64_t>() < 1 || v.get<int64_t>() > 5) {
+        return Invalid(absl::StrCat(field, ": an integer from 1 to 5"));
+      }
+      out[field] = v.get<int64_t>();
+    }
+    if (j.contains("comment")) {
+      if (!j["comment"].is_string()) return Invalid("comment: a string");
+      absl::StatusOr<std::string> text = CleanUtterance(j["comment"].get<std::string>());
+      if (text.ok()) out["comment"] = *text;  // an empty comment is none
+    }
+    for (const char* other : {"text", "move", "action", "ask", "stop", "consent"}) {
+      if (j.contains(other)) return Invalid(absl::StrCat("body: '", other, "' is not part of a rating"));
+    }
+    return out.dump();
+  }
   if (kind != "move") return absl::FailedPreconditionError("not your turn");
+  for (const char* other : {"consent", "partner", "difficulty", "comment"}) {
+    if (j.contains(other)) return Invalid(absl::StrCat("body: '", other, "' is not part of a move"));
+  }
   if (j.size() != 2) return Invalid("body: one of move, action, ask or stop (and the prompt)");
   if (j.contains("move")) {
     const json& m = j["move"];
@@ -177,23 +210,42 @@ absl::StatusOr<std::string> ParseActBody(const std::string& body, const std::str
 }
 
 absl::StatusOr<CreateGameBody> ParseCreateGameBody(const std::string& body) {
-  absl::StatusOr<json> parsed = ParseObject(body, {"episode", "navigator", "guide"});
+  absl::StatusOr<json> parsed = ParseObject(body, {"episode", "episodes", "navigator", "guide"});
   if (!parsed.ok()) return parsed.status();
   const json& j = *parsed;
   CreateGameBody out;
-  if (!j.contains("episode") || !j["episode"].is_string() || j["episode"].get<std::string>().empty()) {
-    return Invalid("episode: the id of an episode (a string)");
+  auto episode = [&](const json& e, const std::string& field) -> absl::Status {
+    if (!e.is_string() || e.get<std::string>().empty()) return Invalid(absl::StrCat(field, ": the id of an episode (a string)"));
+    if (e.get<std::string>().size() > 256) return Invalid(absl::StrCat(field, ": longer than 256 bytes"));
+    out.episodes.push_back(e.get<std::string>());
+    return absl::OkStatus();
+  };
+  if (j.contains("episode") == j.contains("episodes")) {
+    return Invalid("episode: the id of an episode (a string), or episodes: a list of them (one of the two)");
   }
-  out.episode = j["episode"].get<std::string>();
-  if (out.episode.size() > 256) return Invalid("episode: longer than 256 bytes");
+  if (j.contains("episode")) {
+    if (absl::Status st = episode(j["episode"], "episode"); !st.ok()) return st;
+  } else {
+    const json& list = j["episodes"];
+    if (!list.is_array() || list.empty() || list.size() > static_cast<size_t>(kMaxQueue)) {
+      return Invalid(absl::StrCat("episodes: a list of 1 to ", kMaxQueue, " episode ids"));
+    }
+    for (size_t i = 0; i < list.size(); ++i) {
+      if (absl::Status st = episode(list[i], absl::StrCat("episodes[", i, "]")); !st.ok()) return st;
+    }
+  }
+  out.episode = out.episodes.front();
   const char* seats[2] = {"navigator", "guide"};
   for (int s : {0, 1}) {
     if (!j.contains(seats[s])) continue;
     const json& who = j[seats[s]];
-    if (!who.is_string() || (who.get<std::string>() != "person" && who.get<std::string>() != "agent")) {
-      return Invalid(absl::StrCat(seats[s], ": \"person\" or \"agent\""));
+    const std::string w = who.is_string() ? who.get<std::string>() : "";
+    const bool policy = w.size() > 6 && w.size() <= 206 && w.compare(0, 6, "agent:") == 0;
+    if (w != "person" && w != "agent" && !policy) {
+      return Invalid(absl::StrCat(seats[s], ": \"person\", \"agent\" or \"agent:POLICY\" (a policy /api/agents lists)"));
     }
-    out.person[s] = who.get<std::string>() == "person";
+    out.person[s] = w == "person";
+    if (policy) out.agent[s] = w.substr(6);
   }
   return out;
 }

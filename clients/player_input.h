@@ -7,6 +7,7 @@
 
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include "absl/status/statusor.h"
 
@@ -20,18 +21,26 @@ inline constexpr int kMaxUtteranceBytes = 500;  // a person's question or answer
 // kMaxUtteranceBytes (cut at a character boundary). InvalidArgument when nothing is left.
 absl::StatusOr<std::string> CleanUtterance(const std::string& text);
 
-// POST /api/act's body for the seat's waiting prompt (`kind` "question", "answer" or "move"; `prompt_id`
-// its id; `moves` how many moves its view offers). Returns the reply as the seat takes it: {"text"},
-// {"move": n}, {"action": name}, {"ask": true} or {"stop": true}, as JSON text. FailedPrecondition when
-// `prompt` is not the waiting one (the page is stale); InvalidArgument naming the field otherwise.
+// POST /api/act's body for the seat's waiting prompt (`kind` "consent", "question", "answer", "move" or
+// "rate"; `prompt_id` its id; `moves` how many moves its view offers). Returns the reply as the seat takes
+// it: {"consent": true}, {"text"}, {"move": n}, {"action": name}, {"ask": true}, {"stop": true} or a rating
+// {"partner": 1-5, "difficulty": 1-5 (optional), "comment" (optional, cleaned)}, as JSON text.
+// FailedPrecondition when `prompt` is not the waiting one (the page is stale); InvalidArgument naming the
+// field otherwise.
 absl::StatusOr<std::string> ParseActBody(const std::string& body, const std::string& kind, int64_t prompt_id,
                                          int moves);
 
-// POST /api/games' body: {"episode": ID, "navigator": "person"|"agent", "guide": "person"|"agent"}
-// (a seat left out is a person).
+inline constexpr int kMaxQueue = 20;  // episodes one pair of join links plays in turn
+
+// POST /api/games' body: {"episode": ID} or {"episodes": [ID, ...]} (a queue the same seats play in
+// turn, at most kMaxQueue), "navigator" and "guide": "person", "agent" (the first agent served for the
+// seat) or "agent:POLICY" (the one serving that policy); a seat left out is a person; two agents play a
+// dry run.
 struct CreateGameBody {
-  std::string episode;
-  bool person[2] = {true, true};  // navigator, guide
+  std::string episode;                // the first
+  std::vector<std::string> episodes;  // in order
+  bool person[2] = {true, true};      // navigator, guide
+  std::string agent[2];               // "agent:POLICY"'s policy; empty: the first agent
 };
 absl::StatusOr<CreateGameBody> ParseCreateGameBody(const std::string& body);
 

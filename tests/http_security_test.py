@@ -118,6 +118,12 @@ def wait_prompt(port, seat, kind, other_than=None, seconds=30):
     return state
 
 
+def consent(port, seat):
+    """Consents for the seat: the first prompt of a game's person."""
+    state = wait_prompt(port, seat, "consent")
+    request(port, "POST", "/api/act?seat=" + seat, {"prompt": state["prompt"]["id"], "consent": True})
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin", required=True)
@@ -172,6 +178,7 @@ def main():
                           {"episode": "0", "navigator": "person", "guide": "agent"})
         checks.check(created[0] == 200, "a host creates a person-navigator game (%d %s)" % (created[0], created[2][:100]))
         seat = json.loads(created[2])["links"]["navigator"].split("seat=")[1]
+        consent(port, seat)
         state = wait_prompt(port, seat, "question")
         version = state["version"]
         polls, answered_at_once = [], []
@@ -208,6 +215,7 @@ def main():
         created = request(port, "POST", "/api/games?host=" + host_token,
                           {"episode": "0", "navigator": "person", "guide": "agent"})
         seat = json.loads(created[2])["links"]["navigator"].split("seat=")[1]
+        consent(port, seat)
         state = wait_prompt(port, seat, "question")
         prompt = state["prompt"]["id"]
         question = request(port, "POST", "/api/act?seat=" + seat,
@@ -241,8 +249,8 @@ def main():
         while time.time() < deadline and record is None:
             if os.path.exists(log):
                 for line in open(log):
-                    rec = json.loads(line)["record"]
-                    if rec.get("end_reason") == "abandoned" and rec.get("exchanges"):
+                    rec = json.loads(line).get("record")  # consent and rating lines have none
+                    if rec and rec.get("end_reason") == "abandoned" and rec.get("exchanges"):
                         record = rec
             time.sleep(0.5)
         actions = len(record.get("actions", [])) if record else -1

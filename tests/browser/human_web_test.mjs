@@ -55,6 +55,32 @@ async function mapLoaded(page, minWidth) {
 
 function ok(what) { passed++; console.log('ok -', what); }
 
+// Visible controls under 32 px tall and visible text under 14 px, described (empty: none).
+async function smallElements(page) {
+  return page.evaluate(() => {
+    const out = [];
+    const visible = e => { const r = e.getBoundingClientRect(); return r.width > 0 && r.height > 0 && getComputedStyle(e).visibility !== 'hidden'; };
+    const name = e => `${e.tagName.toLowerCase()}${e.id ? '#' + e.id : ''}${e.className && typeof e.className === 'string' ? '.' + e.className.split(' ')[0] : ''} "${(e.textContent || e.value || '').trim().slice(0, 30)}"`;
+    for (const e of document.querySelectorAll('button, a, input, select, textarea, label.check, ul.legend li')) {
+      if (!visible(e)) continue;
+      const r = e.getBoundingClientRect();
+      if (r.height < 32) out.push(`${name(e)} is ${r.height.toFixed(0)} px tall`);
+    }
+    const walker = document.createTreeWalker(document.body, NodeFilter.SHOW_TEXT);
+    for (let t = walker.nextNode(); t; t = walker.nextNode()) {
+      const e = t.parentElement;
+      if (!t.textContent.trim() || !e || !visible(e) || e.closest('svg')) continue;
+      const size = parseFloat(getComputedStyle(e).fontSize);
+      if (size < 14) out.push(`${name(e)}: text ${size} px`);
+    }
+    // The sketch's labels, as drawn.
+    for (const e of document.querySelectorAll('svg.schematic text')) {
+      if (visible(e) && e.getBoundingClientRect().height < 11) out.push(`sketch label "${e.textContent}" ${e.getBoundingClientRect().height.toFixed(1)} px`);
+    }
+    return [...new Set(out)].slice(0, 20);
+  });
+}
+
 try {
   // Every viewpoint id of the sample houses: none may reach the navigator's seat.
   execFileSync(navchat, ['sample', '--out', path.join(tmp, 'sample')]);
@@ -73,22 +99,34 @@ try {
   const host = new URL(hostLink).searchParams.get('host');
 
   browser = await chromium.launch({executablePath: '/usr/bin/chromium', args: ['--no-sandbox']});
-  const context = await browser.newContext({viewport: {width: 1200, height: 900}});
+  const context = await browser.newContext({viewport: {width: 1280, height: 900}});
+  const phone = await browser.newContext({viewport: {width: 390, height: 844}, deviceScaleFactor: 2, isMobile: true, hasTouch: true});
 
   // --- The host page creates a game: an agent navigator, a person guide.
   const hostPage = await context.newPage();
   await hostPage.goto(hostLink);
-  await hostPage.selectOption('#navigator', 'agent');
+  await hostPage.selectOption('#navigator', {index: 1});   // the first agent: navchat up's teacher
+  assert.match(await hostPage.inputValue('#navigator'), /^agent:teacher$/, 'agents are offered by policy');
   await hostPage.selectOption('#guide', 'person');
   await hostPage.click('#create');
-  const guideLink = await hostPage.locator('a.join[data-seat="guide"]').getAttribute('href');
-  assert.ok(guideLink.startsWith('/?seat='));
-  ok('the host page creates a game and gives the guide seat a join link');
+  const guideLink = await hostPage.locator('input.link[data-seat="guide"]').inputValue();
+  assert.ok(guideLink.startsWith(base + '/?seat='), guideLink);
+  assert.equal(await hostPage.locator('button.copy[data-seat="guide"]').count(), 1, 'a copy button beside the link');
+  ok('the host page creates a game and gives the guide seat a copyable join link');
 
-  // --- The guide seat: questions shown, the map, answers until the game ends.
+  // --- The guide seat: instructions and consent first, then questions, the map, answers until the end.
   const guide = await context.newPage();
-  await guide.goto(base + guideLink);
+  await guide.goto(guideLink);
+  await guide.waitForSelector('#consent-ok');
+  await guide.click('#consent-ok');  // not ticked: refused
+  await guide.waitForSelector('#error');
+  await guide.check('#consent-check');
+  await guide.click('#consent-ok');
   await guide.waitForSelector('#question');
+  assert.match(await guide.textContent('#navigator-view'), /the path/, 'the guide sees the navigator\'s moves, the path\'s marked');
+  assert.match(await guide.textContent('#legend'), /start.*now.*next steps/s, 'the map has a legend');
+  assert.ok(await guide.locator('svg.schematic .spoke.path').count() === 1, 'the path move is marked on the sketch');
+  assert.match(await guide.textContent('#idle'), /left before the game is abandoned/, 'an idle countdown');
   // The map is fetched after the page renders (GET /api/map.png): wait for it to load, not for a moment.
   assert.ok(await mapLoaded(guide, 100), 'the map image is on the page');
   assert.match(await guide.textContent('#prompt'), /shortest path/);
@@ -100,6 +138,15 @@ try {
       guide.waitForSelector('#end', {timeout: 60000}).then(() => 'end')]);
     if (which === 'end') break;
     prompts.push(await guide.textContent('#prompt'));
+    // The steps are in the navigator's words: the first names one of its moves ("Go ahead left 2.1 m").
+    if (await guide.locator('.their-moves li.path').count()) {
+      const step = await guide.textContent('#prompt .steps li');
+      const pathMove = await guide.textContent('.their-moves li.path span');
+      const [, dir, dist] = step.match(/^Go (.+?) (\d+\.\d) m/);
+      const [, moveDir, moveDist] = pathMove.match(/^(.+?), ([\d.]+) m/);
+      assert.equal(moveDir, dir, `step "${step}" is the move "${pathMove}"`);
+      assert.ok(Math.abs(moveDist - dist) < 0.051, `step "${step}" is the move "${pathMove}"`);
+    }
     const text = i === 0 ? '<img src=x onerror="window.__xss=1">go left' : `answer ${i}: keep going`;
     answers.push(text);
     await guide.fill('#text', text);
@@ -107,6 +154,17 @@ try {
     await guide.waitForFunction(n => document.querySelectorAll('#dialogue .turn.guide').length >= n, answers.length, {timeout: 60000});
   }
   await guide.waitForSelector('#end', {timeout: 60000});
+  await guide.waitForSelector('#reveal');
+  assert.match(await guide.textContent('#reveal'), /was in the .*shortest way there/, 'the end screen reveals the goal and the path');
+  await guide.waitForSelector('#rate');
+  await guide.screenshot({path: path.join(shots, 'human-guide-end.png')});
+  await guide.click('#rate-send');  // no rating chosen: refused
+  await guide.waitForSelector('#error');
+  await guide.click('#rate button.score[data-field="partner"][data-score="4"]');
+  await guide.click('#rate button.score[data-field="difficulty"][data-score="2"]');
+  await guide.fill('#comment', 'fast agent');
+  await guide.click('#rate-send');
+  await guide.waitForFunction(() => !document.querySelector('#rate'));
   assert.equal(await guide.evaluate(() => window.__xss), undefined, 'markup in an answer is not run');
   assert.ok((await guide.textContent('#dialogue')).includes('<img src=x onerror="window.__xss=1">go left'), 'shown as text');
   ok(`a person-guide game to the end: ${answers.length} answers, markup shown as text`);
@@ -115,7 +173,9 @@ try {
   // once put back at the start before every question), reached the goal room, and the export of its
   // record replays to the same score.
   if (prompts.length >= 2) assert.ok(new Set(prompts).size > 1, 'the guide saw the navigator move between questions');
-  const first = JSON.parse(fs.readFileSync(log, 'utf8').trim().split('\n')[0]).record;
+  const logLines = () => fs.readFileSync(log, 'utf8').trim().split('\n').map(l => JSON.parse(l));
+  const firstLine = logLines().find(l => l.record);
+  const first = firstLine.record;
   assert.equal(first.end_reason, 'stopped', `the agent navigator stopped (${first.end_reason})`);
   assert.ok(first.score && first.score.success === true, `the agent navigator reached the goal: ${JSON.stringify(first.score)}`);
   assert.ok(first.score.goal_progress > 0, 'goal progress');
@@ -130,9 +190,17 @@ try {
   }
   assert.equal(new Set(walk).size, walk.length, `the teacher's walk revisits no viewpoint: ${walk.join(' ')}`);
   const firstLog = path.join(tmp, 'first.jsonl'), firstExport = path.join(tmp, 'first.json');
-  fs.writeFileSync(firstLog, fs.readFileSync(log, 'utf8').trim().split('\n')[0] + '\n');
+  for (let i = 0; i < 50 && !logLines().some(l => l.rating); i++) await new Promise(r => setTimeout(r, 100));
+  const rating = logLines().find(l => l.rating).rating;
+  assert.equal(rating.game, firstLine.web_game, 'the rating names its game');
+  assert.deepEqual([rating.seat, rating.partner, rating.difficulty, rating.comment], ['guide', 4, 2, 'fast agent']);
+  fs.writeFileSync(firstLog, logLines().filter(l => l.web_game === firstLine.web_game || (l.rating && l.rating.game === firstLine.web_game))
+                                 .map(l => JSON.stringify(l)).join('\n') + '\n');
   execFileSync(navchat, ['human', 'export', '--log', firstLog, '--out', firstExport]);
   const game = JSON.parse(fs.readFileSync(firstExport))[0];
+  assert.ok(Number.isInteger(game.idx), `idx ${game.idx} is an integer`);
+  assert.equal(game.navigator_game_quality, 4, 'the guide\'s rating of the navigator is in the export');
+  assert.equal(game.guide_survey.difficulty, 2);
   assert.deepEqual(game.nav_steps, [game.start_pano.pano, ...walk.slice(walk[0] === game.start_pano.pano ? 1 : 0)]);
   const results = path.join(tmp, 'first-results.json');
   fs.writeFileSync(results, JSON.stringify([{inst_idx: game.idx, trajectory: game.nav_steps.map(v => [v, 0, 0])}]));
@@ -153,11 +221,22 @@ try {
     if (r.url().includes('/api/') && !r.url().includes('map.png')) traffic.push(await r.text().catch(() => ''));
   });
   await nav.goto(base + navLink);
+  await nav.waitForSelector('#consent-ok');
+  await nav.click('svg.schematic .spoke[data-n="2"] text.num');  // practice: nobody moves
+  assert.match(await nav.textContent('#practice-note'), /costs 3 actions/);
+  await nav.check('#consent-check');
+  await nav.click('#consent-ok');
   await nav.waitForSelector('#text');
   assert.ok(await mapLoaded(nav, 50), 'the visited map');
   await nav.fill('#text', 'where is the plant?');
   await nav.click('#send');
   await nav.waitForSelector('button.move');
+  // Each move's action cost on its button; the sketch has one spoke per move.
+  const buttons = await nav.locator('button.move').count();
+  assert.equal(await nav.locator('svg.schematic .spoke').count(), buttons);
+  assert.match(await nav.textContent('button.move[data-n="1"]'), /\d+ actions?$/);
+  assert.match(await nav.textContent('#legend'), /start.*now.*where you went/s);
+  assert.ok(!/next steps|goal/.test(await nav.textContent('#legend')), 'the navigator\'s legend has no planner or goal');
   await nav.screenshot({path: path.join(shots, 'human-navigator.png')});
   await nav.click('button.move[data-n="1"]');
   await nav.waitForFunction(() => /actions taken/.test(document.querySelector('#prompt')?.textContent || '') &&
@@ -182,9 +261,16 @@ try {
   await nav.waitForSelector('#stop');
   assert.equal(await nav.locator('#end').count(), 0, 'a cancelled stop does not end the game');
   await nav.click('#stop');
+  const during = traffic.length;  // every response before the game ended
   await nav.click('#stop-confirm');
   await nav.waitForSelector('#end');
-  const all = traffic.join('\n');
+  await nav.waitForSelector('#rate');
+  await nav.click('#rate button.score[data-field="partner"][data-score="5"]');
+  await nav.click('#rate-send');
+  await nav.waitForFunction(() => !document.querySelector('#rate'));
+  const all = traffic.slice(0, during).join('\n');
+  const after = traffic.slice(during).join('\n');
+  assert.ok(after.includes('"goal"'), 'the end screen reveals the goal, after the game only');
   const leaked = ids.filter(id => all.includes(id));
   assert.deepEqual(leaked, [], 'no viewpoint id reaches the navigator seat');
   for (const word of ['"steps"', '"goal"', 'planner', 'end_panos', 'shortest path']) {
@@ -198,6 +284,11 @@ try {
   const pa = await context.newPage(), pb = await context.newPage();
   await pa.goto(base + a.body.links.guide);
   await pb.goto(base + b.body.links.guide);
+  for (const p of [pa, pb]) {
+    await p.waitForSelector('#consent-check');
+    await p.check('#consent-check');
+    await p.click('#consent-ok');
+  }
   await pa.waitForSelector('#question');
   await pb.waitForSelector('#question');
   await pb.fill('#text', 'answer in game two');
@@ -224,14 +315,18 @@ try {
   const ih = new URL(idleWeb.info.host).searchParams.get('host');
   const g = await api(ib, 'POST', `/api/games?host=${ih}`, {episode: '0', navigator: 'agent', guide: 'person'});
   const seat = new URL(ib + g.body.links.guide).searchParams.get('seat');
-  let state;
+  let state = (await api(ib, 'GET', `/api/state?seat=${seat}`)).body;
+  for (let i = 0; i < 30 && !(state.prompt && state.prompt.kind === 'consent'); i++) {
+    state = (await api(ib, 'GET', `/api/state?seat=${seat}&since=${state.version}`)).body;
+  }
+  assert.equal((await api(ib, 'POST', `/api/act?seat=${seat}`, {prompt: state.prompt.id, consent: true})).status, 200);
   for (let i = 0; i < 30; i++) {
     state = (await api(ib, 'GET', `/api/state?seat=${seat}&since=${state ? state.version : 0}`)).body;
     if (state.end) break;
   }
   assert.equal(state.end.reason, 'abandoned');
   assert.match(state.end.abandoned, /idle/);
-  const idleRecords = fs.readFileSync(path.join(tmp, 'idle.jsonl'), 'utf8').trim().split('\n').map(l => JSON.parse(l));
+  const idleRecords = fs.readFileSync(path.join(tmp, 'idle.jsonl'), 'utf8').trim().split('\n').map(l => JSON.parse(l)).filter(l => l.record);
   assert.equal(idleRecords.length, 1);
   assert.equal(idleRecords[0].record.end_reason, 'abandoned');
   ok('an idle seat ends the game as abandoned, recorded');
@@ -245,8 +340,58 @@ try {
                                              '--out', path.join(tmp, 'x.json')], {stdio: 'pipe'}), /end-reason 'lost'/);
   ok('export --end-reason filters by how games ended and refuses an unknown reason');
 
+  // --- Agent against agent: a dry run of a queue, no links, each game recorded once.
+  const dry = await api(base, 'POST', `/api/games?host=${host}`, {episodes: ['0', '1'], navigator: 'agent', guide: 'agent'});
+  assert.equal(dry.status, 200, JSON.stringify(dry.body));
+  assert.deepEqual(dry.body.links, {});
+  let listed;
+  for (let i = 0; i < 120; i++) {
+    listed = (await api(base, 'GET', `/api/games?host=${host}`)).body.find(x => x.game === dry.body.game);
+    if (!listed.running) break;
+    await new Promise(r => setTimeout(r, 250));
+  }
+  assert.equal(listed.running, false, 'the dry run ended');
+  assert.deepEqual(listed.results.map(r => r.reason), ['stopped', 'stopped']);
+  const dryRecords = logLines().filter(l => l.web_game && l.web_game.includes(`/${dry.body.game}/`));
+  assert.deepEqual(dryRecords.map(l => l.episode_id), ['0', '1'], 'each episode of the queue recorded once, in order');
+  ok('agent against agent: a queue of 2 played as a dry run, each recorded once');
+
+  // --- 390 px: every control at least 32 px tall, text at least 14 px (a phone).
+  for (const [name, link, ready] of [['guide', a.body.links.guide, '#question'], ['navigator', null, 'button.move']]) {
+    let url = link;
+    if (!url) {
+      const c = await api(base, 'POST', `/api/games?host=${host}`, {episode: '0', navigator: 'person', guide: 'agent'});
+      url = c.body.links.navigator;
+    }
+    const p = await phone.newPage();
+    await p.goto(base + url);
+    if (name === 'navigator') {
+      await p.waitForSelector('#consent-check');
+      const small = await smallElements(p);
+      assert.deepEqual(small, [], `consent screen at 390 px: elements under 32 px or text under 14 px`);
+      await p.screenshot({path: path.join(shots, 'human-consent-390.png'), fullPage: true});
+      await p.check('#consent-check');
+      await p.click('#consent-ok');
+      await p.waitForSelector('#text');
+      await p.fill('#text', 'where to?');
+      await p.click('#send');
+    }
+    await p.waitForSelector(ready, {timeout: 60000});
+    await mapLoaded(p, 50);
+    const small = await smallElements(p);
+    assert.deepEqual(small, [], `${name} seat at 390 px: elements under 32 px or text under 14 px`);
+    const wide = await p.evaluate(() => document.documentElement.scrollWidth);
+    assert.ok(wide <= 390, `${name} seat at 390 px scrolls sideways (${wide} px)`);
+    await p.screenshot({path: path.join(shots, `human-${name}-390.png`), fullPage: true});
+  }
+  const hostPhone = await phone.newPage();
+  await hostPhone.goto(hostLink);
+  await hostPhone.waitForSelector('#create');
+  assert.deepEqual(await smallElements(hostPhone), [], 'host page at 390 px');
+  ok('at 390 px no control is under 32 px tall and no text under 14 px; nothing scrolls sideways');
+
   // --- Every finished game was recorded, and the records export as CVDN games.
-  const lines = fs.readFileSync(log, 'utf8').trim().split('\n').map(l => JSON.parse(l));
+  const lines = logLines().filter(l => l.record);
   assert.ok(lines.length >= 2, `${lines.length} records`);
   execFileSync(navchat, ['human', 'export', '--log', log, '--out', path.join(tmp, 'web.json')]);
   const exported = JSON.parse(fs.readFileSync(path.join(tmp, 'web.json')));
