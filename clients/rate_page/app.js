@@ -69,7 +69,7 @@ function renderRater() {
   statusLine.textContent = `Pair ${it.n} of ${c.total}`;
   document.title = `navchat — rating ${it.n}/${c.total}`;
   app.append(el('section', {id: 'intro'},
-    el('p', {}, 'A navigator looks for ', el('b', {id: 'target', text: it.target}),
+    el('p', {}, 'A navigator looks for the ', el('b', {id: 'target', text: it.target}),
        ' in a house and asks a guide, who can see the way, for directions. Read both dialogues and judge ',
        el('em', {text: 'their language only'}), ', not whether the directions are right.'),
     progress));
