@@ -87,6 +87,12 @@ add_test(NAME BrowserHumanWeb
   COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/browser/human_web_test.mjs --bin ${PROJECT_BINARY_DIR}
           --screenshots ${PROJECT_BINARY_DIR}/tests/screenshots)
 set_tests_properties(BrowserHumanWeb PROPERTIES TIMEOUT 300)
+# The timed study run on the real houses: two simulated people play queues of 5 whole games, against
+# each other and against agents, every game recorded once (docs/human.md).
+add_test(NAME BrowserHumanStudy
+  COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/browser/human_study_run.mjs --bin ${PROJECT_BINARY_DIR}
+          --data ${NAVCHAT_DATA_DIR} --sim-episodes val_seen=${NAVCHAT_DATA_DIR}/ndh/val_seen.json --games 5)
+set_tests_properties(BrowserHumanStudy PROPERTIES TIMEOUT 900)
 # navchat human rate: the study, its files and figures (gtest), and the rating page with two raters in Chromium.
 add_executable(human_rate_test human_rate_test.cc)
 target_link_libraries(human_rate_test PRIVATE navchat::clients GTest::gtest_main GTest::gmock)
