@@ -64,7 +64,9 @@ function schematic(v, onMove, highlight) {
   for (const [q, [x, y, anchor]] of Object.entries(quarters)) {
     s.append(svg('text', {x, y, class: 'quarter', 'text-anchor': anchor, text: q}));
     const seen = v.around.find(a => a.direction === q && a.rooms.length);
-    if (seen) s.append(svg('text', {x, y: q === 'ahead' ? y + 11 : y + 13, class: 'sight', 'text-anchor': anchor,
+    // Kept inside the frame: at the sides it starts (or ends) at the edge, under the quarter's name.
+    const sx = q === 'left' ? -138 : q === 'right' ? 138 : x, sa = q === 'left' ? 'start' : q === 'right' ? 'end' : anchor;
+    if (seen) s.append(svg('text', {x: sx, y: q === 'ahead' ? y + 11 : y + 14, class: 'sight', 'text-anchor': sa,
                                     text: 'sees ' + short(seen.rooms[0], 12)}));
   }
   for (const m of v.moves) {

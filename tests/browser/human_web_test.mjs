@@ -100,7 +100,7 @@ try {
 
   browser = await chromium.launch({executablePath: '/usr/bin/chromium', args: ['--no-sandbox']});
   const context = await browser.newContext({viewport: {width: 1280, height: 900}});
-  const phone = await browser.newContext({viewport: {width: 390, height: 844}, deviceScaleFactor: 2, isMobile: true, hasTouch: true});
+  const phone = await browser.newContext({viewport: {width: 390, height: 844}, deviceScaleFactor: 1, isMobile: true, hasTouch: true});
 
   // --- The host page creates a game: an agent navigator, a person guide.
   const hostPage = await context.newPage();
