@@ -532,6 +532,7 @@ absl::StatusOr<Study> BuildStudy(const StudyOptions& o) {
     e.id = id;
     e.target = src[kA][id].target;
     for (int k = 0; k < (human ? 3 : 2); ++k) {
+      s.cut += src[k][id].cut ? 1 : 0;
       for (const Turn& t : src[k][id].turns) e.dialogues[k].push_back({t.navigator, o.lowercase ? CleanText(t.text, true) : t.text});
     }
     const int ep = static_cast<int>(s.episodes.size());
@@ -575,6 +576,7 @@ std::string StudyToJson(const Study& s) {
   j["host_token"] = s.host_token;
   j["per_rater"] = s.per_rater;
   j["skipped"] = s.skipped;
+  j["cut_dialogues"] = s.cut;
   json eps = json::array();
   for (const StudyEpisode& e : s.episodes) {
     eps.push_back({{"id", e.id}, {"target", e.target},
@@ -619,6 +621,7 @@ absl::StatusOr<Study> StudyFromJson(const std::string& text, const std::string& 
     s.host_token = j.at("host_token").get<std::string>();
     s.per_rater = j.at("per_rater").get<int>();
     s.skipped = j.at("skipped").get<std::map<std::string, int>>();
+    s.cut = j.value("cut_dialogues", 0);
     for (const json& e : j.at("episodes")) {
       StudyEpisode ep;
       ep.id = e.at("id").get<std::string>();
@@ -1239,6 +1242,11 @@ int Run(const RateFlags& f) {
     identical += same(e.dialogues[it.pair[0]], e.dialogues[it.pair[1]]) ? 1 : 0;
   }
   const int judged = static_cast<int>(done->size());
+  std::vector<int> dealt(s.items.size(), 0);  // how many raters judge each item
+  for (const Rater& r : s.raters) {
+    for (int i : r.items) ++dealt[i];
+  }
+  const auto [fewest, most] = std::minmax_element(dealt.begin(), dealt.end());
   RateServer server(*study, *std::move(done), o);
   if (absl::Status st = server.Start(); !st.ok()) return Fail(st);
   const std::string base = absl::StrCat(o.tls_cert.empty() ? "http://" : "https://", o.host, ":", server.port());
@@ -1252,6 +1260,8 @@ int Run(const RateFlags& f) {
                          {"items", s.items.size()},
                          {"identical_pairs", identical},
                          {"per_rater", s.per_rater},
+                         {"raters_per_item", {{"min", *fewest}, {"max", *most}}},
+                         {"cut_dialogues", s.cut},
                          {"judgements", judged},
                          {"skipped", s.skipped},
                          {"raters", raters}})

@@ -102,6 +102,7 @@ struct Study {
   std::vector<Rater> raters;
   std::map<std::string, int> skipped;  // why paired episodes were left out: count per reason
   int per_rater = 0;             // resolved
+  int cut = 0;                   // dialogues of the study cut at kMaxTurns
 };
 
 // Reads the inputs and deals the items. InvalidArgument naming the flag or FILE:LINE; FailedPrecondition

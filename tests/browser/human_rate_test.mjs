@@ -136,6 +136,8 @@ try {
   assert.deepEqual(info.skipped, {'no ok game in B': 1});
   assert.equal(info.items, 15);
   assert.equal(info.per_rater, 8);
+  assert.deepEqual(info.raters_per_item, {min: 1, max: 2}, '2 x 8 of 15 items: one item twice');
+  assert.equal(info.cut_dialogues, 0);
   assert.equal(info.created, true);
   assert.equal((fs.statSync(path.join(study, 'study.json')).mode & 0o777).toString(8), '600', 'study.json holds the tokens: 0600');
   const base = info.host.slice(0, info.host.indexOf('/?'));
