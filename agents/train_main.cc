@@ -97,6 +97,40 @@ nlohmann::json BleuJson(const agents::SpeakerBleuResult& r) {
           {"answer_scores", scores(r.answer_scores)}};
 }
 
+// The houses nothing may be trained on: DATA/matterport/splits.json's val_unseen and test scans (the
+// Matterport3D convention); empty when the data root has no such file (a generated world).
+absl::StatusOr<absl::flat_hash_map<std::string, std::string>> HeldOutHouses(const std::string& data) {
+  absl::flat_hash_map<std::string, std::string> out;
+  const std::string path = data + "/matterport/splits.json";
+  std::ifstream in(path);
+  if (!in) return out;
+  const nlohmann::json j = nlohmann::json::parse(in, nullptr, false);
+  if (!j.is_object()) return absl::InvalidArgumentError(absl::StrCat(path, ": not a JSON object of splits"));
+  for (const char* split : {"val_unseen", "test"}) {
+    if (!j.contains(split)) continue;
+    if (!j[split].is_array()) return absl::InvalidArgumentError(absl::StrCat(path, ": ", split, ": not a list of scans"));
+    for (const nlohmann::json& scan : j[split]) {
+      if (!scan.is_string()) return absl::InvalidArgumentError(absl::StrCat(path, ": ", split, ": not a list of scans"));
+      out[scan.get<std::string>()] = split;
+    }
+  }
+  return out;
+}
+
+// InvalidArgument naming the file and episode of the first training episode in a held-out house.
+absl::Status CheckTrainingHouses(const std::string& file, const std::vector<sim::Episode>& episodes,
+                                 const absl::flat_hash_map<std::string, std::string>& held_out, const std::string& data) {
+  for (size_t i = 0; i < episodes.size(); ++i) {
+    auto it = held_out.find(episodes[i].view.scan);
+    if (it != held_out.end()) {
+      return absl::InvalidArgumentError(absl::StrCat(file, ": [", i, "] (", episodes[i].view.id, "): scan ", it->first,
+                                                     " is a ", it->second, " house (", data,
+                                                     "/matterport/splits.json): never trained on"));
+    }
+  }
+  return absl::OkStatus();
+}
+
 // `bleu`: a speaker checkpoint's greedy questions and answers against the episodes' dialogue.
 int RunBleu(const std::string& data, const std::string& speaker, const std::vector<std::string>& files,
             const std::string& features_tsv, const std::string& pairs_path) {
@@ -506,6 +540,24 @@ int main(int argc, char** argv) {
                         "exchange (each exchange of a game, from where it was asked, the history up to it) | game "
                         "(each game from its start with its whole dialogue)")
       ->capture_default_str();
+  // NDH (CVDN's Navigation from Dialog History): human NDH instances, NDH's supervision, optionally mixed
+  // with scripted games; never a val_unseen or test house.
+  std::string task_name = "game", supervision_name;
+  std::vector<std::string> mix_files;
+  double mix_weight = 0;
+  navigator->add_option("--task", task_name,
+                        "game | ndh: --episodes are NDH instances, each from its start_pano with its human dialogue "
+                        "under --history, the teacher walking to --supervision")
+      ->capture_default_str();
+  navigator->add_option("--supervision", supervision_name,
+                        "--task ndh: the teacher's goal, planner_path | player_path | trusted_path (the player's path "
+                        "when it passes planner_path's end, else the planner's: the CVDN paper's mixed) | end_panos "
+                        "(the goal room); default trusted_path");
+  navigator->add_option("--mix-episodes", mix_files, "--task ndh: scripted games (CVDN files) trained on beside them");
+  navigator->add_option("--mix-weight", mix_weight,
+                        "--task ndh: the weight of --mix-episodes' loss in each batch, the NDH instances' 1 - it "
+                        "(0..1; 0: the NDH instances alone)")
+      ->capture_default_str();
   auto* speaker = app.add_subcommand("speaker", "cross-entropy on the dialogues' questions and answers");
   spk.Add(speaker);
   struct {
@@ -654,7 +706,71 @@ int main(int argc, char** argv) {
   absl::StatusOr<double> loss;
   // The initial weights from --seed too: LibTorch seeds its default generator at random in each process.
   torch::manual_seed(c.options.seed);
-  if (*navigator) {
+  if (*navigator && (task_name != "game" || !supervision_name.empty() || !mix_files.empty() || mix_weight != 0)) {
+    // NDH: every training episode an NDH instance, none in a held-out house, the scripted mix's too.
+    if (task_name != "ndh") {
+      return Fail(absl::InvalidArgumentError(task_name != "game"
+                                                 ? absl::StrCat("--task '", task_name, "': expected game or ndh")
+                                                 : "--supervision, --mix-episodes and --mix-weight go with --task ndh"));
+    }
+    if (supervision_name.empty()) supervision_name = "trusted_path";
+    absl::StatusOr<sim::GoalKind> goal = sim::ParseGoalKind(supervision_name);
+    if (!goal.ok()) return Fail(absl::InvalidArgumentError(absl::StrCat("--supervision: ", goal.status().message())));
+    if (mix_weight < 0 || mix_weight > 1) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat("--mix-weight ", mix_weight, ": expected 0..1")));
+    }
+    if ((mix_weight > 0) != !mix_files.empty()) {
+      return Fail(absl::InvalidArgumentError("--mix-episodes and --mix-weight (> 0) go together"));
+    }
+    absl::StatusOr<absl::flat_hash_map<std::string, std::string>> held_out = HeldOutHouses(c.data);
+    if (!held_out.ok()) return Fail(held_out.status());
+    if (held_out->empty()) {
+      std::cerr << "navchat-train: " << c.data << "/matterport/splits.json: none; no house is held out\n";
+    }
+    for (const std::string& f : c.episode_files) {
+      absl::StatusOr<std::vector<sim::Episode>> eps = sim::LoadEpisodes(f, **world);  // again, per file, to name it
+      if (!eps.ok()) return Fail(eps.status());
+      for (size_t i = 0; i < eps->size(); ++i) {
+        if ((*eps)[i].view.kind != sim::EpisodeKind::kNdh) {
+          return Fail(absl::InvalidArgumentError(absl::StrCat(
+              f, ": [", i, "] (", (*eps)[i].view.id, "): not an NDH instance (inst_idx, start_pano, dialog_history)")));
+        }
+      }
+      if (absl::Status st = CheckTrainingHouses(f, *eps, *held_out, c.data); !st.ok()) return Fail(st);
+    }
+    std::vector<sim::Episode> mix;
+    for (const std::string& f : mix_files) {
+      absl::StatusOr<std::vector<sim::Episode>> eps = sim::LoadEpisodes(f, **world);
+      if (!eps.ok()) return Fail(eps.status());
+      if (absl::Status st = CheckTrainingHouses(f, *eps, *held_out, c.data); !st.ok()) return Fail(st);
+      mix.insert(mix.end(), eps->begin(), eps->end());
+    }
+    absl::StatusOr<History> history = agents::ParseHistory(history_name);
+    if (!history.ok()) return Fail(history.status());
+    absl::StatusOr<agents::Feedback> feedback = agents::ParseFeedback(feedback_name);
+    if (!feedback.ok()) return Fail(feedback.status());
+    c.options.feedback = *feedback;
+    // Each NDH instance is one exchange, from where its question was asked (what a navigator trained per
+    // exchange does at a game's exchanges too: agents/registry.cc's `afresh`).
+    c.options.examples = "exchange";
+    absl::StrAppend(&c.options.data_description, "; task ndh, supervision ", supervision_name);
+    if (!mix.empty()) {
+      absl::StrAppend(&c.options.data_description, "; mixed with ", absl::StrJoin(mix_files, ", "), " at weight ", mix_weight);
+    }
+    const std::vector<agents::NavExample> human =
+        agents::NavigatorExamples(episodes, **world, *vocab, *history, agents::ExampleStarts::kExchange, *goal);
+    const std::vector<agents::NavExample> scripted =
+        agents::NavigatorExamples(mix, **world, *vocab, *history, agents::ExampleStarts::kExchange);
+    std::cerr << "navchat-train: " << human.size() << " NDH examples (supervision " << supervision_name << ") from "
+              << episodes.size() << " instances";
+    if (!mix.empty()) std::cerr << ", " << scripted.size() << " scripted at weight " << mix_weight;
+    std::cerr << "\n";
+    agents::Navigator model(sizes);
+    if (absl::Status st = start_from_init(*model); !st.ok()) return Fail(st);
+    loss = mix.empty() ? agents::TrainNavigator(model, *vocab, *features, human, c.options, *history, log)
+                       : agents::TrainNavigatorMixed(model, *vocab, *features, scripted, human, mix_weight, c.options,
+                                                     *history, log);
+  } else if (*navigator) {
     absl::StatusOr<History> history = agents::ParseHistory(history_name);
     if (!history.ok()) return Fail(history.status());
     absl::StatusOr<agents::Feedback> feedback = agents::ParseFeedback(feedback_name);

@@ -87,13 +87,24 @@ absl::string_view ExampleStartsName(ExampleStarts starts) {
 }
 
 std::vector<NavExample> NavigatorExamples(const std::vector<sim::Episode>& episodes, const sim::World& world,
-                                          const Vocab& vocab, History history, ExampleStarts starts) {
+                                          const Vocab& vocab, History history, ExampleStarts starts,
+                                          sim::GoalKind ndh_goal) {
   std::vector<NavExample> out;
+  // The teacher's goal: the room, or for an NDH instance with its paths the end of the one asked for.
+  auto goal_of = [&](const sim::Episode& ep) -> std::vector<int> {
+    if (ndh_goal == sim::GoalKind::kEndViewpoints || ep.view.kind != sim::EpisodeKind::kNdh ||
+        ep.goal.planner_path.empty() || ep.goal.player_path.empty()) {
+      return ep.goal.end_viewpoints;
+    }
+    const std::vector<int>& path = ndh_goal == sim::GoalKind::kPlannerPathEnd  ? ep.goal.planner_path
+                                   : ndh_goal == sim::GoalKind::kPlayerPathEnd ? ep.goal.player_path
+                                                                               : sim::TrustedPath(ep);
+    return {path.back()};
+  };
   auto add = [&](const sim::Episode& ep, const sim::Scene* scene, std::span<const Turn> turns, int start,
                  double heading, std::string id) {
     const std::vector<int> ids = vocab.EncodeHistory(turns, ep.view.target, history);
-    out.push_back({std::move(id), scene, start, heading, ep.goal.end_viewpoints,
-                   std::vector<int64_t>(ids.begin(), ids.end())});
+    out.push_back({std::move(id), scene, start, heading, goal_of(ep), std::vector<int64_t>(ids.begin(), ids.end())});
   };
   for (const sim::Episode& ep : episodes) {
     const sim::Scene* scene = world.Find(ep.view.scan);

@@ -14,6 +14,7 @@
 #include "simulator/episode.h"
 #include "simulator/features.h"
 #include "simulator/language.h"
+#include "simulator/metrics.h"
 #include "simulator/nav_state.h"
 
 namespace navchat::agents {
@@ -44,9 +45,13 @@ enum class ExampleStarts { kExchange, kGame };
 absl::StatusOr<ExampleStarts> ParseExampleStarts(absl::string_view name);  // "exchange", "game"
 absl::string_view ExampleStartsName(ExampleStarts starts);
 
+// `ndh_goal`: what an NDH instance's teacher walks to (NDH's supervision, tasks/NDH/env.py's path_type):
+// the goal room (kEndViewpoints), or the last viewpoint of its planner_path, player_path or trusted_path
+// (the player's when it passes planner_path[-1], else the planner's: the CVDN paper's mixed target).
 std::vector<NavExample> NavigatorExamples(const std::vector<sim::Episode>& episodes, const sim::World& world,
                                           const Vocab& vocab, History history,
-                                          ExampleStarts starts = ExampleStarts::kExchange);
+                                          ExampleStarts starts = ExampleStarts::kExchange,
+                                          sim::GoalKind ndh_goal = sim::GoalKind::kEndViewpoints);
 
 enum class Feedback { kTeacher, kSample, kArgmax };  // teacher forcing, student forcing, greedy
 absl::StatusOr<Feedback> ParseFeedback(absl::string_view name);

@@ -367,8 +367,6 @@ int RunEval(const EvalFlags& f, Player* given = nullptr) {
 }
 
 int RunReplay(const Target& target, const std::string& log, const std::string& episode, const std::string& history) {
-  absl::StatusOr<Player> p = Connect(target);
-  if (!p.ok()) return Fail(p.status());
   std::ifstream in(log);
   if (!in) return Fail(absl::NotFoundError(absl::StrCat(log, ": cannot read")));
   std::string line;
@@ -384,6 +382,8 @@ int RunReplay(const Target& target, const std::string& log, const std::string& e
     logged = r;
   }
   if (!logged) return Fail(absl::NotFoundError(absl::StrCat(log, ": no finished game of episode ", episode)));
+  absl::StatusOr<Player> p = Connect(target, logged->options().task() != v1::TASK_NDH);  // NDH needs no guide
+  if (!p.ok()) return Fail(p.status());
   absl::StatusOr<std::vector<v1::Episode>> episodes = p->episodes("");
   if (!episodes.ok()) return Fail(episodes.status());
   auto ep = std::find_if(episodes->begin(), episodes->end(), [&](const v1::Episode& e) { return e.episode_id() == episode; });

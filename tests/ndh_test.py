@@ -274,6 +274,14 @@ try:
                  target=("--sim", sim, "--navigator", teacher, "--navigator-token", T["nav"]))
     checks.check(r.returncode == 0 and read_json(os.path.join(tmp, "direct/results_all.json")) == sub,
                  "eval --sim --task ndh without --guide plays the same games (rc %d) %s" % (r.returncode, r.stderr[-300:]))
+    r = navchat("replay", "--sim", sim, "--navigator", teacher, "--navigator-token", T["nav"], "--token", T["eval"],
+                "--log", os.path.join(tmp, "direct/games.jsonl"), "--episode", str(first[3]["inst_idx"]), "--history", "all")
+    checks.check(r.returncode == 0 and json.loads(r.stdout)["identical"], "navchat replay plays an NDH game of the "
+                 "direct run again, identical, with no guide (rc %d) %s %s" % (r.returncode, r.stdout[-300:], r.stderr[-200:]))
+    r = navchat("replay", "--coordinator", coord, "--token", T["eval"], "--log", os.path.join(tmp, "teacher/games.jsonl"),
+                "--episode", str(first[3]["inst_idx"]), "--history", "last-qa")
+    checks.check(r.returncode == 0 and json.loads(r.stdout)["identical"], "... and one through the coordinator "
+                 "(rc %d) %s" % (r.returncode, r.stdout[-300:]))
     r = navchat("eval", "--sim", sim, "--navigator", teacher, "--navigator-token", T["nav"], "--token", T["eval"],
                 "--split", "ndh", "--limit", "1", "--quiet", "--out", os.path.join(tmp, "noguide"))
     checks.check(r.returncode == 1 and "--guide" in r.stderr, "the game without --guide is refused")
@@ -323,6 +331,36 @@ try:
     failed = json.loads(open(os.path.join(tmp, "hidden2/summary.json")).read())["failed_games"]
     checks.check(again.returncode == 3 and any("hidden split" in why for why in failed.values()),
                  "the teacher's oracle credential reads no planner view of the hidden split (%s)" % failed)
+
+    # 3. navchat train navigator --task ndh: NDH instances only, never a held-out house, NDH's supervision.
+    with open(os.path.join(D, "matterport/splits.json")) as f:
+        unseen_scan = json.load(f)["val_unseen"][0]
+    with open(os.path.join(D, "matterport/connectivity/%s_connectivity.json" % unseen_scan)) as f:
+        items = json.load(f)
+    a = next(i for i, x in enumerate(items) if x["included"] and any(
+        u and items[j]["included"] and j != i for j, u in enumerate(x["unobstructed"])))
+    b = next(j for j, u in enumerate(items[a]["unobstructed"]) if u and items[j]["included"] and j != a)
+    va, vb = items[a]["image_id"], items[b]["image_id"]
+    unseen = write_json(os.path.join(tmp, "unseen.json"), first[:3] + [{
+        "inst_idx": 999999, "scan": unseen_scan, "target": "plant", "start_pano": {"pano": va, "heading": 0.0, "elevation": 0},
+        "dialog_history": [], "nav_history": [], "end_panos": [vb], "planner_path": [va, vb], "player_path": [va, vb]}])
+    train = os.path.join(tmp, "train-ndh")
+    r = navchat("train", "navigator", "--data", D, "--episodes", unseen, "--task", "ndh", "--out", train, "--iterations", "1")
+    checks.check(r.returncode == 1 and "unseen.json: [3] (999999): scan %s is a val_unseen house" % unseen_scan in r.stderr,
+                 "training refuses an NDH instance of a val_unseen house, naming file and instance: %s" % r.stderr.strip()[-200:])
+    r = navchat("train", "navigator", "--data", D, "--episodes", os.path.join(D, "ndh/val_seen.json"), "--task", "ndh",
+                "--mix-episodes", unseen, "--mix-weight", "0.5", "--out", train, "--iterations", "1")
+    checks.check(r.returncode == 1 and "val_unseen house" in r.stderr, "... and a mixed-in episode of one")
+    r = navchat("train", "navigator", "--data", D, "--episodes", first_file, "--task", "ndh", "--supervision",
+                "planner_path", "--history", "last-qa", "--out", train, "--iterations", "2", "--batch", "4", "--min-count", "1")
+    manifest = read_json(os.path.join(train, "manifest.json")) if r.returncode == 0 else {}
+    checks.check(r.returncode == 0 and manifest.get("examples") == "exchange" and manifest.get("history") == "last-qa" and
+                 "task ndh, supervision planner_path" in manifest.get("data", "") and manifest.get("iterations") == 2 and
+                 "%d NDH examples (supervision planner_path) from %d instances" % (args.limit, args.limit) in r.stderr,
+                 "navchat train navigator --task ndh trains on the instances under NDH's supervision (%s)"
+                 % r.stderr.strip().splitlines()[-1:])
+    r = navchat("train", "navigator", "--data", D, "--episodes", first_file, "--supervision", "player_path", "--out", train)
+    checks.check(r.returncode == 1 and "go with --task ndh" in r.stderr, "--supervision without --task ndh is refused")
 finally:
     servers.stop()
     if checks.failed == 0:
