@@ -929,8 +929,10 @@ class RateServer {
     bool seen[3] = {false, false, false};
     for (const auto& [key, v] : j.items()) {
       if (key == "item") {
-        if (!v.is_number_integer()) return absl::InvalidArgumentError("item: not an integer");
-        a.item = v.get<int>();
+        if (!v.is_number_integer() || v.get<int64_t>() < 1 || v.get<int64_t>() > kMaxItems) {
+          return absl::InvalidArgumentError(absl::StrCat("item: an integer from 1 to ", kMaxItems));
+        }
+        a.item = static_cast<int>(v.get<int64_t>());
         seen[0] = true;
       } else if (key == "grammatical" || key == "fluent") {
         if (!v.is_string() || (v != "1" && v != "2" && v != "equal")) {

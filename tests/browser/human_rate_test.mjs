@@ -259,6 +259,8 @@ try {
   const wrong = await fetch(`${base}/api/judge?seat=${seat2}`, {method: 'POST', body: JSON.stringify({item: 3, grammatical: 'A', fluent: '1'})});
   assert.equal(wrong.status, 400);
   assert.match((await wrong.json()).error, /grammatical/);
+  const huge = await fetch(`${base}/api/judge?seat=${seat2}`, {method: 'POST', body: JSON.stringify({item: 4294967299, grammatical: '1', fluent: '1'})});
+  assert.equal(huge.status, 400, 'an item number past int: 400, not item 3');
   assert.equal((await fetch(`${base}/api/item?seat=${seat2}x`)).status, 403);
   assert.equal((await fetch(`${base}/api/item?seat=${info.host.split('host=')[1]}`)).status, 403, 'the host token is no seat');
   assert.equal((await fetch(`${base}/api/study?host=${seat2}`)).status, 403, 'a seat token is not the host token');
