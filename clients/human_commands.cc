@@ -19,6 +19,7 @@
 #include "clients/human.h"
 #include "clients/human_rate.h"
 #include "clients/human_web.h"
+#include "clients/launcher.h"
 #include "engine/executor.h"
 #include "engine/game.h"
 #include "engine/grpc_ports.h"
@@ -343,6 +344,7 @@ struct WebFlags {
   double idle_seconds = 300;
   int max_games = 8;
   std::vector<std::string> more_navigators, more_guides, episodes;
+  std::vector<std::string> agents;  // SEAT=POLICY: agents this command starts
 };
 
 int RunWeb(WebFlags f) {
@@ -395,6 +397,33 @@ int RunWeb(WebFlags f) {
       if (!c.ok()) return Fail(c.status());
       channels->push_back(*c);
     }
+  }
+  // --agent SEAT=POLICY: an agent started here for the host to choose, with the stack's credentials.
+  std::vector<std::unique_ptr<Child>> spawned;  // stopped when the command ends
+  for (const std::string& spec : f.agents) {
+    const size_t eq = spec.find('=');
+    const std::string seat = spec.substr(0, eq), policy = eq == std::string::npos ? "" : spec.substr(eq + 1);
+    if (eq == std::string::npos || (seat != "navigator" && seat != "guide") || policy.empty()) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat("--agent '", spec, "': expected navigator=POLICY or guide=POLICY")));
+    }
+    if (f.s.stack.empty()) return Fail(absl::InvalidArgumentError("--agent: needs --stack (the agents use its credentials)"));
+    std::vector<std::string> args = {"--address", "127.0.0.1:0", "--sim", f.s.sim, "--policy", policy,
+                                     "--credentials", f.s.stack + "/callers.json"};
+    if (seat == "navigator") {
+      args.insert(args.end(), {"--questioner", "scripted"});
+      if (policy == "teacher") args.insert(args.end(), {"--oracle-token-file", f.s.stack + "/oracle.token"});
+    } else {
+      args.insert(args.end(), {"--token-file", f.s.stack + "/guide.token"});
+    }
+    if (!f.s.data.empty()) args.insert(args.end(), {"--data", f.s.data});
+    absl::StatusOr<std::unique_ptr<Child>> child =
+        Child::Spawn(absl::StrCat(seat, " ", policy), FindBinary("navchat-" + seat), args,
+                     absl::StrCat(f.s.stack, "/web-agent-", spawned.size() + 1, ".log"), absl::Seconds(120));
+    if (!child.ok()) return Fail(absl::UnavailableError(absl::StrCat("--agent ", spec, ": ", child.status().message())));
+    absl::StatusOr<std::shared_ptr<grpc::Channel>> c = f.s.Channel((*child)->address(), "--agent");
+    if (!c.ok()) return Fail(c.status());
+    (seat == "navigator" ? o.more_navigators : o.more_guides).push_back(*c);
+    spawned.push_back(*std::move(child));
   }
   absl::StatusOr<std::vector<sim::Episode>> goals = GoalEpisodes(f.s.data, f.episodes, **world, false);
   if (!goals.ok()) return Fail(goals.status());
@@ -528,6 +557,9 @@ void AddHumanCommands(CLI::App& app, std::function<int()>* run) {
   web_cmd->add_option("--more-navigators", web->more_navigators,
                       "more navigator agents (HOST:PORT, each serving another policy) the host may choose")->delimiter(',');
   web_cmd->add_option("--more-guides", web->more_guides, "more guide agents (HOST:PORT) the host may choose")->delimiter(',');
+  web_cmd->add_option("--agent", web->agents,
+                      "start an agent for the host to choose: navigator=POLICY or guide=POLICY (e.g. navigator=learned:CKPT; "
+                      "repeatable; needs --stack)");
   web_cmd->add_option("--episodes", web->episodes,
                       "episode files with the games' goals, for the end screen's reveal (default: DATA/cvdn/*.json; "
                       "e.g. DATA/ndh/val_seen.json)");

@@ -93,7 +93,9 @@ try {
 
   await start(['up', '--log-dir', path.join(tmp, 'logs')]);
   const log = path.join(tmp, 'web.jsonl');
-  const web = await start(['human', 'web', '--stack', path.join(tmp, 'logs'), '--listen', '127.0.0.1:0', '--log', log]);
+  // --agent starts one more navigator agent, by policy, for the host to choose.
+  const web = await start(['human', 'web', '--stack', path.join(tmp, 'logs'), '--listen', '127.0.0.1:0', '--log', log,
+                           '--agent', 'navigator=random']);
   const hostLink = web.info.host;
   const base = hostLink.slice(0, hostLink.indexOf('/?'));
   const host = new URL(hostLink).searchParams.get('host');
@@ -355,6 +357,21 @@ try {
   const dryRecords = logLines().filter(l => l.web_game && l.web_game.includes(`/${dry.body.game}/`));
   assert.deepEqual(dryRecords.map(l => l.episode_id), ['0', '1'], 'each episode of the queue recorded once, in order');
   ok('agent against agent: a queue of 2 played as a dry run, each recorded once');
+  const agents = (await api(base, 'GET', `/api/agents?host=${host}`)).body;
+  assert.deepEqual(agents.navigator, ['teacher', 'random'], JSON.stringify(agents));
+  const picked = await api(base, 'POST', `/api/games?host=${host}`, {episode: '0', navigator: 'agent:random', guide: 'agent'});
+  assert.equal(picked.status, 200, JSON.stringify(picked.body));
+  for (let i = 0; i < 120; i++) {
+    listed = (await api(base, 'GET', `/api/games?host=${host}`)).body.find(x => x.game === picked.body.game);
+    if (!listed.running) break;
+    await new Promise(r => setTimeout(r, 250));
+  }
+  assert.equal(listed.navigator, 'agent:random');
+  assert.equal(listed.results.length, 1, 'the random navigator played its game');
+  const bad = await api(base, 'POST', `/api/games?host=${host}`, {episode: '0', navigator: 'agent:nobody', guide: 'agent'});
+  assert.equal(bad.status, 400);
+  assert.match(bad.body.error, /no agent serves the policy 'nobody'/);
+  ok('the host chooses an agent per seat by policy: --agent navigator=random is listed and plays');
 
   // --- 390 px: every control at least 32 px tall, text at least 14 px (a phone).
   for (const [name, link, ready] of [['guide', a.body.links.guide, '#question'], ['navigator', null, 'button.move']]) {
