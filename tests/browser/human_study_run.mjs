@@ -188,7 +188,7 @@ async function person(page, seatName, log) {
         movedSinceAnswer++;
       } else if (!steps.length && movedSinceAnswer === 0 && (pick = firstMove(plan(words), moves, here))) {
         // The scripted guide's words: its first instruction, one move, then ask again (its later clauses
-        // say what comes after some hops, not when).
+        // say what comes after some hops, not when; taking them as they come did worse: 0 of 5 stopped).
         await click(`button.move[data-n="${pick.n}"]`);
         movedSinceAnswer++;
       } else if (questionsLeft > 0) {

@@ -302,6 +302,14 @@ try {
   const da = await pa.textContent('#dialogue'), db = await pb.textContent('#dialogue');
   assert.ok(da.includes('game one') && !da.includes('game two'), da);
   assert.ok(db.includes('game two') && !db.includes('game one'), db);
+  // The duplex: floors named "Floor F of 2", the map on the navigator's floor, another floor on request.
+  assert.match(await pb.textContent('#floor-name'), /^Floor [12] of 2 \(the navigator is here\)$/);
+  const other = (await pb.textContent('#floor-name')).startsWith('Floor 1') ? 2 : 1;
+  await pb.click(`button.floor[data-floor="${other}"]`);
+  await pb.waitForFunction(f => document.querySelector('img.map').src.includes(`&floor=${f}`), other);
+  assert.ok(await mapLoaded(pb, 50), 'the other floor\'s map');
+  assert.equal(await pb.textContent('#floor-name'), `Floor ${other} of 2`);
+  ok('a two-floor house: floors named, the map on the navigator\'s floor, the other on request');
   const seatA = new URL(base + a.body.links.guide).searchParams.get('seat');
   const stateA = await api(base, 'GET', `/api/state?seat=${seatA}`);
   assert.equal(stateA.body.game, a.body.game);
