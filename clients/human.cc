@@ -591,8 +591,8 @@ void HumanGuideService::Watch(std::string session, std::string token, int64_t ge
     absl::MutexLock lock(&watch_mu_);
     if (stopping_ || generation_ != generation) return;
     if (obs.ok() && !obs->stopped()) continue;
-    seat_->Tell(obs.ok() ? "The navigator stopped: the game is over. (Waiting for the next game's question...)"
-                         : "The game is over: its session closed. (Waiting for the next game's question...)");
+    seat_->Tell(obs.ok() ? "The navigator stopped: the game is over. Waiting for the next game..."
+                         : "The game is over (its session closed). Waiting for the next game...");  // 80 columns
     return;
   }
 }

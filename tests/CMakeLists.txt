@@ -138,7 +138,7 @@ target_link_libraries(security_regression_test PRIVATE navchat::sim_client navch
                       GTest::gtest_main GTest::gmock)
 gtest_discover_tests(security_regression_test DISCOVERY_TIMEOUT 60)
 
-# navchat demo, briefly (20 training iterations, 3 games): its story's figures are the games' own, a rerun
+# navchat demo, briefly (20 training iterations, 2 games): its story's figures are the games' own, a rerun
 # tells the same story without playing again.
 add_test(NAME DemoStoryTest COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/demo_test.py --navchat $<TARGET_FILE:navchat>)
 set_tests_properties(DemoStoryTest PROPERTIES TIMEOUT 900)
