@@ -93,6 +93,10 @@ add_test(NAME BrowserHumanStudy
   COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/browser/human_study_run.mjs --bin ${PROJECT_BINARY_DIR}
           --data ${NAVCHAT_DATA_DIR} --sim-episodes val_seen=${NAVCHAT_DATA_DIR}/ndh/val_seen.json --games 5)
 set_tests_properties(BrowserHumanStudy PROPERTIES TIMEOUT 900)
+# A guide that only serves is told when its game ends (tmux).
+add_test(NAME HumanServeOnly
+  COMMAND ${NAVCHAT_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/human_serve_only_test.py --bin ${PROJECT_BINARY_DIR})
+set_tests_properties(HumanServeOnly PROPERTIES TIMEOUT 300)
 # navchat human rate: the study, its files and figures (gtest), and the rating page with two raters in Chromium.
 add_executable(human_rate_test human_rate_test.cc)
 target_link_libraries(human_rate_test PRIVATE navchat::clients GTest::gtest_main GTest::gmock)
