@@ -53,3 +53,7 @@ add_subdirectory(tests)
 add_subdirectory(bench)
 add_subdirectory(python)
 add_subdirectory(deploy)
+
+# What `navchat demo`, `navchat up` and the recipes run (README command 1 builds only these; the tests and
+# benchmarks come with a plain `cmake --build build`).
+add_custom_target(apps DEPENDS navchat navchat-sim navchat-coordinator navchat-navigator navchat-guide navchat-train)

@@ -1,37 +1,59 @@
 #include "clients/demo.h"
 
+#include <fcntl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <chrono>
 #include <filesystem>
+#include <fstream>
+#include <functional>
 #include <iostream>
 #include <memory>
+#include <optional>
+#include <sstream>
 #include <string>
 #include <vector>
 
 #include "absl/status/status.h"
+#include "absl/status/statusor.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
 #include "clients/launcher.h"
 #include "nlohmann/json.hpp"
+#include "simulator/json_util.h"
+#include "simulator/metrics.h"
+#include "simulator/world.h"
 
 namespace navchat::clients {
 namespace {
 
+namespace fs = std::filesystem;
 using nlohmann::json;
 
 int Fail(const absl::Status& status) {
-  std::cerr << "navchat: " << status.message() << '\n';
+  std::cerr << "navchat demo: " << status.message() << '\n';
   return 1;
 }
 
-// Runs a navchat binary to completion, its output shown; its exit code.
-int RunChild(const std::string& binary, std::vector<std::string> args) {
+// Runs a navchat binary to completion, its stderr shown; its stdout to `stdout_file` when given, else to
+// stderr (the story alone goes to stdout). Its exit code.
+int RunChild(const std::string& binary, std::vector<std::string> args, const std::string& stdout_file = "") {
   args.insert(args.begin(), binary);
   std::vector<char*> argv;
   for (std::string& a : args) argv.push_back(a.data());
   argv.push_back(nullptr);
   const pid_t pid = fork();
   if (pid == 0) {
+    if (stdout_file.empty()) {
+      if (dup2(STDERR_FILENO, STDOUT_FILENO) < 0) _exit(126);
+    } else {
+      const int fd = open(stdout_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      if (fd < 0 || dup2(fd, STDOUT_FILENO) < 0) _exit(126);
+      close(fd);
+    }
     execv(binary.c_str(), argv.data());
     _exit(127);
   }
@@ -40,65 +62,388 @@ int RunChild(const std::string& binary, std::vector<std::string> args) {
   return WIFEXITED(status) ? WEXITSTATUS(status) : 1;
 }
 
+absl::Status Child(const std::string& what, const std::string& binary, std::vector<std::string> args,
+                   const std::string& stdout_file = "") {
+  const int rc = RunChild(FindBinary(binary), std::move(args), stdout_file);
+  if (rc == 0) return absl::OkStatus();
+  return absl::InternalError(absl::StrCat(what, ": ", binary, " exited with ", rc,
+                                          stdout_file.empty() ? "" : absl::StrCat(" (its output: ", stdout_file, ")")));
+}
+
+// The navigator's training budget, chosen on held-out games of the generated world's training houses
+// (bench/demo_knee.sh, docs/demo.md): 400 iterations made 43 % of the ceiling there, 200 made 8 % and 600 40 %.
+constexpr int kTrainIterations = 400;
+constexpr double kTrainLr = 5e-4;
+
 struct DemoFlags {
-  std::string dir = "navchat-demo";
-  int train_iterations = 300, limit = 20;
-  std::string navigator, guide = "scripted";
+  std::string dir = "navchat-demo", data;
+  int train_iterations = kTrainIterations, limit = 20;
+  double lr = kTrainLr;
+  std::string navigator, guide = "scripted", rule = "confidence";
   void Add(CLI::App* cmd) {
-    cmd->add_option("--dir", dir, "world, checkpoint, logs and results go here")->capture_default_str();
-    cmd->add_option("--navigator", navigator, "a navigator spec; default: learned, trained here first if needed");
-    cmd->add_option("--train-iterations", train_iterations, "of that first training")->capture_default_str();
+    cmd->add_option("--dir", dir, "world, checkpoint, logs, results and the story go here; a rerun goes on from them")
+        ->capture_default_str();
+    cmd->add_option("--data", data,
+                    "the real data root (matterport/, cvdn/: `navchat data fetch`): scripted games on its set-ups, "
+                    "trained in its train houses, evaluated in its val_unseen houses; default: the generated world");
+    cmd->add_option("--navigator", navigator, "a navigator spec; default: learned, trained here first");
+    cmd->add_option("--train-iterations", train_iterations, "of that training (batches of 10 exchanges)")->capture_default_str();
+    cmd->add_option("--lr", lr, "of that training")->capture_default_str();
     cmd->add_option("--guide", guide, "scripted | learned:CKPT")->capture_default_str();
+    cmd->add_option("--rule", rule, "how N=3 picks a branch (navchat eval --rule)")->capture_default_str();
     cmd->add_option("--limit", limit, "the first N episodes of val_unseen; 0: all")->capture_default_str();
   }
 };
 
-int RunDemo(const DemoFlags& f) {
-  namespace fs = std::filesystem;
-  const std::string world = f.dir + "/world";
-  if (!fs::exists(world + "/cvdn/val_unseen.json")) {
-    std::cerr << "navchat demo: generating the built-in world in " << world << "\n";
-    if (RunChild(FindBinary("navchat"), {"world", "generate", "--out", world}) != 0) return 1;
+// Wall time of each phase, in order.
+class Clock {
+ public:
+  absl::Status Run(const std::string& phase, const std::function<absl::Status()>& body) {
+    const auto t0 = std::chrono::steady_clock::now();
+    absl::Status st = body();
+    phases_.push_back({phase, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count()});
+    return st;
   }
-  std::string navigator = f.navigator;
-  if (navigator.empty()) {
-    const std::string ckpt = f.dir + "/nav";
-    if (!fs::exists(ckpt + "/manifest.json")) {
-      std::cerr << "navchat demo: training a navigator for " << f.train_iterations << " iterations into " << ckpt << "\n";
-      if (RunChild(FindBinary("navchat-train"), {"navigator", "--data", world, "--iterations", std::to_string(f.train_iterations),
-                                                  "--log-every", "50", "--out", ckpt}) != 0) {
-        return 1;
+  std::string Line() const {
+    std::vector<std::string> parts;
+    double total = 0;
+    for (const auto& [name, s] : phases_) {
+      parts.push_back(absl::StrCat(name, " ", Seconds(s)));
+      total += s;
+    }
+    return absl::StrCat(absl::StrJoin(parts, " · "), " · total ", Seconds(total));
+  }
+  json Json() const {
+    json j = json::object();
+    for (const auto& [name, s] : phases_) j[name] = s;
+    return j;
+  }
+  static std::string Seconds(double s) {
+    if (s < 60) return absl::StrFormat("%.0f s", s);
+    return absl::StrFormat("%d min %02d s", static_cast<int>(s) / 60, static_cast<int>(s) % 60);
+  }
+
+ private:
+  std::vector<std::pair<std::string, double>> phases_;
+};
+
+// One line of the table: a navigator under one condition, read back from an eval folder.
+struct Row {
+  std::string label;
+  int games = 0;
+  double gp = 0, ceiling = 0, success = 0, spl = 0, stopped = 0, actions = 0, bleu_q = -1, bleu_a = -1;
+  std::string best_episode;  // the game to draw: a success if any, the largest GP among them
+  std::pair<bool, double> best = {false, -1e9};
+};
+
+// The condition `history` of the eval in `dir`: summary.json's figures, the ceiling from games.jsonl's scores.
+absl::StatusOr<Row> ReadRow(const std::string& dir, const std::string& history, const std::string& label) {
+  absl::StatusOr<std::string> text = sim::json::ReadFile(dir + "/summary.json");
+  if (!text.ok()) return text.status();
+  json summary = json::parse(*text, nullptr, false);
+  Row row;
+  row.label = label;
+  bool found = false;
+  for (const json& c : summary.value("conditions", json::array())) {
+    if (c.value("history", "") != history) continue;
+    found = true;
+    row.games = c.value("scored", 0);
+    row.gp = c.value("goal_progress", 0.0);
+    row.success = c.value("success_rate", 0.0);
+    row.spl = c.value("spl", 0.0);
+    row.stopped = c.value("stop_rate", 0.0);
+    row.actions = c.value("mean_actions", 0.0);
+    row.bleu_q = c.value("bleu_questions", -1.0);
+    row.bleu_a = c.value("bleu_answers", -1.0);
+  }
+  if (!found) return absl::NotFoundError(absl::StrCat(dir, "/summary.json: no condition ", history));
+  std::ifstream in(dir + "/games.jsonl");
+  std::string line;
+  double ceiling = 0;
+  int scored = 0;
+  while (std::getline(in, line)) {
+    json j = json::parse(line, nullptr, false);
+    if (j.is_discarded() || !j.value("ok", false) || j.value("history", "") != history) continue;
+    const json& score = j["record"].value("score", json::object());
+    if (!score.contains("ceiling")) continue;
+    ceiling += score.value("ceiling", 0.0);
+    ++scored;
+    const std::pair<bool, double> key = {score.value("success", false), score.value("goal_progress", 0.0)};
+    if (key > row.best) row.best = key, row.best_episode = j.value("episode_id", "");
+  }
+  if (scored == 0) return absl::NotFoundError(absl::StrCat(dir, "/games.jsonl: no scored game of ", history));
+  row.ceiling = ceiling / scored;
+  return row;
+}
+
+std::string Percent(double fraction) { return absl::StrFormat("%.0f %%", 100 * fraction); }
+
+std::string FormatRow(const Row& r) {
+  return absl::StrFormat("  %-34s %6.2f  %8s  %7s  %5s  %7s  %7.1f\n", r.label, r.gp,
+                         r.ceiling > 0 ? Percent(r.gp / r.ceiling) : "-", Percent(r.success), Percent(r.spl),
+                         Percent(r.stopped), r.actions);
+}
+
+// The world's splits, as folders of the data root: `eval_root` holds val_unseen (the table), `train_root`
+// the training games.
+struct Worlds {
+  std::string eval_root, train_root, description;
+  bool real = false;
+};
+
+absl::StatusOr<Worlds> MakeWorlds(const DemoFlags& f) {
+  Worlds w;
+  if (f.data.empty()) {
+    w.eval_root = f.dir + "/world";
+    w.train_root = f.dir + "/world3";
+    w.description = "the generated world (40 houses, seed 1)";
+    if (!fs::exists(w.eval_root + "/cvdn/val_unseen.json")) {
+      std::cerr << "navchat demo: generating the built-in world in " << w.eval_root << "\n";
+      if (absl::Status st = Child("world", "navchat", {"world", "generate", "--out", w.eval_root}, w.eval_root + ".json");
+          !st.ok()) {
+        return st;
       }
     }
-    navigator = "learned:" + ckpt;
+    // Three scripted dialogues a training set-up (the questions fall at other hops): more to learn from.
+    if (!fs::exists(w.train_root + "/cvdn/train.json")) {
+      if (absl::Status st = Child("world", "navchat",
+                                  {"world", "script", "--data", w.eval_root, "--out", w.train_root, "--games-per-setup", "3"},
+                                  w.train_root + ".json");
+          !st.ok()) {
+        return st;
+      }
+    }
+    return w;
   }
+  w.real = true;
+  w.eval_root = f.dir + "/real";
+  w.train_root = f.dir + "/real3";
+  w.description = absl::StrCat("the real houses of ", f.data, " (scripted games on the CVDN set-ups)");
+  if (!fs::exists(f.data + "/matterport/connectivity") || !fs::exists(f.data + "/cvdn")) {
+    return absl::NotFoundError(absl::StrCat("--data ", f.data,
+                                            ": no matterport/connectivity or cvdn folder (fetch them: navchat data fetch --out ", f.data,
+                                            ")"));
+  }
+  for (const auto& [root, variants] : {std::pair{w.eval_root, 1}, std::pair{w.train_root, 3}}) {
+    if (fs::exists(root + "/cvdn/val_unseen.json")) continue;
+    std::cerr << "navchat demo: scripted games on the real set-ups in " << root << "\n";
+    if (absl::Status st = Child("world", "navchat",
+                                {"world", "script", "--data", f.data, "--out", root, "--seed", "1", "--games-per-setup",
+                                 std::to_string(variants), "--arrival-exchange"},
+                                root + ".json");
+        !st.ok()) {
+      return st;
+    }
+  }
+  return w;
+}
+
+int EpisodeCount(const std::string& file) {
+  absl::StatusOr<std::string> text = sim::json::ReadFile(file);
+  if (!text.ok()) return 0;
+  json j = json::parse(*text, nullptr, false);
+  return j.is_array() ? static_cast<int>(j.size()) : 0;
+}
+
+// The houses of `split` in the episodes of `file` (the first `limit` of them; 0: all).
+int HouseCount(const std::string& file, int limit) {
+  absl::StatusOr<std::string> text = sim::json::ReadFile(file);
+  if (!text.ok()) return 0;
+  json j = json::parse(*text, nullptr, false);
+  if (!j.is_array()) return 0;
+  std::vector<std::string> scans;
+  for (size_t i = 0; i < j.size() && (limit == 0 || static_cast<int>(i) < limit); ++i) scans.push_back(j[i].value("scan", ""));
+  std::sort(scans.begin(), scans.end());
+  return static_cast<int>(std::unique(scans.begin(), scans.end()) - scans.begin());
+}
+
+// Evaluates `navigator` with the demo's guide on val_unseen in a stack of its own: the conditions
+// `histories` at N=`branches`, into `out`.
+absl::Status Evaluate(const DemoFlags& f, const Worlds& w, const std::string& navigator, const std::string& logs,
+                      const std::vector<std::pair<int, std::string>>& runs) {
   StackOptions options;
-  options.data = world;
+  options.data = w.eval_root;
   options.navigator_policy = navigator;
   options.guide_policy = f.guide;
-  options.log_dir = f.dir + "/logs";
+  options.log_dir = logs;
   options.hidden_splits = {"val_unseen", "test"};
   absl::StatusOr<std::unique_ptr<Stack>> stack = Stack::Launch(options);
-  if (!stack.ok()) return Fail(stack.status());
-  int rc = 0;
-  for (int n : {1, 3}) {
-    // N=1 under the three conditions of Table 2; N=3 (27 branches a question) under QA_{1:i-1}.
-    rc = std::max(rc, RunChild(FindBinary("navchat"),
-                               {"eval", "--coordinator", (*stack)->coordinator().address(), "--token-file", (*stack)->tokens_file(),
-                                "--branches", std::to_string(n), "--split", "val_unseen", "--history",
-                                n == 1 ? "target,last-qa,all" : "all", "--out", absl::StrCat(f.dir, "/eval-N", n), "--resume",
-                                "--limit", std::to_string(f.limit), "--parallel", "2", "--references",
-                                world + "/cvdn/val_unseen.json"}));
+  if (!stack.ok()) return stack.status();
+  absl::Status result = absl::OkStatus();
+  for (const auto& [branches, spec] : runs) {
+    const std::string histories = spec.substr(0, spec.find('@'));
+    const std::string out = spec.substr(spec.find('@') + 1);
+    std::cerr << "navchat demo: " << navigator << ", N=" << branches << ", " << histories << " → " << out << "\n";
+    fs::create_directories(out);
+    std::vector<std::string> args = {"eval", "--coordinator", (*stack)->coordinator().address(), "--token-file",
+                                     (*stack)->tokens_file(), "--branches", std::to_string(branches), "--rule", f.rule,
+                                     "--split", "val_unseen", "--history", histories, "--out", out, "--resume",
+                                     "--limit", std::to_string(f.limit), "--parallel", "2", "--references",
+                                     w.eval_root + "/cvdn/val_unseen.json"};
+    result.Update(Child("evaluation", "navchat", args, out + "/table.txt"));
   }
   (*stack)->Stop();
-  return rc;
+  return result;
+}
+
+int RunDemo(const DemoFlags& f) {
+  std::error_code ec;
+  fs::create_directories(f.dir, ec);
+  if (ec) return Fail(absl::InvalidArgumentError(absl::StrCat("--dir ", f.dir, ": ", ec.message())));
+  Clock clock;
+  Worlds w;
+  if (absl::Status st = clock.Run("world", [&] {
+        absl::StatusOr<Worlds> made = MakeWorlds(f);
+        if (made.ok()) w = *made;
+        return made.status();
+      });
+      !st.ok()) {
+    return Fail(st);
+  }
+
+  std::string navigator = f.navigator, trained;
+  if (navigator.empty()) {
+    const std::string ckpt = f.dir + "/nav";
+    if (absl::Status st = clock.Run("training", [&] {
+          std::cerr << "navchat demo: training a navigator for " << f.train_iterations << " iterations into " << ckpt
+                    << " (--resume: a rerun goes on from its last checkpoint)\n";
+          return Child("training", "navchat-train",
+                       {"navigator", "--data", w.train_root, "--history", "all", "--examples", "exchange", "--iterations",
+                        std::to_string(f.train_iterations), "--lr", absl::StrCat(f.lr), "--log-every", "100", "--out",
+                        ckpt, "--resume"});
+        });
+        !st.ok()) {
+      return Fail(st);
+    }
+    navigator = "learned:" + ckpt;
+    trained = absl::StrFormat("%d iterations on %d scripted training games", f.train_iterations,
+                              EpisodeCount(w.train_root + "/cvdn/train.json"));
+  }
+
+  const std::string n1 = f.dir + "/eval-N1", n3 = f.dir + "/eval-N3", random = f.dir + "/eval-random";
+  if (absl::Status st = clock.Run("evaluation", [&] {
+        return Evaluate(f, w, navigator, f.dir + "/logs", {{1, "target,last-qa,all@" + n1}, {3, "all@" + n3}});
+      });
+      !st.ok()) {
+    return Fail(st);
+  }
+  if (absl::Status st = clock.Run("random baseline", [&] {
+        return Evaluate(f, w, "random", f.dir + "/logs-random", {{1, "all@" + random}});
+      });
+      !st.ok()) {
+    return Fail(st);
+  }
+
+  std::vector<Row> rows;
+  for (const auto& [dir, history, label] :
+       std::vector<std::tuple<std::string, std::string, std::string>>{{n1, "target", "learned navigator, t_O"},
+                                                                      {n1, "last-qa", "learned navigator, QA_{i-1}"},
+                                                                      {n1, "all", "learned navigator, QA_{1:i-1}"},
+                                                                      {n3, "all", "learned navigator, QA_{1:i-1}, N=3"},
+                                                                      {random, "all", "random navigator, QA_{1:i-1}"}}) {
+    absl::StatusOr<Row> row = ReadRow(dir, history, label);
+    if (!row.ok()) return Fail(row.status());
+    rows.push_back(*row);
+  }
+  const Row& main_row = rows[2];
+  const Row& rmm_row = rows[3];
+
+  // The map of the learned navigator's best QA_{1:i-1} game: its path, the start and the goal room.
+  const std::string map = f.dir + "/map.png";
+  std::string scan;
+  {
+    absl::StatusOr<std::string> text = sim::json::ReadFile(w.eval_root + "/cvdn/val_unseen.json");
+    if (text.ok()) {
+      json eps = json::parse(*text, nullptr, false);
+      for (const json& e : eps.is_array() ? eps : json::array()) {
+        std::string id = e.contains("idx") ? (e["idx"].is_string() ? e["idx"].get<std::string>() : e["idx"].dump()) : "";
+        if (id == main_row.best_episode) scan = e.value("scan", "");
+      }
+    }
+  }
+  absl::Status map_status = clock.Run("map", [&] {
+    if (scan.empty()) return absl::NotFoundError(absl::StrCat("episode ", main_row.best_episode, " not in val_unseen"));
+    std::vector<std::string> args = {"world", "render", "--scan", scan, "--episodes", w.eval_root + "/cvdn/val_unseen.json",
+                                     "--episode", main_row.best_episode, "--trajectory", n1 + "/results_all.json", "--out", map};
+    if (w.real) {
+      args.insert(args.begin() + 2, {"--data", f.data});
+    } else {
+      args.insert(args.begin() + 2, {"--data", w.eval_root});
+    }
+    return Child("map", "navchat", args, f.dir + "/map.json");
+  });
+
+  // The story.
+  const std::string split_file = w.eval_root + "/cvdn/val_unseen.json";
+  const int all_games = EpisodeCount(split_file);
+  const int games = f.limit > 0 ? std::min(f.limit, all_games) : all_games;
+  std::ostringstream s;
+  s << absl::StrFormat("navchat demo on %s: val_unseen, %d of its %d games, in %d houses no navigator was trained in\n",
+                       w.description, games, all_games, HouseCount(split_file, f.limit));
+  s << "navigator " << navigator << (trained.empty() ? "" : " (" + trained + ")") << "; guide " << f.guide
+    << "; the server keeps val_unseen's goals\n\n";
+  s << absl::StrFormat("  %-34s %6s  %8s  %7s  %5s  %7s  %7s\n", "", "GP (m)", "/ceiling", "success", "SPL", "stopped", "actions");
+  s << absl::StrFormat("  %-34s %6.2f  %8s  %7s  %5s  %7s  %7s\n", "ceiling: the shortest path", main_row.ceiling, "100 %",
+                       "100 %", "100 %", "-", "-");
+  for (const Row& r : rows) s << FormatRow(r);
+  s << absl::StrFormat("  %-34s (val_unseen is hidden: the teacher needs its goals; it walks the ceiling's path)\n",
+                       "teacher navigator");
+  s << "\nWhat the figures measure (mean over the games):\n"
+       "  GP        goal progress: metres nearer the goal room at the end than at the start\n"
+       "  /ceiling  GP as a share of the ceiling: the GP of walking the shortest path to the goal room\n"
+       "  success   games that ended within 3 m of the goal room; SPL: success weighted by shortest / walked length\n"
+       "  stopped   games the navigator ended itself; the rest ran out of their 80 actions\n"
+       "  t_O, QA_{i-1}, QA_{1:i-1}: the navigator reads the target only; the last exchange; the whole dialogue\n"
+       "  N=3       RMM inference: at each question 3 questions x 3 answers x 3 action rollouts, the most confident kept\n";
+  if (main_row.bleu_q >= 0) {
+    s << absl::StrFormat(
+        "  BLEU      questions %.1f, answers %.1f (QA_{1:i-1}): the questioner's and guide's words against the split's "
+        "scripted dialogues (not human language; 100: word for word)\n",
+        100 * main_row.bleu_q, 100 * main_row.bleu_a);
+  }
+  if (rmm_row.gp < main_row.gp) {
+    s << absl::StrFormat(
+        "\nN=3 is below N=1 here (%.2f against %.2f m): the scripted guide answers every branch's question alike, so\n"
+        "the branches differ only in the navigator's sampled actions, and the most confident of them is not the one\n"
+        "that makes progress; RMM pays with a learned guide whose answers differ (docs/evaluation.md).\n",
+        rmm_row.gp, main_row.gp);
+  }
+  s << "\n";
+  if (map_status.ok()) {
+    s << "Map: " << map << " — game " << main_row.best_episode << " under QA_{1:i-1}"
+      << (main_row.best.first ? " (a success)" : "") << ", the start's floor: green the start, blue the path walked "
+      << "(the dot: where it ended), red the goal room's outline, orange the shortest path left from the end\n";
+  } else {
+    s << "Map: not drawn (" << map_status.message() << ")\n";
+  }
+  s << "Time: " << clock.Line() << "\n";
+  s << "Files: " << n1 << ", " << n3 << ", " << random
+    << " (games.jsonl, results_*.json, summary.json, table.txt), story.json\n";
+  s << "\nNext (README.md#next):\n"
+       "  navchat data fetch --out data && navchat demo --data data --dir demo-real     the same story on the 90 real houses\n"
+       "  bench/train_real.sh OUT                                                        the real-house recipe's agents\n"
+       "  navchat up --data DIR, then navchat eval --coordinator ADDR ...                 evaluate your own agents\n"
+       "  navchat up, then navchat human web --stack navchat-logs                         play as a person in a browser\n";
+  std::cout << s.str() << std::flush;
+
+  json story = {{"world", w.description}, {"navigator", navigator}, {"guide", f.guide}, {"games", games},
+                {"ceiling", main_row.ceiling}, {"phases_seconds", clock.Json()}, {"map", map_status.ok() ? map : ""}};
+  for (const Row& r : rows) {
+    story["rows"].push_back({{"label", r.label}, {"games", r.games}, {"goal_progress", r.gp}, {"ceiling", r.ceiling},
+                             {"success", r.success}, {"spl", r.spl}, {"stopped", r.stopped}, {"actions", r.actions}});
+  }
+  if (absl::Status st = sim::WriteFileAtomically(f.dir + "/story.json", story.dump(1) + "\n"); !st.ok()) return Fail(st);
+  if (absl::Status st = sim::WriteFileAtomically(f.dir + "/story.txt", s.str()); !st.ok()) return Fail(st);
+  return 0;
 }
 
 }  // namespace
 
 void AddDemoCommand(CLI::App& app, std::function<int()>* run) {
   auto demo = std::make_shared<DemoFlags>();
-  auto* demo_cmd = app.add_subcommand("demo", "The built-in world end to end: generate, train, launch, evaluate (N=1, N=3)");
+  auto* demo_cmd = app.add_subcommand(
+      "demo", "End to end on the generated world (or --data: the real houses): make the games, train a navigator, launch the "
+              "four processes, evaluate on the unseen houses beside the ceiling and a random navigator, draw a game");
   demo->Add(demo_cmd);
   demo_cmd->callback([demo, run] { *run = [demo] { return RunDemo(*demo); }; });
 }

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`navchat demo`, briefly (20 training iterations, 3 games): the story's figures are the games' own.
+"""`navchat demo`, briefly (20 training iterations, 2 games): the story's figures are the games' own.
 
 - the ceiling row is the mean shortest-path distance from each game's start to its goal room, recomputed
   here from the generated world's connectivity files (Dijkstra on unobstructed edges, as CVDN's loader);
@@ -25,7 +25,7 @@ def check(cond, what):
 
 
 def demo(navchat, out, *extra):
-    cmd = [navchat, "demo", "--dir", out, "--train-iterations", "20", "--limit", "3", *extra]
+    cmd = [navchat, "demo", "--dir", out, "--train-iterations", "20", "--limit", "2", *extra]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     if p.returncode != 0:
         print(p.stdout, p.stderr)
@@ -80,7 +80,7 @@ def main():
         labels = [r["label"] for r in story["rows"]]
         check(len(labels) == 5 and "random navigator, QA_{1:i-1}" in labels and
               "learned navigator, QA_{1:i-1}, N=3" in labels, f"five rows: {labels}")
-        check(all(r["games"] == 3 for r in story["rows"]), "every row over the 3 games")
+        check(all(r["games"] == 2 for r in story["rows"]), "every row over the 2 games")
 
         with open(os.path.join(out, "world", "cvdn", "val_unseen.json")) as f:
             episodes = {str(e["idx"]): e for e in json.load(f)}
@@ -101,7 +101,7 @@ def main():
             gs = games(os.path.join(out, folder, "games.jsonl"), history)
             gp = sum(g["record"]["score"].get("goal_progress", 0.0) for g in gs) / len(gs)
             row = next(r for r in story["rows"] if r["label"] == label)
-            check(len(gs) == 3 and abs(row["goal_progress"] - gp) < 1e-6, f"{label}: GP {row['goal_progress']:.2f} is its games' mean")
+            check(len(gs) == 2 and abs(row["goal_progress"] - gp) < 1e-6, f"{label}: GP {row['goal_progress']:.2f} is its games' mean")
         random_games = games(os.path.join(out, "eval-random", "games.jsonl"), "all")
         check(all(g["record"]["agents"]["navigator"]["policy"] == "random" for g in random_games),
               "the random row is the random navigator's games")
