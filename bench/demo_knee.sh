@@ -2,8 +2,8 @@
 # The demo navigator's training budget: GP against iterations, on held-out games of the training houses.
 #   bench/demo_knee.sh OUT [STAGES]            (STAGES: "200 400 600 800 1000")
 #   DATA=DIR bench/demo_knee.sh OUT            the real houses (DIR: the real data root) instead of the generated world
-# Makes the demo's games (the generated world and its three-dialogue training games with arrival exchanges,
-# as `navchat demo` does; or the real set-ups), trains one navigator as the demo does (QA_{1:i-1}, per
+# Makes the demo's games as `navchat demo` does (the generated world and three scripted dialogues a training
+# set-up; or the real set-ups, their games ending with an arrival exchange), trains one navigator as the demo does (QA_{1:i-1}, per
 # exchange, lr $LR) in stages, keeps the checkpoint after each (OUT/at-N), and evaluates each on the first
 # $LIMIT val_seen games (train houses, games not trained on) with the scripted guide at N=1 through
 # `navchat up`: one JSON line per stage in OUT/knee.jsonl (GP, ceiling, GP/ceiling, success, stop rate,
@@ -24,7 +24,7 @@ else
   EVAL=$OUT/world TRAIN=$OUT/world3
   [[ -f $EVAL/cvdn/val_seen.json ]] || "$NAVCHAT" world generate --out "$EVAL" > /dev/null
   [[ -f $TRAIN/cvdn/train.json ]] ||
-    "$NAVCHAT" world script --data "$EVAL" --out "$TRAIN" --games-per-setup 3 --arrival-exchange > /dev/null
+    "$NAVCHAT" world script --data "$EVAL" --out "$TRAIN" --games-per-setup 3 > /dev/null
 fi
 
 evaluate() {  # evaluate CKPT OUTDIR: one JSON line
