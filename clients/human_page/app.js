@@ -391,8 +391,9 @@ function idleLine(p) {
   const until = Date.now() + p.idle_seconds_left * 1000;
   const tick = () => {
     const left = Math.max(0, Math.round((until - Date.now()) / 1000));
-    line.textContent = left > 120 ? `Your turn: ${Math.ceil(left / 60)} minutes left before the game is abandoned.`
-                                  : `Your turn: ${left} s left before the game is abandoned!`;
+    const what = p.kind === 'consent' ? 'the games are called off' : 'the game is abandoned';
+    line.textContent = left > 120 ? `Your turn: ${Math.ceil(left / 60)} minutes left before ${what}.`
+                                  : `Your turn: ${left} s left before ${what}!`;
     line.classList.toggle('urgent', left <= 60);
   };
   tick();
@@ -415,7 +416,7 @@ function render() {
                                           : `The navigator looks for the ${s.target}. Answer their questions.`}),
       el('p', {class: 'muted', id: 'game-line', text: `Game ${s.episode.number} of ${s.episode.of} (${s.game}); the other player is ` +
                                         (s.other === 'person' ? 'a person' : `an agent (${s.other.replace(/^agent:/, '')})`) + '.'})));
-  if (mine && s.prompt.kind !== 'consent') left.append(idleLine(s.prompt));
+  if (mine) left.append(idleLine(s.prompt));  // the consent screen too: an unanswered one ends the queue
   if (mine && s.prompt.kind === 'consent') {
     left.append(renderConsent(s, s.prompt));
   } else if (s.end) {

@@ -120,6 +120,7 @@ try {
   const guide = await context.newPage();
   await guide.goto(guideLink);
   await guide.waitForSelector('#consent-ok');
+  assert.match(await guide.textContent('#idle'), /minutes left before the games are called off/, 'consent has its countdown too');
   await guide.click('#consent-ok');  // not ticked: refused
   await guide.waitForSelector('#error');
   await guide.check('#consent-check');
