@@ -622,12 +622,15 @@ grpc::Status HumanGuideService::Answer(grpc::ServerContext* context, const v1::A
   engine::GrpcSimulator own(simulator_, guide_token_, absl::Seconds(20));
   own.set_asker(*token);  // the simulator holds the read to the caller's game (forks: the coordinator's own)
   int64_t generation = 0;
+  std::vector<std::thread> done;  // the last answer's watcher, which this question stops
   {
     absl::MutexLock lock(&watch_mu_);
-    generation = ++generation_;  // the watcher of the last answer stops
+    generation = ++generation_;
+    done.swap(watchers_);
   }
   HumanGuide guide(world_, &caller, &own, seat_, name_);
   absl::StatusOr<std::vector<engine::Utterance>> answers = guide.Answer(*req);
+  for (std::thread& t : done) t.join();  // stopped by now (its wait wakes on the new generation)
   if (!answers.ok()) return rpc::ToGrpc(answers.status());  // the caller names the RPC
   if (tell_end_) {
     absl::MutexLock lock(&watch_mu_);
