@@ -15,13 +15,15 @@ mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
 say() { echo "[demo_knee $(date +%T)] $*" >&2; }
 
+# HELD: the val_seen games that no training game shares a set-up with — `world script`'s own val_seen (the
+# generated world's val_seen set-ups are in world3's training games: 42 of its 47).
 if [[ -n ${DATA:-} ]]; then
-  EVAL=$OUT/real TRAIN=$OUT/real3
+  EVAL=$OUT/real TRAIN=$OUT/real3 HELD=$OUT/real
   [[ -f $EVAL/cvdn/val_seen.json ]] || "$NAVCHAT" world script --data "$DATA" --out "$EVAL" --seed 1 --arrival-exchange > /dev/null
   [[ -f $TRAIN/cvdn/train.json ]] ||
     "$NAVCHAT" world script --data "$DATA" --out "$TRAIN" --seed 1 --games-per-setup 3 --arrival-exchange > /dev/null
 else
-  EVAL=$OUT/world TRAIN=$OUT/world3
+  EVAL=$OUT/world TRAIN=$OUT/world3 HELD=$OUT/world3
   [[ -f $EVAL/cvdn/val_seen.json ]] || "$NAVCHAT" world generate --out "$EVAL" > /dev/null
   [[ -f $TRAIN/cvdn/train.json ]] ||
     "$NAVCHAT" world script --data "$EVAL" --out "$TRAIN" --games-per-setup 3 > /dev/null
@@ -30,7 +32,7 @@ fi
 evaluate() {  # evaluate CKPT OUTDIR: one JSON line
   local ck=$1 dir=$2 logs=$2.logs up coordinator
   rm -rf "$logs" && mkdir -p "$logs"
-  "$NAVCHAT" up --data "$EVAL" --navigator-policy "learned:$ck" --log-dir "$logs" > "$logs/up.out" 2> "$logs/up.err" &
+  "$NAVCHAT" up --data "$HELD" --navigator-policy "learned:$ck" --log-dir "$logs" > "$logs/up.out" 2> "$logs/up.err" &
   up=$!
   for _ in $(seq 120); do [[ -s $logs/up.out ]] && break; sleep 1; done
   coordinator=$(/usr/bin/python3 -c "import json,sys; print(json.loads(open(sys.argv[1]).readline())['coordinator'])" "$logs/up.out")
