@@ -1,10 +1,13 @@
 #include "clients/demo.h"
 
 #include <fcntl.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
+#include <csignal>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
@@ -12,6 +15,7 @@
 #include <iostream>
 #include <memory>
 #include <optional>
+#include <set>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -45,8 +49,12 @@ int RunChild(const std::string& binary, std::vector<std::string> args, const std
   std::vector<char*> argv;
   for (std::string& a : args) argv.push_back(a.data());
   argv.push_back(nullptr);
+  const pid_t parent = getpid();
   const pid_t pid = fork();
+  if (pid < 0) return 1;
   if (pid == 0) {
+    // Killed with the demo (the stack it talks to goes with it).
+    if (prctl(PR_SET_PDEATHSIG, SIGTERM) < 0 || getppid() != parent) _exit(125);
     if (stdout_file.empty()) {
       if (dup2(STDERR_FILENO, STDOUT_FILENO) < 0) _exit(126);
     } else {
@@ -58,7 +66,9 @@ int RunChild(const std::string& binary, std::vector<std::string> args, const std
     _exit(127);
   }
   int status = 0;
-  waitpid(pid, &status, 0);
+  while (waitpid(pid, &status, 0) < 0) {
+    if (errno != EINTR) return 1;
+  }
   return WIFEXITED(status) ? WEXITSTATUS(status) : 1;
 }
 
@@ -91,7 +101,9 @@ struct DemoFlags {
     cmd->add_option("--lr", lr, "of that training")->capture_default_str();
     cmd->add_option("--guide", guide, "scripted | learned:CKPT")->capture_default_str();
     cmd->add_option("--rule", rule, "how N=3 picks a branch (navchat eval --rule)")->capture_default_str();
-    cmd->add_option("--limit", limit, "the first N episodes of val_unseen; 0: all")->capture_default_str();
+    cmd->add_option("--limit", limit,
+                    "about N episodes of val_unseen, every (all / N)-th of the split so that they span its houses; 0: all")
+        ->capture_default_str();
   }
 };
 
@@ -141,37 +153,46 @@ absl::StatusOr<Row> ReadRow(const std::string& dir, const std::string& history, 
   absl::StatusOr<std::string> text = sim::json::ReadFile(dir + "/summary.json");
   if (!text.ok()) return text.status();
   json summary = json::parse(*text, nullptr, false);
+  if (!summary.is_object()) return absl::DataLossError(absl::StrCat(dir, "/summary.json: not a JSON object"));
+  auto number = [](const json& c, const char* key, double none) {
+    return c.contains(key) && c[key].is_number() ? c[key].get<double>() : none;
+  };
   Row row;
   row.label = label;
   bool found = false;
   for (const json& c : summary.value("conditions", json::array())) {
     if (c.value("history", "") != history) continue;
     found = true;
-    row.games = c.value("scored", 0);
-    row.gp = c.value("goal_progress", 0.0);
-    row.success = c.value("success_rate", 0.0);
-    row.spl = c.value("spl", 0.0);
-    row.stopped = c.value("stop_rate", 0.0);
-    row.actions = c.value("mean_actions", 0.0);
-    row.bleu_q = c.value("bleu_questions", -1.0);
-    row.bleu_a = c.value("bleu_answers", -1.0);
+    row.games = static_cast<int>(number(c, "scored", 0));
+    row.gp = number(c, "goal_progress", 0);
+    row.success = number(c, "success_rate", 0);
+    row.spl = number(c, "spl", 0);
+    row.stopped = number(c, "stop_rate", 0);
+    row.actions = number(c, "mean_actions", 0);
+    row.bleu_q = number(c, "bleu_questions", -1);
+    row.bleu_a = number(c, "bleu_answers", -1);
   }
   if (!found) return absl::NotFoundError(absl::StrCat(dir, "/summary.json: no condition ", history));
   std::ifstream in(dir + "/games.jsonl");
   std::string line;
   double ceiling = 0;
   int scored = 0;
+  std::set<std::string> seen;  // each game once, as the summary counts them
   while (std::getline(in, line)) {
     json j = json::parse(line, nullptr, false);
-    if (j.is_discarded() || !j.value("ok", false) || j.value("history", "") != history) continue;
-    const json& score = j["record"].value("score", json::object());
-    if (!score.contains("ceiling")) continue;
+    if (!j.is_object() || !j.value("ok", false) || j.value("history", "") != history || !j.contains("record")) continue;
+    const json score = j["record"].is_object() ? j["record"].value("score", json::object()) : json::object();
+    if (!score.is_object() || !score.contains("ceiling") || !score["ceiling"].is_number()) continue;
+    if (!seen.insert(j.value("episode_id", "")).second) continue;
     ceiling += score.value("ceiling", 0.0);
     ++scored;
     const std::pair<bool, double> key = {score.value("success", false), score.value("goal_progress", 0.0)};
     if (key > row.best) row.best = key, row.best_episode = j.value("episode_id", "");
   }
   if (scored == 0) return absl::NotFoundError(absl::StrCat(dir, "/games.jsonl: no scored game of ", history));
+  if (scored != row.games) {
+    return absl::DataLossError(absl::StrFormat("%s: summary.json scores %d games of %s, games.jsonl %d", dir, row.games, history, scored));
+  }
   row.ceiling = ceiling / scored;
   return row;
 }
@@ -245,16 +266,21 @@ int EpisodeCount(const std::string& file) {
   return j.is_array() ? static_cast<int>(j.size()) : 0;
 }
 
-// The houses of `split` in the episodes of `file` (the first `limit` of them; 0: all).
-int HouseCount(const std::string& file, int limit) {
+// Every stride-th episode of the split is played (navchat eval --shard 0/stride): about `limit` of them,
+// spread over the split's houses (its games come house by house).
+int Stride(int all_games, int limit) { return limit > 0 && all_games > limit ? all_games / limit : 1; }
+
+// The episodes played and their houses: every `stride`-th episode of `file` from the first.
+std::pair<int, int> GamesAndHouses(const std::string& file, int stride) {
   absl::StatusOr<std::string> text = sim::json::ReadFile(file);
-  if (!text.ok()) return 0;
+  if (!text.ok()) return {0, 0};
   json j = json::parse(*text, nullptr, false);
-  if (!j.is_array()) return 0;
+  if (!j.is_array()) return {0, 0};
   std::vector<std::string> scans;
-  for (size_t i = 0; i < j.size() && (limit == 0 || static_cast<int>(i) < limit); ++i) scans.push_back(j[i].value("scan", ""));
+  for (size_t i = 0; i < j.size(); i += stride) scans.push_back(j[i].value("scan", ""));
+  const int games = static_cast<int>(scans.size());
   std::sort(scans.begin(), scans.end());
-  return static_cast<int>(std::unique(scans.begin(), scans.end()) - scans.begin());
+  return {games, static_cast<int>(std::unique(scans.begin(), scans.end()) - scans.begin())};
 }
 
 // Evaluates `navigator` with the demo's guide on val_unseen in a stack of its own: the conditions
@@ -269,6 +295,7 @@ absl::Status Evaluate(const DemoFlags& f, const Worlds& w, const std::string& na
   options.hidden_splits = {"val_unseen", "test"};
   absl::StatusOr<std::unique_ptr<Stack>> stack = Stack::Launch(options);
   if (!stack.ok()) return stack.status();
+  const int stride = Stride(EpisodeCount(w.eval_root + "/cvdn/val_unseen.json"), f.limit);
   absl::Status result = absl::OkStatus();
   for (const auto& [branches, spec] : runs) {
     const std::string histories = spec.substr(0, spec.find('@'));
@@ -278,7 +305,7 @@ absl::Status Evaluate(const DemoFlags& f, const Worlds& w, const std::string& na
     std::vector<std::string> args = {"eval", "--coordinator", (*stack)->coordinator().address(), "--token-file",
                                      (*stack)->tokens_file(), "--branches", std::to_string(branches), "--rule", f.rule,
                                      "--split", "val_unseen", "--history", histories, "--out", out, "--resume",
-                                     "--limit", std::to_string(f.limit), "--parallel", "2", "--references",
+                                     "--shard", absl::StrCat("0/", stride), "--parallel", "2", "--references",
                                      w.eval_root + "/cvdn/val_unseen.json"};
     result.Update(Child("evaluation", "navchat", args, out + "/table.txt"));
   }
@@ -376,10 +403,11 @@ int RunDemo(const DemoFlags& f) {
   // The story.
   const std::string split_file = w.eval_root + "/cvdn/val_unseen.json";
   const int all_games = EpisodeCount(split_file);
-  const int games = f.limit > 0 ? std::min(f.limit, all_games) : all_games;
+  const auto [games, houses] = GamesAndHouses(split_file, Stride(all_games, f.limit));
   std::ostringstream s;
-  s << absl::StrFormat("navchat demo on %s: val_unseen, %d of its %d games, in %d houses no navigator was trained in\n",
-                       w.description, games, all_games, HouseCount(split_file, f.limit));
+  s << absl::StrFormat("navchat demo on %s: val_unseen, %d of its %d games (one in %d), in %d house%s no navigator was "
+                       "trained in\n",
+                       w.description, games, all_games, Stride(all_games, f.limit), houses, houses == 1 ? "" : "s");
   s << "navigator " << navigator << (trained.empty() ? "" : " (" + trained + ")") << "; guide " << f.guide
     << "; the server keeps val_unseen's goals\n\n";
   s << absl::StrFormat("  %-34s %6s  %8s  %7s  %5s  %7s  %7s\n", "", "GP (m)", "/ceiling", "success", "SPL", "stopped", "actions");
@@ -402,11 +430,20 @@ int RunDemo(const DemoFlags& f) {
         100 * main_row.bleu_q, 100 * main_row.bleu_a);
   }
   if (rmm_row.gp < main_row.gp) {
-    s << absl::StrFormat(
-        "\nN=3 is below N=1 here (%.2f against %.2f m): the scripted guide answers every branch's question alike, so\n"
-        "the branches differ only in the navigator's sampled actions, and the most confident of them is not the one\n"
-        "that makes progress; RMM pays with a learned guide whose answers differ (docs/evaluation.md).\n",
-        rmm_row.gp, main_row.gp);
+    // Why, from what the rows show: N=3's branch is the navigator's most confident (the server keeps the
+    // goals, so nothing else may choose), and a branch that stops sums fewer log-probabilities.
+    s << absl::StrFormat("\nN=3 is below N=1 here (%.2f against %.2f m). Each question's branch is the one the navigator is most\n"
+                         "confident of (rule %s; the goals stay on the server, so nothing else may choose)",
+                         rmm_row.gp, main_row.gp, f.rule);
+    if (rmm_row.stopped > main_row.stopped) {
+      s << absl::StrFormat(", and it stopped in %s of the\ngames against %s at N=1", Percent(rmm_row.stopped),
+                           Percent(main_row.stopped));
+      if (f.rule == "confidence") {
+        s << ": a branch that stops early sums fewer log-probabilities. --rule horizon-confidence scores a\n"
+             "stopped branch over the whole horizon";
+      }
+    }
+    s << " (docs/demo.md).\n";
   }
   s << "\n";
   if (map_status.ok()) {
