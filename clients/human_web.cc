@@ -392,7 +392,8 @@ struct WebServer::Impl {
     const v1::Episode& ep = g.queue[b.episode];
     json out = {{"game", g.id},
                 {"seat", SeatName(seat)},
-                {"other", g.seats[other] ? "person" : g.players[other]},
+                // Which agent is never said: the seat rates its partner, blind to the model (the host sees it).
+                {"other", g.seats[other] ? "person" : "agent"},
                 {"version", b.version},
                 {"target", sim::ObjectWords(ep.target())},
                 {"episode", {{"number", b.episode + 1}, {"of", g.queue.size()}}},
@@ -798,8 +799,9 @@ struct WebServer::Impl {
       if (record->has_score()) {
         end["score"] = {{"goal_progress", record->score().goal_progress()}, {"success", record->score().success()}};
       }
-      // The reveal: where the goal was, and the shortest way there from the start.
-      goal = GoalOf(episode);
+      // The reveal: where the goal was, and the shortest way there from the start — only for a game the
+      // simulator scored for us, so never on a hidden split (its goals reach no one but the scorer).
+      if (record->has_score()) goal = GoalOf(episode);
       std::optional<int> start = record->trajectory_size() > 0 ? scene->Find(record->trajectory(0).viewpoint()) : std::nullopt;
       if (!goal.empty() && start) {
         const int room = scene->viewpoint(goal[0]).room;

@@ -415,7 +415,7 @@ function render() {
       el('p', {text: s.seat === 'navigator' ? `Find the room with the ${s.target}. Ask the guide when you need help.`
                                           : `The navigator looks for the ${s.target}. Answer their questions.`}),
       el('p', {class: 'muted', id: 'game-line', text: `Game ${s.episode.number} of ${s.episode.of} (${s.game}); the other player is ` +
-                                        (s.other === 'person' ? 'a person' : `an agent (${s.other.replace(/^agent:/, '')})`) + '.'})));
+                                        (s.other === 'person' ? 'a person' : 'an agent') + '.'})));
   if (mine) left.append(idleLine(s.prompt));  // the consent screen too: an unanswered one ends the queue
   if (mine && s.prompt.kind === 'consent') {
     left.append(renderConsent(s, s.prompt));
