@@ -180,7 +180,8 @@ def _summary_json(s, failures):
                            "bleu_answers": None if c["bleu_answers"] < 0 else float(c["bleu_answers"]),
                            "gp_per_question": [float(x) for x in c["gp_per_question"]]})
     return {"split": s["split"], "branches": s["branches"], "game_options": _options_json(s["game"]),
-            "navigator": s["navigator"], "guide": s["guide"], "conditions": conditions, "failed_games": dict(failures)}
+            "navigator": s["navigator"], "guide": s["guide"], "conditions": conditions, "failed_games": dict(failures),
+            "task": "game"}  # navchat eval --task ndh is C++ only (docs/evaluation.md#ndh)
 
 
 def write_plot(path, summary):
