@@ -69,6 +69,37 @@ class HistoryCache {
     }
   }
 
+  // For callers that encode several histories as one batch (LearnedNavigator::ResetAll): the encoding
+  // of `ids` when it is cached or being encoded by another caller (waited for; a hit), else nullopt
+  // (nothing counted: the caller encodes it and Inserts it, a miss).
+  std::optional<NavigatorState> Find(const std::vector<int64_t>& ids) {
+    std::unique_lock<std::mutex> lock(mu_);
+    auto it = index_.find(ids);
+    if (it == index_.end()) return std::nullopt;
+    ++hits_;
+    order_.splice(order_.begin(), order_, it->second);
+    std::shared_future<NavigatorState> ready = it->second->second;
+    lock.unlock();
+    try {
+      return ready.get();
+    } catch (...) {
+      return std::nullopt;  // the other caller's encoding failed: encode it here
+    }
+  }
+  void Insert(const std::vector<int64_t>& ids, const NavigatorState& state) {
+    std::lock_guard<std::mutex> lock(mu_);
+    ++misses_;
+    if (index_.count(ids) > 0) return;
+    std::promise<NavigatorState> promise;
+    promise.set_value(state);
+    order_.emplace_front(ids, promise.get_future().share());
+    index_.emplace(ids, order_.begin());
+    while (static_cast<int>(order_.size()) > capacity_) {
+      index_.erase(order_.back().first);
+      order_.pop_back();
+    }
+  }
+
   // The encoder LSTM's outputs over a dialogue's ids [1, n, hidden] and its state after them [1, hidden].
   struct Prefix {
     torch::Tensor out, h, c;

@@ -28,6 +28,11 @@ absl::StatusOr<engine::RolloutResult> LocalNavigator::Rollout(const engine::Roll
   return RunRollout(*navigator_, *world_, *sim_, oracle_, request);
 }
 
+absl::StatusOr<std::vector<engine::RolloutResult>> LocalNavigator::RolloutBatch(
+    const std::vector<engine::RolloutRequest>& requests) {
+  return RunRolloutBatch(*navigator_, *world_, *sim_, oracle_, requests);
+}
+
 LocalGuide::LocalGuide(std::shared_ptr<const sim::World> world, std::unique_ptr<SpeakerAgent> guide,
                        engine::SimulatorPort* sim, v1::AgentInfo info)
     : world_(std::move(world)), guide_(std::move(guide)), sim_(sim), info_(std::move(info)) {}

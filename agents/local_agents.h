@@ -25,6 +25,7 @@ class LocalNavigator final : public engine::NavigatorPort {
   absl::StatusOr<v1::AgentInfo> Describe() override { return info_; }
   absl::StatusOr<std::vector<engine::Utterance>> Ask(const engine::AskRequest& request) override;
   absl::StatusOr<engine::RolloutResult> Rollout(const engine::RolloutRequest& request) override;
+  absl::StatusOr<std::vector<engine::RolloutResult>> RolloutBatch(const std::vector<engine::RolloutRequest>& requests) override;
 
  private:
   std::shared_ptr<const sim::World> world_;

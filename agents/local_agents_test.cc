@@ -3,7 +3,9 @@
 #include "agents/local_agents.h"
 
 #include <atomic>
+#include <cmath>
 #include <filesystem>
+#include <iostream>
 #include <thread>
 
 #include <unistd.h>
@@ -44,6 +46,12 @@ struct World {
     EXPECT_TRUE(SaveCheckpoint(dir + "/nav-exchange", *nav, nullptr, vocab,
                                {"navigator", sizes, "semantic", "all", "", 3, 0, "", "exchange", ""})
                     .ok());
+    // The same weights that never stop: its games run to their last action (every question an RMM step).
+    {
+      torch::NoGradGuard no_grad;
+      nav->decoder_out->bias[kNavActions - 1].fill_(-1e4);
+    }
+    EXPECT_TRUE(SaveCheckpoint(dir + "/nav-go", *nav, nullptr, vocab, {"navigator", sizes, "semantic", "all", "", 3, 0, ""}).ok());
   }
   ~World() { std::filesystem::remove_all(dir); }
   std::shared_ptr<server::SimulatorCore> Core() const {
@@ -119,6 +127,140 @@ TEST(LocalAgentsTest, ALearnedNavigatorPlaysRmmWithSampledRolloutsReproducibly) 
   }
   EXPECT_TRUE(sampled_differs) << "an untrained policy's samples should leave its argmax somewhere";
   EXPECT_EQ(ra->actions_size(), rb->actions_size());
+}
+
+// A navigator port without RolloutBatch: the engine sends each of a step's rollouts as its own call, as
+// it did before issue #28 (and does for people and for agents that lack it).
+class OneByOne final : public engine::NavigatorPort {
+ public:
+  explicit OneByOne(engine::NavigatorPort* inner) : inner_(inner) {}
+  absl::StatusOr<v1::AgentInfo> Describe() override { return inner_->Describe(); }
+  absl::StatusOr<std::vector<engine::Utterance>> Ask(const engine::AskRequest& r) override { return inner_->Ask(r); }
+  absl::StatusOr<engine::RolloutResult> Rollout(const engine::RolloutRequest& r) override { return inner_->Rollout(r); }
+
+ private:
+  engine::NavigatorPort* inner_;
+};
+
+// A Prometheus counter of an agent's MetricsText.
+double Counter(const std::string& metrics, const std::string& name) {
+  const size_t at = metrics.find("\n" + name + " ");
+  return at == std::string::npos ? -1 : std::stod(metrics.substr(at + name.size() + 2));
+}
+
+// Issue #28: an RMM step's 27 rollouts as one RolloutBatch play the same games as 27 Rollout calls
+// (the same records, log-probabilities to float rounding), and the navigator encodes the step's nine
+// distinct histories as one batch.
+TEST(LocalAgentsTest, RmmGamesPlayTheSameWithARolloutBatchAsWithOneRolloutACall) {
+  const std::string spec = "learned:" + W().dir + "/nav-go";
+  v1::GameOptions o;
+  o.set_branches(3);
+  o.set_max_actions(16);
+  o.set_seed(7);
+  struct Side {
+    std::shared_ptr<server::SimulatorCore> core = W().Core();
+    engine::LocalSimulator sim{core, {"admin", server::Role::kAdmin}};
+    std::unique_ptr<NavigatorAgent> agent;
+    NavigatorAgent* raw = nullptr;
+    std::unique_ptr<LocalNavigator> navigator;
+    LocalGuide guide{W().world, MakeSpeaker("scripted", W().features).value(), &sim, AgentInfoFor("guide", "scripted")};
+    engine::Executor executor{8};
+  };
+  auto make = [&](Side& side) {
+    side.agent = MakeNavigator(spec, W().features, 1, 32, 64).value();
+    side.raw = side.agent.get();
+    side.navigator = std::make_unique<LocalNavigator>(W().world, std::move(side.agent), MakeSpeaker("scripted", W().features).value(),
+                                                      &side.sim, &side.sim, AgentInfoFor("navigator", spec, "scripted"));
+  };
+  Side batched, single;
+  make(batched);
+  make(single);
+  OneByOne one_by_one(single.navigator.get());
+  engine::GameEngine batch_engine({&batched.sim, batched.navigator.get(), &batched.guide, "guide"}, &batched.executor);
+  engine::GameEngine single_engine({&single.sim, &one_by_one, &single.guide, "guide"}, &single.executor);
+  int steps = 0;
+  for (int k = 0; k < 3; ++k) {
+    auto a = batch_engine.Play(W().Episode(k), o, &batched.sim);
+    auto b = single_engine.Play(W().Episode(k), o, &single.sim);
+    ASSERT_TRUE(a.ok()) << a.status();
+    ASSERT_TRUE(b.ok()) << b.status();
+    EXPECT_EQ(std::vector<int>(a->actions().begin(), a->actions().end()), std::vector<int>(b->actions().begin(), b->actions().end()));
+    EXPECT_EQ(a->end_reason(), b->end_reason());
+    EXPECT_EQ(a->calls(), b->calls()) << "a batch counts as its rollouts";
+    EXPECT_DOUBLE_EQ(a->score().goal_progress(), b->score().goal_progress());
+    ASSERT_EQ(a->exchanges_size(), b->exchanges_size());
+    for (int e = 0; e < a->exchanges_size(); ++e) EXPECT_EQ(a->exchanges(e).DebugString(), b->exchanges(e).DebugString());
+    ASSERT_EQ(a->branch_choices_size(), b->branch_choices_size());
+    ASSERT_GT(a->branch_choices_size(), 0);
+    for (int c = 0; c < a->branch_choices_size(); ++c) {
+      const v1::BranchChoice &x = a->branch_choices(c), &y = b->branch_choices(c);
+      ++steps;
+      EXPECT_EQ(x.chosen(), y.chosen());
+      EXPECT_EQ(x.adopted_actions(), y.adopted_actions());
+      EXPECT_EQ(x.concurrent(), 27) << "the batch's rollouts are all in flight at once";
+      ASSERT_EQ(x.branches_size(), 27);
+      ASSERT_EQ(y.branches_size(), 27);
+      for (int i = 0; i < 27; ++i) {
+        EXPECT_EQ(std::vector<int>(x.branches(i).actions().begin(), x.branches(i).actions().end()),
+                  std::vector<int>(y.branches(i).actions().begin(), y.branches(i).actions().end()));
+        EXPECT_NEAR(x.branches(i).value(), y.branches(i).value(), 1e-4);
+        EXPECT_EQ(x.branches(i).question(), y.branches(i).question());
+        EXPECT_EQ(x.branches(i).answer(), y.branches(i).answer());
+      }
+    }
+  }
+  EXPECT_EQ(steps, 3 * 4) << "16 actions, a question every 4";
+  EXPECT_EQ(batched.core->num_sessions(), 0);
+  // Nine distinct histories a step, each in two pieces (dialogue, target) of one batch each; the games'
+  // first encodings (before any branch) are few.
+  const std::string m = batched.raw->MetricsText();
+  const double rows = Counter(m, "navchat_encode_rows_total"), batches = Counter(m, "navchat_encode_batches_total");
+  ASSERT_GT(batches, 0) << m;
+  EXPECT_GE(rows / batches, 8.0) << batched.raw->Usage();
+  EXPECT_LE(batches, 2 * steps + 6) << batched.raw->Usage();
+  std::cout << "batched: " << batched.raw->Usage() << "\none by one: " << single.raw->Usage() << "\n";
+}
+
+// Issue #28 item 3: a learned navigator reports its policy's entropy at each action and, without acting,
+// at the action after the last (what a one-action-longer rollout reports there), one by one or batched.
+TEST(LocalAgentsTest, ALearnedNavigatorReportsTheEntropyOfItsNextAction) {
+  auto core = W().Core();
+  engine::LocalSimulator sim(core, {"admin", server::Role::kAdmin});
+  auto nav = MakeNavigator("learned:" + W().dir + "/nav-go", W().features, 1, 8, 8).value();
+  auto request = [&](int k) {
+    engine::RolloutRequest req;
+    req.session = sim.Start(W().Episode(1).episode_id(), "guide", "").value().session_id();
+    req.target = W().Episode(1).target();
+    req.history = v1::HISTORY_ALL;
+    req.dialogue = {{engine::Speaker::kNavigator, "where now?", 0}, {engine::Speaker::kGuide, "turn left", 0}};
+    req.max_actions = k;
+    req.next_entropy = true;
+    return req;
+  };
+  auto three = RunRollout(*nav, *W().world, sim, nullptr, request(3));
+  auto four = RunRollout(*nav, *W().world, sim, nullptr, request(4));
+  ASSERT_TRUE(three.ok() && four.ok());
+  ASSERT_EQ(three->entropies.size(), 3u);
+  ASSERT_EQ(four->entropies.size(), 4u);
+  ASSERT_TRUE(three->next_entropy.has_value());
+  EXPECT_NEAR(*three->next_entropy, four->entropies[3], 1e-5);
+  for (int k = 0; k < 3; ++k) EXPECT_NEAR(three->entropies[k], four->entropies[k], 1e-5);
+  for (double h : four->entropies) {
+    EXPECT_GT(h, 0);
+    EXPECT_LE(h, std::log(6.0) + 1e-9);
+  }
+  auto batch = RunRolloutBatch(*nav, *W().world, sim, nullptr, {request(3), request(4)});
+  ASSERT_TRUE(batch.ok()) << batch.status();
+  ASSERT_TRUE((*batch)[0].next_entropy.has_value());
+  EXPECT_NEAR(*(*batch)[0].next_entropy, *three->next_entropy, 1e-5);
+  ASSERT_EQ((*batch)[1].entropies.size(), 4u);
+  for (int k = 0; k < 4; ++k) EXPECT_NEAR((*batch)[1].entropies[k], four->entropies[k], 1e-5);
+  engine::RolloutRequest plain = request(3);
+  plain.next_entropy = false;
+  auto none = RunRollout(*nav, *W().world, sim, nullptr, plain);
+  ASSERT_TRUE(none.ok());
+  EXPECT_TRUE(none->entropies.empty());
+  EXPECT_FALSE(none->next_entropy.has_value());
 }
 
 // A simulator port whose planner view finds no goal (every PlannerView empty).

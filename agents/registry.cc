@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cstring>
+#include <map>
 #include <random>
 #include <sstream>
 
@@ -136,33 +137,133 @@ class LearnedNavigator final : public NavigatorAgent {
   }
   NavStep Act(const sim::NavState& s) override {
     torch::NoGradGuard no_grad;
-    const int64_t D = features_->dim();
-    torch::Tensor feature = torch::zeros({1, D});
-    absl::StatusOr<std::span<const float>> row = features_->Get(s.scene().scan(), s.scene().viewpoint(s.viewpoint()).id);
-    if (row.ok()) std::memcpy(feature.data_ptr<float>(), row->data() + static_cast<size_t>(s.view_index()) * D, D * sizeof(float));
+    const torch::Tensor feature = Feature(s);
     const torch::Tensor prev = torch::full({1}, prev_, torch::kInt64);
     torch::Tensor logits = batcher_ ? batcher_->Step(state_, prev_, feature) : model_->Step(state_, prev, feature);
-    if (s.Navigable().empty()) logits[0][static_cast<int>(sim::Action::kForward)] = -1e9f;
-    const torch::Tensor log_probs = torch::log_softmax(logits, 1).contiguous();
-    if (rng_) {
-      // Inverse CDF with one uniform draw, so a batched step that rounds differently in the last bits
-      // still picks the same action (barring a draw within 1e-7 of a boundary).
-      const float* lp = log_probs.data_ptr<float>();
-      const double u = static_cast<double>((*rng_)() >> 11) * 0x1.0p-53;
-      double cumulative = 0;
-      prev_ = sim::kNumActions - 1;
-      for (int a = 0; a < sim::kNumActions; ++a) {
-        cumulative += std::exp(static_cast<double>(lp[a]));
-        if (u < cumulative) {
-          prev_ = a;
-          break;
+    return Choose(s, logits);
+  }
+  // The clones' decoder steps as one batch of the batcher (the rows of one dialogue context attend
+  // over it once).
+  std::vector<NavStep> ActAll(std::span<NavigatorAgent* const> agents,
+                              std::span<const sim::NavState* const> states) const override {
+    std::vector<LearnedNavigator*> own = Clones(agents);
+    if (own.empty()) return NavigatorAgent::ActAll(agents, states);
+    torch::NoGradGuard no_grad;
+    std::vector<NavigatorState*> rows;
+    std::vector<int64_t> prev;
+    std::vector<torch::Tensor> features;
+    for (size_t i = 0; i < own.size(); ++i) {
+      rows.push_back(&own[i]->state_);
+      prev.push_back(own[i]->prev_);
+      features.push_back(own[i]->Feature(*states[i]));
+    }
+    std::vector<torch::Tensor> logits = batcher_->StepMany(rows, prev, features);
+    std::vector<NavStep> out;
+    for (size_t i = 0; i < own.size(); ++i) out.push_back(own[i]->Choose(*states[i], logits[i]));
+    return out;
+  }
+  std::vector<std::optional<double>> NextEntropies(std::span<NavigatorAgent* const> agents,
+                                                   std::span<const sim::NavState* const> states) const override {
+    std::vector<LearnedNavigator*> own;
+    for (NavigatorAgent* a : agents) {
+      auto* l = dynamic_cast<LearnedNavigator*>(a);
+      if (l == nullptr || l->model_.get() != model_.get()) return NavigatorAgent::NextEntropies(agents, states);
+      own.push_back(l);
+    }
+    torch::NoGradGuard no_grad;
+    // Each on a copy of its state (Step assigns new h and c; the context is shared, never written).
+    std::vector<NavigatorState> copies;
+    std::vector<int64_t> prev;
+    std::vector<torch::Tensor> features;
+    for (size_t i = 0; i < own.size(); ++i) {
+      copies.push_back(own[i]->state_);
+      prev.push_back(own[i]->prev_);
+      features.push_back(own[i]->Feature(*states[i]));
+    }
+    std::vector<torch::Tensor> logits;
+    if (batcher_ && own.size() > 1) {
+      std::vector<NavigatorState*> rows;
+      for (NavigatorState& c : copies) rows.push_back(&c);
+      logits = batcher_->StepMany(rows, prev, features);
+    } else {
+      for (size_t i = 0; i < own.size(); ++i) {
+        logits.push_back(batcher_ ? batcher_->Step(copies[i], prev[i], features[i])
+                                  : own[i]->model_->Step(copies[i], torch::full({1}, prev[i], torch::kInt64), features[i]));
+      }
+    }
+    std::vector<std::optional<double>> out;
+    for (size_t i = 0; i < own.size(); ++i) out.push_back(Entropy(*states[i], logits[i].clone()));
+    return out;
+  }
+  // The clones' distinct histories encoded as one batch (each once; cached ones not at all), in the
+  // same two pieces as Encode's.
+  void ResetAll(std::span<NavigatorAgent* const> agents, std::span<const EpisodeContext> contexts) const override {
+    std::vector<LearnedNavigator*> own = Clones(agents);
+    if (own.empty()) {
+      NavigatorAgent::ResetAll(agents, contexts);
+      return;
+    }
+    torch::NoGradGuard no_grad;
+    std::map<std::vector<int64_t>, size_t> index;
+    std::vector<Pieces> distinct;
+    std::vector<size_t> of(own.size());
+    for (size_t i = 0; i < own.size(); ++i) {
+      const EpisodeContext& c = contexts[i];
+      const std::vector<int> ids = vocab_->EncodeHistory(c.dialogue, c.target, c.history.value_or(history_));
+      const int64_t real = std::max<int64_t>(1, std::count_if(ids.begin(), ids.end(), [](int id) { return id != kPad; }));
+      std::vector<int64_t> key(ids.begin(), ids.begin() + real);
+      const auto [at, added] = index.try_emplace(key, distinct.size());
+      if (added) {
+        Pieces p;
+        p.key = std::move(key);
+        p.history = torch::tensor(std::vector<int64_t>(ids.begin(), ids.end()), torch::kInt64).unsqueeze(0);
+        distinct.push_back(std::move(p));
+      }
+      of[i] = at->second;
+    }
+    std::vector<Pieces*> todo;
+    for (Pieces& p : distinct) {
+      if (cache_) {
+        if (std::optional<NavigatorState> found = cache_->Find(p.key)) {
+          p.state = *std::move(found);
+          continue;
         }
       }
-      if (std::exp(lp[prev_]) == 0) prev_ = logits.argmax(1).item<int64_t>();  // never an impossible move
-    } else {
-      prev_ = logits.argmax(1).item<int64_t>();
+      Plan(p);
+      todo.push_back(&p);
     }
-    return {static_cast<sim::Action>(prev_), log_probs[0][prev_].item<double>()};
+    // The dialogues (from their encoded prefixes), then the targets: two batches.
+    for (const bool dialogue : {true, false}) {
+      std::vector<StepBatcher::EncodeInput> inputs;
+      std::vector<Pieces*> run;
+      for (Pieces* p : todo) {
+        const size_t a = dialogue ? p->from : p->tar, b = dialogue ? p->tar : p->key.size();
+        if (b <= a) continue;
+        inputs.push_back({torch::tensor(std::vector<int64_t>(p->key.begin() + a, p->key.begin() + b), torch::kInt64).unsqueeze(0),
+                          p->h, p->c});
+        run.push_back(p);
+      }
+      std::vector<NavigatorImpl::EncoderRun> runs = batcher_->RunEncoderMany(inputs);
+      for (size_t k = 0; k < run.size(); ++k) {
+        Pieces& p = *run[k];
+        p.outs.push_back(std::move(runs[k].out));
+        p.h = std::move(runs[k].h);
+        p.c = std::move(runs[k].c);
+        if (dialogue && p.whole) {
+          cache_->Put(std::vector<int64_t>(p.key.begin(), p.key.begin() + static_cast<std::ptrdiff_t>(p.tar)),
+                      {torch::cat(p.outs, 1), p.h, p.c});
+        }
+      }
+    }
+    for (Pieces* p : todo) {
+      p->state = own[0]->model_->StartDecoder(torch::cat(p->outs, 1), p->history.eq(0), p->h, p->c);
+      if (cache_) cache_->Insert(p->key, p->state);
+    }
+    for (size_t i = 0; i < own.size(); ++i) {
+      own[i]->state_ = distinct[of[i]].state;
+      own[i]->prev_ = kStartAction;
+      own[i]->turns_ = static_cast<int64_t>(contexts[i].dialogue.size());
+    }
   }
   void SetSampling(std::optional<uint64_t> seed) override {
     if (seed) {
@@ -267,43 +368,112 @@ class LearnedNavigator final : public NavigatorAgent {
     };
     state_ = cache_ ? cache_->Get(key, encode) : encode();
   }
-  // Encode's state from the batcher in two pieces: the dialogue (from the longest dialogue prefix
-  // encoded before, when the history was not cut; kept for the next), then the target and <EOS>.
-  NavigatorState EncodeInPieces(const std::vector<int64_t>& key, const torch::Tensor& history) {
-    const auto target = std::find(key.rbegin(), key.rend(), int64_t{kTar});
-    const size_t tar = target == key.rend() ? 0 : static_cast<size_t>(key.rend() - target) - 1;
-    const bool whole = cache_ && key.size() < static_cast<size_t>(kHistoryLength);  // nothing cut from the left
-    std::optional<HistoryCache::Prefix> prefix;
-    if (whole && tar > 0) {
-      std::vector<size_t> ends;  // the dialogue's turn boundaries, and its end
-      for (size_t p = 1; p < tar; ++p) {
-        if (key[p] == kNav || key[p] == kOra) ends.push_back(p);
-      }
-      ends.push_back(tar);
-      prefix = cache_->Longest(key, ends);
-    }
+  // A history's encoding in two pieces: the dialogue (from the longest dialogue prefix encoded
+  // before, when the history was not cut; kept for the next), then the target and <EOS>.
+  struct Pieces {
+    std::vector<int64_t> key;  // the history's real ids
+    torch::Tensor history;     // [1, L], padded
+    size_t tar = 0;            // where the target starts
+    bool whole = false;        // nothing cut from the left (its dialogue prefix may be kept)
+    size_t from = 0;           // ids encoded already (a stored dialogue prefix)
     std::vector<torch::Tensor> outs;
     torch::Tensor h, c;
-    size_t from = 0;
-    if (prefix) {
-      outs.push_back(prefix->out);
-      h = prefix->h;
-      c = prefix->c;
-      from = static_cast<size_t>(prefix->out.size(1));
+    NavigatorState state;
+  };
+  void Plan(Pieces& p) const {
+    const std::vector<int64_t>& key = p.key;
+    const auto target = std::find(key.rbegin(), key.rend(), int64_t{kTar});
+    p.tar = target == key.rend() ? 0 : static_cast<size_t>(key.rend() - target) - 1;
+    p.whole = cache_ && key.size() < static_cast<size_t>(kHistoryLength);
+    if (!p.whole || p.tar == 0) return;
+    std::vector<size_t> ends;  // the dialogue's turn boundaries, and its end
+    for (size_t k = 1; k < p.tar; ++k) {
+      if (key[k] == kNav || key[k] == kOra) ends.push_back(k);
     }
+    ends.push_back(p.tar);
+    if (std::optional<HistoryCache::Prefix> prefix = cache_->Longest(key, ends)) {
+      p.outs.push_back(prefix->out);
+      p.h = prefix->h;
+      p.c = prefix->c;
+      p.from = static_cast<size_t>(prefix->out.size(1));
+    }
+  }
+  NavigatorState EncodeInPieces(const std::vector<int64_t>& key, const torch::Tensor& history) {
+    Pieces p;
+    p.key = key;
+    p.history = history;
+    Plan(p);
     auto piece = [&](size_t a, size_t b) {
       const torch::Tensor ids = torch::tensor(std::vector<int64_t>(key.begin() + a, key.begin() + b), torch::kInt64);
-      NavigatorImpl::EncoderRun run = batcher_->RunEncoder(ids.unsqueeze(0), h, c);
-      outs.push_back(std::move(run.out));
-      h = std::move(run.h);
-      c = std::move(run.c);
+      NavigatorImpl::EncoderRun run = batcher_->RunEncoder(ids.unsqueeze(0), p.h, p.c);
+      p.outs.push_back(std::move(run.out));
+      p.h = std::move(run.h);
+      p.c = std::move(run.c);
     };
-    if (tar > from) {
-      piece(from, tar);
-      if (whole) cache_->Put(std::vector<int64_t>(key.begin(), key.begin() + tar), {torch::cat(outs, 1), h, c});
+    if (p.tar > p.from) {
+      piece(p.from, p.tar);
+      if (p.whole) cache_->Put(std::vector<int64_t>(key.begin(), key.begin() + p.tar), {torch::cat(p.outs, 1), p.h, p.c});
     }
-    piece(tar, key.size());
-    return model_->StartDecoder(torch::cat(outs, 1), history.eq(0), h, c);
+    piece(p.tar, key.size());
+    return model_->StartDecoder(torch::cat(p.outs, 1), history.eq(0), p.h, p.c);
+  }
+  // The input feature of the view the navigator is at, [1, D] (zeros when the store has none).
+  torch::Tensor Feature(const sim::NavState& s) const {
+    const int64_t D = features_->dim();
+    torch::Tensor feature = torch::zeros({1, D});
+    absl::StatusOr<std::span<const float>> row = features_->Get(s.scene().scan(), s.scene().viewpoint(s.viewpoint()).id);
+    if (row.ok()) std::memcpy(feature.data_ptr<float>(), row->data() + static_cast<size_t>(s.view_index()) * D, D * sizeof(float));
+    return feature;
+  }
+  // The entropy of the policy a step's logits [1, 6] give at `s` (forward masked as Choose masks it).
+  static double Entropy(const sim::NavState& s, torch::Tensor logits) {
+    if (s.Navigable().empty()) logits[0][static_cast<int>(sim::Action::kForward)] = -1e9f;
+    return EntropyOf(torch::log_softmax(logits, 1).contiguous());
+  }
+  static double EntropyOf(const torch::Tensor& log_probs) {
+    const float* lp = log_probs.data_ptr<float>();
+    double h = 0;
+    for (int a = 0; a < log_probs.size(1); ++a) {
+      const double p = std::exp(static_cast<double>(lp[a]));
+      if (p > 0) h -= p * static_cast<double>(lp[a]);
+    }
+    return h;
+  }
+  // The action from a step's logits [1, 6]: never forward with nothing in view; sampled or the argmax.
+  NavStep Choose(const sim::NavState& s, torch::Tensor logits) {
+    if (s.Navigable().empty()) logits[0][static_cast<int>(sim::Action::kForward)] = -1e9f;
+    const torch::Tensor log_probs = torch::log_softmax(logits, 1).contiguous();
+    const double entropy = EntropyOf(log_probs);
+    if (rng_) {
+      // Inverse CDF with one uniform draw, so a batched step that rounds differently in the last bits
+      // still picks the same action (barring a draw within 1e-7 of a boundary).
+      const float* lp = log_probs.data_ptr<float>();
+      const double u = static_cast<double>((*rng_)() >> 11) * 0x1.0p-53;
+      double cumulative = 0;
+      prev_ = sim::kNumActions - 1;
+      for (int a = 0; a < sim::kNumActions; ++a) {
+        cumulative += std::exp(static_cast<double>(lp[a]));
+        if (u < cumulative) {
+          prev_ = a;
+          break;
+        }
+      }
+      if (std::exp(lp[prev_]) == 0) prev_ = logits.argmax(1).item<int64_t>();  // never an impossible move
+    } else {
+      prev_ = logits.argmax(1).item<int64_t>();
+    }
+    return {static_cast<sim::Action>(prev_), log_probs[0][prev_].item<double>(), entropy};
+  }
+  // `agents` as clones of this one over its batcher; empty when one is not (or there is no batcher).
+  std::vector<LearnedNavigator*> Clones(std::span<NavigatorAgent* const> agents) const {
+    std::vector<LearnedNavigator*> out;
+    if (!batcher_ || agents.size() < 2) return out;
+    for (NavigatorAgent* a : agents) {
+      auto* own = dynamic_cast<LearnedNavigator*>(a);
+      if (own == nullptr || own->batcher_ != batcher_ || own->model_.get() != model_.get()) return {};
+      out.push_back(own);
+    }
+    return out;
   }
   Navigator model_;
   std::shared_ptr<const Vocab> vocab_;

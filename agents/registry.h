@@ -28,6 +28,7 @@ struct EpisodeContext {
 struct NavStep {
   sim::Action action = sim::Action::kStop;
   double log_prob = 0;  // of `action` under the policy; 0 for deterministic rules
+  std::optional<double> entropy;  // of the policy it was drawn from (nats); rules: none
 };
 
 class NavigatorAgent {
@@ -41,6 +42,26 @@ class NavigatorAgent {
   virtual NavStep Act(const sim::NavState& state) = 0;
   // A fresh agent sharing this one's model (cheap; for concurrent callers).
   virtual std::unique_ptr<NavigatorAgent> Clone() const = 0;
+  // Reset and Act for several clones of this agent at once, agents[i] with contexts[i] / states[i]:
+  // the same as each alone (to float rounding). The defaults go one by one; a learned navigator
+  // encodes the distinct histories as one batch and runs the decoder steps as one (RunRolloutBatch).
+  virtual void ResetAll(std::span<NavigatorAgent* const> agents, std::span<const EpisodeContext> contexts) const {
+    for (size_t i = 0; i < agents.size(); ++i) agents[i]->Reset(contexts[i]);
+  }
+  virtual std::vector<NavStep> ActAll(std::span<NavigatorAgent* const> agents,
+                                      std::span<const sim::NavState* const> states) const {
+    std::vector<NavStep> out;
+    out.reserve(agents.size());
+    for (size_t i = 0; i < agents.size(); ++i) out.push_back(agents[i]->Act(*states[i]));
+    return out;
+  }
+  // The entropy (nats) of each clone's policy over its next action at states[i], its state unchanged
+  // (GameOptions.branch_entropy reads it at a question); none for rules (the default).
+  virtual std::vector<std::optional<double>> NextEntropies(std::span<NavigatorAgent* const> agents,
+                                                           std::span<const sim::NavState* const> states) const {
+    (void)states;
+    return std::vector<std::optional<double>>(agents.size());
+  }
   // The recurrent state after Reset/Act, as bytes, and back (the agent servers' opaque blob; set it
   // after Reset). InvalidArgument when the bytes are not this kind of agent's state.
   virtual std::string SaveState() const = 0;

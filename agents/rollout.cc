@@ -83,6 +83,7 @@ absl::StatusOr<engine::RolloutResult> RunRollout(const NavigatorAgent& prototype
         agent->Update(episode);
       }
       const NavStep step = agent->Act(*state);
+      if (request.next_entropy && step.entropy) out.entropies.push_back(*step.entropy);
       const v1::Action action = engine::ToProto(step.action);
       obs = sim.Act(request.session, action);
       if (!obs.ok()) return rpc::Annotate(obs.status(), "simulator");
@@ -95,7 +96,122 @@ absl::StatusOr<engine::RolloutResult> RunRollout(const NavigatorAgent& prototype
       if (!state.ok()) return state.status();
     }
     out.stopped = obs->stopped();
+    if (request.next_entropy && !out.stopped) {
+      NavigatorAgent* const one = agent.get();
+      const sim::NavState* const at = &*state;
+      out.next_entropy = agent->NextEntropies({&one, 1}, {&at, 1})[0];
+    }
     out.state = agent->SaveState();
+    return out;
+  });
+}
+
+absl::StatusOr<std::vector<engine::RolloutResult>> RunRolloutBatch(const NavigatorAgent& prototype, const sim::World& world,
+                                                                   engine::SimulatorPort& sim, engine::SimulatorPort* oracle,
+                                                                   const std::vector<engine::RolloutRequest>& requests,
+                                                                   const std::function<bool()>& cancelled) {
+  using Results = std::vector<engine::RolloutResult>;
+  auto named = [](size_t i, const absl::Status& st) { return rpc::Annotate(st, absl::StrCat("rollouts[", i, "]")); };
+  if (prototype.oracle()) {
+    Results out;
+    for (size_t i = 0; i < requests.size(); ++i) {
+      absl::StatusOr<engine::RolloutResult> r = RunRollout(prototype, world, sim, oracle, requests[i], cancelled);
+      if (!r.ok()) return named(i, r.status());
+      out.push_back(*std::move(r));
+    }
+    return out;
+  }
+  return Guarded<Results>("RolloutBatch", [&]() -> absl::StatusOr<Results> {
+    const size_t n = requests.size();
+    std::vector<std::unique_ptr<NavigatorAgent>> agents;
+    std::vector<NavigatorAgent*> raw;
+    std::vector<EpisodeContext> episodes(n);
+    std::vector<sim::NavState> states;
+    states.reserve(n);
+    for (size_t i = 0; i < n; ++i) {
+      const engine::RolloutRequest& request = requests[i];
+      sim.Remember(request.session, request.session_state);
+      absl::StatusOr<v1::Observation> obs = sim.Observe(request.session);
+      if (!obs.ok()) return named(i, rpc::Annotate(obs.status(), "simulator"));
+      if (obs->stopped()) return named(i, absl::FailedPreconditionError(absl::StrCat("session ", request.session, " has stopped")));
+      absl::StatusOr<sim::NavState> state = StateOf(world, *obs);
+      if (!state.ok()) return named(i, state.status());
+      states.push_back(*std::move(state));
+      episodes[i].target = request.target;
+      for (const engine::Turn& t : request.dialogue) {
+        episodes[i].dialogue.push_back({t.speaker == engine::Speaker::kNavigator, t.text});
+      }
+      episodes[i].history = HistoryOf(request.history);
+      agents.push_back(prototype.Clone());
+      raw.push_back(agents.back().get());
+    }
+    prototype.ResetAll(raw, episodes);
+    for (size_t i = 0; i < n; ++i) {
+      if (!requests[i].state.empty()) {
+        if (absl::Status st = agents[i]->LoadState(requests[i].state); !st.ok()) {
+          return named(i, absl::InvalidArgumentError(st.message()));
+        }
+      }
+      agents[i]->SetSampling(requests[i].sample ? std::optional<uint64_t>(requests[i].seed) : std::nullopt);
+    }
+    Results out(n);
+    std::vector<bool> done(n, false);
+    for (int k = 0;; ++k) {
+      std::vector<size_t> live;
+      for (size_t i = 0; i < n; ++i) {
+        if (!done[i] && k < requests[i].max_actions) live.push_back(i);
+      }
+      if (live.empty()) break;
+      if (cancelled && cancelled()) return absl::CancelledError("cancelled by the caller");
+      std::vector<NavigatorAgent*> acting;
+      std::vector<const sim::NavState*> at;
+      for (size_t i : live) {
+        acting.push_back(raw[i]);
+        at.push_back(&states[i]);
+      }
+      const std::vector<NavStep> steps = prototype.ActAll(acting, at);
+      std::vector<engine::SimulatorPort::SessionAction> acts;
+      for (size_t j = 0; j < live.size(); ++j) acts.push_back({requests[live[j]].session, engine::ToProto(steps[j].action)});
+      absl::StatusOr<std::vector<absl::StatusOr<v1::Observation>>> observed = sim.ActBatch(acts);
+      if (!observed.ok()) return rpc::Annotate(observed.status(), "simulator");
+      if (observed->size() != live.size()) {
+        return absl::InternalError(absl::StrCat("simulator ActBatch: ", observed->size(), " results for ", live.size(), " acts"));
+      }
+      for (size_t j = 0; j < live.size(); ++j) {
+        const size_t i = live[j];
+        absl::StatusOr<v1::Observation>& obs = (*observed)[j];
+        if (!obs.ok()) return named(i, rpc::Annotate(obs.status(), "simulator"));
+        engine::RolloutResult& r = out[i];
+        r.actions.push_back(acts[j].action);
+        r.log_probs.push_back(steps[j].log_prob);
+        if (requests[i].next_entropy && steps[j].entropy) r.entropies.push_back(*steps[j].entropy);
+        r.observations.push_back(*obs);
+        if (requests[i].keep_state_after > 0 && k + 1 == requests[i].keep_state_after) r.kept_state = agents[i]->SaveState();
+        if (obs->stopped()) {
+          done[i] = true;
+          continue;
+        }
+        absl::StatusOr<sim::NavState> state = StateOf(world, *obs);
+        if (!state.ok()) return named(i, state.status());
+        states[i] = *std::move(state);
+      }
+    }
+    std::vector<NavigatorAgent*> open;
+    std::vector<const sim::NavState*> open_at;
+    std::vector<size_t> open_index;
+    for (size_t i = 0; i < n; ++i) {
+      out[i].stopped = done[i];
+      if (requests[i].next_entropy && !done[i]) {
+        open.push_back(raw[i]);
+        open_at.push_back(&states[i]);
+        open_index.push_back(i);
+      }
+    }
+    if (!open.empty()) {
+      const std::vector<std::optional<double>> next = prototype.NextEntropies(open, open_at);
+      for (size_t j = 0; j < open.size(); ++j) out[open_index[j]].next_entropy = next[j];
+    }
+    for (size_t i = 0; i < n; ++i) out[i].state = agents[i]->SaveState();
     return out;
   });
 }

@@ -26,6 +26,16 @@ absl::StatusOr<engine::RolloutResult> RunRollout(const NavigatorAgent& prototype
                                                  const engine::RolloutRequest& request,
                                                  const std::function<bool()>& cancelled = nullptr);
 
+// RunRollout for the rollouts of one RMM step at once, as their caller's one call (RolloutBatch): their
+// sessions observed, the agents reset together (ResetAll: one encoding batch of their distinct
+// histories), then stepped in lockstep (ActAll: one decoder batch a step) with one ActBatch on `sim` a
+// step. Results as RunRollout's for each, in order (to float rounding); an error names the rollout. An
+// oracle agent (the teacher reads the planner view every step) runs them one by one.
+absl::StatusOr<std::vector<engine::RolloutResult>> RunRolloutBatch(const NavigatorAgent& prototype, const sim::World& world,
+                                                                   engine::SimulatorPort& sim, engine::SimulatorPort* oracle,
+                                                                   const std::vector<engine::RolloutRequest>& requests,
+                                                                   const std::function<bool()>& cancelled = nullptr);
+
 // The questioner's questions at the session's view.
 absl::StatusOr<std::vector<engine::Utterance>> RunAsk(SpeakerAgent& questioner, const sim::World& world,
                                                       engine::SimulatorPort& sim, const engine::AskRequest& request);

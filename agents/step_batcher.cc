@@ -9,23 +9,23 @@
 namespace navchat::agents {
 namespace {
 
-// Up to `n` rows from the front of `queue` (the caller holds the lock).
-template <typename T>
-std::vector<T*> Take(std::deque<T*>& queue, int n) {
-  std::vector<T*> batch;
-  while (!queue.empty() && static_cast<int>(batch.size()) < n) {
-    batch.push_back(queue.front());
-    queue.pop_front();
-  }
-  return batch;
-}
-
 std::string ErrorText(const std::exception& e) {
   const std::string what = e.what();
   return what.empty() ? "LibTorch error" : what;
 }
 
 }  // namespace
+
+template <typename T>
+std::vector<T*> StepBatcher::Take(std::deque<T*>& queue) {
+  std::vector<T*> batch;
+  while (!queue.empty() && static_cast<int>(batch.size()) < max_batch_) {
+    batch.push_back(queue.front());
+    if (queue.front()->many) --many_queued_;
+    queue.pop_front();
+  }
+  return batch;
+}
 
 StepBatcher::StepBatcher(Navigator model, int max_batch, std::chrono::microseconds max_wait, int workers)
     : model_(std::move(model)), max_batch_(std::max(1, max_batch)), max_wait_(max_wait) {
@@ -64,6 +64,41 @@ NavigatorImpl::EncoderRun StepBatcher::RunEncoder(const torch::Tensor& ids, cons
   return std::move(row.result);
 }
 
+template <typename R>
+void StepBatcher::RunTogether(std::deque<R*>& queue, std::vector<R>& rows) {
+  std::unique_lock<std::mutex> lock(mu_);
+  for (R& r : rows) {
+    r.many = true;
+    queue.push_back(&r);
+  }
+  many_queued_ += static_cast<int>(rows.size());
+  arrived_.notify_all();
+  finished_.wait(lock, [&] { return std::all_of(rows.begin(), rows.end(), [](const R& r) { return r.done; }); });
+  for (const R& r : rows) {
+    if (!r.error.empty()) throw std::runtime_error("step batcher: " + r.error);
+  }
+}
+
+std::vector<torch::Tensor> StepBatcher::StepMany(std::span<NavigatorState* const> states,
+                                                  std::span<const int64_t> prev_actions,
+                                                  std::span<const torch::Tensor> features) {
+  std::vector<Row> rows(states.size());
+  for (size_t i = 0; i < rows.size(); ++i) rows[i] = {states[i], prev_actions[i], features[i], {}};
+  RunTogether(queue_, rows);
+  std::vector<torch::Tensor> out;
+  for (Row& r : rows) out.push_back(std::move(r.logits));
+  return out;
+}
+
+std::vector<NavigatorImpl::EncoderRun> StepBatcher::RunEncoderMany(std::span<const EncodeInput> inputs) {
+  std::vector<EncodeRow> rows(inputs.size());
+  for (size_t i = 0; i < rows.size(); ++i) rows[i] = {inputs[i].ids, inputs[i].h0, inputs[i].c0};
+  RunTogether(encodes_, rows);
+  std::vector<NavigatorImpl::EncoderRun> out;
+  for (EncodeRow& r : rows) out.push_back(std::move(r.result));
+  return out;
+}
+
 NavigatorState StepBatcher::Encode(const torch::Tensor& history) {
   const int64_t real = std::max<int64_t>(1, history.ne(0).sum().item<int64_t>());
   NavigatorImpl::EncoderRun run = RunEncoder(history.slice(1, 0, real), {}, {});
@@ -94,24 +129,24 @@ void StepBatcher::Run() {
     arrived_.wait(lock, [&] { return stop_ || waiting() > 0; });
     if (stop_ && waiting() == 0) return;
     // A little longer for the others of a burst (branches started together arrive within microseconds).
-    arrived_.wait_for(lock, max_wait_, [&] { return stop_ || waiting() >= max_batch_; });
+    arrived_.wait_for(lock, max_wait_, [&] { return stop_ || waiting() >= max_batch_ || many_queued_ > 0; });
     // Encodings wait on while more keep coming, each within max_wait of the one before, for about 16
     // max_waits at most (decoder steps queued meanwhile wait with them): the branches of an RMM step
     // reach the batcher spread out (each first observes its simulator session), and an encoding costs
     // little more for nine histories than for one.
     const auto deadline = std::chrono::steady_clock::now() + 16 * max_wait_;
-    for (size_t seen = encodes_.size(); !stop_ && seen > 0 && static_cast<int>(seen) < max_batch_;
+    for (size_t seen = encodes_.size(); !stop_ && seen > 0 && static_cast<int>(seen) < max_batch_ && many_queued_ == 0;
          seen = encodes_.size()) {
       const bool more = arrived_.wait_for(lock, max_wait_, [&] { return stop_ || encodes_.size() > seen; });
       if (!more || std::chrono::steady_clock::now() >= deadline) break;
     }
     if (waiting() == 0) continue;  // another worker took them
     if (!encodes_.empty()) {  // encodings first: their callers' steps come after them
-      std::vector<EncodeRow*> batch = Take(encodes_, max_batch_);
+      std::vector<EncodeRow*> batch = Take(encodes_);
       lock.unlock();
       RunEncodes(std::move(batch));
     } else {
-      std::vector<Row*> batch = Take(queue_, max_batch_);
+      std::vector<Row*> batch = Take(queue_);
       lock.unlock();
       RunSteps(std::move(batch));
     }

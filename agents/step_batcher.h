@@ -12,6 +12,7 @@
 #include <condition_variable>
 #include <deque>
 #include <mutex>
+#include <span>
 #include <string>
 #include <thread>
 #include <vector>
@@ -41,6 +42,15 @@ class StepBatcher {
   // One piece of a history, ids [1, n] (n >= 1, no padding), from the encoder states h0, c0 [1, hidden]
   // (undefined: a history's start): Navigator::RunEncoder of that row. Throws as Step does.
   NavigatorImpl::EncoderRun RunEncoder(const torch::Tensor& ids, const torch::Tensor& h0, const torch::Tensor& c0);
+  // Several rows at once, as one caller (an RMM step's rollouts, RunRolloutBatch): they are queued
+  // together and the worker runs them at once, without waiting for more (others' rows already queued
+  // join them, up to max_batch). Results in order; throws as Step does.
+  std::vector<torch::Tensor> StepMany(std::span<NavigatorState* const> states, std::span<const int64_t> prev_actions,
+                                      std::span<const torch::Tensor> features);
+  struct EncodeInput {
+    torch::Tensor ids, h0, c0;  // as RunEncoder's
+  };
+  std::vector<NavigatorImpl::EncoderRun> RunEncoderMany(std::span<const EncodeInput> inputs);
   // Batches run so far and rows in them (for tests and benchmarks).
   int64_t batches() const;
   int64_t rows() const;
@@ -73,13 +83,21 @@ class StepBatcher {
     torch::Tensor feature, logits;
     std::string error;  // the batch's LibTorch error, if it failed
     bool done = false;
+    bool many = false;  // queued by StepMany: the worker does not wait for more
   };
   struct EncodeRow {
     torch::Tensor ids, h0, c0;
     NavigatorImpl::EncoderRun result;
     std::string error;
     bool done = false;
+    bool many = false;
   };
+  // Takes up to max_batch rows from the front of `queue` (the caller holds the lock).
+  template <typename T>
+  std::vector<T*> Take(std::deque<T*>& queue);
+  // Queues `rows` together (marked `many`) and waits for all; throws the first one's error.
+  template <typename R>
+  void RunTogether(std::deque<R*>& queue, std::vector<R>& rows);
   void Run();
   void RunSteps(std::vector<Row*> batch);
   void RunEncodes(std::vector<EncodeRow*> batch);
@@ -107,6 +125,7 @@ class StepBatcher {
   std::condition_variable arrived_, finished_;
   std::deque<Row*> queue_;
   std::deque<EncodeRow*> encodes_;
+  int many_queued_ = 0;  // rows of StepMany / RunEncoderMany in the queues
   bool stop_ = false;
   int64_t batches_ = 0, rows_ = 0;
   Usage usage_;

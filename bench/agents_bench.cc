@@ -20,6 +20,21 @@ void BM_BaselineLinear512(benchmark::State& state) {
 }
 BENCHMARK(BM_BaselineLinear512)->Arg(1)->Arg(32);
 
+// What one core's multiply-adds reach here (LibTorch's GEMM, OpenBLAS): C[M, N] = A[M, K] B[K, N] at the
+// shapes that matter, counted as 2MNK floating-point operations. Arg 0: square 1024 (the peak); arg 1:
+// the navigator encoder's step at an RMM step's batch, [24, 512] x [512, 2048] (its recurrent product);
+// arg 2: the same at one history, [1, 512] x [512, 2048]. The floor of an encoding is its tokens times
+// the LSTM's 2 * 4H(E + H) operations a token (3.1 M at E 256, H 512) at the peak rate.
+void BM_GemmGflops(benchmark::State& state) {
+  torch::NoGradGuard no_grad;
+  const int64_t shapes[3][3] = {{1024, 1024, 1024}, {24, 512, 2048}, {1, 512, 2048}};
+  const auto [M, K, N] = shapes[state.range(0)];
+  const torch::Tensor a = torch::randn({M, K}), b = torch::randn({K, N});
+  for (auto _ : state) benchmark::DoNotOptimize(torch::mm(a, b));
+  state.counters["GFLOP/s"] = benchmark::Counter(2e-9 * static_cast<double>(M * N * K), benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(BM_GemmGflops)->Arg(0)->Arg(1)->Arg(2);
+
 void BM_NavigatorStep(benchmark::State& state) {
   torch::NoGradGuard no_grad;
   ModelSizes sizes;
@@ -63,6 +78,11 @@ void BM_NavigatorEncodeHistoryBatch(benchmark::State& state) {
   }
   for (auto _ : state) benchmark::DoNotOptimize(model->Encode(history));
   state.counters["histories_per_s"] = benchmark::Counter(static_cast<double>(B), benchmark::Counter::kIsIterationInvariantRate);
+  // The LSTM's work, 2 * 4H(E + H) operations a real token, as a rate (compare BM_GemmGflops/0).
+  const double tokens = history.ne(0).sum().item<double>();
+  const double flops = tokens * 2.0 * 4 * sizes.hidden * (sizes.word_embedding + sizes.hidden);
+  state.counters["tokens_per_s"] = benchmark::Counter(tokens, benchmark::Counter::kIsIterationInvariantRate);
+  state.counters["GFLOP/s"] = benchmark::Counter(1e-9 * flops, benchmark::Counter::kIsIterationInvariantRate);
 }
 BENCHMARK(BM_NavigatorEncodeHistoryBatch)->Arg(1)->Arg(3)->Arg(9)->Arg(27)->Unit(benchmark::kMillisecond);
 

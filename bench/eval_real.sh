@@ -8,12 +8,14 @@
 # N3_GUIDES), PARALLEL games at once (8; the navigator batches their encodings). The questions come
 # from QUESTIONER. Also the shortest-path teacher (the split's ceiling) and each speaker's BLEU against
 # the held-out human NDH games (OUT/bleu~<speaker>.json). Finished runs are kept (eval --resume).
+# EVAL_ARGS: more `navchat eval` flags for every run (e.g. --branch-entropy 0.5); TEACHER=0 skips the
+# teacher's run, BLEU=0 the speakers' BLEU (bench/branch_when.sh does both).
 # Then: /usr/bin/python3 bench/eval_real_md.py OUT
 set -euo pipefail
 T=$1 OUT=$2 N3_LIMIT=${3:-0}
 SPLITS=${SPLITS:-"val_seen val_unseen"} CONDS=${CONDS:-"target last-qa all"} N3_CONDS=${N3_CONDS:-all}
 GUIDES=${GUIDES:-"scripted speaker-scripted"} N3_GUIDES=${N3_GUIDES:-scripted} QUESTIONER=${QUESTIONER:-speaker-scripted} BRANCHES=${BRANCHES:-"1 3"}
-PARALLEL=${PARALLEL:-8}
+PARALLEL=${PARALLEL:-8} EVAL_ARGS=${EVAL_ARGS:-} TEACHER=${TEACHER:-1} BLEU=${BLEU:-1}
 NAVCHAT=${NAVCHAT:-build/clients/navchat}
 DATA=$T/real
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
@@ -39,8 +41,9 @@ run() {  # run SPLIT GUIDE N CONDITION NAVIGATOR_POLICY LIMIT NAME
   local before=0
   [[ -f $dir/games.jsonl ]] && before=$(wc -l < "$dir/games.jsonl")
   start=$(date +%s%N)
+  # shellcheck disable=SC2086  # EVAL_ARGS: words
   "$NAVCHAT" eval --coordinator "$coord" --token-file "$dir/logs/tokens.json" --split "$split" --history "$cond" \
-    --branches "$n" --limit "$limit" --out "$dir" --resume --parallel "$PARALLEL" --quiet \
+    --branches "$n" --limit "$limit" --out "$dir" --resume --parallel "$PARALLEL" --quiet $EVAL_ARGS \
     --references "$DATA/cvdn/$split.json" | tee "$dir/table.txt"
   echo "{\"wall_ms\": $(( ($(date +%s%N) - start) / 1000000 )), \"played\": $(( $(wc -l < "$dir/games.jsonl") - before ))}" \
     > "$dir/wall.json"
@@ -49,7 +52,7 @@ run() {  # run SPLIT GUIDE N CONDITION NAVIGATOR_POLICY LIMIT NAME
 }
 
 for split in $SPLITS; do
-  run "$split" scripted 1 all teacher 0 "$split~scripted~N1~teacher"
+  [[ $TEACHER == 1 ]] && run "$split" scripted 1 all teacher 0 "$split~scripted~N1~teacher"
   for n in $BRANCHES; do
     for cond in $CONDS; do
       [[ $n != 1 && " $N3_CONDS " != *" $cond "* ]] && continue
@@ -62,6 +65,7 @@ for split in $SPLITS; do
   done
 done
 for s in speaker-scripted speaker; do
+  [[ $BLEU == 1 ]] || break
   [[ -f $OUT/bleu~$s.json ]] || "$NAVCHAT" train bleu --data "$DATA" --speaker "$T/ckpt/$s" \
     --episodes "$DATA/ndh/val_seen_heldout.json" > "$OUT/bleu~$s.json"
 done

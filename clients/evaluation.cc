@@ -130,7 +130,8 @@ json OptionsJson(const v1::GameOptions& o) {
   return {{"branches", o.branches()},   {"rollouts", o.rollouts()},        {"rule", engine::BranchRuleName(o.rule())},
           {"horizon", engine::HorizonName(o.horizon())}, {"horizon_actions", o.horizon_actions()},
           {"temperature", o.temperature()}, {"seed", o.seed()},            {"ask_every", o.ask_every()},
-          {"max_exchanges", o.max_exchanges()}, {"max_actions", o.max_actions()}, {"budget", o.budget()}};
+          {"max_exchanges", o.max_exchanges()}, {"max_actions", o.max_actions()}, {"budget", o.budget()},
+          {"branch_entropy", o.branch_entropy()}};
 }
 
 json SummaryJson(const EvalSummary& s) {
@@ -140,6 +141,7 @@ json SummaryJson(const EvalSummary& s) {
                           {"scored", c.scored}, {"goal_progress", c.goal_progress},
                           {"oracle_goal_progress", c.oracle_goal_progress}, {"success_rate", c.success}, {"spl", c.spl},
                           {"stop_rate", c.stop_rate}, {"mean_actions", c.mean_actions},
+                          {"mean_rollouts", c.mean_rollouts}, {"branched_rate", c.branched_rate},
                           {"bleu_questions", c.bleu_questions < 0 ? json() : json(c.bleu_questions)},
                           {"bleu_answers", c.bleu_answers < 0 ? json() : json(c.bleu_answers)},
                           {"gp_per_question", c.gp_per_question}});

@@ -179,7 +179,7 @@ absl::StatusOr<Player> Connect(const Target& t, bool need_guide = true) {
 struct GameFlags {
   int branches = 1, rollouts = 0, budget = 0, horizon_actions = 5;
   std::string rule = "confidence", horizon = "fixed", task = "game";
-  double temperature = 0.6;
+  double temperature = 0.6, branch_entropy = 0;
   uint64_t seed = 1;
   void Add(CLI::App* cmd) {
     cmd->add_option("--branches", branches, "N: 1 is the plain game, 3 the paper's RMM")->capture_default_str();
@@ -192,6 +192,10 @@ struct GameFlags {
     cmd->add_option("--horizon", horizon, "fixed | next-question | end")->capture_default_str();
     cmd->add_option("--horizon-actions", horizon_actions, "with --horizon fixed")->capture_default_str();
     cmd->add_option("--temperature", temperature, "sampled questions and answers")->capture_default_str();
+    cmd->add_option("--branch-entropy", branch_entropy,
+                    "N > 1: branch only at questions where the navigator's entropy over its next action is at least "
+                    "this many nats (0: at every question, the paper)")
+        ->capture_default_str();
     cmd->add_option("--budget", budget, "most calls per game; 0: no bound")->capture_default_str();
     cmd->add_option("--seed", seed)->capture_default_str();
     cmd->add_option("--task", task,
@@ -207,6 +211,7 @@ struct GameFlags {
     o.set_temperature(temperature);
     o.set_seed(seed);
     o.set_rollouts(rollouts);
+    o.set_branch_entropy(branch_entropy);
     absl::StatusOr<v1::BranchRule> r = engine::ParseBranchRule(rule);
     if (!r.ok()) return rpc::Annotate(r.status(), "--rule");
     o.set_rule(*r);

@@ -63,6 +63,7 @@ ConditionSummary Aggregate(v1::HistoryCondition history, const std::vector<v1::E
   std::vector<std::vector<std::vector<std::string>>> ref_q, ref_a;
   std::vector<double> gp_sum;
   std::vector<int> gp_count;
+  int questions = 0, branched = 0;
   for (const v1::Episode& ep : episodes) {
     ++c.games;
     const v1::GameRecord* r = record(ep);
@@ -74,6 +75,9 @@ ConditionSummary Aggregate(v1::HistoryCondition history, const std::vector<v1::E
     c.ndh = c.ndh || ndh;
     c.stop_rate += r->end_reason() == "stopped" ? 1 : 0;
     c.mean_actions += r->actions_size();
+    c.mean_rollouts += r->rollouts();
+    questions += r->exchanges_size();
+    branched += r->branch_choices_size();
     if (r->has_score()) {
       const v1::Score& s = r->score();
       ++c.scored;
@@ -106,6 +110,10 @@ ConditionSummary Aggregate(v1::HistoryCondition history, const std::vector<v1::E
   if (const int played = c.games - c.failed; played > 0) {
     c.stop_rate /= played;
     c.mean_actions /= played;
+    c.mean_rollouts /= played;
+  }
+  if (questions > 0) {
+    c.branched_rate = static_cast<double>(branched) / questions;
   }
   if (c.scored > 0) {
     c.goal_progress /= c.scored;

@@ -19,6 +19,7 @@ struct ConditionSummary {
   int games = 0, failed = 0, scored = 0;
   double goal_progress = 0, oracle_goal_progress = 0, success = 0, spl = 0;
   double stop_rate = 0, mean_actions = 0;         // over the played games: how many the navigator stopped
+  double mean_rollouts = 0, branched_rate = 0;    // navigator rollouts a game; questions that branched
   double bleu_questions = -1, bleu_answers = -1;  // -1: no reference dialogue to compare with
   std::vector<double> gp_per_question;            // mean GP after question k (games that asked k)
   // NDH games (options.task): the leaderboard's figures of each scored instance (in split order) and

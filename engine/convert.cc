@@ -94,6 +94,7 @@ v1::RolloutRequest ToProto(const RolloutRequest& r) {
   p.set_keep_state_after(r.keep_state_after);
   p.set_questions_left(r.questions_left);
   p.set_session_state(r.session_state);
+  p.set_next_entropy(r.next_entropy);
   return p;
 }
 
@@ -112,6 +113,7 @@ absl::StatusOr<RolloutRequest> FromProto(const v1::RolloutRequest& p) {
   r.keep_state_after = p.keep_state_after();
   r.questions_left = p.questions_left();
   r.session_state = p.session_state();
+  r.next_entropy = p.next_entropy();
   return r;
 }
 
@@ -124,6 +126,8 @@ v1::RolloutResponse ToProto(const RolloutResult& r) {
   p.set_kept_state(r.kept_state);
   p.set_stopped(r.stopped);
   p.set_ask(r.ask);
+  for (double h : r.entropies) p.add_entropies(h);
+  if (r.next_entropy) p.set_next_entropy(*r.next_entropy);
   return p;
 }
 
@@ -136,6 +140,8 @@ RolloutResult FromProto(const v1::RolloutResponse& p) {
   r.kept_state = p.kept_state();
   r.stopped = p.stopped();
   r.ask = p.ask();
+  r.entropies.assign(p.entropies().begin(), p.entropies().end());
+  if (p.has_next_entropy()) r.next_entropy = p.next_entropy();
   return r;
 }
 

@@ -169,7 +169,9 @@ class GameEngine::Game {
         const bool rmm = n > 1 || r > 1;
         const int branches = n * n * r;
         const int rmm_cost = 1 + n + 1 + branches * (o_.rule() == v1::BRANCH_RULE_PROGRESS ? 2 : 1) + 1 + o_.ask_every();
-        if (rmm && Affordable(rmm_cost)) {
+        // --branch-entropy: branch only where the navigator is unsure of its next action (or we do not know).
+        const bool unsure = o_.branch_entropy() <= 0 || !entropy_ || *entropy_ >= o_.branch_entropy();
+        if (rmm && unsure && Affordable(rmm_cost)) {
           absl::StatusOr<int> taken = Branch(exchanges);
           if (!taken.ok()) return taken.status();
           since_question = *taken;
@@ -197,6 +199,7 @@ class GameEngine::Game {
       RolloutRequest req = Request(session_, dialogue_, k, exchanges);
       absl::StatusOr<RolloutResult> out = Nav("Rollout", [&] { return e_->ports_.navigator->Rollout(req); });
       if (!out.ok()) return out.status();
+      record_.set_rollouts(record_.rollouts() + 1);
       LearnState(session_, *out);
       const bool may_ask = exchanges < o_.max_exchanges();
       if (absl::Status st = CheckRollout(*out, k, may_ask); !st.ok()) return st;
@@ -206,6 +209,7 @@ class GameEngine::Game {
         return rpc::Annotate(absl::AbortedError(out->abandoned), "navigator Rollout");
       }
       state_ = out->state;
+      entropy_ = EntropyAfter(*out, static_cast<int>(out->actions.size()));
       since_question += static_cast<int>(out->actions.size());
       if (out->ask && may_ask && !stopped_) since_question = o_.ask_every();
     }
@@ -224,6 +228,7 @@ class GameEngine::Game {
     req.max_actions = k;
     req.seed = MixSeed(o_.seed(), {3, static_cast<uint64_t>(exchange), static_cast<uint64_t>(actions_)});
     req.questions_left = std::max(0, o_.max_exchanges() - exchange);
+    req.next_entropy = o_.branch_entropy() > 0 && (o_.branches() > 1 || o_.rollouts() > 1);
     return req;
   }
 
@@ -283,9 +288,7 @@ class GameEngine::Game {
     const bool last = exchange + 1 >= o_.max_exchanges();
     const int keep = last ? horizon : std::min(o_.ask_every(), horizon);
 
-    std::mutex mu;
-    int in_flight = 0, most = 0;
-    std::vector<std::future<absl::StatusOr<BranchResult>>> rollouts;
+    std::vector<RolloutRequest> requests;
     for (int b = 0; b < count; ++b) {
       const Pair& p = pairs[b / r];
       const int rollout = b % r;
@@ -296,36 +299,78 @@ class GameEngine::Game {
       req.seed = MixSeed(o_.seed(), {4, static_cast<uint64_t>(exchange), static_cast<uint64_t>(p.q),
                                      static_cast<uint64_t>(p.a), static_cast<uint64_t>(rollout)});
       req.keep_state_after = keep < horizon ? keep : 0;
-      rollouts.push_back(e_->executor_->Submit([this, req = std::move(req), &mu, &in_flight, &most,
-                                                id = ids[b]]() -> absl::StatusOr<BranchResult> {
-        {
-          std::lock_guard<std::mutex> lock(mu);
-          most = std::max(most, ++in_flight);
-        }
-        absl::StatusOr<RolloutResult> out = Nav("Rollout", [&] { return e_->ports_.navigator->Rollout(req); });
-        {
-          std::lock_guard<std::mutex> lock(mu);
-          --in_flight;
-        }
-        if (!out.ok()) return out.status();
-        LearnState(id, *out);
-        if (absl::Status st = CheckRollout(*out, req.max_actions); !st.ok()) return st;
-        if (req.keep_state_after > 0 && static_cast<int>(out->actions.size()) > req.keep_state_after &&
-            out->kept_state.empty()) {
-          return absl::InternalError("navigator Rollout: no kept_state after the asked actions");
-        }
-        BranchResult result{*std::move(out), 0};
-        if (o_.rule() == v1::BRANCH_RULE_PROGRESS) {
-          if (scorer_ == nullptr) return absl::FailedPreconditionError("the progress rule needs an evaluator's scores");
-          scorer_->Remember(id, e_->ports_.simulator->StateOf(id));
-          absl::StatusOr<v1::Score> s = Sim("Score", [&] { return scorer_->Score(id); });
-          if (!s.ok()) return s.status();
-          result.value = s->goal_progress();
-        } else {
-          result.value = Value(o_.rule(), result.out.log_probs, result.out.stopped, req.max_actions);
-        }
-        return result;
-      }));
+      requests.push_back(std::move(req));
+    }
+    // A rollout's result checked and valued (the progress rule asks the scorer).
+    auto finish = [this](const RolloutRequest& req, absl::StatusOr<RolloutResult> out) -> absl::StatusOr<BranchResult> {
+      if (!out.ok()) return out.status();
+      const std::string& id = req.session;
+      LearnState(id, *out);
+      if (absl::Status st = CheckRollout(*out, req.max_actions); !st.ok()) return st;
+      if (req.keep_state_after > 0 && static_cast<int>(out->actions.size()) > req.keep_state_after &&
+          out->kept_state.empty()) {
+        return absl::InternalError("navigator Rollout: no kept_state after the asked actions");
+      }
+      BranchResult result{*std::move(out), 0};
+      if (o_.rule() == v1::BRANCH_RULE_PROGRESS) {
+        if (scorer_ == nullptr) return absl::FailedPreconditionError("the progress rule needs an evaluator's scores");
+        scorer_->Remember(id, e_->ports_.simulator->StateOf(id));
+        absl::StatusOr<v1::Score> s = Sim("Score", [&] { return scorer_->Score(id); });
+        if (!s.ok()) return s.status();
+        result.value = s->goal_progress();
+      } else {
+        result.value = Value(o_.rule(), result.out.log_probs, result.out.stopped, req.max_actions);
+      }
+      return result;
+    };
+    std::vector<absl::StatusOr<BranchResult>> results;
+    int most = 0;
+    record_.set_rollouts(record_.rollouts() + count);
+    // All of the step's rollouts in one call where the navigator takes them (it batches their
+    // encodings and decoder steps), else each on the executor as its own Rollout. A batch counts as
+    // its rollouts in the game's calls, so budgets and records do not depend on which way it went.
+    if (!e_->rollout_batch_unimplemented_.load()) {
+      absl::StatusOr<std::vector<RolloutResult>> batch =
+          Nav("RolloutBatch", [&] { return e_->ports_.navigator->RolloutBatch(requests); });
+      if (batch.status().code() == absl::StatusCode::kUnimplemented) {
+        e_->rollout_batch_unimplemented_ = true;
+        --calls_;  // not the game's: its rollouts go one by one instead
+      } else if (!batch.ok()) {
+        ids.push_back(session_);
+        CloseQuietly(ids);
+        session_.clear();
+        return batch.status();
+      } else if (static_cast<int>(batch->size()) != count) {
+        ids.push_back(session_);
+        CloseQuietly(ids);
+        session_.clear();
+        return absl::InternalError(absl::StrCat("navigator RolloutBatch: ", batch->size(), " results for ", count, " rollouts"));
+      } else {
+        calls_ += count - 1;
+        most = count;
+        for (int b = 0; b < count; ++b) results.push_back(finish(requests[b], std::move((*batch)[b])));
+      }
+    }
+    if (results.empty()) {
+      std::mutex mu;
+      int in_flight = 0;
+      std::vector<std::future<absl::StatusOr<BranchResult>>> rollouts;
+      for (int b = 0; b < count; ++b) {
+        rollouts.push_back(e_->executor_->Submit([this, &req = requests[b], &mu, &in_flight, &most,
+                                                  &finish]() -> absl::StatusOr<BranchResult> {
+          {
+            std::lock_guard<std::mutex> lock(mu);
+            most = std::max(most, ++in_flight);
+          }
+          absl::StatusOr<RolloutResult> out = Nav("Rollout", [&] { return e_->ports_.navigator->Rollout(req); });
+          {
+            std::lock_guard<std::mutex> lock(mu);
+            --in_flight;
+          }
+          return finish(req, std::move(out));
+        }));
+      }
+      for (auto& f : rollouts) results.push_back(f.get());
     }
     v1::BranchChoice* choice = record_.add_branch_choices();
     choice->set_exchange(exchange);
@@ -333,7 +378,7 @@ class GameEngine::Game {
     std::vector<double> values(count, 0);
     int best = -1;
     for (int b = 0; b < count; ++b) {
-      absl::StatusOr<BranchResult> result = rollouts[b].get();
+      absl::StatusOr<BranchResult>& result = results[b];
       if (!result.ok()) {
         failed = result.status();
         continue;
@@ -378,6 +423,7 @@ class GameEngine::Game {
       session_ = ids[best];
       Adopt(won, taken);
       state_ = won.state;
+      entropy_ = EntropyAfter(won, taken);
       choice->set_adopted_actions(taken);
       return taken;
     }
@@ -402,6 +448,7 @@ class GameEngine::Game {
     }
     Adopt(replayed, replay);
     state_ = state_after;
+    entropy_ = EntropyAfter(won, replay);
     choice->set_adopted_actions(replay);
     return replay;
   }
@@ -440,6 +487,13 @@ class GameEngine::Game {
     e->set_nav_idx(actions_);
     e->set_question(q);
     e->set_answer(a);
+    if (entropy_) e->set_entropy(*entropy_);
+  }
+  // The policy's entropy over its action after the first `k` of a rollout's (when it gave them).
+  static std::optional<double> EntropyAfter(const RolloutResult& out, int k) {
+    if (k < static_cast<int>(out.entropies.size())) return out.entropies[k];
+    if (k == static_cast<int>(out.actions.size())) return out.next_entropy;
+    return std::nullopt;
   }
 
   // A rollout acted on `session` elsewhere (the navigator's own simulator port): its state after it.
@@ -492,6 +546,7 @@ class GameEngine::Game {
   std::vector<Turn> dialogue_;
   int actions_ = 0;
   bool stopped_ = false;
+  std::optional<double> entropy_;  // the navigator's over its next action, where the last rollout gave it
   std::atomic<int> calls_{0};
   std::atomic<bool> abandoned_{false};  // a navigator or guide port answered ABORTED
 };

@@ -61,6 +61,8 @@ class GameEngine {
   GamePorts ports_;
   Executor* executor_;
   mutable Usage usage_;
+  // The navigator answered RolloutBatch with UNIMPLEMENTED: its rollouts go one by one from then on.
+  mutable std::atomic<bool> rollout_batch_unimplemented_{false};
   mutable absl::Mutex info_mu_;
   mutable std::optional<v1::CoordinatorInfo> info_ ABSL_GUARDED_BY(info_mu_);
 };

@@ -2,6 +2,8 @@
 // and scripted navigator and guide ports. No processes, no sockets.
 #include "engine/game.h"
 
+#include <cmath>
+#include <functional>
 #include <map>
 #include <mutex>
 #include <set>
@@ -101,10 +103,12 @@ class FakeNavigator final : public NavigatorPort {
       out.actions.push_back(s.action);
       out.log_probs.push_back(s.log_prob);
       out.observations.push_back(*obs);
+      if (r.next_entropy && entropy_at) out.entropies.push_back(entropy_at(before + k));
       if (k + 1 == r.keep_state_after) out.kept_state = absl::StrCat(before + k + 1);
       if (obs->stopped()) break;
     }
     out.stopped = obs->stopped();
+    if (r.next_entropy && entropy_at && !out.stopped) out.next_entropy = entropy_at(before + static_cast<int>(out.actions.size()));
     out.ask = ask_each && r.questions_left > 0;
     out.state = absl::StrCat(before + static_cast<int>(out.actions.size()));
     if (malformed) out.observations.clear();
@@ -119,6 +123,8 @@ class FakeNavigator final : public NavigatorPort {
   bool throws = false;     // throw from Rollout
   bool ask_each = false;   // one action a Rollout, then ask (as a person may)
   int leave_after = 0;     // leave (RolloutResult.abandoned) after that many actions in all
+  // When asked, the policy's entropy before the game's n-th action (n counted along the branch).
+  std::function<double(int)> entropy_at;
   std::vector<AskRequest> asks;
   std::vector<RolloutRequest> rollouts;
 
@@ -340,6 +346,44 @@ TEST(GameEngineTest, RmmBranchesAreNTimesNTimesNForksWithOneArgmaxAndSampledRoll
   EXPECT_EQ(r->actions_size(), 12);
   for (int k = 0; k < 4; ++k) EXPECT_EQ(r->actions(k), r->branch_choices(0).branches(0).actions(k));
   EXPECT_EQ(t.core->num_sessions(), 0);  // losers, replayed winners and the game's session all closed
+}
+
+// Issue #28 item 3: with a branch entropy, RMM branches only where the navigator is unsure of its next
+// action (and where it is not known: the first question); the other questions are plain exchanges.
+TEST(GameEngineTest, ABranchEntropyBranchesOnlyWhereTheNavigatorIsUnsure) {
+  Table t;
+  t.navigator.entropy_at = [](int n) { return n == 4 ? 1.5 : 0.2; };
+  v1::GameOptions o;
+  o.set_branches(3);
+  o.set_max_actions(12);
+  o.set_seed(5);
+  o.set_branch_entropy(1.0);
+  auto r = t.Play(o);
+  ASSERT_TRUE(r.ok()) << r.status();
+  ASSERT_THAT(NavIdx(*r), ElementsAre(0, 4, 8));
+  ASSERT_EQ(r->branch_choices_size(), 2);
+  EXPECT_EQ(r->branch_choices(0).exchange(), 0);
+  EXPECT_EQ(r->branch_choices(1).exchange(), 1);
+  EXPECT_FALSE(r->exchanges(0).has_entropy());  // the first question: unknown, so it branched
+  EXPECT_DOUBLE_EQ(r->exchanges(1).entropy(), 1.5);
+  EXPECT_DOUBLE_EQ(r->exchanges(2).entropy(), 0.2);  // below 1.0: asked and answered once
+  EXPECT_EQ(r->exchanges(2).question(), "q2-0");
+  EXPECT_EQ(r->rollouts(), 27 + 27 + 1);
+  EXPECT_EQ(r->actions_size(), 12);
+  for (const RolloutRequest& q : t.navigator.Requests()) EXPECT_TRUE(q.next_entropy);
+  // At 0 (the paper) every question branches, and no entropy is asked for.
+  Table paper;
+  paper.navigator.entropy_at = t.navigator.entropy_at;
+  o.set_branch_entropy(0);
+  r = paper.Play(o);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->branch_choices_size(), 3);
+  EXPECT_EQ(r->rollouts(), 3 * 27);
+  for (const RolloutRequest& q : paper.navigator.Requests()) EXPECT_FALSE(q.next_entropy);
+  for (double bad : {-0.5, std::nan(""), 11.0}) {
+    o.set_branch_entropy(bad);
+    EXPECT_THAT(paper.Play(o).status().message(), HasSubstr("options.branch_entropy"));
+  }
 }
 
 TEST(GameEngineTest, TheStateAfterTheAdoptedActionsCarriesOn) {

@@ -32,6 +32,30 @@ absl::StatusOr<v1::Observation> GrpcSimulator::Observe(const std::string& sessio
 absl::StatusOr<v1::Observation> GrpcSimulator::Act(const std::string& session, v1::Action action) {
   return client_.Act(session, action);
 }
+absl::StatusOr<std::vector<absl::StatusOr<v1::Observation>>> GrpcSimulator::ActBatch(
+    const std::vector<SessionAction>& acts) {
+  v1::ActBatchRequest req;
+  for (const SessionAction& a : acts) {
+    v1::ActRequest* act = req.add_acts();
+    act->set_session_id(a.session);
+    act->set_action(a.action);
+  }
+  absl::StatusOr<v1::ActBatchResponse> out = client_.ActBatch(req);  // sends and keeps each session's state
+  if (!out.ok()) return out.status();
+  if (out->results_size() != static_cast<int>(acts.size())) {
+    return absl::InternalError(absl::StrCat("simulator ActBatch: ", out->results_size(), " results for ", acts.size(), " acts"));
+  }
+  std::vector<absl::StatusOr<v1::Observation>> results;
+  results.reserve(acts.size());
+  for (const v1::ActResult& r : out->results()) {
+    if (r.code() == 0) {
+      results.push_back(r.observation());
+    } else {
+      results.push_back(rpc::FromCode(r.code(), r.error()));
+    }
+  }
+  return results;
+}
 absl::StatusOr<std::vector<v1::Observation>> GrpcSimulator::Fork(const std::string& session, int count) {
   return client_.Fork(session, count);
 }
@@ -87,6 +111,20 @@ absl::StatusOr<RolloutResult> GrpcNavigator::Rollout(const RolloutRequest& reque
   auto out = Call<v1::RolloutResponse>(token_, deadline_, [&](auto* c, auto* o) { return stub_->Rollout(c, req, o); });
   if (!out.ok()) return out.status();
   return FromProto(*out);
+}
+
+absl::StatusOr<std::vector<RolloutResult>> GrpcNavigator::RolloutBatch(const std::vector<RolloutRequest>& requests) {
+  v1::RolloutBatchRequest req;
+  for (const RolloutRequest& r : requests) *req.add_rollouts() = ToProto(r);
+  auto out = Call<v1::RolloutBatchResponse>(token_, deadline_, [&](auto* c, auto* o) { return stub_->RolloutBatch(c, req, o); });
+  if (!out.ok()) return out.status();
+  if (out->results_size() != static_cast<int>(requests.size())) {
+    return absl::InternalError(absl::StrCat("RolloutBatch: ", out->results_size(), " results for ", requests.size(), " rollouts"));
+  }
+  std::vector<RolloutResult> results;
+  results.reserve(requests.size());
+  for (const v1::RolloutResponse& r : out->results()) results.push_back(FromProto(r));
+  return results;
 }
 
 GrpcGuide::GrpcGuide(std::shared_ptr<grpc::Channel> channel, std::string token, absl::Duration deadline)

@@ -24,6 +24,7 @@ class GrpcSimulator final : public SimulatorPort {
                                         const std::string& run) override;
   absl::StatusOr<v1::Observation> Observe(const std::string& session) override;
   absl::StatusOr<v1::Observation> Act(const std::string& session, v1::Action action) override;
+  absl::StatusOr<std::vector<absl::StatusOr<v1::Observation>>> ActBatch(const std::vector<SessionAction>& acts) override;
   absl::StatusOr<std::vector<v1::Observation>> Fork(const std::string& session, int count) override;
   absl::Status Close(const std::vector<std::string>& sessions) override;
   absl::StatusOr<v1::PlannerViewResponse> PlannerView(const std::string& session) override;
@@ -60,6 +61,8 @@ class GrpcNavigator final : public NavigatorPort {
   absl::StatusOr<v1::AgentInfo> Describe() override;
   absl::StatusOr<std::vector<Utterance>> Ask(const AskRequest& request) override;
   absl::StatusOr<RolloutResult> Rollout(const RolloutRequest& request) override;
+  // UNIMPLEMENTED from a server without it (an older build, a Python agent) comes back as it is.
+  absl::StatusOr<std::vector<RolloutResult>> RolloutBatch(const std::vector<RolloutRequest>& requests) override;
 
  private:
   std::unique_ptr<v1::Navigator::Stub> stub_;

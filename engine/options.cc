@@ -30,6 +30,9 @@ absl::StatusOr<v1::GameOptions> NormalizeGameOptions(const v1::GameOptions& in) 
     return absl::InvalidArgumentError(absl::StrCat("options: branches^2 * rollouts = ",
                                                    o.branches() * o.branches() * o.rollouts(), ", at most 64"));
   }
+  if (!(o.branch_entropy() >= 0 && o.branch_entropy() <= 10)) {  // NaN fails both
+    return absl::InvalidArgumentError(absl::StrCat("options.branch_entropy: ", o.branch_entropy(), ", expected 0..10 nats"));
+  }
   if (o.temperature() < 0 || o.temperature() > 10) {
     return absl::InvalidArgumentError(absl::StrCat("options.temperature: ", o.temperature(), ", expected 0..10"));
   }

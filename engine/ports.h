@@ -7,6 +7,7 @@
 #define NAVCHAT_ENGINE_PORTS_H_
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -26,6 +27,19 @@ class SimulatorPort {
                                                 const std::string& run) = 0;
   virtual absl::StatusOr<v1::Observation> Observe(const std::string& session) = 0;
   virtual absl::StatusOr<v1::Observation> Act(const std::string& session, v1::Action action) = 0;
+  // One action on each of several sessions, in order: each item its observation or its own error (a
+  // failed item does not stop the others). The call fails as a whole only when none was tried. The
+  // default acts one by one through Act, so a port that wraps another and watches its Act sees them.
+  struct SessionAction {
+    std::string session;
+    v1::Action action = v1::ACTION_UNSPECIFIED;
+  };
+  virtual absl::StatusOr<std::vector<absl::StatusOr<v1::Observation>>> ActBatch(const std::vector<SessionAction>& acts) {
+    std::vector<absl::StatusOr<v1::Observation>> out;
+    out.reserve(acts.size());
+    for (const SessionAction& a : acts) out.push_back(Act(a.session, a.action));
+    return out;
+  }
   // `count` independent copies.
   virtual absl::StatusOr<std::vector<v1::Observation>> Fork(const std::string& session, int count) = 0;
   virtual absl::Status Close(const std::vector<std::string>& sessions) = 0;
@@ -91,6 +105,7 @@ struct RolloutRequest {
   int keep_state_after = 0;         // > 0: also return the state after that many actions
   int questions_left = 0;           // questions the game may still ask (a person may ask one now)
   std::string session_state;  // its signed state (SimulatorPort::StateOf), so any replica serves it
+  bool next_entropy = false;  // also the policy's entropies (RolloutResult.entropies, .next_entropy)
 };
 struct RolloutResult {
   std::vector<v1::Action> actions;
@@ -99,6 +114,10 @@ struct RolloutResult {
   std::string state;                         // hand back on the next call
   std::string kept_state;                    // after keep_state_after actions (when asked and reached)
   bool stopped = false;
+  // When asked (RolloutRequest.next_entropy) and the policy has them (nats): each action's
+  // distribution's entropy, and that of the action after the last (not when stopped).
+  std::vector<double> entropies;
+  std::optional<double> next_entropy;
   // The navigator asks now, before more actions (a person chose to): the next question comes next,
   // not after the usual spacing. Only while questions are left.
   bool ask = false;
@@ -114,6 +133,14 @@ class NavigatorPort {
   virtual absl::StatusOr<v1::AgentInfo> Describe() = 0;
   virtual absl::StatusOr<std::vector<Utterance>> Ask(const AskRequest& request) = 0;
   virtual absl::StatusOr<RolloutResult> Rollout(const RolloutRequest& request) = 0;
+  // The rollouts of one RMM step at once (the forks of one session; the navigator batches their
+  // encodings and decoder steps): results as Rollout's, in order; it fails as a whole, naming the
+  // rollout, when one does. Unimplemented (the default: people, rules over gRPC, Python agents): the
+  // engine sends each as a Rollout, as before.
+  virtual absl::StatusOr<std::vector<RolloutResult>> RolloutBatch(const std::vector<RolloutRequest>& requests) {
+    (void)requests;
+    return absl::UnimplementedError("this navigator has no RolloutBatch");
+  }
 };
 
 class GuidePort {

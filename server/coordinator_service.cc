@@ -29,6 +29,9 @@ class GameNavigator final : public engine::NavigatorPort {
   }
   absl::StatusOr<std::vector<engine::Utterance>> Ask(const engine::AskRequest& r) override { return calls_->Ask(r); }
   absl::StatusOr<engine::RolloutResult> Rollout(const engine::RolloutRequest& r) override { return calls_->Rollout(r); }
+  absl::StatusOr<std::vector<engine::RolloutResult>> RolloutBatch(const std::vector<engine::RolloutRequest>& r) override {
+    return calls_->RolloutBatch(r);
+  }
 
  private:
   engine::NavigatorPort* calls_;

@@ -202,6 +202,88 @@ TEST_F(AgentServersTest, ConcurrentRolloutsShareBatchesAndMatchUnbatchedOnes) {
   }
 }
 
+// Issue #28: an RMM step's rollouts in one RolloutBatch call give what each gives as its own Rollout
+// (the batched steps round in the last bits only), in order; bad items are refused by index.
+TEST_F(AgentServersTest, ARolloutBatchGivesWhatItsRolloutsGiveOneByOne) {
+  Serve("learned", 32);
+  const std::string root = Start();
+  auto sim = sim_client::SimClient::Connect(sim_address_, kNav);
+  auto forks = sim.Fork(root, 12);
+  ASSERT_TRUE(forks.ok()) << forks.status();
+  const std::vector<std::pair<std::string, std::string>> pairs = {
+      {"where now?", "go up the stairs"}, {"which way?", "turn left at the table"}, {"here?", "the room ahead"}};
+  auto request = [&](int i, const std::string& session) {
+    v1::RolloutRequest req;
+    req.set_session_id(session);
+    req.set_target((*episodes_)[0].view.target);
+    req.set_history(v1::HISTORY_ALL);
+    for (const std::string& text : {pairs[i % 3].first, pairs[i % 3].second}) {
+      v1::DialogTurn* t = req.add_dialogue();
+      t->set_speaker(req.dialogue_size() == 1 ? "navigator" : "guide");
+      t->set_message(text);
+    }
+    req.set_max_actions(3 + i % 4);
+    req.set_sample(i >= 3);
+    req.set_seed(100 + i);
+    req.set_keep_state_after(i % 2 == 0 ? 2 : 0);
+    return req;
+  };
+  v1::RolloutBatchRequest batch;
+  for (int i = 0; i < 6; ++i) *batch.add_rollouts() = request(i, (*forks)[i].session_id());
+  v1::RolloutBatchResponse together;
+  grpc::Status st = nav_stub_->RolloutBatch(As(kNav).get(), batch, &together);
+  ASSERT_TRUE(st.ok()) << st.error_message();
+  ASSERT_EQ(together.results_size(), 6);
+  for (int i = 0; i < 6; ++i) {
+    v1::RolloutResponse alone;
+    v1::RolloutRequest req = request(i, (*forks)[6 + i].session_id());
+    ASSERT_TRUE(nav_stub_->Rollout(As(kNav).get(), req, &alone).ok());
+    const v1::RolloutResponse& b = together.results(i);
+    EXPECT_EQ(std::vector<int>(b.actions().begin(), b.actions().end()),
+              std::vector<int>(alone.actions().begin(), alone.actions().end())) << "rollout " << i;
+    EXPECT_EQ(b.actions_size(), req.max_actions()) << "this navigator never stops";
+    ASSERT_EQ(b.log_probs_size(), alone.log_probs_size());
+    for (int k = 0; k < b.log_probs_size(); ++k) EXPECT_NEAR(b.log_probs(k), alone.log_probs(k), 1e-4);
+    ASSERT_EQ(b.observations_size(), alone.observations_size());
+    for (int k = 0; k < b.observations_size(); ++k) {
+      EXPECT_EQ(b.observations(k).viewpoint(), alone.observations(k).viewpoint());
+      EXPECT_EQ(b.observations(k).view_index(), alone.observations(k).view_index());
+      EXPECT_EQ(b.observations(k).session_id(), batch.rollouts(i).session_id());
+    }
+    EXPECT_EQ(b.kept_state().empty(), alone.kept_state().empty());
+    EXPECT_EQ(b.state().size(), alone.state().size());
+  }
+  // Each fork moved as its rollout says: the simulator saw the batch's actions.
+  auto after = sim.Observe((*forks)[5].session_id());
+  ASSERT_TRUE(after.ok());
+  EXPECT_EQ(after->viewpoint(), together.results(5).observations().rbegin()->viewpoint());
+
+  v1::RolloutBatchRequest bad;
+  v1::RolloutBatchResponse out;
+  st = nav_stub_->RolloutBatch(As(kNav).get(), bad, &out);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_THAT(st.error_message(), HasSubstr("RolloutBatch: rollouts: 0 items, expected 1..64"));
+  for (int i = 0; i < 65; ++i) *bad.add_rollouts() = request(0, root);
+  st = nav_stub_->RolloutBatch(As(kNav).get(), bad, &out);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  EXPECT_THAT(st.error_message(), HasSubstr("65 items"));
+  bad.mutable_rollouts()->DeleteSubrange(3, 62);
+  bad.mutable_rollouts(2)->set_max_actions(0);
+  st = nav_stub_->RolloutBatch(As(kNav).get(), bad, &out);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(st.error_message(), HasSubstr("RolloutBatch: rollouts[2]: max_actions = 0"));
+  bad.mutable_rollouts(2)->set_max_actions(2);
+  bad.mutable_rollouts(1)->set_session_id("no-such-session");
+  st = nav_stub_->RolloutBatch(As(kNav).get(), bad, &out);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::NOT_FOUND) << st.error_message();
+  EXPECT_THAT(st.error_message(), HasSubstr("rollouts[1]: simulator"));
+  bad.mutable_rollouts(1)->set_session_id(root);
+  st = nav_stub_->RolloutBatch(As(nullptr).get(), bad, &out);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::UNAUTHENTICATED);
+  st = nav_stub_->RolloutBatch(As(kNav2).get(), bad, &out);  // another navigator's sessions
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::PERMISSION_DENIED) << st.error_message();
+}
+
 TEST_F(AgentServersTest, AskAndAnswerGiveNUtterances) {
   Serve("teacher");
   const std::string session = Start();

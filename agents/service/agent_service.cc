@@ -100,35 +100,76 @@ grpc::Status NavigatorService::Ask(grpc::ServerContext* context, const v1::AskRe
   return grpc::Status::OK;
 }
 
+// A rollout's arguments (`where`: "Rollout", "RolloutBatch: rollouts[3]"), as the engine's request.
+static absl::StatusOr<engine::RolloutRequest> CheckedRollout(absl::string_view where, const v1::RolloutRequest& request,
+                                                      const AgentLimits& limits) {
+  auto invalid = [&](absl::string_view what) { return absl::InvalidArgumentError(absl::StrCat(where, ": ", what)); };
+  if (request.session_id().empty()) return invalid("session_id: empty");
+  if (request.max_actions() < 1 || request.max_actions() > limits.max_actions) {
+    return invalid(absl::StrCat("max_actions = ", request.max_actions(), ", expected 1..", limits.max_actions));
+  }
+  if (request.keep_state_after() < 0 || request.keep_state_after() > request.max_actions()) {
+    return invalid(absl::StrCat("keep_state_after = ", request.keep_state_after(), ", expected 0..max_actions"));
+  }
+  if (grpc::Status st = CheckText(absl::StrCat(where, ": target"), request.target(), limits, true); !st.ok()) {
+    return rpc::FromGrpc(st);
+  }
+  if (grpc::Status st = CheckDialogue(where, request.dialogue(), limits); !st.ok()) return rpc::FromGrpc(st);
+  if (!v1::HistoryCondition_IsValid(request.history())) {
+    return invalid(absl::StrCat("history: ", static_cast<int>(request.history()), " is not a condition"));
+  }
+  absl::StatusOr<engine::RolloutRequest> req = engine::FromProto(request);
+  if (!req.ok()) return rpc::Annotate(req.status(), where);
+  return req;
+}
+
+NavigatorService::RolloutPorts NavigatorService::Ports(const std::string& caller_token) const {
+  RolloutPorts ports;
+  ports.sim = std::make_unique<engine::GrpcSimulator>(simulator_, caller_token, options_.limits.sim_deadline);
+  if (!options_.oracle_token.empty()) {
+    ports.oracle = std::make_unique<engine::GrpcSimulator>(simulator_, options_.oracle_token, options_.limits.sim_deadline);
+  }
+  return ports;
+}
+
 grpc::Status NavigatorService::Rollout(grpc::ServerContext* context, const v1::RolloutRequest* request,
                                        v1::RolloutResponse* response) {
   const AgentLimits& limits = options_.limits;
-  if (request->session_id().empty()) return Invalid("Rollout: session_id: empty");
-  if (request->max_actions() < 1 || request->max_actions() > limits.max_actions) {
-    return Invalid(absl::StrCat("Rollout: max_actions = ", request->max_actions(), ", expected 1..", limits.max_actions));
-  }
-  if (request->keep_state_after() < 0 || request->keep_state_after() > request->max_actions()) {
-    return Invalid(absl::StrCat("Rollout: keep_state_after = ", request->keep_state_after(), ", expected 0..max_actions"));
-  }
-  if (grpc::Status st = CheckText("Rollout: target", request->target(), limits, true); !st.ok()) return st;
-  if (grpc::Status st = CheckDialogue("Rollout", request->dialogue(), limits); !st.ok()) return st;
-  if (!v1::HistoryCondition_IsValid(request->history())) {
-    return Invalid(absl::StrCat("Rollout: history: ", static_cast<int>(request->history()), " is not a condition"));
-  }
-  absl::StatusOr<engine::RolloutRequest> req = engine::FromProto(*request);
-  if (!req.ok()) return Failed("Rollout", req.status());
+  absl::StatusOr<engine::RolloutRequest> req = CheckedRollout("Rollout", *request, limits);
+  if (!req.ok()) return rpc::ToGrpc(req.status());
   if (absl::Status st = AuthorizeCaller(options_.callers.get(), context, "Rollout"); !st.ok()) return rpc::ToGrpc(st);
   absl::StatusOr<std::string> token = CallerToken(context, "Rollout");
   if (!token.ok()) return rpc::ToGrpc(token.status());
-  engine::GrpcSimulator sim(simulator_, *token, limits.sim_deadline);
-  std::unique_ptr<engine::GrpcSimulator> oracle;
-  if (!options_.oracle_token.empty()) {
-    oracle = std::make_unique<engine::GrpcSimulator>(simulator_, options_.oracle_token, limits.sim_deadline);
-  }
+  RolloutPorts ports = Ports(*token);
   absl::StatusOr<engine::RolloutResult> out =
-      RunRollout(*navigator_, *world_, sim, oracle.get(), *req, [context] { return context->IsCancelled(); });
+      RunRollout(*navigator_, *world_, *ports.sim, ports.oracle.get(), *req, [context] { return context->IsCancelled(); });
   if (!out.ok()) return Failed("Rollout", out.status());
   *response = engine::ToProto(*out);
+  return grpc::Status::OK;
+}
+
+grpc::Status NavigatorService::RolloutBatch(grpc::ServerContext* context, const v1::RolloutBatchRequest* request,
+                                            v1::RolloutBatchResponse* response) {
+  const AgentLimits& limits = options_.limits;
+  if (request->rollouts_size() < 1 || request->rollouts_size() > limits.max_rollouts) {
+    return {grpc::StatusCode::RESOURCE_EXHAUSTED,
+            absl::StrCat("RolloutBatch: rollouts: ", request->rollouts_size(), " items, expected 1..", limits.max_rollouts)};
+  }
+  std::vector<engine::RolloutRequest> reqs;
+  for (int i = 0; i < request->rollouts_size(); ++i) {
+    absl::StatusOr<engine::RolloutRequest> req =
+        CheckedRollout(absl::StrCat("RolloutBatch: rollouts[", i, "]"), request->rollouts(i), limits);
+    if (!req.ok()) return rpc::ToGrpc(req.status());
+    reqs.push_back(*std::move(req));
+  }
+  if (absl::Status st = AuthorizeCaller(options_.callers.get(), context, "RolloutBatch"); !st.ok()) return rpc::ToGrpc(st);
+  absl::StatusOr<std::string> token = CallerToken(context, "RolloutBatch");
+  if (!token.ok()) return rpc::ToGrpc(token.status());
+  RolloutPorts ports = Ports(*token);
+  absl::StatusOr<std::vector<engine::RolloutResult>> out =
+      RunRolloutBatch(*navigator_, *world_, *ports.sim, ports.oracle.get(), reqs, [context] { return context->IsCancelled(); });
+  if (!out.ok()) return Failed("RolloutBatch", out.status());
+  for (const engine::RolloutResult& r : *out) *response->add_results() = engine::ToProto(r);
   return grpc::Status::OK;
 }
 

@@ -11,6 +11,7 @@
 #include <string>
 
 #include "agents/registry.h"
+#include "engine/grpc_ports.h"
 #include "rpc/auth.h"
 #include "grpcpp/grpcpp.h"
 #include "navchat/v1/agents.grpc.pb.h"
@@ -21,6 +22,7 @@ namespace navchat::agents::service {
 // Bounds on what one call may ask for; over them is INVALID_ARGUMENT (or RESOURCE_EXHAUSTED for sizes).
 struct AgentLimits {
   int max_actions = 80;        // per Rollout
+  int max_rollouts = 64;       // per RolloutBatch (an RMM step at N=3 has 27)
   int max_utterances = 16;     // n per Ask
   int max_answers = 3;         // n per Answer (each answer is a reading of the hidden planner view)
   int max_turns = 64;          // dialogue turns per Rollout
@@ -47,8 +49,16 @@ class NavigatorService final : public v1::Navigator::Service {
   grpc::Status Describe(grpc::ServerContext*, const v1::DescribeRequest*, v1::AgentInfo*) override;
   grpc::Status Ask(grpc::ServerContext*, const v1::AskRequest*, v1::AskResponse*) override;
   grpc::Status Rollout(grpc::ServerContext*, const v1::RolloutRequest*, v1::RolloutResponse*) override;
+  grpc::Status RolloutBatch(grpc::ServerContext*, const v1::RolloutBatchRequest*, v1::RolloutBatchResponse*) override;
 
  private:
+  // A rollout call's simulator ports: the caller's credential, and the oracle's (the teacher's planner
+  // view; null without --oracle-token).
+  struct RolloutPorts {
+    std::unique_ptr<engine::GrpcSimulator> sim, oracle;
+  };
+  RolloutPorts Ports(const std::string& caller_token) const;
+
   std::shared_ptr<const sim::World> world_;
   std::unique_ptr<NavigatorAgent> navigator_;  // cloned per call
   std::unique_ptr<SpeakerAgent> questioner_;

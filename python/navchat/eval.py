@@ -86,10 +86,12 @@ def _reference(ep, questions):
 def aggregate(h, episodes, record):
     """engine/aggregate.cc's figures of one condition, in the same order of sums."""
     c = {"history": h, "games": 0, "failed": 0, "scored": 0, "goal_progress": 0.0, "oracle_goal_progress": 0.0,
-         "success": 0.0, "spl": 0.0, "stop_rate": 0.0, "mean_actions": 0.0, "bleu_questions": -1.0,
+         "success": 0.0, "spl": 0.0, "stop_rate": 0.0, "mean_actions": 0.0, "mean_rollouts": 0.0,
+         "branched_rate": 0.0, "bleu_questions": -1.0,
          "bleu_answers": -1.0, "gp_per_question": []}
     hq, rq, ha, ra = [], [], [], []
     gp_sum, gp_count = [], []
+    questions, branched = 0, 0
     for ep in episodes:
         c["games"] += 1
         r = record(ep)
@@ -98,6 +100,9 @@ def aggregate(h, episodes, record):
             continue
         c["stop_rate"] += 1.0 if r.end_reason == "stopped" else 0.0
         c["mean_actions"] += len(r.actions)
+        c["mean_rollouts"] += r.rollouts
+        questions += len(r.exchanges)
+        branched += len(r.branch_choices)
         if r.HasField("score"):
             s = r.score
             c["scored"] += 1
@@ -123,6 +128,9 @@ def aggregate(h, episodes, record):
     if played > 0:
         c["stop_rate"] /= played
         c["mean_actions"] /= played
+        c["mean_rollouts"] /= played
+    if questions > 0:
+        c["branched_rate"] = branched / questions
     if c["scored"] > 0:
         for k in ("goal_progress", "oracle_goal_progress", "success", "spl"):
             c[k] /= c["scored"]
@@ -165,7 +173,8 @@ def write_condition(h, episodes, done, out_dir, summary):
 def _options_json(o):
     return {"branches": o.branches, "rollouts": o.rollouts, "rule": rule_name(o.rule), "horizon": horizon_name(o.horizon),
             "horizon_actions": o.horizon_actions, "temperature": float(o.temperature), "seed": o.seed,
-            "ask_every": o.ask_every, "max_exchanges": o.max_exchanges, "max_actions": o.max_actions, "budget": o.budget}
+            "ask_every": o.ask_every, "max_exchanges": o.max_exchanges, "max_actions": o.max_actions, "budget": o.budget,
+            "branch_entropy": float(o.branch_entropy)}
 
 
 def _summary_json(s, failures):
@@ -176,6 +185,7 @@ def _summary_json(s, failures):
                            "oracle_goal_progress": float(c["oracle_goal_progress"]), "success_rate": float(c["success"]),
                            "spl": float(c["spl"]), "stop_rate": float(c["stop_rate"]),
                            "mean_actions": float(c["mean_actions"]),
+                           "mean_rollouts": float(c["mean_rollouts"]), "branched_rate": float(c["branched_rate"]),
                            "bleu_questions": None if c["bleu_questions"] < 0 else float(c["bleu_questions"]),
                            "bleu_answers": None if c["bleu_answers"] < 0 else float(c["bleu_answers"]),
                            "gp_per_question": [float(x) for x in c["gp_per_question"]]})
