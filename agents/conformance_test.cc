@@ -1,6 +1,7 @@
 // Every registered agent through one suite: valid actions only, episodes end, the same run twice gives
 // the same game, speakers always say something; bad specs and checkpoints are refused with a reason.
 #include <filesystem>
+#include <future>
 
 #include <unistd.h>
 
@@ -112,6 +113,32 @@ TEST(AgentConformanceTest, EverySpeakerAsksAndAnswers) {
       }
     }
   }
+}
+
+// The agent servers' --speaker-max-batch: a learned speaker whose concurrent calls share their word
+// steps says, greedily, what it says unbatched.
+TEST(AgentConformanceTest, ALearnedSpeakerBatchedAcrossConcurrentCallsSaysWhatItSaysAlone) {
+  const std::string spec = "learned:" + W().dir + "/speaker";
+  auto alone = MakeSpeaker(spec, W().features, 7);
+  auto batched = MakeSpeaker(spec, W().features, 7, 64);
+  ASSERT_TRUE(alone.ok() && batched.ok());
+  auto talk = [&](SpeakerAgent& speaker, const sim::Episode& ep) {
+    const sim::Scene& scene = *W().world->Find(ep.view.scan);
+    const int at = ep.view.start_viewpoint;
+    const std::vector<int> path = sim::PlannerPath(scene, at, ep.goal.end_viewpoints);
+    const std::string q = speaker.Ask(scene, at, 12, ep.view.target, 0, {3, 0.6, 5})[0].text;
+    return q + " | " + speaker.Answer(scene, at, 0.0, path, ep.view.target, ep.goal.end_viewpoints, q, {3, 0.6, 5})[0].text;
+  };
+  std::vector<std::string> expected;
+  for (const sim::Episode& ep : W().episodes) expected.push_back(talk(**alone, ep));
+  std::vector<std::future<std::string>> calls;
+  for (const sim::Episode& ep : W().episodes) {
+    calls.push_back(std::async(std::launch::async, [&, ep] { return talk(**batched, ep); }));
+  }
+  for (size_t i = 0; i < calls.size(); ++i) EXPECT_EQ(calls[i].get(), expected[i]) << W().episodes[i].view.id;
+  EXPECT_EQ((*alone)->Usage(), "");
+  EXPECT_THAT((*batched)->Usage(), HasSubstr("speaker words: "));
+  EXPECT_THAT((*batched)->Usage(), ::testing::Not(HasSubstr(" 1.0 calls"))) << "concurrent calls shared word steps";
 }
 
 TEST(AgentConformanceTest, BadSpecsAndCheckpointsAreRefusedWithAReason) {

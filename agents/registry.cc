@@ -12,6 +12,7 @@
 #include "agents/history_cache.h"
 #include "agents/learned_agents.h"
 #include "agents/models.h"
+#include "agents/speaker_batcher.h"
 #include "agents/step_batcher.h"
 #include "agents/teacher.h"
 #include "agents/training.h"
@@ -116,6 +117,7 @@ class LearnedNavigator final : public NavigatorAgent {
     model_->eval();
   }
   std::string name() const override { return "learned"; }
+  bool batches() const override { return batcher_ != nullptr; }
   void Reset(const EpisodeContext& c) override {
     Encode(c);
     prev_ = kStartAction;
@@ -528,6 +530,13 @@ class LearnedSpeaker final : public SpeakerAgent {
     model_->eval();
   }
   std::string name() const override { return "learned"; }
+  std::string Usage() const override {
+    if (!batcher_) return "";
+    const SpeakerBatcher::Usage u = batcher_->usage();
+    auto per = [&](int64_t x) { return u.batches > 0 ? static_cast<double>(x) / static_cast<double>(u.batches) : 0.0; };
+    return absl::StrFormat("speaker words: %d batches, %.1f calls and %.1f rows a batch, %.1f s", u.batches, per(u.calls),
+                           per(u.rows), u.seconds);
+  }
   std::vector<Utterance> Ask(const sim::Scene& scene, int viewpoint, int view, absl::string_view target, int,
                              const SpeakOptions& o) override {
     std::vector<std::vector<float>> img, can;
@@ -631,14 +640,15 @@ absl::StatusOr<std::unique_ptr<NavigatorAgent>> MakeNavigator(const std::string&
 
 absl::StatusOr<std::unique_ptr<SpeakerAgent>> MakeSpeaker(const std::string& spec,
                                                           std::shared_ptr<const sim::FeatureStore> features,
-                                                          uint64_t seed) {
+                                                          uint64_t seed, int max_batch) {
   if (spec == "scripted") return std::make_unique<ScriptedSpeaker>(seed);
   if (absl::StartsWith(spec, "learned:")) {
     auto loaded = LoadLearned<Speaker>(spec.substr(8), "speaker", features.get());
     if (!loaded.ok()) return loaded.status();
     absl::StatusOr<AnswerViews> views = CheckpointAnswerViews(spec.substr(8), loaded->manifest, features.get());
     if (!views.ok()) return views.status();
-    return MakeLearnedSpeaker(std::move(loaded->model), std::move(loaded->vocab), features, *views);
+    auto batcher = max_batch > 1 ? std::make_shared<SpeakerBatcher>(loaded->model, max_batch) : nullptr;
+    return MakeLearnedSpeaker(std::move(loaded->model), std::move(loaded->vocab), features, *views, std::move(batcher));
   }
   return absl::InvalidArgumentError(absl::StrCat("speaker '", spec, "': expected scripted or learned:DIR"));
 }

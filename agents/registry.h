@@ -68,6 +68,9 @@ class NavigatorAgent {
   virtual absl::Status LoadState(absl::string_view state) = 0;
   // Needs EpisodeContext::goal (the teacher).
   virtual bool oracle() const { return false; }
+  // Whether ResetAll and ActAll batch (a learned navigator with a step batcher): RolloutBatch is for
+  // those; the others' rollouts go one by one, concurrently, as Rollouts.
+  virtual bool batches() const { return false; }
   // From the next Act on, each action is sampled from the policy (no temperature) with random numbers
   // from `seed`; nullopt: the argmax again. Deterministic rules ignore it.
   virtual void SetSampling(std::optional<uint64_t> seed) { (void)seed; }
@@ -94,6 +97,8 @@ class SpeakerAgent {
  public:
   virtual ~SpeakerAgent() = default;
   virtual std::string name() const = 0;
+  // What its word-step batcher did so far, in one line; empty without one (and for rules).
+  virtual std::string Usage() const { return ""; }
   // The questioner's questions at a view.
   virtual std::vector<Utterance> Ask(const sim::Scene& scene, int viewpoint, int view_index, absl::string_view target,
                                      int turn, const SpeakOptions& options) = 0;
@@ -129,9 +134,11 @@ std::string ModelVersion(const std::string& spec);
 // The commit this build came from.
 const char* BuildCommit();
 // "scripted" or "learned:<checkpoint folder>" (greedy decoding).
+// With `max_batch` > 1 a learned speaker's word steps of concurrent calls (the answers of a step's
+// questions, the games in flight) run as one batch of at most that many rows (agents/speaker_batcher.h).
 absl::StatusOr<std::unique_ptr<SpeakerAgent>> MakeSpeaker(const std::string& spec,
                                                           std::shared_ptr<const sim::FeatureStore> features,
-                                                          uint64_t seed = 1);
+                                                          uint64_t seed = 1, int max_batch = 0);
 
 }  // namespace navchat::agents
 

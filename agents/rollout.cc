@@ -1,6 +1,7 @@
 #include "agents/rollout.h"
 
 #include <exception>
+#include <map>
 
 #include "absl/strings/str_cat.h"
 #include "rpc/status.h"
@@ -111,15 +112,24 @@ absl::StatusOr<std::vector<engine::RolloutResult>> RunRolloutBatch(const Navigat
                                                                    const std::vector<engine::RolloutRequest>& requests,
                                                                    const std::function<bool()>& cancelled) {
   using Results = std::vector<engine::RolloutResult>;
-  auto named = [](size_t i, const absl::Status& st) { return rpc::Annotate(st, absl::StrCat("rollouts[", i, "]")); };
-  if (prototype.oracle()) {
-    Results out;
-    for (size_t i = 0; i < requests.size(); ++i) {
-      absl::StatusOr<engine::RolloutResult> r = RunRollout(prototype, world, sim, oracle, requests[i], cancelled);
-      if (!r.ok()) return named(i, r.status());
-      out.push_back(*std::move(r));
+  (void)oracle;  // an oracle navigator (the teacher) does not batch
+  if (!prototype.batches() || prototype.oracle()) {
+    return absl::UnimplementedError("RolloutBatch: this navigator runs its rollouts one by one (a rule, or no step "
+                                    "batcher: --max-batch <= 1); send each as a Rollout");
+  }
+  // Its errors, named by rollout; an UNIMPLEMENTED from below (a simulator without ActBatch) is not
+  // this call's own, which would tell the caller to replay every rollout one by one.
+  auto own = [](const absl::Status& st) {
+    return st.code() == absl::StatusCode::kUnimplemented ? absl::InternalError(st.message()) : st;
+  };
+  auto named = [&](size_t i, const absl::Status& st) { return rpc::Annotate(own(st), absl::StrCat("rollouts[", i, "]")); };
+  std::map<std::string, size_t> seen;
+  for (size_t i = 0; i < requests.size(); ++i) {
+    const auto [at, added] = seen.try_emplace(requests[i].session, i);
+    if (!added) {
+      return absl::InvalidArgumentError(absl::StrCat("rollouts[", i, "]: session ", requests[i].session,
+                                                     " is also rollouts[", at->second, "]'s"));
     }
-    return out;
   }
   return Guarded<Results>("RolloutBatch", [&]() -> absl::StatusOr<Results> {
     const size_t n = requests.size();
@@ -173,7 +183,7 @@ absl::StatusOr<std::vector<engine::RolloutResult>> RunRolloutBatch(const Navigat
       std::vector<engine::SimulatorPort::SessionAction> acts;
       for (size_t j = 0; j < live.size(); ++j) acts.push_back({requests[live[j]].session, engine::ToProto(steps[j].action)});
       absl::StatusOr<std::vector<absl::StatusOr<v1::Observation>>> observed = sim.ActBatch(acts);
-      if (!observed.ok()) return rpc::Annotate(observed.status(), "simulator");
+      if (!observed.ok()) return rpc::Annotate(own(observed.status()), "simulator ActBatch");
       if (observed->size() != live.size()) {
         return absl::InternalError(absl::StrCat("simulator ActBatch: ", observed->size(), " results for ", live.size(), " acts"));
       }

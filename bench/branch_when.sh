@@ -8,11 +8,12 @@
 # TUNE_LIMIT = 40 games, N=3 branching everywhere): QUANTILES (0.5 0.67 0.8) is the share of its
 # questions that would not branch. No unseen house chooses them. Each run is bench/eval_real.sh's (its
 # folders, wall.json; finished runs are kept). Writes OUT/branch_when.json and OUT/branch_when.png (GP
-# against navigator rollouts a game), and prints the table.
+# against navigator rollouts a game), and prints the table. ARGS: more `navchat eval` flags for the N=3
+# runs (e.g. --rule horizon-confidence).
 set -euo pipefail
 T=$1 OUT=$2 LIMIT=${3:-0}
 SPLIT=${SPLIT:-val_unseen} TUNE_SPLIT=${TUNE_SPLIT:-val_seen} TUNE_LIMIT=${TUNE_LIMIT:-40}
-QUANTILES=${QUANTILES:-"0.5 0.67 0.8"}
+QUANTILES=${QUANTILES:-"0.5 0.67 0.8"} ARGS=${ARGS:-}
 NAVCHAT=${NAVCHAT:-build/clients/navchat}
 export NAVCHAT
 mkdir -p "$OUT"
@@ -21,7 +22,7 @@ ev() {  # ev DIR SPLIT BRANCHES LIMIT [EVAL_ARGS]
     bench/eval_real.sh "$T" "$1" "$4" >&2
 }
 # A tiny threshold branches at every question and has the engine ask for the entropies.
-ev "$OUT/tune" "$TUNE_SPLIT" 3 "$TUNE_LIMIT" "--branch-entropy 1e-9"
+ev "$OUT/tune" "$TUNE_SPLIT" 3 "$TUNE_LIMIT" "--branch-entropy 1e-9 $ARGS"
 read -r -a THRESHOLDS <<< "$(/usr/bin/python3 - "$OUT/tune/$TUNE_SPLIT~scripted~N3~all/games.jsonl" $QUANTILES <<'PY'
 import json, sys
 h = sorted(e["entropy"] for l in open(sys.argv[1]) for e in json.loads(l)["record"].get("exchanges", []) if "entropy" in e)
@@ -30,8 +31,8 @@ PY
 )"
 echo "[branch_when] thresholds (nats) from $TUNE_SPLIT at quantiles $QUANTILES: ${THRESHOLDS[*]}" >&2
 ev "$OUT/n1" "$SPLIT" 1 "$LIMIT"
-ev "$OUT/always" "$SPLIT" 3 "$LIMIT"
-for t in "${THRESHOLDS[@]}"; do ev "$OUT/entropy-$t" "$SPLIT" 3 "$LIMIT" "--branch-entropy $t"; done
+ev "$OUT/always" "$SPLIT" 3 "$LIMIT" "$ARGS"
+for t in "${THRESHOLDS[@]}"; do ev "$OUT/entropy-$t" "$SPLIT" 3 "$LIMIT" "--branch-entropy $t $ARGS"; done
 /usr/bin/python3 - "$OUT" "$SPLIT" "${THRESHOLDS[@]}" <<'PY'
 import json, os, sys
 out, split, thresholds = sys.argv[1], sys.argv[2], sys.argv[3:]
@@ -50,7 +51,8 @@ gain = always["gp"] - n1["gp"]
 print("| run | games | GP (m) | of N=3's gain | success % | rollouts a game | of N=3's | questions branched % | wall s |")
 print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
 for r in rows:
-    share = "%.0f %%" % (100 * (r["gp"] - n1["gp"]) / gain) if gain != 0 and r is not n1 else "–"
+    # N=3's gain kept (none to keep when N=3 is not above N=1)
+    share = "%.0f %%" % (100 * (r["gp"] - n1["gp"]) / gain) if gain > 0 and r is not n1 else "–"
     print("| %s | %d | %.2f | %s | %.1f | %.1f | %.0f %% | %.0f | %.0f |" % (
         r["run"], r["games"], r["gp"], share, 100 * r["success"], r["rollouts"], 100 * r["rollouts"] / always["rollouts"],
         100 * r["branched"], r["wall_s"]))

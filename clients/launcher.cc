@@ -249,6 +249,8 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
   // reads no hidden split; no agent gets the admin credential.
   if (o.navigator_policy == "teacher") nav_args.insert(nav_args.end(), {"--oracle-token-file", oracle_token});
   nav_args.insert(nav_args.end(), data.begin(), data.end());
+  const std::vector<std::string> speaker_batch = {"--speaker-max-batch", std::to_string(o.speaker_max_batch)};
+  if (o.speaker_max_batch > 1) nav_args.insert(nav_args.end(), speaker_batch.begin(), speaker_batch.end());
   std::string navigator = o.navigator;
   if (navigator.empty()) {
     if (absl::Status st = spawn("navigator", nav_args); !st.ok()) return st;
@@ -258,6 +260,7 @@ absl::StatusOr<std::unique_ptr<Stack>> Stack::Launch(const StackOptions& o) {
     std::vector<std::string> guide_args = {"--address", any, "--sim", sim, "--policy", o.guide_policy, "--token-file", guide_token,
                                            "--credentials", callers_file};
     guide_args.insert(guide_args.end(), data.begin(), data.end());
+    if (o.speaker_max_batch > 1) guide_args.insert(guide_args.end(), speaker_batch.begin(), speaker_batch.end());
     if (absl::Status st = spawn("guide", guide_args); !st.ok()) return st;
     stack->guide_address_ = stack->children_.back()->address();
   } else {

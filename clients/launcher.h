@@ -49,6 +49,8 @@ struct StackOptions {
   // started by you with `--credentials LOG_DIR/callers.json`; no navigator agent is started. The
   // coordinator calls it with per-game tokens only.
   std::string navigator;
+  // > 1: the agents batch their learned speakers' word steps (navchat-navigator/-guide --speaker-max-batch).
+  int speaker_max_batch = 0;
 };
 
 struct Tokens {

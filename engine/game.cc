@@ -40,6 +40,15 @@ absl::Status CheckRollout(const RolloutResult& r, int asked, bool may_ask = fals
       return absl::InternalError(absl::StrCat("navigator Rollout: action ", static_cast<int>(a), " is not an action"));
     }
   }
+  // Entropies (nats) decide where a game branches: one an action or none, each a number >= 0.
+  if (!r.entropies.empty() && r.entropies.size() != r.actions.size()) {
+    return absl::InternalError(absl::StrCat("navigator Rollout: ", r.entropies.size(), " entropies for ", r.actions.size(), " actions"));
+  }
+  std::vector<double> entropies = r.entropies;
+  if (r.next_entropy) entropies.push_back(*r.next_entropy);
+  for (double h : entropies) {
+    if (!(h >= 0) || !std::isfinite(h)) return absl::InternalError(absl::StrCat("navigator Rollout: entropy ", h, " is not one"));
+  }
   return absl::OkStatus();
 }
 
@@ -330,8 +339,11 @@ class GameEngine::Game {
     // encodings and decoder steps), else each on the executor as its own Rollout. A batch counts as
     // its rollouts in the game's calls, so budgets and records do not depend on which way it went.
     if (!e_->rollout_batch_unimplemented_.load()) {
+      // On the executor, so that its bound holds: a batch is one call in flight there.
       absl::StatusOr<std::vector<RolloutResult>> batch =
-          Nav("RolloutBatch", [&] { return e_->ports_.navigator->RolloutBatch(requests); });
+          e_->executor_
+              ->Submit([&] { return Nav("RolloutBatch", [&] { return e_->ports_.navigator->RolloutBatch(requests); }); })
+              .get();
       if (batch.status().code() == absl::StatusCode::kUnimplemented) {
         e_->rollout_batch_unimplemented_ = true;
         --calls_;  // not the game's: its rollouts go one by one instead

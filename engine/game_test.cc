@@ -2,6 +2,7 @@
 // and scripted navigator and guide ports. No processes, no sockets.
 #include "engine/game.h"
 
+#include <atomic>
 #include <cmath>
 #include <functional>
 #include <map>
@@ -114,6 +115,19 @@ class FakeNavigator final : public NavigatorPort {
     if (malformed) out.observations.clear();
     return out;
   }
+  // With `batch`, an RMM step's rollouts one after the other in one call (as a batching navigator
+  // answers them); else UNIMPLEMENTED, and the engine sends them one by one.
+  absl::StatusOr<std::vector<RolloutResult>> RolloutBatch(const std::vector<RolloutRequest>& requests) override {
+    if (!batch) return absl::UnimplementedError("no RolloutBatch");
+    ++batch_calls;
+    std::vector<RolloutResult> out;
+    for (const RolloutRequest& r : requests) {
+      absl::StatusOr<RolloutResult> one = Rollout(r);
+      if (!one.ok()) return one.status();
+      out.push_back(*std::move(one));
+    }
+    return out;
+  }
   std::vector<RolloutRequest> Requests() {
     std::lock_guard<std::mutex> lock(mu_);
     return rollouts;
@@ -123,6 +137,8 @@ class FakeNavigator final : public NavigatorPort {
   bool throws = false;     // throw from Rollout
   bool ask_each = false;   // one action a Rollout, then ask (as a person may)
   int leave_after = 0;     // leave (RolloutResult.abandoned) after that many actions in all
+  bool batch = false;      // answer RolloutBatch
+  std::atomic<int> batch_calls{0};
   // When asked, the policy's entropy before the game's n-th action (n counted along the branch).
   std::function<double(int)> entropy_at;
   std::vector<AskRequest> asks;
@@ -346,6 +362,53 @@ TEST(GameEngineTest, RmmBranchesAreNTimesNTimesNForksWithOneArgmaxAndSampledRoll
   EXPECT_EQ(r->actions_size(), 12);
   for (int k = 0; k < 4; ++k) EXPECT_EQ(r->actions(k), r->branch_choices(0).branches(0).actions(k));
   EXPECT_EQ(t.core->num_sessions(), 0);  // losers, replayed winners and the game's session all closed
+}
+
+// Issue #28: an RMM step's rollouts in one RolloutBatch call record the game that one call a rollout
+// records (the calls counted as the rollouts, so budgets hold alike); a batch that fails fails its game
+// and leaves no session open.
+TEST(GameEngineTest, ABatchedStepRecordsWhatOneRolloutACallRecordsAndAFailedBatchClosesItsForks) {
+  v1::GameOptions o;
+  o.set_branches(3);
+  o.set_max_actions(12);
+  o.set_seed(5);
+  Table batched, single;
+  batched.navigator.batch = true;
+  auto a = batched.Play(o), b = single.Play(o);
+  ASSERT_TRUE(a.ok()) << a.status();
+  ASSERT_TRUE(b.ok()) << b.status();
+  EXPECT_EQ(batched.navigator.batch_calls.load(), 3);
+  EXPECT_EQ(std::vector<int>(a->actions().begin(), a->actions().end()), std::vector<int>(b->actions().begin(), b->actions().end()));
+  EXPECT_EQ(a->calls(), b->calls());
+  EXPECT_EQ(a->rollouts(), 3 * 27);
+  EXPECT_EQ(a->rollouts(), b->rollouts());
+  ASSERT_EQ(a->branch_choices_size(), b->branch_choices_size());
+  for (int c = 0; c < a->branch_choices_size(); ++c) {
+    v1::BranchChoice x = a->branch_choices(c), y = b->branch_choices(c);
+    EXPECT_EQ(x.concurrent(), 27);
+    x.clear_concurrent();
+    y.clear_concurrent();
+    EXPECT_EQ(x.DebugString(), y.DebugString());
+  }
+  // A budget that affords two RMM steps of one-by-one calls affords the same two batched.
+  o.set_budget(a->branch_choices(1).branches_size() * 2 + 40);
+  auto ab = Table().Play(o);
+  Table budget_batched;
+  budget_batched.navigator.batch = true;
+  auto bb = budget_batched.Play(o);
+  ASSERT_TRUE(ab.ok() && bb.ok());
+  EXPECT_EQ(ab->calls(), bb->calls());
+  EXPECT_EQ(ab->branch_choices_size(), bb->branch_choices_size());
+  EXPECT_EQ(ab->end_reason(), bb->end_reason());
+  // The 40th rollout is the second step's 13th: the batch fails, the game with it, its forks closed.
+  o.set_budget(0);
+  Table failing;
+  failing.navigator.batch = true;
+  failing.navigator.fail_at = 40;
+  auto f = failing.Play(o);
+  ASSERT_FALSE(f.ok());
+  EXPECT_THAT(f.status().message(), HasSubstr("navigator RolloutBatch: boom"));
+  EXPECT_EQ(failing.core->num_sessions(), 0);
 }
 
 // Issue #28 item 3: with a branch entropy, RMM branches only where the navigator is unsure of its next

@@ -1,6 +1,7 @@
 // Both agent servers on loopback against a real simulator server: ask, answer, roll out (the state blob
 // continues a rollout exactly, and forks), and bad input refused with clear codes.
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <future>
 
@@ -250,8 +251,20 @@ TEST_F(AgentServersTest, ARolloutBatchGivesWhatItsRolloutsGiveOneByOne) {
       EXPECT_EQ(b.observations(k).view_index(), alone.observations(k).view_index());
       EXPECT_EQ(b.observations(k).session_id(), batch.rollouts(i).session_id());
     }
-    EXPECT_EQ(b.kept_state().empty(), alone.kept_state().empty());
-    EXPECT_EQ(b.state().size(), alone.state().size());
+    // The state blobs: "NVS2", hidden size, previous action, turns, then h and c as float32.
+    for (const auto& [x, y] : {std::pair{b.state(), alone.state()}, std::pair{b.kept_state(), alone.kept_state()}}) {
+      ASSERT_EQ(x.size(), y.size());
+      if (x.empty()) continue;
+      EXPECT_EQ(x.substr(0, 28), y.substr(0, 28)) << "rollout " << i;
+      std::vector<float> fx((x.size() - 28) / 4), fy(fx.size());
+      std::memcpy(fx.data(), x.data() + 28, fx.size() * 4);
+      std::memcpy(fy.data(), y.data() + 28, fy.size() * 4);
+      for (size_t k = 0; k < fx.size(); ++k) ASSERT_NEAR(fx[k], fy[k], 1e-4) << "rollout " << i << " float " << k;
+    }
+    EXPECT_EQ(b.kept_state().empty(), i % 2 != 0) << "kept after 2 actions when asked";
+    // Only the last observation's signed state comes back (the one the caller reads).
+    for (int k = 0; k + 1 < b.observations_size(); ++k) EXPECT_TRUE(b.observations(k).state().empty());
+    EXPECT_FALSE(b.observations().rbegin()->state().empty());
   }
   // Each fork moved as its rollout says: the simulator saw the batch's actions.
   auto after = sim.Observe((*forks)[5].session_id());
@@ -261,13 +274,14 @@ TEST_F(AgentServersTest, ARolloutBatchGivesWhatItsRolloutsGiveOneByOne) {
   v1::RolloutBatchRequest bad;
   v1::RolloutBatchResponse out;
   st = nav_stub_->RolloutBatch(As(kNav).get(), bad, &out);
-  EXPECT_EQ(st.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
-  EXPECT_THAT(st.error_message(), HasSubstr("RolloutBatch: rollouts: 0 items, expected 1..64"));
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(st.error_message(), HasSubstr("RolloutBatch: rollouts: none"));
   for (int i = 0; i < 65; ++i) *bad.add_rollouts() = request(0, root);
   st = nav_stub_->RolloutBatch(As(kNav).get(), bad, &out);
   EXPECT_EQ(st.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
-  EXPECT_THAT(st.error_message(), HasSubstr("65 items"));
+  EXPECT_THAT(st.error_message(), HasSubstr("65 items, at most 64"));
   bad.mutable_rollouts()->DeleteSubrange(3, 62);
+  for (int i = 0; i < 3; ++i) bad.mutable_rollouts(i)->set_session_id((*forks)[i].session_id());
   bad.mutable_rollouts(2)->set_max_actions(0);
   st = nav_stub_->RolloutBatch(As(kNav).get(), bad, &out);
   EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
@@ -277,7 +291,12 @@ TEST_F(AgentServersTest, ARolloutBatchGivesWhatItsRolloutsGiveOneByOne) {
   st = nav_stub_->RolloutBatch(As(kNav).get(), bad, &out);
   EXPECT_EQ(st.error_code(), grpc::StatusCode::NOT_FOUND) << st.error_message();
   EXPECT_THAT(st.error_message(), HasSubstr("rollouts[1]: simulator"));
-  bad.mutable_rollouts(1)->set_session_id(root);
+  bad.mutable_rollouts(1)->set_session_id((*forks)[0].session_id());  // rollouts[0]'s too
+  st = nav_stub_->RolloutBatch(As(kNav).get(), bad, &out);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << st.error_message();
+  EXPECT_THAT(st.error_message(),
+              HasSubstr("RolloutBatch: rollouts[1]: session " + (*forks)[0].session_id() + " is also rollouts[0]'s"));
+  bad.mutable_rollouts(1)->set_session_id((*forks)[1].session_id());
   st = nav_stub_->RolloutBatch(As(nullptr).get(), bad, &out);
   EXPECT_EQ(st.error_code(), grpc::StatusCode::UNAUTHENTICATED);
   st = nav_stub_->RolloutBatch(As(kNav2).get(), bad, &out);  // another navigator's sessions

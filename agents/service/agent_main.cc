@@ -39,7 +39,7 @@ int main(int argc, char** argv) {
   std::string questioner = "scripted", token, token_file, log_level = "info";
   navchat::rpc::ChannelOptions sim_tls;
   uint64_t seed = 1;
-  int max_batch = 32, torch_threads = 1, history_cache = 64, batch_workers = 1;
+  int max_batch = 32, torch_threads = 1, history_cache = 64, batch_workers = 1, speaker_max_batch = 0;
   navchat::rpc::StopFlags stop;
   agents::service::AgentLimits limits;
   navchat::rpc::AddServerFlags(app, &listen, &stop);
@@ -54,6 +54,11 @@ int main(int argc, char** argv) {
     app.add_option("--max-batch", max_batch, "decoder steps of concurrent rollouts batched together")->capture_default_str();
     app.add_option("--batch-workers", batch_workers,
                    "threads running the batched steps and encodings, each one LibTorch thread; 0: one a core, at most 4")
+        ->capture_default_str();
+    app.add_option("--speaker-max-batch", speaker_max_batch,
+                   "rows of concurrent learned-speaker calls' word steps batched together (questions, answers); <= 1: none, "
+                   "so that a rerun repeats every word (a batch's products round in the last bits; a near-tie can pick "
+                   "another word)")
         ->capture_default_str();
     app.add_option("--history-cache", history_cache,
                    "encoded dialogue histories kept (each 160 x hidden float32: 0.33 MB at hidden 512); 0: encode every time")
@@ -112,13 +117,13 @@ int main(int argc, char** argv) {
     auto navigator = agents::MakeNavigator(policy, features, seed, max_batch, history_cache, batch_workers);
     if (!navigator.ok()) return Fail(navigator.status());
     navigator_agent = navigator->get();
-    auto asker = agents::MakeSpeaker(questioner, features, seed);
+    auto asker = agents::MakeSpeaker(questioner, features, seed, speaker_max_batch);
     if (!asker.ok()) return Fail(asker.status());
     service = std::make_unique<agents::service::NavigatorService>(
         *world, *std::move(navigator), *std::move(asker), *channel,
         agents::service::NavigatorService::Options{policy, questioner, *credential, limits, *callers});
   } else {
-    auto guide = agents::MakeSpeaker(policy, features, seed);
+    auto guide = agents::MakeSpeaker(policy, features, seed, speaker_max_batch);
     if (!guide.ok()) return Fail(guide.status());
     service = std::make_unique<agents::service::GuideService>(*world, *std::move(guide), *channel,
                                                      agents::service::GuideService::Options{policy, *credential, limits, *callers});

@@ -151,9 +151,10 @@ grpc::Status NavigatorService::Rollout(grpc::ServerContext* context, const v1::R
 grpc::Status NavigatorService::RolloutBatch(grpc::ServerContext* context, const v1::RolloutBatchRequest* request,
                                             v1::RolloutBatchResponse* response) {
   const AgentLimits& limits = options_.limits;
-  if (request->rollouts_size() < 1 || request->rollouts_size() > limits.max_rollouts) {
+  if (request->rollouts_size() < 1) return Invalid("RolloutBatch: rollouts: none");
+  if (request->rollouts_size() > limits.max_rollouts) {
     return {grpc::StatusCode::RESOURCE_EXHAUSTED,
-            absl::StrCat("RolloutBatch: rollouts: ", request->rollouts_size(), " items, expected 1..", limits.max_rollouts)};
+            absl::StrCat("RolloutBatch: rollouts: ", request->rollouts_size(), " items, at most ", limits.max_rollouts)};
   }
   std::vector<engine::RolloutRequest> reqs;
   for (int i = 0; i < request->rollouts_size(); ++i) {
@@ -169,7 +170,13 @@ grpc::Status NavigatorService::RolloutBatch(grpc::ServerContext* context, const 
   absl::StatusOr<std::vector<engine::RolloutResult>> out =
       RunRolloutBatch(*navigator_, *world_, *ports.sim, ports.oracle.get(), reqs, [context] { return context->IsCancelled(); });
   if (!out.ok()) return Failed("RolloutBatch", out.status());
-  for (const engine::RolloutResult& r : *out) *response->add_results() = engine::ToProto(r);
+  for (const engine::RolloutResult& r : *out) {
+    v1::RolloutResponse* result = response->add_results();
+    *result = engine::ToProto(r);
+    // Only the last observation's signed state is read (the session's state after the rollout): the
+    // others' would make a response of 64 rollouts of 80 actions tens of megabytes.
+    for (int k = 0; k + 1 < result->observations_size(); ++k) result->mutable_observations(k)->clear_state();
+  }
   return grpc::Status::OK;
 }
 
