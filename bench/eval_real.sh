@@ -8,14 +8,15 @@
 # N3_GUIDES), PARALLEL games at once (8; the navigator batches their encodings). The questions come
 # from QUESTIONER. Also the shortest-path teacher (the split's ceiling) and each speaker's BLEU against
 # the held-out human NDH games (OUT/bleu~<speaker>.json). Finished runs are kept (eval --resume).
-# EVAL_ARGS: more `navchat eval` flags for every run (e.g. --branch-entropy 0.5); TEACHER=0 skips the
+# EVAL_ARGS: more `navchat eval` flags for every run (e.g. --branch-entropy 0.5), UP_ARGS more `navchat up`
+# flags (e.g. --speaker-max-batch 256); TEACHER=0 skips the
 # teacher's run, BLEU=0 the speakers' BLEU (bench/branch_when.sh does both).
 # Then: /usr/bin/python3 bench/eval_real_md.py OUT
 set -euo pipefail
 T=$1 OUT=$2 N3_LIMIT=${3:-0}
 SPLITS=${SPLITS:-"val_seen val_unseen"} CONDS=${CONDS:-"target last-qa all"} N3_CONDS=${N3_CONDS:-all}
 GUIDES=${GUIDES:-"scripted speaker-scripted"} N3_GUIDES=${N3_GUIDES:-scripted} QUESTIONER=${QUESTIONER:-speaker-scripted} BRANCHES=${BRANCHES:-"1 3"}
-PARALLEL=${PARALLEL:-8} EVAL_ARGS=${EVAL_ARGS:-} TEACHER=${TEACHER:-1} BLEU=${BLEU:-1}
+PARALLEL=${PARALLEL:-8} EVAL_ARGS=${EVAL_ARGS:-} UP_ARGS=${UP_ARGS:-} TEACHER=${TEACHER:-1} BLEU=${BLEU:-1}
 NAVCHAT=${NAVCHAT:-build/clients/navchat}
 DATA=$T/real
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
@@ -32,7 +33,8 @@ run() {  # run SPLIT GUIDE N CONDITION NAVIGATOR_POLICY LIMIT NAME
   # planner view, which the simulator never gives for a hidden split.
   local hidden=(--hidden-splits "$split")
   [[ $nav == teacher ]] && hidden=()
-  "$NAVCHAT" up --data "$DATA" "${hidden[@]}" --navigator-policy "$nav" \
+  # shellcheck disable=SC2086  # UP_ARGS: words
+  "$NAVCHAT" up --data "$DATA" "${hidden[@]}" --navigator-policy "$nav" $UP_ARGS \
     --questioner "learned:$T/ckpt/$QUESTIONER" --guide-policy "$policy" --log-dir "$dir/logs" > "$dir/up.json" &
   local up=$!
   until grep -q coordinator "$dir/up.json" 2>/dev/null; do kill -0 $up || exit 1; sleep 0.2; done

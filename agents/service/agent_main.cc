@@ -48,17 +48,17 @@ int main(int argc, char** argv) {
   app.add_option("--data", data, "the simulator's data root (its houses; never its goals); default: the built-in sample");
   app.add_option("--features", features_tsv, "precomputed-feature TSV; default: semantic features of --data");
   app.add_option("--seed", seed)->capture_default_str();
+  app.add_option("--speaker-max-batch", speaker_max_batch,
+                 "rows of concurrent learned-speaker calls' word steps (the questioner's, the guide's) batched together; "
+                 "<= 1: none, so that a rerun repeats every word (a batch's products round in the last bits; a near-tie "
+                 "can pick another word)")
+      ->capture_default_str();
   if (kNavigator) {
     app.add_option("--policy", policy, "teacher | random | forward | learned:CKPT")->capture_default_str();
     app.add_option("--questioner", questioner, "scripted | learned:CKPT")->capture_default_str();
     app.add_option("--max-batch", max_batch, "decoder steps of concurrent rollouts batched together")->capture_default_str();
     app.add_option("--batch-workers", batch_workers,
                    "threads running the batched steps and encodings, each one LibTorch thread; 0: one a core, at most 4")
-        ->capture_default_str();
-    app.add_option("--speaker-max-batch", speaker_max_batch,
-                   "rows of concurrent learned-speaker calls' word steps batched together (questions, answers); <= 1: none, "
-                   "so that a rerun repeats every word (a batch's products round in the last bits; a near-tie can pick "
-                   "another word)")
         ->capture_default_str();
     app.add_option("--history-cache", history_cache,
                    "encoded dialogue histories kept (each 160 x hidden float32: 0.33 MB at hidden 512); 0: encode every time")
