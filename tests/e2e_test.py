@@ -315,9 +315,11 @@ try:
     except grpc.RpcError as e:
         checks.check(e.code() == grpc.StatusCode.INVALID_ARGUMENT and "branches" in e.details(), "branches=9 is INVALID_ARGUMENT")
 
-    # 7. navchat up: four processes, healthy, stopped by Ctrl-C.
+    # 7. navchat up: four processes, healthy, stopped by Ctrl-C; both agents take --speaker-max-batch (once
+    # only the navigator did, and the guide exited before serving).
     up_logs = os.path.join(tmp, "up")
-    up = subprocess.Popen([NAVCHAT, "up", "--data", world, "--navigator-policy", "teacher", "--log-dir", up_logs],
+    up = subprocess.Popen([NAVCHAT, "up", "--data", world, "--navigator-policy", "teacher", "--log-dir", up_logs,
+                           "--speaker-max-batch", "16"],
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     addrs = json.loads(up.stdout.readline())
     tokens = json.loads(read_file(addrs["tokens"]))
