@@ -46,12 +46,7 @@ class HistoryCache {
     }
     ++misses_;
     std::promise<NavigatorState> promise;
-    order_.emplace_front(ids, promise.get_future().share());
-    index_.emplace(ids, order_.begin());
-    while (static_cast<int>(order_.size()) > capacity_) {
-      index_.erase(order_.back().first);
-      order_.pop_back();
-    }
+    Emplace(ids, promise.get_future().share());
     lock.unlock();
     try {
       NavigatorState state = encode();
@@ -92,12 +87,7 @@ class HistoryCache {
     if (index_.count(ids) > 0) return;
     std::promise<NavigatorState> promise;
     promise.set_value(state);
-    order_.emplace_front(ids, promise.get_future().share());
-    index_.emplace(ids, order_.begin());
-    while (static_cast<int>(order_.size()) > capacity_) {
-      index_.erase(order_.back().first);
-      order_.pop_back();
-    }
+    Emplace(ids, promise.get_future().share());
   }
 
   // The encoder LSTM's outputs over a dialogue's ids [1, n, hidden] and its state after them [1, hidden].
@@ -152,6 +142,15 @@ class HistoryCache {
 
  private:
   using Entry = std::pair<std::vector<int64_t>, std::shared_future<NavigatorState>>;
+  // A new entry, most recently used, the least recently used dropped past capacity (mu_ held).
+  void Emplace(const std::vector<int64_t>& ids, std::shared_future<NavigatorState> state) {
+    order_.emplace_front(ids, std::move(state));
+    index_.emplace(ids, order_.begin());
+    while (static_cast<int>(order_.size()) > capacity_) {
+      index_.erase(order_.back().first);
+      order_.pop_back();
+    }
+  }
   const int capacity_;
   mutable std::mutex mu_;
   std::list<Entry> order_;  // most recently used first

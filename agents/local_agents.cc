@@ -30,7 +30,7 @@ absl::StatusOr<engine::RolloutResult> LocalNavigator::Rollout(const engine::Roll
 
 absl::StatusOr<std::vector<engine::RolloutResult>> LocalNavigator::RolloutBatch(
     const std::vector<engine::RolloutRequest>& requests) {
-  return RunRolloutBatch(*navigator_, *world_, *sim_, oracle_, requests);
+  return RunRolloutBatch(*navigator_, *world_, *sim_, requests);
 }
 
 LocalGuide::LocalGuide(std::shared_ptr<const sim::World> world, std::unique_ptr<SpeakerAgent> guide,

@@ -249,7 +249,7 @@ TEST(LocalAgentsTest, ALearnedNavigatorReportsTheEntropyOfItsNextAction) {
     EXPECT_GT(h, 0);
     EXPECT_LE(h, std::log(6.0) + 1e-9);
   }
-  auto batch = RunRolloutBatch(*nav, *W().world, sim, nullptr, {request(3), request(4)});
+  auto batch = RunRolloutBatch(*nav, *W().world, sim, {request(3), request(4)});
   ASSERT_TRUE(batch.ok()) << batch.status();
   ASSERT_TRUE((*batch)[0].next_entropy.has_value());
   EXPECT_NEAR(*(*batch)[0].next_entropy, *three->next_entropy, 1e-5);

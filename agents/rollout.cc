@@ -108,11 +108,10 @@ absl::StatusOr<engine::RolloutResult> RunRollout(const NavigatorAgent& prototype
 }
 
 absl::StatusOr<std::vector<engine::RolloutResult>> RunRolloutBatch(const NavigatorAgent& prototype, const sim::World& world,
-                                                                   engine::SimulatorPort& sim, engine::SimulatorPort* oracle,
+                                                                   engine::SimulatorPort& sim,
                                                                    const std::vector<engine::RolloutRequest>& requests,
                                                                    const std::function<bool()>& cancelled) {
   using Results = std::vector<engine::RolloutResult>;
-  (void)oracle;  // an oracle navigator (the teacher) does not batch
   if (!prototype.batches() || prototype.oracle()) {
     return absl::UnimplementedError("RolloutBatch: this navigator runs its rollouts one by one (a rule, or no step "
                                     "batcher: --max-batch <= 1); send each as a Rollout");

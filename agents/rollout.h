@@ -29,10 +29,11 @@ absl::StatusOr<engine::RolloutResult> RunRollout(const NavigatorAgent& prototype
 // RunRollout for the rollouts of one RMM step at once, as their caller's one call (RolloutBatch): their
 // sessions observed, the agents reset together (ResetAll: one encoding batch of their distinct
 // histories), then stepped in lockstep (ActAll: one decoder batch a step) with one ActBatch on `sim` a
-// step. Results as RunRollout's for each, in order (to float rounding); an error names the rollout. An
-// oracle agent (the teacher reads the planner view every step) runs them one by one.
+// step. Results as RunRollout's for each, in order (to float rounding); an error names the rollout.
+// Unimplemented for an agent that does not batch (NavigatorAgent::batches: rules, the teacher, a learned
+// navigator without a step batcher): its caller sends each as a Rollout.
 absl::StatusOr<std::vector<engine::RolloutResult>> RunRolloutBatch(const NavigatorAgent& prototype, const sim::World& world,
-                                                                   engine::SimulatorPort& sim, engine::SimulatorPort* oracle,
+                                                                   engine::SimulatorPort& sim,
                                                                    const std::vector<engine::RolloutRequest>& requests,
                                                                    const std::function<bool()>& cancelled = nullptr);
 

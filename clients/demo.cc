@@ -259,33 +259,39 @@ absl::StatusOr<Worlds> MakeWorlds(const DemoFlags& f) {
   return w;
 }
 
-int EpisodeCount(const std::string& file) {
+// A split file's episodes as the story needs them, read once: each one's id and house.
+struct SplitFile {
+  std::vector<std::string> ids, scans;
+  int size() const { return static_cast<int>(ids.size()); }
+};
+SplitFile ReadSplit(const std::string& file) {
+  SplitFile out;
   absl::StatusOr<std::string> text = sim::json::ReadFile(file);
-  if (!text.ok()) return 0;
-  json j = json::parse(*text, nullptr, false);
-  return j.is_array() ? static_cast<int>(j.size()) : 0;
+  if (!text.ok()) return out;
+  const json j = json::parse(*text, nullptr, false);
+  for (const json& e : j.is_array() ? j : json::array()) {
+    out.ids.push_back(e.contains("idx") ? (e["idx"].is_string() ? e["idx"].get<std::string>() : e["idx"].dump()) : "");
+    out.scans.push_back(e.value("scan", ""));
+  }
+  return out;
 }
 
 // Every stride-th episode of the split is played (navchat eval --shard 0/stride): about `limit` of them,
 // spread over the split's houses (its games come house by house).
 int Stride(int all_games, int limit) { return limit > 0 && all_games > limit ? all_games / limit : 1; }
 
-// The episodes played and their houses: every `stride`-th episode of `file` from the first.
-std::pair<int, int> GamesAndHouses(const std::string& file, int stride) {
-  absl::StatusOr<std::string> text = sim::json::ReadFile(file);
-  if (!text.ok()) return {0, 0};
-  json j = json::parse(*text, nullptr, false);
-  if (!j.is_array()) return {0, 0};
+// The episodes played and their houses: every `stride`-th episode of the split from the first.
+std::pair<int, int> GamesAndHouses(const SplitFile& split, int stride) {
   std::vector<std::string> scans;
-  for (size_t i = 0; i < j.size(); i += stride) scans.push_back(j[i].value("scan", ""));
+  for (size_t i = 0; i < split.scans.size(); i += stride) scans.push_back(split.scans[i]);
   const int games = static_cast<int>(scans.size());
   std::sort(scans.begin(), scans.end());
   return {games, static_cast<int>(std::unique(scans.begin(), scans.end()) - scans.begin())};
 }
 
 // Evaluates `navigator` with the demo's guide on val_unseen in a stack of its own: the conditions
-// `histories` at N=`branches`, into `out`.
-absl::Status Evaluate(const DemoFlags& f, const Worlds& w, const std::string& navigator, const std::string& logs,
+// `histories` at N=`branches`, into `out`; every `stride`-th game.
+absl::Status Evaluate(const DemoFlags& f, const Worlds& w, const std::string& navigator, const std::string& logs, int stride,
                       const std::vector<std::pair<int, std::string>>& runs) {
   StackOptions options;
   options.data = w.eval_root;
@@ -295,7 +301,6 @@ absl::Status Evaluate(const DemoFlags& f, const Worlds& w, const std::string& na
   options.hidden_splits = {"val_unseen", "test"};
   absl::StatusOr<std::unique_ptr<Stack>> stack = Stack::Launch(options);
   if (!stack.ok()) return stack.status();
-  const int stride = Stride(EpisodeCount(w.eval_root + "/cvdn/val_unseen.json"), f.limit);
   absl::Status result = absl::OkStatus();
   for (const auto& [branches, spec] : runs) {
     const std::string histories = spec.substr(0, spec.find('@'));
@@ -344,18 +349,21 @@ int RunDemo(const DemoFlags& f) {
     }
     navigator = "learned:" + ckpt;
     trained = absl::StrFormat("%d iterations on %d scripted training games", f.train_iterations,
-                              EpisodeCount(w.train_root + "/cvdn/train.json"));
+                              ReadSplit(w.train_root + "/cvdn/train.json").size());
   }
+  const std::string split_file = w.eval_root + "/cvdn/val_unseen.json";
+  const SplitFile split = ReadSplit(split_file);
+  const int stride = Stride(split.size(), f.limit);
 
   const std::string n1 = f.dir + "/eval-N1", n3 = f.dir + "/eval-N3", random = f.dir + "/eval-random";
   if (absl::Status st = clock.Run("evaluation", [&] {
-        return Evaluate(f, w, navigator, f.dir + "/logs", {{1, "target,last-qa,all@" + n1}, {3, "all@" + n3}});
+        return Evaluate(f, w, navigator, f.dir + "/logs", stride, {{1, "target,last-qa,all@" + n1}, {3, "all@" + n3}});
       });
       !st.ok()) {
     return Fail(st);
   }
   if (absl::Status st = clock.Run("random baseline", [&] {
-        return Evaluate(f, w, "random", f.dir + "/logs-random", {{1, "all@" + random}});
+        return Evaluate(f, w, "random", f.dir + "/logs-random", stride, {{1, "all@" + random}});
       });
       !st.ok()) {
     return Fail(st);
@@ -378,19 +386,12 @@ int RunDemo(const DemoFlags& f) {
   // The map of the learned navigator's best QA_{1:i-1} game: its path, the start and the goal room.
   const std::string map = f.dir + "/map.png";
   std::string scan;
-  {
-    absl::StatusOr<std::string> text = sim::json::ReadFile(w.eval_root + "/cvdn/val_unseen.json");
-    if (text.ok()) {
-      json eps = json::parse(*text, nullptr, false);
-      for (const json& e : eps.is_array() ? eps : json::array()) {
-        std::string id = e.contains("idx") ? (e["idx"].is_string() ? e["idx"].get<std::string>() : e["idx"].dump()) : "";
-        if (id == main_row.best_episode) scan = e.value("scan", "");
-      }
-    }
+  for (int i = 0; i < split.size(); ++i) {
+    if (split.ids[i] == main_row.best_episode) scan = split.scans[i];
   }
   absl::Status map_status = clock.Run("map", [&] {
     if (scan.empty()) return absl::NotFoundError(absl::StrCat("episode ", main_row.best_episode, " not in val_unseen"));
-    std::vector<std::string> args = {"world", "render", "--scan", scan, "--episodes", w.eval_root + "/cvdn/val_unseen.json",
+    std::vector<std::string> args = {"world", "render", "--scan", scan, "--episodes", split_file,
                                      "--episode", main_row.best_episode, "--trajectory", n1 + "/results_all.json", "--out", map};
     if (w.real) {
       args.insert(args.begin() + 2, {"--data", f.data});
@@ -401,13 +402,12 @@ int RunDemo(const DemoFlags& f) {
   });
 
   // The story.
-  const std::string split_file = w.eval_root + "/cvdn/val_unseen.json";
-  const int all_games = EpisodeCount(split_file);
-  const auto [games, houses] = GamesAndHouses(split_file, Stride(all_games, f.limit));
+  const int all_games = split.size();
+  const auto [games, houses] = GamesAndHouses(split, stride);
   std::ostringstream s;
   s << absl::StrFormat("navchat demo on %s: val_unseen, %d of its %d games (one in %d), in %d house%s no navigator was "
                        "trained in\n",
-                       w.description, games, all_games, Stride(all_games, f.limit), houses, houses == 1 ? "" : "s");
+                       w.description, games, all_games, stride, houses, houses == 1 ? "" : "s");
   s << "navigator " << navigator << (trained.empty() ? "" : " (" + trained + ")") << "; guide " << f.guide
     << "; the server keeps val_unseen's goals\n\n";
   s << absl::StrFormat("  %-34s %6s  %8s  %7s  %5s  %7s  %7s\n", "", "GP (m)", "/ceiling", "success", "SPL", "stopped", "actions");

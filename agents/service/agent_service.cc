@@ -123,15 +123,6 @@ static absl::StatusOr<engine::RolloutRequest> CheckedRollout(absl::string_view w
   return req;
 }
 
-NavigatorService::RolloutPorts NavigatorService::Ports(const std::string& caller_token) const {
-  RolloutPorts ports;
-  ports.sim = std::make_unique<engine::GrpcSimulator>(simulator_, caller_token, options_.limits.sim_deadline);
-  if (!options_.oracle_token.empty()) {
-    ports.oracle = std::make_unique<engine::GrpcSimulator>(simulator_, options_.oracle_token, options_.limits.sim_deadline);
-  }
-  return ports;
-}
-
 grpc::Status NavigatorService::Rollout(grpc::ServerContext* context, const v1::RolloutRequest* request,
                                        v1::RolloutResponse* response) {
   const AgentLimits& limits = options_.limits;
@@ -140,9 +131,13 @@ grpc::Status NavigatorService::Rollout(grpc::ServerContext* context, const v1::R
   if (absl::Status st = AuthorizeCaller(options_.callers.get(), context, "Rollout"); !st.ok()) return rpc::ToGrpc(st);
   absl::StatusOr<std::string> token = CallerToken(context, "Rollout");
   if (!token.ok()) return rpc::ToGrpc(token.status());
-  RolloutPorts ports = Ports(*token);
+  engine::GrpcSimulator sim(simulator_, *token, limits.sim_deadline);
+  std::unique_ptr<engine::GrpcSimulator> oracle;
+  if (!options_.oracle_token.empty()) {
+    oracle = std::make_unique<engine::GrpcSimulator>(simulator_, options_.oracle_token, limits.sim_deadline);
+  }
   absl::StatusOr<engine::RolloutResult> out =
-      RunRollout(*navigator_, *world_, *ports.sim, ports.oracle.get(), *req, [context] { return context->IsCancelled(); });
+      RunRollout(*navigator_, *world_, sim, oracle.get(), *req, [context] { return context->IsCancelled(); });
   if (!out.ok()) return Failed("Rollout", out.status());
   *response = engine::ToProto(*out);
   return grpc::Status::OK;
@@ -166,9 +161,9 @@ grpc::Status NavigatorService::RolloutBatch(grpc::ServerContext* context, const 
   if (absl::Status st = AuthorizeCaller(options_.callers.get(), context, "RolloutBatch"); !st.ok()) return rpc::ToGrpc(st);
   absl::StatusOr<std::string> token = CallerToken(context, "RolloutBatch");
   if (!token.ok()) return rpc::ToGrpc(token.status());
-  RolloutPorts ports = Ports(*token);
+  engine::GrpcSimulator sim(simulator_, *token, limits.sim_deadline);  // no oracle: the teacher does not batch
   absl::StatusOr<std::vector<engine::RolloutResult>> out =
-      RunRolloutBatch(*navigator_, *world_, *ports.sim, ports.oracle.get(), reqs, [context] { return context->IsCancelled(); });
+      RunRolloutBatch(*navigator_, *world_, sim, reqs, [context] { return context->IsCancelled(); });
   if (!out.ok()) return Failed("RolloutBatch", out.status());
   for (const engine::RolloutResult& r : *out) {
     v1::RolloutResponse* result = response->add_results();

@@ -52,13 +52,6 @@ class NavigatorService final : public v1::Navigator::Service {
   grpc::Status RolloutBatch(grpc::ServerContext*, const v1::RolloutBatchRequest*, v1::RolloutBatchResponse*) override;
 
  private:
-  // A rollout call's simulator ports: the caller's credential, and the oracle's (the teacher's planner
-  // view; null without --oracle-token).
-  struct RolloutPorts {
-    std::unique_ptr<engine::GrpcSimulator> sim, oracle;
-  };
-  RolloutPorts Ports(const std::string& caller_token) const;
-
   std::shared_ptr<const sim::World> world_;
   std::unique_ptr<NavigatorAgent> navigator_;  // cloned per call
   std::unique_ptr<SpeakerAgent> questioner_;
