@@ -21,7 +21,9 @@
 #include "engine/game.h"
 #include "engine/local_simulator.h"
 #include "nlohmann/json.hpp"
+#include "simulator/bleu.h"
 #include "simulator/json_util.h"
+#include "simulator/language.h"
 #include "simulator/metrics.h"
 #include "simulator/planner.h"
 
@@ -68,10 +70,11 @@ void CopyFeature(const sim::FeatureStore& features, const sim::NavState& s, floa
 
 std::string RmmLog::Json() const {
   nlohmann::json j = {{"iteration", iteration}, {"games", games}, {"loss", loss}, {"ce", ce}, {"actor", actor},
-                      {"critic", critic}, {"speaker_ce", speaker_ce}, {"speaker_pg", speaker_pg}, {"reward", reward},
+                      {"critic", critic}, {"speaker_ce", speaker_ce}, {"speaker_pg", speaker_pg}, {"speaker_kl", speaker_kl}, {"reward", reward},
                       {"advantage", advantage}, {"steps", steps}, {"play_s", play_seconds}, {"learn_s", learn_seconds},
                       {"forward_s", forward_seconds}, {"backward_s", backward_seconds}, {"games_per_s", games_per_second}};
   if (val_gp) j["val_gp"] = *val_gp;
+  for (const auto& [name, value] : val_language) j[name] = value;
   return j.dump();
 }
 
@@ -86,6 +89,8 @@ struct RmmTrainer::Impl {
   bool afresh = false;
   std::unique_ptr<torch::optim::Adam> navigator_opt;
   std::unique_ptr<torch::optim::RMSprop> speaker_opt;
+  Speaker reference{nullptr};  // the pretrained speaker, frozen: the anchor of speaker_kl
+  LanguageValidation language;
   // In-process simulators (when no remote one was given): train and validation games.
   std::unique_ptr<engine::LocalSimulator> train_local, val_local;
   RmmSimulator train_sim, val_sim;
@@ -151,6 +156,16 @@ absl::StatusOr<std::unique_ptr<RmmTrainer>> RmmTrainer::Create(
       navigator->parameters(), torch::optim::AdamOptions(o.navigator_lr).weight_decay(o.navigator_weight_decay));
   impl->speaker_opt =
       std::make_unique<torch::optim::RMSprop>(speaker->parameters(), torch::optim::RMSpropOptions(o.speaker_lr));
+  if (o.weights.speaker_kl < 0) return absl::InvalidArgumentError("speaker_kl: a weight below 0");
+  if (o.train_speaker && o.weights.speaker_kl != 0) {
+    // A copy of the speaker as it comes (pretrained; a resumed run restores the trained one afterwards).
+    impl->reference = Speaker(speaker->sizes);
+    torch::NoGradGuard no_grad;
+    const std::vector<torch::Tensor> from = speaker->parameters(), to = impl->reference->parameters();
+    for (size_t k = 0; k < from.size(); ++k) to[k].copy_(from[k]);
+    for (torch::Tensor& p : impl->reference->parameters()) p.set_requires_grad(false);
+    impl->reference->eval();
+  }
   if (sim) {
     impl->train_sim = impl->val_sim = *sim;
   } else {
@@ -535,8 +550,31 @@ absl::StatusOr<std::vector<GameLosses>> RmmTrainer::BatchLosses(const std::vecto
 absl::Status RmmTrainer::SpeakerPolicyLoss(const sim::Episode& ep, const v1::GameRecord& record, GameLosses& out) {
   const Impl& m = *impl_;
   const sim::Scene* scene = m.world->Find(ep.view.scan);
-  // The speaker: at each branched question, the chosen branch's question and answer by its advantage,
-  // each utterance's mean log-probability a word; the mean over the game's branched questions.
+  // Exchange e's question and answer as the speaker saw them: the questioner's view where it was asked,
+  // the guide's views along the planner path from there, each word scored after its prefix.
+  auto said = [&](int e, SpeakerExample& q, SpeakerExample& a) -> absl::Status {
+    const v1::Exchange& exchange = record.exchanges(e);
+    if (exchange.nav_idx() >= record.trajectory_size()) {
+      return absl::InternalError(absl::StrCat("game ", ep.view.id, ": exchange ", e, " after the trajectory's end"));
+    }
+    absl::StatusOr<sim::NavState> s = StateOf(*m.world, record.trajectory(exchange.nav_idx()));
+    if (!s.ok()) return s.status();
+    SpeakerViews(*m.features, *scene, std::vector<int>{s->viewpoint()}, s->heading(), &q.img, &q.can);
+    std::vector<int> path = sim::PlannerPath(*scene, s->viewpoint(), ep.goal.end_viewpoints);
+    if (path.empty()) path.push_back(s->viewpoint());
+    GuideViews(*m.features, *scene, path, s->heading(), m.answer_views, &a.img, &a.can);
+    auto words = [&](SpeakerExample& x, std::vector<int64_t> prefix, const std::string& text) {
+      x.words = std::move(prefix);
+      x.scored_from = static_cast<int>(x.words.size());
+      for (int w : m.vocab->Words(text)) x.words.push_back(w);
+      x.words.push_back(kEos);
+    };
+    words(q, SpeakerPrefix(*m.vocab, ep.view.target, "", false), exchange.question());
+    words(a, SpeakerPrefix(*m.vocab, ep.view.target, exchange.question(), true), exchange.answer());
+    return absl::OkStatus();
+  };
+  // The policy gradient: at each branched question, the chosen branch's question and answer by its
+  // advantage, each utterance's mean log-probability a word; the mean over the game's branched questions.
   std::vector<SpeakerExample> utterances;
   std::vector<double> weights;
   for (const v1::BranchChoice& choice : record.branch_choices()) {
@@ -550,25 +588,12 @@ absl::Status RmmTrainer::SpeakerPolicyLoss(const sim::Episode& ep, const v1::Gam
     const double advantage = choice.branches(choice.chosen()).value() - mean;
     out.advantages.push_back(advantage);
     if (advantage <= 0) continue;
-    const v1::Exchange& exchange = record.exchanges(choice.exchange());
-    absl::StatusOr<sim::NavState> s = StateOf(*m.world, record.trajectory(exchange.nav_idx()));
-    if (!s.ok()) return s.status();
     SpeakerExample q, a;
-    SpeakerViews(*m.features, *scene, std::vector<int>{s->viewpoint()}, s->heading(), &q.img, &q.can);
-    std::vector<int> path = sim::PlannerPath(*scene, s->viewpoint(), ep.goal.end_viewpoints);
-    if (path.empty()) path.push_back(s->viewpoint());
-    GuideViews(*m.features, *scene, path, s->heading(), m.answer_views, &a.img, &a.can);
-    auto words = [&](SpeakerExample& e, std::vector<int64_t> prefix, const std::string& text) {
-      e.words = std::move(prefix);
-      e.scored_from = static_cast<int>(e.words.size());
-      for (int w : m.vocab->Words(text)) e.words.push_back(w);
-      e.words.push_back(kEos);
-      weights.push_back(advantage / static_cast<double>(e.words.size() - e.scored_from));
-    };
-    words(q, SpeakerPrefix(*m.vocab, ep.view.target, "", false), exchange.question());
-    words(a, SpeakerPrefix(*m.vocab, ep.view.target, exchange.question(), true), exchange.answer());
-    utterances.push_back(std::move(q));
-    utterances.push_back(std::move(a));
+    if (absl::Status st = said(choice.exchange(), q, a); !st.ok()) return st;
+    for (SpeakerExample* x : {&q, &a}) {
+      weights.push_back(advantage / static_cast<double>(x->words.size() - x->scored_from));
+      utterances.push_back(std::move(*x));
+    }
   }
   if (!utterances.empty()) {
     std::vector<const SpeakerExample*> batch;
@@ -576,6 +601,18 @@ absl::Status RmmTrainer::SpeakerPolicyLoss(const sim::Episode& ep, const v1::Gam
     const torch::Tensor lp = SpeakerLogProbs(speaker_, batch);
     out.speaker_pg = -(lp * torch::tensor(weights, torch::kDouble).to(torch::kFloat)).sum() /
                      static_cast<double>(out.advantages.size());
+  }
+  // The anchor: every word the speaker said in the game (the followed branch's questions and answers).
+  if (m.reference && record.exchanges_size() > 0) {
+    std::vector<SpeakerExample> dialogue(2 * static_cast<size_t>(record.exchanges_size()));
+    std::vector<const SpeakerExample*> batch;
+    for (int e = 0; e < record.exchanges_size(); ++e) {
+      if (absl::Status st = said(e, dialogue[2 * e], dialogue[2 * e + 1]); !st.ok()) return st;
+      batch.push_back(&dialogue[2 * e]);
+      batch.push_back(&dialogue[2 * e + 1]);
+    }
+    Speaker reference = m.reference;
+    out.speaker_kl = SpeakerKl(speaker_, reference, batch);
   }
   return absl::OkStatus();
 }
@@ -668,6 +705,10 @@ absl::StatusOr<RmmLog> RmmTrainer::Iterate(int iteration, int rank, int world_si
         game = game + o_.weights.speaker_pg * l.speaker_pg;
         log.speaker_pg += l.speaker_pg.item<double>() / share;
       }
+      if (l.speaker_kl.defined()) {
+        game = game + o_.weights.speaker_kl * l.speaker_kl;
+        log.speaker_kl += l.speaker_kl.item<double>() / share;
+      }
     }
     log.loss += game.item<double>() / share;
     total = total + game;
@@ -696,6 +737,14 @@ absl::StatusOr<RmmLog> RmmTrainer::Iterate(int iteration, int rank, int world_si
 }
 
 absl::StatusOr<double> RmmTrainer::Validate() {
+  absl::StatusOr<Validation> v = ValidateAll();
+  if (!v.ok()) return v.status();
+  return v->gp;
+}
+
+void RmmTrainer::SetLanguageValidation(LanguageValidation language) { impl_->language = std::move(language); }
+
+absl::StatusOr<RmmTrainer::Validation> RmmTrainer::ValidateAll() {
   std::vector<const sim::Episode*> games;
   for (const sim::Episode& ep : impl_->val) {
     if (o_.val_games > 0 && static_cast<int>(games.size()) >= o_.val_games) break;
@@ -709,9 +758,50 @@ absl::StatusOr<double> RmmTrainer::Validate() {
   for (size_t k = 0; k < games.size(); ++k) seeds.push_back(MixSeed(o_.seed, {31, k}));
   absl::StatusOr<std::vector<v1::GameRecord>> records = Play(games, options, seeds, true);
   if (!records.ok()) return records.status();
-  double gp = 0;
-  for (const v1::GameRecord& r : *records) gp += r.score().goal_progress();
-  return gp / static_cast<double>(records->size());
+  Validation v;
+  const LanguageValidation& lv = impl_->language;
+  // The games' own dialogue: every question and answer the pair said, and how many differ within a game.
+  std::vector<std::vector<std::string>> said;
+  double distinct_answers = 0, distinct_questions = 0;
+  int talked = 0;
+  for (const v1::GameRecord& r : *records) {
+    v.gp += r.score().goal_progress();
+    absl::flat_hash_set<std::string> answers, questions;
+    for (const v1::Exchange& x : r.exchanges()) {
+      said.push_back(sim::SplitSentence(x.question()));
+      said.push_back(sim::SplitSentence(x.answer()));
+      questions.insert(x.question());
+      answers.insert(x.answer());
+    }
+    if (r.exchanges_size() > 0) {
+      distinct_answers += static_cast<double>(answers.size()) / r.exchanges_size();
+      distinct_questions += static_cast<double>(questions.size()) / r.exchanges_size();
+      ++talked;
+    }
+  }
+  v.gp /= static_cast<double>(records->size());
+  const sim::LanguageScores games_said = sim::ScoreLanguage(said, said, lv.rooms);  // variety only
+  v.language = {{"val_vocabulary", games_said.vocabulary},
+                {"val_distinct_1", games_said.distinct_1},
+                {"val_distinct_2", games_said.distinct_2},
+                {"val_distinct_answers_a_game", talked ? distinct_answers / talked : 0},
+                {"val_distinct_questions_a_game", talked ? distinct_questions / talked : 0}};
+  if (!lv.identical.empty()) {
+    const SpeakerBleuResult b = SpeakerBleu(speaker_, *impl_->vocab, lv.identical, 40, lv.rooms);
+    v.language.insert(v.language.end(),
+                      {{"val_bleu_answers", 100 * b.answers},
+                       {"val_bleu_questions", 100 * b.questions},
+                       {"val_direction_accuracy", b.answer_scores.direction_accuracy},
+                       {"val_room_accuracy", b.answer_scores.room_accuracy},
+                       {"val_exact_answers", b.answer_scores.exact_match},
+                       {"val_identical_vocabulary", b.answer_scores.vocabulary + b.question_scores.vocabulary}});
+  }
+  if (!lv.human.empty()) {
+    const SpeakerBleuResult b = SpeakerBleu(speaker_, *impl_->vocab, lv.human, 40, lv.rooms);
+    v.language.insert(v.language.end(),
+                      {{"val_human_bleu_answers", 100 * b.answers}, {"val_human_bleu_questions", 100 * b.questions}});
+  }
+  return v;
 }
 
 namespace {
@@ -749,7 +839,8 @@ absl::Status RmmTrainer::Save(int iteration) {
                                 {"branches", o_.game.branches()},
                                 {"history", std::string(HistoryName(o_.history))},
                                 {"weights", {{"ce", o_.weights.ce}, {"actor", o_.weights.actor}, {"critic", o_.weights.critic},
-                                             {"speaker_ce", o_.weights.speaker_ce}, {"speaker_pg", o_.weights.speaker_pg}}},
+                                             {"speaker_ce", o_.weights.speaker_ce}, {"speaker_pg", o_.weights.speaker_pg},
+                                             {"speaker_kl", o_.weights.speaker_kl}}},
                                 {"train_speaker", o_.train_speaker},
                                 {"navigator_init", impl_->navigator_manifest.init},
                                 {"speaker_init", impl_->speaker_manifest.init}};
@@ -821,9 +912,11 @@ absl::Status RmmTrainer::Run(const std::function<void(const RmmLog&)>& log, Data
   }
   if (start == 0 && rank == 0 && o_.val_every > 0 && !impl_->val.empty() && !progress.empty()) {
     // Where the run starts from: the pretrained pair's validation GP, as iteration 0.
-    absl::StatusOr<double> gp = Validate();
-    if (!gp.ok()) return gp.status();
-    std::ofstream(progress, std::ios::app) << nlohmann::json{{"iteration", 0}, {"val_gp", *gp}}.dump() << "\n";
+    absl::StatusOr<Validation> v = ValidateAll();
+    if (!v.ok()) return v.status();
+    nlohmann::json line = {{"iteration", 0}, {"val_gp", v->gp}};
+    for (const auto& [name, value] : v->language) line[name] = value;
+    std::ofstream(progress, std::ios::app) << line.dump() << "\n";
   }
   for (int it = start + 1; it <= o_.iterations; ++it) {
     std::function<absl::Status(std::vector<torch::Tensor>&)> reduce;
@@ -831,9 +924,10 @@ absl::Status RmmTrainer::Run(const std::function<void(const RmmLog&)>& log, Data
     absl::StatusOr<RmmLog> l = Iterate(it, rank, world_size, reduce);
     if (!l.ok()) return absl::Status(l.status().code(), absl::StrCat("iteration ", it, ": ", l.status().message()));
     if (rank == 0 && o_.val_every > 0 && !impl_->val.empty() && (it % o_.val_every == 0 || it == o_.iterations)) {
-      absl::StatusOr<double> gp = Validate();
-      if (!gp.ok()) return gp.status();
-      l->val_gp = *gp;
+      absl::StatusOr<Validation> v = ValidateAll();
+      if (!v.ok()) return v.status();
+      l->val_gp = v->gp;
+      l->val_language = v->language;
     }
     if (!progress.empty()) {
       std::ofstream(progress, std::ios::app) << l->Json() << "\n";

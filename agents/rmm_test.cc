@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <map>
 
 #include <arpa/inet.h>
 #include <netinet/in.h>
@@ -15,6 +16,7 @@
 #include "absl/strings/str_cat.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "nlohmann/json.hpp"
 #include "simulator/house_gen.h"
 
 namespace navchat::agents {
@@ -316,6 +318,111 @@ TEST(RmmTest, AResumedRunEndsWithTheParametersOfAnUninterruptedOne) {
   EXPECT_THAT(std::string(st.message()), HasSubstr("rmm.json"));
   std::filesystem::remove_all(o.out);
   std::filesystem::remove_all(first.out);
+}
+
+// The speaker's anchor (speaker_kl): zero where the speaker is still its pretrained self, and it holds
+// a speaker whose policy gradient pushes it away near that self, where the same run unanchored drifts.
+TEST(RmmTest, TheKlAnchorKeepsTheSpeakerNearItsPretrainedSelf) {
+  RmmOptions o = SmallOptions();
+  o.iterations = 4;
+  o.game.set_rollouts(2);           // branches that differ in progress: advantages for the speaker
+  o.speaker_lr = 1e-3;
+  o.weights.speaker_ce = 0;         // nothing but the reward and the anchor moves the speaker
+  o.weights.speaker_pg = 1;
+  o.weights.speaker_kl = 10;
+  torch::manual_seed(5);
+  Navigator unused(W().sizes);
+  Speaker pretrained(W().sizes);    // MakeTrainer's speaker, drawn from the same seed after its navigator
+  std::vector<const SpeakerExample*> text;
+  for (const SpeakerExample& e : W().speaker_examples) text.push_back(&e);
+  auto drift = [&](RmmTrainer& t) {
+    t.speaker()->eval();
+    return SpeakerKl(t.speaker(), pretrained, text).item<double>();
+  };
+  auto anchored = MakeTrainer(o);
+  ASSERT_TRUE(anchored.ok()) << anchored.status();
+  RmmTrainer& t = **anchored;
+  EXPECT_LT(drift(t), 1e-6) << "the trainer's speaker is the pretrained one";
+  // A played game's anchor: zero while the weights are the pretrained ones, in training mode too (it
+  // compares the speaker as it speaks, without dropout), and the speaker is left in the mode it was in.
+  const sim::Episode* game = t.Games(1)[0];
+  auto r = t.Play({game}, o.game, {t.GameSeed(1, 0)}, false);
+  ASSERT_TRUE(r.ok()) << r.status();
+  ASSERT_GT((*r)[0].exchanges_size(), 0);
+  t.speaker()->train();
+  auto l = t.Losses(*game, (*r)[0]);
+  EXPECT_TRUE(t.speaker()->is_training());
+  ASSERT_TRUE(l.ok()) << l.status();
+  ASSERT_TRUE(l->speaker_kl.defined());
+  EXPECT_NEAR(l->speaker_kl.item<double>(), 0, 1e-6);
+  double kl_total = 0;
+  int logged = 0;
+  ASSERT_TRUE(t.Run([&](const RmmLog& log) {
+                 kl_total += log.speaker_kl;
+                 ++logged;
+               }).ok());
+  EXPECT_EQ(logged, o.iterations);
+  EXPECT_GT(kl_total, 0) << "the log carries the anchor's term";
+  RmmOptions loose = o;
+  loose.weights.speaker_kl = 0;
+  auto unanchored = MakeTrainer(loose);
+  ASSERT_TRUE(unanchored.ok()) << unanchored.status();
+  ASSERT_TRUE((*unanchored)->Run(nullptr).ok());
+  const double held = drift(t), drifted = drift(**unanchored);
+  std::cerr << "KL from the pretrained speaker a word: anchored " << held << ", unanchored " << drifted << "\n";
+  EXPECT_GT(drifted, 0.01) << "the policy gradient alone moves the speaker";
+  EXPECT_LT(held, 0.5 * drifted) << "anchored " << held << ", unanchored " << drifted;
+  // A negative weight is refused.
+  o.weights.speaker_kl = -1;
+  EXPECT_FALSE(MakeTrainer(o).ok());
+}
+
+// Every validation logs the speaker's language beside the GP: the games' own words, the speaker at the
+// identical states of the validation games' exchanges, and against held-out dialogues — each figure
+// what the speaker says there at that moment's weights.
+TEST(RmmTest, ValidationsLogTheSpeakersLanguage) {
+  RmmOptions o = SmallOptions();
+  o.iterations = 2;
+  o.val_every = 2;
+  o.val_games = 0;
+  o.weights.speaker_kl = 0.5;
+  o.out = TempDir("language");
+  auto trainer = MakeTrainer(o);
+  ASSERT_TRUE(trainer.ok()) << trainer.status();
+  RmmTrainer& t = **trainer;
+  LanguageValidation language;
+  language.identical = W().speaker_examples;
+  language.human.assign(W().speaker_examples.begin(), W().speaker_examples.begin() + 4);
+  t.SetLanguageValidation(language);
+  auto v = t.ValidateAll();
+  ASSERT_TRUE(v.ok()) << v.status();
+  std::map<std::string, double> at;
+  for (const auto& [name, value] : v->language) at[name] = value;
+  for (const char* name : {"val_vocabulary", "val_distinct_1", "val_distinct_2", "val_distinct_answers_a_game",
+                           "val_distinct_questions_a_game", "val_bleu_answers", "val_bleu_questions",
+                           "val_direction_accuracy", "val_identical_vocabulary", "val_human_bleu_answers",
+                           "val_human_bleu_questions"}) {
+    EXPECT_TRUE(at.count(name)) << name;
+  }
+  EXPECT_GT(at["val_vocabulary"], 0);
+  EXPECT_GT(at["val_distinct_answers_a_game"], 0);
+  EXPECT_LE(at["val_distinct_answers_a_game"], 1);
+  const SpeakerBleuResult same = SpeakerBleu(t.speaker(), W().vocab, W().speaker_examples);
+  EXPECT_DOUBLE_EQ(at["val_bleu_answers"], 100 * same.answers);
+  EXPECT_DOUBLE_EQ(at["val_identical_vocabulary"], same.answer_scores.vocabulary + same.question_scores.vocabulary);
+  ASSERT_TRUE(t.Run(nullptr).ok());
+  std::ifstream in(o.out + "/progress.jsonl");
+  std::vector<nlohmann::json> lines;
+  for (std::string line; std::getline(in, line);) lines.push_back(nlohmann::json::parse(line));
+  ASSERT_EQ(lines.size(), 3u);  // iteration 0 (the pretrained pair), 1, 2
+  EXPECT_EQ(lines[0]["iteration"], 0);
+  EXPECT_DOUBLE_EQ(lines[0]["val_bleu_answers"].get<double>(), 100 * same.answers);
+  EXPECT_FALSE(lines[1].contains("val_vocabulary")) << "iteration 1 is not a validation";
+  EXPECT_TRUE(lines[2].contains("val_human_bleu_answers"));
+  EXPECT_TRUE(lines[2].contains("speaker_kl"));
+  const SpeakerBleuResult after = SpeakerBleu(t.speaker(), W().vocab, W().speaker_examples);
+  EXPECT_DOUBLE_EQ(lines[2]["val_bleu_answers"].get<double>(), 100 * after.answers);
+  std::filesystem::remove_all(o.out);
 }
 
 TEST(RmmTest, DataAugmentationTurnsAPlayedGameIntoExamplesAndMixesTheLosses) {

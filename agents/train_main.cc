@@ -119,13 +119,14 @@ absl::StatusOr<absl::flat_hash_map<std::string, std::string>> HeldOutHouses(cons
 
 // InvalidArgument naming the file and episode of the first training episode in a held-out house.
 absl::Status CheckTrainingHouses(const std::string& file, const std::vector<sim::Episode>& episodes,
-                                 const absl::flat_hash_map<std::string, std::string>& held_out, const std::string& data) {
+                                 const absl::flat_hash_map<std::string, std::string>& held_out, const std::string& data,
+                                 const char* never = "never trained on") {
   for (size_t i = 0; i < episodes.size(); ++i) {
     auto it = held_out.find(episodes[i].view.scan);
     if (it != held_out.end()) {
       return absl::InvalidArgumentError(absl::StrCat(file, ": [", i, "] (", episodes[i].view.id, "): scan ", it->first,
                                                      " is a ", it->second, " house (", data,
-                                                     "/matterport/splits.json): never trained on"));
+                                                     "/matterport/splits.json): ", never));
     }
   }
   return absl::OkStatus();
@@ -186,7 +187,7 @@ int RunBleu(const std::string& data, const std::string& speaker, const std::vect
 
 
 struct RmmFlags {
-  std::string data, navigator, speaker, out, features_tsv, val_file, history_name;
+  std::string data, navigator, speaker, out, features_tsv, val_file, history_name, human_val_file;
   std::string master_addr;
   int master_port = -1, rank = -1, world_size = -1;
   std::string sim, sim_tokens, guide_name = "guide";
@@ -347,6 +348,41 @@ absl::StatusOr<std::unique_ptr<agents::RmmTrainer>> MakeTrainer(RmmFlags& f, Sel
                                     remote);
 }
 
+// What RMM's validations score of the speaker's language: the validation games' exchanges (their states
+// and words; scripted games: the template's) and --human-val's held-out human dialogues, neither in a
+// val_unseen or test house (validation steers the run).
+absl::StatusOr<agents::LanguageValidation> RmmLanguage(const RmmFlags& f, const SelfPlay& p) {
+  agents::LanguageValidation out;
+  out.rooms = RoomWords(*p.world);
+  absl::StatusOr<absl::flat_hash_map<std::string, std::string>> held_out = HeldOutHouses(f.data);
+  if (!held_out.ok()) return held_out.status();
+  absl::StatusOr<agents::AnswerViews> views = agents::CheckpointAnswerViews(f.speaker, p.speaker_manifest, p.features.get());
+  if (!views.ok()) return views.status();
+  auto examples = [&](const std::string& file, const std::vector<sim::Episode>& eps,
+                      std::vector<agents::SpeakerExample>& into) -> absl::Status {
+    if (absl::Status st = CheckTrainingHouses(file, eps, *held_out, f.data, "never validated on"); !st.ok()) return st;
+    absl::StatusOr<std::vector<agents::SpeakerExample>> made =
+        agents::SpeakerExamples(eps, *p.world, *p.features, *p.vocab, *views);
+    if (!made.ok()) return absl::InvalidArgumentError(absl::StrCat(file, ": ", made.status().message()));
+    into = *std::move(made);
+    return absl::OkStatus();
+  };
+  if (!p.val.empty()) {
+    const size_t n = f.options.val_games > 0 ? std::min<size_t>(p.val.size(), f.options.val_games) : p.val.size();
+    const std::vector<sim::Episode> played(p.val.begin(), p.val.begin() + static_cast<std::ptrdiff_t>(n));
+    if (absl::Status st = examples(absl::StrCat("--val ", f.val_file), played, out.identical); !st.ok()) return st;
+  }
+  if (!f.human_val_file.empty()) {
+    absl::StatusOr<std::vector<sim::Episode>> eps = sim::LoadEpisodes(f.human_val_file, *p.world);
+    if (!eps.ok()) return absl::InvalidArgumentError(absl::StrCat("--human-val: ", eps.status().message()));
+    if (absl::Status st = examples(absl::StrCat("--human-val ", f.human_val_file), *eps, out.human); !st.ok()) return st;
+    if (out.human.empty()) {
+      return absl::InvalidArgumentError(absl::StrCat("--human-val ", f.human_val_file, ": no question-answer pairs"));
+    }
+  }
+  return out;
+}
+
 // `rmm`: self-play fine-tuning of a pretrained navigator and speaker (agents/rmm.h).
 int RunRmm(RmmFlags& f) {
   // Data-parallel when a world of more than one is asked for (torchrun's variables or the flags);
@@ -373,6 +409,9 @@ int RunRmm(RmmFlags& f) {
             << p->speaker_examples.size() << " speaker examples\n";
   absl::StatusOr<std::unique_ptr<agents::RmmTrainer>> trainer = MakeTrainer(f, *p);
   if (!trainer.ok()) return Fail(trainer.status());
+  absl::StatusOr<agents::LanguageValidation> language = RmmLanguage(f, *p);
+  if (!language.ok()) return Fail(language.status());
+  (*trainer)->SetLanguageValidation(*std::move(language));
   absl::Status st = (*trainer)->Run([](const agents::RmmLog& l) {
     std::cout << l.Json() << std::endl;
     std::cerr << "navchat-train: iteration " << l.iteration << " play: " << l.play_usage << '\n';
@@ -593,7 +632,7 @@ int main(int argc, char** argv) {
   rmm->add_option("--val", rf.val_file, "validation games (default DATA/cvdn/val_seen.json; never val_unseen or test)");
   rmm->add_option("--iterations", rf.options.iterations)->capture_default_str();
   rmm->add_option("--checkpoint-every", rf.options.checkpoint_every)->capture_default_str();
-  rmm->add_option("--val-every", rf.options.val_every, "validation GP every K iterations (0: never)")->capture_default_str();
+  rmm->add_option("--val-every", rf.options.val_every, "validation (GP and the speaker's language) every K iterations (0: never)")->capture_default_str();
   rmm->add_option("--val-games", rf.options.val_games, "validation games played (0: all)")->capture_default_str();
   rmm->add_option("--speaker-lr", rf.options.speaker_lr, "speaker learning rate (RMSprop)")->capture_default_str();
   rmm->add_option("--ce-weight", rf.options.weights.ce)->capture_default_str();
@@ -605,6 +644,12 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   rmm->add_option("--speaker-ce-weight", rf.options.weights.speaker_ce)->capture_default_str();
   rmm->add_option("--speaker-pg-weight", rf.options.weights.speaker_pg)->capture_default_str();
+  rmm->add_option("--speaker-kl-weight", rf.options.weights.speaker_kl,
+                  "KL(speaker || pretrained speaker) a word of the games' generated dialogue (0: none)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  rmm->add_option("--human-val", rf.human_val_file, "held-out human dialogues whose BLEU every validation logs "
+                  "(e.g. ndh/val_seen_heldout.json of navchat world script)");
   rmm->add_flag("--no-speaker", rf.no_speaker, "keep the speaker fixed (navigator only)");
   rmm->add_option("--max-actions", max_actions, "actions a game (0: the engine's 80)");
   rmm->add_option("--ask-every", ask_every, "actions between questions (0: the engine's 4)");

@@ -383,6 +383,32 @@ torch::Tensor SpeakerLogProbs(Speaker& model, const std::vector<const SpeakerExa
   return -(ce * m).sum(1);
 }
 
+torch::Tensor SpeakerKl(Speaker& model, Speaker& reference, const std::vector<const SpeakerExample*>& batch) {
+  SpeakerBatch p = Pack(batch, model->sizes.feature);
+  const int64_t W = p.words.size(1);
+  auto next_word = [&](Speaker& m) {  // log p(next word) at every position [B, W-1, V]
+    auto [ctx, mask] = m->Encode(p.img, p.can, p.lengths);
+    return F::log_softmax(m->Decode(p.words, ctx, mask).slice(1, 0, W - 1), -1);
+  };
+  torch::Tensor ref;
+  {
+    torch::NoGradGuard no_grad;
+    const bool was_training = reference->is_training();
+    reference->eval();  // the anchor is the pretrained distribution itself, not a dropout sample of it
+    ref = next_word(reference);
+    reference->train(was_training);
+  }
+  // The speaker as it speaks (eval mode: games are played without dropout), so that the figure is its
+  // drift alone — 0 at the start — and not the noise of a dropout mask.
+  const bool was_training = model->is_training();
+  model->eval();
+  const torch::Tensor lp = next_word(model);
+  model->train(was_training);
+  const torch::Tensor kl = (lp.exp() * (lp - ref)).sum(-1);  // [B, W-1]
+  const torch::Tensor m = p.scored.to(torch::kFloat);
+  return (kl * m).sum() / m.sum().clamp_min(1);
+}
+
 std::vector<Decoded> SpeakerGenerate(Speaker& model, const std::vector<std::vector<float>>& img,
                                      const std::vector<std::vector<float>>& can, const std::vector<int64_t>& prefix,
                                      int n, double temperature, int max_words, torch::Generator* rng,

@@ -105,6 +105,10 @@ void GuideViews(const sim::FeatureStore& features, const sim::Scene& scene, std:
 torch::Tensor SpeakerLoss(Speaker& model, const std::vector<const SpeakerExample*>& batch);
 // Each example's summed log-probability of its scored words, [B] (the RMM speaker's policy gradient).
 torch::Tensor SpeakerLogProbs(Speaker& model, const std::vector<const SpeakerExample*>& batch);
+// The mean over the batch's scored words of KL(model ‖ reference) between the two speakers' next-word
+// distributions, each word predicted from the example's own words before it (the RMM speaker's anchor to
+// its pretrained self); both in eval mode (as the speaker speaks: no dropout), gradients to `model` only.
+torch::Tensor SpeakerKl(Speaker& model, Speaker& reference, const std::vector<const SpeakerExample*>& batch);
 
 struct Decoded {
   std::vector<int64_t> words;  // without the prefix, up to and without <EOS>

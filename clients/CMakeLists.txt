@@ -35,3 +35,7 @@ target_link_libraries(navchat PRIVATE navchat::simulator navchat::clients CLI11:
 add_executable(clients_human_test human_test.cc)
 target_link_libraries(clients_human_test PRIVATE navchat::clients navchat::simulator GTest::gtest_main GTest::gmock)
 gtest_discover_tests(clients_human_test DISCOVERY_TIMEOUT 60)
+add_executable(clients_plot_test plot_test.cc)
+target_link_libraries(clients_plot_test PRIVATE navchat::clients ${OpenCV_LIBS} GTest::gtest_main GTest::gmock)
+target_include_directories(clients_plot_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+gtest_discover_tests(clients_plot_test DISCOVERY_TIMEOUT 60)

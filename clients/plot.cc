@@ -86,7 +86,12 @@ absl::Status WriteLinePlot(const std::string& path, absl::string_view title, abs
 absl::Status WriteTrainingCurve(const std::string& progress, const std::string& png) {
   std::ifstream in(progress);
   if (!in) return absl::NotFoundError(absl::StrCat(progress, ": cannot open"));
-  PlotSeries reward{"games' GP"}, val{"val GP"}, ce{"CE"}, actor{"actor"}, critic{"critic"}, speaker{"speaker CE"};
+  PlotSeries reward{"games' GP"}, val{"val GP"}, ce{"CE"}, actor{"actor"}, critic{"critic"}, speaker{"speaker CE"},
+      kl{"speaker KL"};
+  // The speaker's language at each validation (agents/rmm.h LanguageValidation).
+  PlotSeries words{"games' words"}, identical_words{"words, same states"}, distinct{"answers differ (%)"};
+  PlotSeries bleu_a{"answers, same states"}, bleu_q{"questions, same st."}, human_a{"answers vs human"},
+      human_q{"questions vs human"};
   int line_no = 0;
   for (std::string line; std::getline(in, line);) {
     ++line_no;
@@ -95,10 +100,10 @@ absl::Status WriteTrainingCurve(const std::string& progress, const std::string& 
       return absl::InvalidArgumentError(absl::StrCat(progress, ":", line_no, ": not a progress line"));
     }
     const double it = j["iteration"].get<double>();
-    auto add = [&](PlotSeries& s, const char* field) {
+    auto add = [&](PlotSeries& s, const char* field, double scale = 1) {
       if (j.contains(field) && j[field].is_number()) {
         s.x.push_back(it);
-        s.y.push_back(j[field].get<double>());
+        s.y.push_back(scale * j[field].get<double>());
       }
     };
     add(reward, "reward");
@@ -107,10 +112,30 @@ absl::Status WriteTrainingCurve(const std::string& progress, const std::string& 
     add(actor, "actor");
     add(critic, "critic");
     add(speaker, "speaker_ce");
+    if (j.value("speaker_kl", 0.0) != 0) add(kl, "speaker_kl");
+    add(words, "val_vocabulary");
+    add(identical_words, "val_identical_vocabulary");
+    add(distinct, "val_distinct_answers_a_game", 100);
+    add(bleu_a, "val_bleu_answers");
+    add(bleu_q, "val_bleu_questions");
+    add(human_a, "val_human_bleu_answers");
+    add(human_q, "val_human_bleu_questions");
   }
-  cv::Mat img(440, 1400, CV_8UC3, cv::Scalar(255, 255, 255));
+  std::vector<PlotSeries> losses = {ce, actor, critic, speaker};
+  if (!kl.y.empty()) losses.push_back(kl);
+  const bool language = !words.y.empty();
+  cv::Mat img(language ? 880 : 440, 1400, CV_8UC3, cv::Scalar(255, 255, 255));
   Draw(img, 0, 700, 440, "goal progress (m)", "iteration", {reward, val});
-  Draw(img, 700, 700, 440, "loss terms (a game)", "iteration", {ce, actor, critic, speaker});
+  Draw(img, 700, 700, 440, "loss terms (a game)", "iteration", losses);
+  if (language) {
+    cv::Mat below = img(cv::Rect(0, 440, 1400, 440));
+    Draw(below, 0, 700, 440, "the speaker's words at validation", "iteration", {words, identical_words, distinct});
+    std::vector<PlotSeries> bleu;
+    for (const PlotSeries* s : {&bleu_a, &bleu_q, &human_a, &human_q}) {
+      if (!s->y.empty()) bleu.push_back(*s);
+    }
+    Draw(below, 700, 700, 440, "BLEU at validation", "iteration", bleu);
+  }
   return Write(png, img);
 }
 

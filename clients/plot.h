@@ -21,7 +21,8 @@ absl::Status WriteLinePlot(const std::string& path, absl::string_view title, abs
                            const std::vector<PlotSeries>& series);
 
 // An RMM run's progress.jsonl (agents/rmm.h) as its training curve: the games' reward and the
-// validation GP against the iteration (left), the loss terms (right).
+// validation GP against the iteration (left), the loss terms (right); below them, when the run logged
+// its speaker's language, the words said at validation and their BLEU (identical states, people).
 absl::Status WriteTrainingCurve(const std::string& progress_jsonl, const std::string& png);
 
 }  // namespace navchat::clients
