@@ -833,6 +833,15 @@ absl::Status RmmTrainer::Save(int iteration) {
       !st.ok()) {
     return st;
   }
+  if (impl_->reference) {  // the anchor, so that a resumed run is anchored where this one was
+    Manifest anchor = impl_->speaker_manifest;
+    anchor.iterations = 0;
+    anchor.commit.clear();
+    if (absl::Status st = SaveCheckpoint((tmp / "anchor").string(), *impl_->reference, nullptr, *impl_->vocab, anchor);
+        !st.ok()) {
+      return st;
+    }
+  }
   const nlohmann::json state = {{"iteration", iteration},
                                 {"seed", o_.seed},
                                 {"batch", o_.batch},
@@ -875,6 +884,11 @@ absl::StatusOr<int> RmmTrainer::Restore() {
   }
   if (absl::Status st = LoadWeights(o_.out, *navigator_, impl_->navigator_opt.get()); !st.ok()) return st;
   if (absl::Status st = LoadWeights(o_.out + "/speaker", *speaker_, impl_->speaker_opt.get()); !st.ok()) return st;
+  // The anchor the run started with (a run started without one anchors to the speaker it was given now).
+  if (impl_->reference && fs::exists(o_.out + "/anchor/model.pt")) {
+    if (absl::Status st = LoadWeights(o_.out + "/anchor", *impl_->reference); !st.ok()) return st;
+    impl_->reference->eval();
+  }
   return j["iteration"].get<int>();
 }
 

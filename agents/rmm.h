@@ -49,7 +49,9 @@ struct RmmWeights {
   double critic = 1.0;      // ½ Σ A²
   double speaker_ce = 1.0;  // the speaker's CE on training dialogues
   double speaker_pg = 0.1;  // the chosen branch's question and answer, by advantage
-  double speaker_kl = 0.0;  // KL(speaker ‖ pretrained speaker) a word of the generated dialogue (0: none)
+  // KL(speaker ‖ pretrained speaker) a word of the generated dialogue (0: none, the paper's form). 10 kept
+  // the language of a run that 1 let narrow and 0 collapsed (docs/evaluation.md#the-speakers-language-under-rmm).
+  double speaker_kl = 10.0;
 };
 
 // What a validation says of the speaker's language beside the games' GP (each part skipped when empty):

@@ -308,6 +308,7 @@ TEST(RmmTest, AResumedRunEndsWithTheParametersOfAnUninterruptedOne) {
   ASSERT_EQ(a.size(), b.size());
   for (size_t k = 0; k < a.size(); ++k) EXPECT_TRUE(torch::equal(a[k], b[k])) << "parameter " << k;
   EXPECT_TRUE(std::filesystem::exists(second.out + "/speaker/model.pt"));
+  EXPECT_TRUE(std::filesystem::exists(second.out + "/anchor/model.pt")) << "the anchor the run started from";
   EXPECT_TRUE(std::filesystem::exists(second.out + "/progress.jsonl"));
   // A resume with other settings is refused, naming the file.
   RmmOptions other = second;

@@ -9,13 +9,16 @@
 # human NDH games). Seeds other than 1 name their runs <run>-s<seed>. SPEAKER_KL sets RMM's
 # --speaker-kl-weight (the anchor to the pretrained speaker; empty: the trainer's default); SUFFIX is added
 # to every RMM run's name, to keep runs of other settings apart (DA does not train the speaker: its runs
-# are shared; RUNS="rmm" leaves them out). Resumable: finished runs are skipped, an interrupted RMM run goes on from its last
+# are shared; RUNS="rmm" leaves them out). SPEAKER_EPISODES: the dialogues of RMM's speaker cross-entropy
+# (default the human NDH training games; "$T/real3/cvdn/train.json $T/real3/ndh/val_seen_train.json" adds
+# the scripted games it was pretrained on). Resumable: finished runs are skipped, an interrupted RMM run goes on from its last
 # checkpoint. Each run's wall time in OUT/<run>.wall.json, its log in OUT/<run>.log, its curves in
 # OUT/<run>/progress.jsonl (`navchat plot --progress`).
 set -euo pipefail
 T=$1 OUT=$2
 CONDITIONS=${CONDITIONS:-all last-qa target} DA_GAMES=${DA_GAMES:-100} RMM_ITERS=${RMM_ITERS:-15}
 SEEDS=${SEEDS:-1} SPEAKER_KL=${SPEAKER_KL:-} SUFFIX=${SUFFIX:-} RUNS=${RUNS:-da rmm}
+SPEAKER_EPISODES=${SPEAKER_EPISODES:-$T/real3/ndh/val_seen_train.json}
 NAVCHAT=${NAVCHAT:-build/clients/navchat}
 export OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 mkdir -p "$OUT"
@@ -38,7 +41,7 @@ for seed in $SEEDS; do
   for cond in $CONDITIONS; do
     common=(--data "$T/real3" --navigator "$T/ckpt/nav-$cond" --speaker "$T/ckpt/speaker" --seed "$seed")
     [[ " $RUNS " != *" da "* ]] || run "da-$cond$s" da "${common[@]}" --games "$DA_GAMES"
-    [[ " $RUNS " != *" rmm "* ]] || run "rmm-$cond$s$SUFFIX" rmm "${common[@]}" --speaker-episodes "$T/real3/ndh/val_seen_train.json" \
+    [[ " $RUNS " != *" rmm "* ]] || run "rmm-$cond$s$SUFFIX" rmm "${common[@]}" --speaker-episodes $SPEAKER_EPISODES \
       --iterations "$RMM_ITERS" --val-every 5 --val-games 40 --human-val "$T/real3/ndh/val_seen_heldout.json" \
       "${kl[@]}"
   done
