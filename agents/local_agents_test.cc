@@ -6,6 +6,7 @@
 #include <cmath>
 #include <filesystem>
 #include <iostream>
+#include <set>
 #include <thread>
 
 #include <unistd.h>
@@ -96,6 +97,27 @@ TEST(LocalAgentsTest, TheTeacherWinsWholeGamesInProcess) {
     EXPECT_EQ(r->agents().navigator().policy(), "teacher");
   }
   EXPECT_EQ(p.core->num_sessions(), 0);
+}
+
+// The random baseline walks each game its own way (it once replayed one walk in every game: every game
+// stopped after the same number of actions), and the same way whatever order the games come in.
+TEST(LocalAgentsTest, TheRandomNavigatorWalksEachGameItsOwnWayAndTheSameWayInAnyOrder) {
+  InProcess forward("random"), backward("random");
+  const int n = static_cast<int>(W().episodes.size());
+  std::vector<std::vector<int>> walks(n), again(n);
+  auto play = [](InProcess& p, const v1::Episode& episode, std::vector<int>& walk) {
+    auto r = p.engine.Play(episode, v1::GameOptions(), &p.sim);
+    ASSERT_TRUE(r.ok()) << r.status();
+    for (const int a : r->actions()) walk.push_back(a);
+  };
+  for (int k = 0; k < n; ++k) play(forward, W().Episode(k), walks[k]);
+  for (int k = n - 1; k >= 0; --k) play(backward, W().Episode(k), again[k]);
+  std::set<size_t> lengths;
+  for (int k = 0; k < n; ++k) {
+    EXPECT_EQ(walks[k], again[k]) << W().Episode(k).episode_id() << ": the same game, the same walk";
+    lengths.insert(walks[k].size());
+  }
+  EXPECT_GE(lengths.size(), 4u) << "games of " << n << " with their own numbers of actions";
 }
 
 TEST(LocalAgentsTest, ALearnedNavigatorPlaysRmmWithSampledRolloutsReproducibly) {

@@ -55,20 +55,41 @@ class TeacherNavigator final : public NavigatorAgent {
   std::vector<double> dist_;
 };
 
-// Uniform over the five moves, stopping with probability 1/20 a step.
+// Uniform over the five moves, stopping with probability 1/20 a step. A game's draws are seeded from the
+// agent's seed and where the game starts (house, viewpoint, heading, target), so every game has its
+// own walk, the same whatever order or process plays it; a rollout that goes on from a saved state
+// (LoadState) or is told a sampling seed goes on from that.
 class RandomNavigator final : public NavigatorAgent {
  public:
   explicit RandomNavigator(uint64_t seed) : seed_(seed), rng_(seed) {}
   std::string name() const override { return "random"; }
-  void Reset(const EpisodeContext&) override { rng_.seed(seed_); }
+  void Reset(const EpisodeContext& context) override {
+    target_ = context.target;
+    seeded_ = false;
+  }
   void Update(const EpisodeContext&) override {}
   NavStep Act(const sim::NavState& s) override {
+    if (!seeded_) {
+      std::vector<uint32_t> key = {static_cast<uint32_t>(seed_), static_cast<uint32_t>(seed_ >> 32),
+                                   static_cast<uint32_t>(s.viewpoint()), static_cast<uint32_t>(s.heading_step()),
+                                   static_cast<uint32_t>(s.elevation_level())};
+      const std::string* const texts[] = {&s.scene().scan(), &target_};
+      for (const std::string* text : texts) {
+        key.push_back(0xFFFFFFFFu);  // a separator no byte is
+        key.insert(key.end(), text->begin(), text->end());
+      }
+      std::seed_seq seq(key.begin(), key.end());
+      rng_.seed(seq);
+      seeded_ = true;
+    }
     if (rng_() % 20 == 0) return {sim::Action::kStop, std::log(1.0 / 20)};
     return {NoBlindForward(s, static_cast<sim::Action>(rng_() % 5)), std::log(19.0 / 100)};
   }
   std::unique_ptr<NavigatorAgent> Clone() const override { return std::make_unique<RandomNavigator>(seed_); }
   void SetSampling(std::optional<uint64_t> seed) override {
-    if (seed) rng_.seed(*seed);
+    if (!seed) return;
+    rng_.seed(*seed);
+    seeded_ = true;
   }
   std::string SaveState() const override {
     std::ostringstream out;
@@ -81,12 +102,15 @@ class RandomNavigator final : public NavigatorAgent {
     std::mt19937_64 rng;
     if (!(in >> rng)) return absl::InvalidArgumentError("state: a random navigator's state, but unreadable");
     rng_ = rng;
+    seeded_ = true;
     return absl::OkStatus();
   }
 
  private:
   uint64_t seed_;
   std::mt19937_64 rng_;
+  std::string target_;
+  bool seeded_ = false;  // false from Reset to the first Act of a new game
 };
 
 // Forward whenever it can, else turn right; stops after 40 actions.

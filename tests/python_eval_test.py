@@ -34,7 +34,9 @@ tmp = fx.tmpdir("navchat_py_eval_")
 NAVCHAT = fx.binary(args.bin, "navchat")
 world = fx.generate_world(NAVCHAT, os.path.join(tmp, "world"))
 servers = fx.Servers(tmp)
-MASK = re.compile(r'"(session_id|state|run_id)":"[^"]*"')
+# What differs between two runs of the same games: ids, signed states, and how many of a branched step's
+# rollouts happened to be in flight at once (BranchChoice.concurrent: timing, not the game).
+MASK = re.compile(r'"(session_id|state|run_id)":"[^"]*"|"concurrent":\d+')
 
 
 def read(path):
@@ -65,7 +67,7 @@ try:
             checks.check(a == b, "%s: %s byte for byte (%d bytes)" % (case, name, len(a)))
         ga, gb = read(os.path.join(cpp_out, "games.jsonl")).decode(), read(os.path.join(py_out, "games.jsonl")).decode()
         checks.check(MASK.sub("", ga) == MASK.sub("", gb) and len(ga.splitlines()) > 3,
-                     "%s: games.jsonl the same but for session ids, states and run ids (%d games)" % (case, len(ga.splitlines())))
+                     "%s: games.jsonl the same but for session ids, states, run ids and rollouts in flight (%d games)" % (case, len(ga.splitlines())))
         same = True
         for line in ga.splitlines():
             j = json.loads(line)
