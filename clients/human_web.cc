@@ -3,6 +3,7 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <deque>
@@ -10,6 +11,7 @@
 #include <fstream>
 #include <thread>
 
+#include "absl/algorithm/container.h"
 #include "absl/container/flat_hash_map.h"
 #include "absl/strings/str_cat.h"
 #include "absl/synchronization/mutex.h"
@@ -694,6 +696,23 @@ struct WebServer::Impl {
     return goal;
   }
 
+  // The last episode of g's queue from i on in the same house whose goal is `goal` (their goal rooms
+  // meet, or they look for the same target): i when none.
+  int LastWithTheSameGoal(const Game& g, int i, const std::vector<int>& goal) const {
+    int last = i;
+    const v1::Episode& at = g.queue[i];
+    for (int j = i + 1; j < static_cast<int>(g.queue.size()); ++j) {
+      const v1::Episode& later = g.queue[j];
+      if (later.scan() != at.scan()) continue;
+      const std::vector<int> other = GoalOf(later);
+      if (later.target() == at.target() ||
+          std::any_of(other.begin(), other.end(), [&](int v) { return absl::c_linear_search(goal, v); })) {
+        last = j;
+      }
+    }
+    return last;
+  }
+
   std::string GameKey(const Game& g, int episode) const { return absl::StrCat(run_id, "/", g.id, "/", episode + 1); }
 
   void PlayQueue(Game& g) {
@@ -802,6 +821,14 @@ struct WebServer::Impl {
       // The reveal: where the goal was, and the shortest way there from the start — only for a game the
       // simulator scored for us, so never on a hidden split (its goals reach no one but the scorer).
       if (record->has_score()) goal = GoalOf(episode);
+      // A later episode of the queue with this goal (NDH instances of one CVDN game share it): the reveal
+      // waits for the last of them, or it would tell the players where the next game's goal is.
+      if (!goal.empty()) {
+        if (const int last = LastWithTheSameGoal(g, i, goal); last > i) {
+          end["goal_withheld_until"] = last + 1;
+          goal.clear();
+        }
+      }
       std::optional<int> start = record->trajectory_size() > 0 ? scene->Find(record->trajectory(0).viewpoint()) : std::nullopt;
       if (!goal.empty() && start) {
         const int room = scene->viewpoint(goal[0]).room;

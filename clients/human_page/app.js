@@ -355,6 +355,9 @@ function renderEnd(s) {
     sec.append(el('p', {id: 'reveal', text: `The ${s.target} was in the ${e.goal.room}` +
         (e.goal.floors > 1 ? ` on floor ${e.goal.floor} of ${e.goal.floors}` : '') +
         (e.goal.shortest_m !== undefined ? `; the shortest way there from the start was ${e.goal.shortest_m} m (orange on the map).` : '.')}));
+  } else if (e.goal_withheld_until) {
+    sec.append(el('p', {id: 'reveal', text: `Game ${e.goal_withheld_until} looks for the same goal: where the ${s.target} ` +
+        `was is shown after that game.`}));
   }
   return sec;
 }

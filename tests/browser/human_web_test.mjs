@@ -366,6 +366,20 @@ try {
   const dryRecords = logLines().filter(l => l.web_game && l.web_game.includes(`/${dry.body.game}/`));
   assert.deepEqual(dryRecords.map(l => l.episode_id), ['0', '1'], 'each episode of the queue recorded once, in order');
   ok('agent against agent: a queue of 2 played as a dry run, each recorded once');
+  // A queue whose episodes share a goal reveals it only after the last of them.
+  const twice = await api(base, 'POST', `/api/games?host=${host}`, {episodes: ['0', '1', '0'], navigator: 'agent', guide: 'agent'});
+  assert.equal(twice.status, 200, JSON.stringify(twice.body));
+  for (let i = 0; i < 120; i++) {
+    listed = (await api(base, 'GET', `/api/games?host=${host}`)).body.find(x => x.game === twice.body.game);
+    if (!listed.running) break;
+    await new Promise(r => setTimeout(r, 250));
+  }
+  assert.equal(listed.results.length, 3, JSON.stringify(listed.results));
+  assert.equal(listed.results[0].goal, undefined, 'the first of two games with one goal does not reveal it');
+  assert.equal(listed.results[0].goal_withheld_until, 3, JSON.stringify(listed.results[0]));
+  assert.ok(listed.results[1].goal && listed.results[1].goal.room, 'a game in another house reveals its own');
+  assert.ok(listed.results[2].goal && listed.results[2].goal.room, 'the last of them does');
+  ok('a queue whose games share a goal reveals it after the last of them only');
   const agents = (await api(base, 'GET', `/api/agents?host=${host}`)).body;
   assert.deepEqual(agents.navigator, ['teacher', 'random'], JSON.stringify(agents));
   const picked = await api(base, 'POST', `/api/games?host=${host}`, {episode: '0', navigator: 'agent:random', guide: 'agent'});
