@@ -711,7 +711,12 @@ absl::StatusOr<std::vector<Judgement>> LoadJudgements(const std::string& path, c
     g.line = n;
     try {
       g.rater = j.at("rater").get<std::string>();
-      g.position = j.at("position").get<int>();
+      const json& position = j.at("position");
+      // An integer as written: get<int> would wrap 2^32 + 1 round to an accepted 1.
+      if (!position.is_number_integer() || position.get<int64_t>() < 1 || position.get<int64_t>() > 1'000'000) {
+        return absl::InvalidArgumentError(absl::StrCat(where, ": position: ", position.dump(), ", expected an integer from 1"));
+      }
+      g.position = static_cast<int>(position.get<int64_t>());
       g.episode = j.at("episode").get<std::string>();
       for (int k : {0, 1}) {
         g.pair[k] = ParseSource(j.at("pair").at(k));

@@ -246,6 +246,12 @@ TEST_F(HumanRateTest, JudgementsAreReadInOrderOnceEachAndATornLastLineIsCut) {
   const std::string foreign = Write("foreign.jsonl", other + "\n");
   EXPECT_THAT(std::string(LoadJudgements(foreign, *s, false, nullptr).status().message()),
               HasSubstr("foreign.jsonl:1: rater 'r9' is not in the study"));
+  // A position past int's range is refused, not wrapped round to an accepted one (2^32 + 1 → 1).
+  std::string wrapped = judgement(1, kA);
+  wrapped.replace(wrapped.find("\"position\":1"), 12, "\"position\":4294967297");
+  const std::string huge = Write("huge.jsonl", wrapped + "\n");
+  EXPECT_THAT(std::string(LoadJudgements(huge, *s, false, nullptr).status().message()),
+              HasSubstr("huge.jsonl:1: position: 4294967297, expected an integer from 1"));
 }
 
 }  // namespace
