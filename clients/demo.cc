@@ -22,6 +22,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
@@ -370,11 +371,14 @@ int RunDemo(const DemoFlags& f) {
   }
 
   std::vector<Row> rows;
+  // The rows say which navigator played: "learned", or the rule --navigator named.
+  const std::string who =
+      absl::StartsWith(navigator, "learned:") ? "learned navigator" : absl::StrCat(navigator, " navigator");
   for (const auto& [dir, history, label] :
-       std::vector<std::tuple<std::string, std::string, std::string>>{{n1, "target", "learned navigator, t_O"},
-                                                                      {n1, "last-qa", "learned navigator, QA_{i-1}"},
-                                                                      {n1, "all", "learned navigator, QA_{1:i-1}"},
-                                                                      {n3, "all", "learned navigator, QA_{1:i-1}, N=3"},
+       std::vector<std::tuple<std::string, std::string, std::string>>{{n1, "target", who + ", t_O"},
+                                                                      {n1, "last-qa", who + ", QA_{i-1}"},
+                                                                      {n1, "all", who + ", QA_{1:i-1}"},
+                                                                      {n3, "all", who + ", QA_{1:i-1}, N=3"},
                                                                       {random, "all", "random navigator, QA_{1:i-1}"}}) {
     absl::StatusOr<Row> row = ReadRow(dir, history, label);
     if (!row.ok()) return Fail(row.status());

@@ -1162,6 +1162,14 @@ absl::StatusOr<Study> OpenStudy(const RateFlags& f, bool* created) {
     }
     if (f.summary) return s;
     if (absl::Status l = LockStudy(f.study); !l.ok()) return l;
+    // Read before the lock: a server that held it until now may have rewritten study.json (more raters)
+    // since, and this copy would go back over it.
+    absl::StatusOr<std::string> locked = ReadBounded(path, kMaxJsonFileBytes, "--study");
+    if (!locked.ok()) return locked.status();
+    if (*locked != *text) {
+      return absl::FailedPreconditionError(
+          absl::StrCat(path, ": rewritten by another navchat human rate while this one started: run again to resume it"));
+    }
     if (f.given_raters) {
       if (absl::Status w = WriteWhole(path, StudyToJson(*s), 0600); !w.ok()) return w;
     }
