@@ -182,6 +182,12 @@ absl::StatusOr<ConditionSummary> WriteCondition(v1::HistoryCondition h, const st
       },
       summary->ndh_goal);
   const bool ndh = summary->game.task() == v1::TASK_NDH;
+  if (ndh && !c.ndh_errors.empty()) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "--task ndh: ", c.ndh_errors.size(), " of ", c.scored, " scored games have no NDH figures, so no NDH file is written (",
+        c.ndh_errors[0], "): NDH is played on NDH instances (navchat up --episodes ndh_val_seen=DATA/ndh/val_seen.json, then "
+        "navchat eval --split ndh_val_seen); the games are kept in games.jsonl"));
+  }
   std::vector<sim::ResultEntry> results;
   std::ostringstream csv;
   for (const v1::Episode& ep : episodes) {

@@ -93,7 +93,11 @@ ConditionSummary Aggregate(v1::HistoryCondition history, const std::vector<v1::E
       }
       if (ndh) {
         absl::StatusOr<sim::NdhItem> item = NdhItemOf(ep.episode_id(), s, ndh_goal);
-        if (item.ok()) c.ndh_items.push_back(*std::move(item));
+        if (item.ok()) {
+          c.ndh_items.push_back(*std::move(item));
+        } else {
+          c.ndh_errors.emplace_back(item.status().message());
+        }
       }
     }
     if (ndh) continue;  // the dialogue was the human's: nothing to compare with it

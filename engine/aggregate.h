@@ -27,6 +27,9 @@ struct ConditionSummary {
   bool ndh = false;
   std::vector<sim::NdhItem> ndh_items;
   sim::NdhSummary ndh_summary;
+  // Scored NDH games with no NDH figures (an episode that is no NDH instance): why, one a game. The
+  // evaluation refuses to write NDH files over them (they would be means over fewer instances).
+  std::vector<std::string> ndh_errors;
 };
 
 // An NDH game's leaderboard figures from its score (goal progress, path length and the path goals);

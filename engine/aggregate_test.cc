@@ -137,9 +137,15 @@ TEST(AggregatorTest, NdhGamesGiveTheLeaderboardFiguresFromTheirPathGoalsAndNoBle
   EXPECT_TRUE(c.ndh_items[1].success);
   EXPECT_FALSE(c.ndh_items[0].success);
   EXPECT_TRUE(c.ndh_items[0].oracle_path_success);  // against planner_path[-1] whatever the goal
+  EXPECT_TRUE(c.ndh_errors.empty());
   records["8"].mutable_score()->clear_path_goals();  // a score without them is no NDH figure
   EXPECT_EQ(NdhItemOf("8", records["8"].score(), sim::GoalKind::kPlannerPathEnd).status().code(),
             absl::StatusCode::kFailedPrecondition);
+  // ... and the aggregate says so, naming the instance, instead of a mean over the others.
+  c = Aggregate(v1::HISTORY_ALL, episodes, find);
+  ASSERT_EQ(c.ndh_items.size(), 1u);
+  ASSERT_EQ(c.ndh_errors.size(), 1u);
+  EXPECT_THAT(c.ndh_errors[0], ::testing::HasSubstr("inst_idx 8: no planner_path score"));
 }
 
 }  // namespace
