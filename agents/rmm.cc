@@ -1,9 +1,11 @@
 #include "agents/rmm.h"
 
+#include <array>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <numeric>
+#include <optional>
 #include <random>
 #include <thread>
 
@@ -551,14 +553,21 @@ absl::Status RmmTrainer::SpeakerPolicyLoss(const sim::Episode& ep, const v1::Gam
   const Impl& m = *impl_;
   const sim::Scene* scene = m.world->Find(ep.view.scan);
   // Exchange e's question and answer as the speaker saw them: the questioner's view where it was asked,
-  // the guide's views along the planner path from there, each word scored after its prefix.
-  auto said = [&](int e, SpeakerExample& q, SpeakerExample& a) -> absl::Status {
+  // the guide's views along the planner path from there, each word scored after its prefix. Made once
+  // an exchange: the policy gradient and the anchor read the same ones.
+  std::vector<std::optional<std::array<SpeakerExample, 2>>> spoken(static_cast<size_t>(record.exchanges_size()));
+  auto said = [&](int e) -> absl::StatusOr<const std::array<SpeakerExample, 2>*> {
+    std::optional<std::array<SpeakerExample, 2>>& qa = spoken[static_cast<size_t>(e)];
+    if (qa) return &*qa;
     const v1::Exchange& exchange = record.exchanges(e);
     if (exchange.nav_idx() >= record.trajectory_size()) {
       return absl::InternalError(absl::StrCat("game ", ep.view.id, ": exchange ", e, " after the trajectory's end"));
     }
     absl::StatusOr<sim::NavState> s = StateOf(*m.world, record.trajectory(exchange.nav_idx()));
     if (!s.ok()) return s.status();
+    std::array<SpeakerExample, 2> made;
+    SpeakerExample& q = made[0];
+    SpeakerExample& a = made[1];
     SpeakerViews(*m.features, *scene, std::vector<int>{s->viewpoint()}, s->heading(), &q.img, &q.can);
     std::vector<int> path = sim::PlannerPath(*scene, s->viewpoint(), ep.goal.end_viewpoints);
     if (path.empty()) path.push_back(s->viewpoint());
@@ -571,11 +580,12 @@ absl::Status RmmTrainer::SpeakerPolicyLoss(const sim::Episode& ep, const v1::Gam
     };
     words(q, SpeakerPrefix(*m.vocab, ep.view.target, "", false), exchange.question());
     words(a, SpeakerPrefix(*m.vocab, ep.view.target, exchange.question(), true), exchange.answer());
-    return absl::OkStatus();
+    qa = std::move(made);
+    return &*qa;
   };
   // The policy gradient: at each branched question, the chosen branch's question and answer by its
   // advantage, each utterance's mean log-probability a word; the mean over the game's branched questions.
-  std::vector<SpeakerExample> utterances;
+  std::vector<const SpeakerExample*> utterances;
   std::vector<double> weights;
   for (const v1::BranchChoice& choice : record.branch_choices()) {
     if (choice.branches_size() == 0 || choice.chosen() < 0 || choice.chosen() >= choice.branches_size() ||
@@ -588,31 +598,28 @@ absl::Status RmmTrainer::SpeakerPolicyLoss(const sim::Episode& ep, const v1::Gam
     const double advantage = choice.branches(choice.chosen()).value() - mean;
     out.advantages.push_back(advantage);
     if (advantage <= 0) continue;
-    SpeakerExample q, a;
-    if (absl::Status st = said(choice.exchange(), q, a); !st.ok()) return st;
-    for (SpeakerExample* x : {&q, &a}) {
-      weights.push_back(advantage / static_cast<double>(x->words.size() - x->scored_from));
-      utterances.push_back(std::move(*x));
+    absl::StatusOr<const std::array<SpeakerExample, 2>*> qa = said(choice.exchange());
+    if (!qa.ok()) return qa.status();
+    for (const SpeakerExample& x : **qa) {
+      weights.push_back(advantage / static_cast<double>(x.words.size() - x.scored_from));
+      utterances.push_back(&x);
     }
   }
   if (!utterances.empty()) {
-    std::vector<const SpeakerExample*> batch;
-    for (const SpeakerExample& e : utterances) batch.push_back(&e);
-    const torch::Tensor lp = SpeakerLogProbs(speaker_, batch);
+    const torch::Tensor lp = SpeakerLogProbs(speaker_, utterances);
     out.speaker_pg = -(lp * torch::tensor(weights, torch::kDouble).to(torch::kFloat)).sum() /
                      static_cast<double>(out.advantages.size());
   }
   // The anchor: every word the speaker said in the game (the followed branch's questions and answers).
   if (m.reference && record.exchanges_size() > 0) {
-    std::vector<SpeakerExample> dialogue(2 * static_cast<size_t>(record.exchanges_size()));
-    std::vector<const SpeakerExample*> batch;
+    std::vector<const SpeakerExample*> dialogue;
     for (int e = 0; e < record.exchanges_size(); ++e) {
-      if (absl::Status st = said(e, dialogue[2 * e], dialogue[2 * e + 1]); !st.ok()) return st;
-      batch.push_back(&dialogue[2 * e]);
-      batch.push_back(&dialogue[2 * e + 1]);
+      absl::StatusOr<const std::array<SpeakerExample, 2>*> qa = said(e);
+      if (!qa.ok()) return qa.status();
+      for (const SpeakerExample& x : **qa) dialogue.push_back(&x);
     }
     Speaker reference = m.reference;
-    out.speaker_kl = SpeakerKl(speaker_, reference, batch);
+    out.speaker_kl = SpeakerKl(speaker_, reference, dialogue);
   }
   return absl::OkStatus();
 }

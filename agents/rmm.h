@@ -104,7 +104,7 @@ struct RmmLog {
   double forward_seconds = 0, backward_seconds = 0;  // of learn_seconds: the losses, their gradients
   std::string play_usage;  // where the play's time went: port calls, the navigator's batcher
   std::optional<double> val_gp;  // every val_every iterations
-  // With it, the language figures (val_vocabulary, val_bleu_answers, ..., as Validation::Figures).
+  // With it, the language figures (val_vocabulary, val_bleu_answers, ..., as Validation::language).
   std::vector<std::pair<std::string, double>> val_language;
   std::string Json() const;      // one line of progress.jsonl (without play_usage)
 };
