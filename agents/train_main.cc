@@ -43,6 +43,7 @@ struct Common {
   std::vector<std::string> episode_files, vocab_files;
   std::string vocab_path, features_tsv, out, init;
   int min_count = 5;
+  int64_t hidden = 0;  // 0: --init's, else the reference's 512
   agents::TrainOptions options;
   void Add(CLI::App* cmd) {
     cmd->add_option("--data", data, "data root (matterport/connectivity, cvdn/): ../shared/data or a generated world")
@@ -60,6 +61,9 @@ struct Common {
     cmd->add_option("--lr", options.learning_rate)->capture_default_str();
     cmd->add_option("--seed", options.seed)->capture_default_str();
     cmd->add_option("--log-every", options.log_every)->capture_default_str();
+    cmd->add_option("--hidden", hidden,
+                    "the LSTMs' hidden size (default: --init's, else the reference's 512; smaller trains faster)")
+        ->check(CLI::Range(int64_t{8}, int64_t{4096}));
     cmd->add_flag("--resume", options.resume, "continue the run in --out from its last checkpoint");
   }
 };
@@ -716,6 +720,12 @@ int main(int argc, char** argv) {
       return Fail(absl::InvalidArgumentError(absl::StrCat("--init ", c.init, ": a ", init->kind, " checkpoint, not a ", kind)));
     }
     if (c.vocab_path.empty()) c.vocab_path = c.init + "/vocab.txt";
+    if (c.hidden == 0) {
+      c.hidden = init->sizes.hidden;
+    } else if (c.hidden != init->sizes.hidden) {
+      return Fail(absl::InvalidArgumentError(
+          absl::StrCat("--hidden ", c.hidden, ": --init ", c.init, " has hidden size ", init->sizes.hidden)));
+    }
     // A fine-tune keeps what its starting point was trained to see (checked against the features below).
     absl::StatusOr<agents::AnswerViews> init_views = agents::CheckpointAnswerViews(c.init, *init, nullptr);
     if (!init_views.ok()) return Fail(init_views.status());
@@ -738,6 +748,7 @@ int main(int argc, char** argv) {
   agents::ModelSizes sizes;
   sizes.vocab = vocab->size();
   sizes.feature = features->dim();
+  if (c.hidden != 0) sizes.hidden = c.hidden;
   c.options.data_description = absl::StrCat(c.data, ": ", absl::StrJoin(c.episode_files, ", "));
   c.options.init = c.init;
   // Fine-tuning starts from --init's weights (a --resume of this run's own checkpoint then overrides them).

@@ -632,6 +632,10 @@ absl::StatusOr<double> Loop(torch::nn::Module& model, torch::optim::Optimizer& o
     if (old->kind != manifest.kind) {
       return absl::FailedPreconditionError(absl::StrCat(o.out, ": a ", old->kind, " checkpoint, not a ", manifest.kind));
     }
+    if (old->sizes.hidden != manifest.sizes.hidden) {
+      return absl::FailedPreconditionError(absl::StrCat(o.out, ": trained with hidden size ", old->sizes.hidden,
+                                                        ", not ", manifest.sizes.hidden, " (--hidden)"));
+    }
     if (absl::Status st = LoadWeights(o.out, model, &optimizer); !st.ok()) return st;
     start = old->iterations;
   }

@@ -7,10 +7,11 @@
 # exchange, lr $LR) in stages, keeps the checkpoint after each (OUT/at-N), and evaluates each on the first
 # $LIMIT val_seen games (train houses, games not trained on) with the scripted guide at N=1 through
 # `navchat up`: one JSON line per stage in OUT/knee.jsonl (GP, ceiling, GP/ceiling, success, stop rate,
-# training seconds). Resumable: finished stages and evaluations are kept.
+# training seconds). Resumable: finished stages and evaluations are kept. TRAIN_FLAGS: more `navchat train
+# navigator` flags (e.g. "--hidden 256").
 set -euo pipefail
 OUT=$1 STAGES=${2:-"200 400 600 800 1000"}
-LR=${LR:-5e-4} LIMIT=${LIMIT:-60} NAVCHAT=${NAVCHAT:-build/clients/navchat}
+LR=${LR:-5e-4} LIMIT=${LIMIT:-60} NAVCHAT=${NAVCHAT:-build/clients/navchat} TRAIN_FLAGS=${TRAIN_FLAGS:-}
 mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
 say() { echo "[demo_knee $(date +%T)] $*" >&2; }
@@ -41,15 +42,18 @@ evaluate() {  # evaluate CKPT OUTDIR: one JSON line
   kill "$up" && wait "$up" || true
 }
 
-start=$(date +%s)
+trained=0  # training seconds so far (evaluations not counted)
 for it in $STAGES; do
   if [[ ! -d $OUT/at-$it ]]; then
     say "training to $it iterations"
+    t0=$(date +%s)
+    # shellcheck disable=SC2086  # TRAIN_FLAGS: words
     "$NAVCHAT" train navigator --data "$TRAIN" --history all --examples exchange --iterations "$it" --lr "$LR" \
-      --log-every 100 --out "$OUT/run" --resume >> "$OUT/train.log" 2>&1
+      --log-every 100 --out "$OUT/run" --resume $TRAIN_FLAGS >> "$OUT/train.log" 2>&1
     cp -r "$OUT/run" "$OUT/at-$it.tmp" && mv "$OUT/at-$it.tmp" "$OUT/at-$it"
-    echo "$(( $(date +%s) - start ))" > "$OUT/at-$it/train_seconds"
+    echo "$(( trained + $(date +%s) - t0 ))" > "$OUT/at-$it/train_seconds"
   fi
+  trained=$(cat "$OUT/at-$it/train_seconds")
   if ! grep -q "\"iterations\": $it," "$OUT/knee.jsonl" 2> /dev/null; then
     say "evaluating at-$it on val_seen"
     evaluate "$OUT/at-$it" "$OUT/eval-$it"

@@ -6,26 +6,34 @@
 # it), resolv.conf copied; then each command, taken from README.md's first sh block, in a chroot as root in
 # ROOT/work/main, its output to ROOT/work/command-N.log too, and its exit code and wall time printed.
 # Everything mounted is unmounted on exit. Exits 1 if a command failed.
-#   bench/fresh_root.sh [--reuse-root] [--worktree] [--only-install] [--no-host-ca] [ROOT] [SHARED]
+#   bench/fresh_root.sh [--reuse-root] [--worktree] [--only-install] [--command N] [--no-host-ca] [ROOT] [SHARED]
 #   (ROOT: /var/tmp/navchat-fresh-root; SHARED: the checkout's ../shared; MIRROR: http://deb.debian.org/debian)
 # --reuse-root: keep ROOT's system (and the clone's build folder; the clone moves to HEAD), else ROOT is
 # made afresh. --worktree: the working tree's files (tracked and untracked, not ignored) over the clone,
 # uncommitted changes included. --only-install: `bash deploy/install-deps.sh` in place of the README commands.
+# --command N: README command N alone (1: set-up and demo; 2: the tests).
 # The host's local CA certificates are trusted in the root (below) unless --no-host-ca.
 # Needs root on the host (debootstrap, mount, chroot); installs debootstrap there if it is missing.
 set -euo pipefail
-REUSE=0 WORKTREE=0 ONLY_INSTALL=0 HOST_CA=1 positional=()
+REUSE=0 WORKTREE=0 ONLY_INSTALL=0 HOST_CA=1 ONLY_COMMAND=0 positional=() next_is_command=0
 for a in "$@"; do
+  if [ $next_is_command -eq 1 ]; then
+    case $a in 1|2) ONLY_COMMAND=$a ;; *) echo "fresh_root: --command $a: expected 1 or 2" >&2; exit 2 ;; esac
+    next_is_command=0
+    continue
+  fi
   case $a in
+    --command) next_is_command=1 ;;
     --reuse-root) REUSE=1 ;;
     --worktree) WORKTREE=1 ;;
     --only-install) ONLY_INSTALL=1 ;;
     --no-host-ca) HOST_CA=0 ;;
-    -h|--help) sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     -*) echo "fresh_root: unknown option $a" >&2; exit 2 ;;
     *) positional+=("$a") ;;
   esac
 done
+[ $next_is_command -eq 0 ] || { echo "fresh_root: --command needs N (1 or 2)" >&2; exit 2; }
 REPO=$(cd "$(dirname "$0")/.." && pwd)
 ROOT=${positional[0]:-/var/tmp/navchat-fresh-root}
 SHARED=${positional[1]:-$REPO/../shared}
@@ -41,6 +49,7 @@ ROOT=$(cd "$ROOT" && pwd) SHARED=$(cd "$SHARED" && pwd)
 mapfile -t commands < <(awk '/^```sh$/ && !seen { inside = 1; seen = 1; next } inside && /^```/ { exit }
   inside && !/^[[:space:]]*(#|$)/' "$REPO/README.md")
 [ ${#commands[@]} -eq 2 ] || { echo "fresh_root: README.md's first sh block has ${#commands[@]} commands, not 2" >&2; exit 1; }
+[ $ONLY_COMMAND -eq 0 ] || commands=("${commands[ONLY_COMMAND - 1]}")
 [ $ONLY_INSTALL -eq 0 ] || commands=("bash deploy/install-deps.sh")
 
 # Mount points under ROOT, deepest first.

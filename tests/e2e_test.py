@@ -249,8 +249,18 @@ try:
 
     # 6. RMM with N=3: 27 branches, concurrently, the most probable sequence kept; with a learned navigator.
     ckpt = os.path.join(tmp, "nav")
-    subprocess.run([NAVCHAT, "train", "navigator", "--data", world, "--iterations", "3", "--batch", "4", "--out", ckpt],
-                   check=True, capture_output=True)
+    subprocess.run([NAVCHAT, "train", "navigator", "--data", world, "--iterations", "3", "--batch", "4", "--hidden", "64",
+                    "--out", ckpt], check=True, capture_output=True)
+    checks.check(json.loads(read_file(os.path.join(ckpt, "manifest.json")))["sizes"]["hidden"] == 64,
+                 "--hidden 64 trains a navigator of that size (the learned navigator below plays it)")
+    r = navchat("train", "navigator", "--data", world, "--iterations", "4", "--batch", "4", "--hidden", "32",
+                "--out", ckpt, "--resume")
+    checks.check(r.returncode != 0 and "hidden size 64, not 32 (--hidden)" in r.stderr,
+                 "--resume with another --hidden fails naming both sizes: %s" % r.stderr.strip()[-120:])
+    r = navchat("train", "navigator", "--data", world, "--iterations", "1", "--batch", "4", "--hidden", "32",
+                "--init", ckpt, "--out", os.path.join(tmp, "nav-init"))
+    checks.check(r.returncode != 0 and "--hidden 32: --init %s has hidden size 64" % ckpt in r.stderr,
+                 "--init with another --hidden fails naming both: %s" % r.stderr.strip()[-120:])
     _, nav2_addr = serve(os.path.join(B, "agents/navchat-navigator"), "--address", "127.0.0.1:0", "--sim", sim_addr,
                          "--data", world, "--policy", "learned:" + ckpt, log="navchat-navigator-learned")
     _, coord2_addr = serve(os.path.join(B, "server/navchat-coordinator"), "--address", "127.0.0.1:0", "--sim", sim_addr,
