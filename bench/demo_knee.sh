@@ -8,7 +8,8 @@
 # $LIMIT val_seen games (train houses, games not trained on) with the scripted guide at N=1 through
 # `navchat up`: one JSON line per stage in OUT/knee.jsonl (GP, ceiling, GP/ceiling, success, stop rate,
 # training seconds). Resumable: finished stages and evaluations are kept. TRAIN_FLAGS: more `navchat train
-# navigator` flags (e.g. "--hidden 256").
+# navigator` flags (e.g. "--hidden 256"). ARRIVAL=1: the generated world's training games end with an arrival
+# exchange too (as the real houses' always do).
 set -euo pipefail
 OUT=$1 STAGES=${2:-"200 400 600 800 1000"}
 LR=${LR:-5e-4} LIMIT=${LIMIT:-60} NAVCHAT=${NAVCHAT:-build/clients/navchat} TRAIN_FLAGS=${TRAIN_FLAGS:-}
@@ -27,7 +28,7 @@ else
   EVAL=$OUT/world TRAIN=$OUT/world3 HELD=$OUT/world3
   [[ -f $EVAL/cvdn/val_seen.json ]] || "$NAVCHAT" world generate --out "$EVAL" > /dev/null
   [[ -f $TRAIN/cvdn/train.json ]] ||
-    "$NAVCHAT" world script --data "$EVAL" --out "$TRAIN" --games-per-setup 3 > /dev/null
+    "$NAVCHAT" world script --data "$EVAL" --out "$TRAIN" --games-per-setup 3 ${ARRIVAL:+--arrival-exchange} > /dev/null
 fi
 
 evaluate() {  # evaluate CKPT OUTDIR: one JSON line

@@ -82,13 +82,15 @@ absl::Status Child(const std::string& what, const std::string& binary, std::vect
 }
 
 // The navigator's training budget, chosen on held-out games of the generated world's training houses
-// (bench/demo_knee.sh, docs/demo.md): 400 iterations made 43 % of the ceiling there, 200 made 8 % and 600 40 %.
-constexpr int kTrainIterations = 400;
+// (bench/demo_knee.sh, docs/demo.md): at hidden size 256, 800 iterations made 48-58 % of the ceiling there
+// (three seeds), 400 made 22 % and 1200 38-46 %; the reference's 512 made 28 % after 400, in more time.
+constexpr int kTrainIterations = 800;
+constexpr int kTrainHidden = 256;
 constexpr double kTrainLr = 5e-4;
 
 struct DemoFlags {
   std::string dir = "navchat-demo", data;
-  int train_iterations = kTrainIterations, limit = 20;
+  int train_iterations = kTrainIterations, limit = 0, hidden = kTrainHidden;
   double lr = kTrainLr;
   std::string navigator, guide = "scripted", rule = "confidence";
   void Add(CLI::App* cmd) {
@@ -100,6 +102,7 @@ struct DemoFlags {
     cmd->add_option("--navigator", navigator, "a navigator spec; default: learned, trained here first");
     cmd->add_option("--train-iterations", train_iterations, "of that training (batches of 10 exchanges)")->capture_default_str();
     cmd->add_option("--lr", lr, "of that training")->capture_default_str();
+    cmd->add_option("--hidden", hidden, "the navigator's hidden size (navchat train navigator --hidden)")->capture_default_str();
     cmd->add_option("--guide", guide, "scripted | learned:CKPT")->capture_default_str();
     cmd->add_option("--rule", rule, "how N=3 picks a branch (navchat eval --rule)")->capture_default_str();
     cmd->add_option("--limit", limit,
@@ -342,14 +345,14 @@ int RunDemo(const DemoFlags& f) {
                     << " (--resume: a rerun goes on from its last checkpoint)\n";
           return Child("training", "navchat-train",
                        {"navigator", "--data", w.train_root, "--history", "all", "--examples", "exchange", "--iterations",
-                        std::to_string(f.train_iterations), "--lr", absl::StrCat(f.lr), "--log-every", "100", "--out",
-                        ckpt, "--resume"});
+                        std::to_string(f.train_iterations), "--lr", absl::StrCat(f.lr), "--hidden",
+                        std::to_string(f.hidden), "--log-every", "100", "--out", ckpt, "--resume"});
         });
         !st.ok()) {
       return Fail(st);
     }
     navigator = "learned:" + ckpt;
-    trained = absl::StrFormat("%d iterations on %d scripted training games", f.train_iterations,
+    trained = absl::StrFormat("%d iterations, hidden size %d, on %d scripted training games", f.train_iterations, f.hidden,
                               ReadSplit(w.train_root + "/cvdn/train.json").size());
   }
   const std::string split_file = w.eval_root + "/cvdn/val_unseen.json";
