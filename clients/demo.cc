@@ -399,7 +399,8 @@ int RunDemo(const DemoFlags& f) {
   absl::Status map_status = clock.Run("map", [&] {
     if (scan.empty()) return absl::NotFoundError(absl::StrCat("episode ", main_row.best_episode, " not in val_unseen"));
     std::vector<std::string> args = {"world", "render", "--scan", scan, "--episodes", split_file,
-                                     "--episode", main_row.best_episode, "--trajectory", n1 + "/results_all.json", "--out", map};
+                                     "--episode", main_row.best_episode, "--trajectory", n1 + "/results_all.json",
+                                     "--every-floor", "--out", map};
     if (w.real) {
       args.insert(args.begin() + 2, {"--data", f.data});
     } else {
@@ -455,7 +456,7 @@ int RunDemo(const DemoFlags& f) {
   s << "\n";
   if (map_status.ok()) {
     s << "Map: " << map << " — game " << main_row.best_episode << " under QA_{1:i-1}"
-      << (main_row.best.first ? " (a success)" : "") << ", the start's floor: green the start, blue the path walked "
+      << (main_row.best.first ? " (a success)" : "") << ", each floor it touched (the highest on top): green the start, blue the path walked "
       << "(the dot: where it ended), red the goal room's outline, orange the shortest path left from the end\n";
   } else {
     s << "Map: not drawn (" << map_status.message() << ")\n";

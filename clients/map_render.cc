@@ -173,4 +173,43 @@ absl::StatusOr<std::string> RenderMapPng(const sim::Scene& scene, const MapOptio
   return std::string(png.begin(), png.end());
 }
 
+std::vector<int> FloorsOf(const sim::Scene& scene, const MapOptions& o) {
+  std::vector<int> floors;
+  auto add = [&](int v) {
+    if (v >= 0 && v < scene.num_viewpoints()) floors.push_back(scene.viewpoint(v).floor);
+  };
+  add(o.start);
+  for (int v : o.trajectory) add(v);
+  for (int v : o.goal_viewpoints) add(v);
+  if (floors.empty()) floors.push_back(0);
+  std::sort(floors.begin(), floors.end());
+  floors.erase(std::unique(floors.begin(), floors.end()), floors.end());
+  return floors;
+}
+
+absl::StatusOr<std::string> RenderFloorsPng(const sim::Scene& scene, const MapOptions& options) {
+  std::vector<cv::Mat> images;
+  int width = 0;
+  // Top to bottom: the highest floor first, as floors stand.
+  const std::vector<int> floors = FloorsOf(scene, options);
+  for (auto it = floors.rbegin(); it != floors.rend(); ++it) {
+    MapOptions one = options;
+    one.floor = *it;
+    absl::StatusOr<std::string> png = RenderMapPng(scene, one);
+    if (!png.ok()) return png.status();
+    cv::Mat img = cv::imdecode(cv::Mat(1, static_cast<int>(png->size()), CV_8UC1, png->data()), cv::IMREAD_COLOR);
+    if (img.empty()) return absl::InternalError("OpenCV could not decode a floor's PNG");
+    width = std::max(width, img.cols);
+    images.push_back(std::move(img));
+  }
+  for (cv::Mat& img : images) {  // the same width, white on the right
+    if (img.cols < width) cv::copyMakeBorder(img, img, 0, 0, 0, width - img.cols, cv::BORDER_CONSTANT, cv::Scalar(255, 255, 255));
+  }
+  cv::Mat all;
+  cv::vconcat(images, all);
+  std::vector<uchar> png;
+  if (!cv::imencode(".png", all, png)) return absl::InternalError("OpenCV could not encode the PNG");
+  return std::string(png.begin(), png.end());
+}
+
 }  // namespace navchat::clients

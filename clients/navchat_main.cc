@@ -504,7 +504,9 @@ absl::StatusOr<std::vector<int>> TrajectoryFromFile(const std::string& path, con
 }
 
 int RunWorldRender(const DataFlags& data, const std::string& scan, const std::string& episodes_path,
-                   const std::string& episode_id, const std::string& trajectory, int floor, const std::string& out) {
+                   const std::string& episode_id, const std::string& trajectory, int floor, bool every_floor,
+                   const std::string& out) {
+  if (every_floor && floor >= 0) return Fail(absl::InvalidArgumentError("--floor and --every-floor: one or the other"));
   absl::StatusOr<std::shared_ptr<const sim::World>> world = data.Load();
   if (!world.ok()) return Fail(world.status());
   const sim::Scene* scene = (*world)->Find(scan);
@@ -535,10 +537,17 @@ int RunWorldRender(const DataFlags& data, const std::string& scan, const std::st
     const int at = options.trajectory.empty() ? options.start : options.trajectory.back();
     options.planner_path = sim::PlannerPath(*scene, at, options.goal_viewpoints);
   }
-  absl::StatusOr<std::string> png = clients::RenderMapPng(*scene, options);
+  absl::StatusOr<std::string> png =
+      every_floor ? clients::RenderFloorsPng(*scene, options) : clients::RenderMapPng(*scene, options);
   if (!png.ok()) return Fail(png.status());
   if (absl::Status st = sim::WriteFileAtomically(out, *png); !st.ok()) return Fail(st);
-  Print({{"written", out}, {"scan", scan}, {"bytes", png->size()}});
+  json line = {{"written", out}, {"scan", scan}, {"bytes", png->size()}};
+  if (every_floor) {  // as the maps name them: floor 1 is the lowest
+    json floors = json::array();
+    for (int f : clients::FloorsOf(*scene, options)) floors.push_back(f + 1);
+    line["floors"] = floors;
+  }
+  Print(line);
   return 0;
 }
 
@@ -648,6 +657,9 @@ int Main(int argc, char** argv) {
   render->add_option("--episode", render_episode, "show this episode's start, goal room and planner path");
   render->add_option("--trajectory", render_trajectory, "a results file or a JSON list of viewpoint ids");
   render->add_option("--floor", render_floor, "default: the start's floor");
+  bool render_every_floor = false;
+  render->add_flag("--every-floor", render_every_floor,
+                   "each floor the start, the trajectory and the goal room are on, the highest first, in one PNG");
   render->add_option("--out", render_out)->required();
 
   std::function<int()> play_command;
@@ -665,7 +677,7 @@ int Main(int argc, char** argv) {
   if (*stats) return RunWorldStats(stats_data);
   if (*render) {
     return RunWorldRender(render_data, render_scan, render_episodes, render_episode, render_trajectory, render_floor,
-                          render_out);
+                          render_every_floor, render_out);
   }
   if (*scenes) return RunScenes(scenes_data);
   if (*planner) return RunPlanner(planner_data, planner_episodes, hops);

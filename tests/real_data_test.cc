@@ -339,5 +339,41 @@ TEST_F(RealDataTest, MapsOfARealAndAGeneratedHouseDecode) {
   }
 }
 
+// A game that takes the stairs: its map shows each floor it touched, the highest on top, in one PNG.
+TEST(MapRenderTest, EveryFloorOfAGameThatTakesTheStairsIsDrawnOneAboveTheOther) {
+  auto generated = sim::LoadWorldFromFiles(sim::GenerateWorld({.houses = 8, .seed = 5}).value().files);
+  ASSERT_TRUE(generated.ok());
+  const sim::Scene* house = nullptr;
+  for (const auto& scene : (*generated)->scenes()) {
+    if (scene->num_floors() >= 2 && house == nullptr) house = scene.get();
+  }
+  ASSERT_NE(house, nullptr) << "no house of two floors among 8";
+  const int top = house->num_floors() - 1;
+  clients::MapOptions options;
+  for (int v = 0; v < house->num_viewpoints(); ++v) {
+    if (!house->viewpoint(v).included) continue;
+    if (house->viewpoint(v).floor == 0 && options.start < 0) options.start = v;
+    if (house->viewpoint(v).floor == top) options.goal_viewpoints.push_back(v);
+  }
+  options.trajectory = {options.start};
+  EXPECT_EQ(clients::FloorsOf(*house, options), (std::vector<int>{0, top}));
+  auto decode = [](const absl::StatusOr<std::string>& png) {
+    return png.ok() ? cv::imdecode(std::vector<uchar>(png->begin(), png->end()), cv::IMREAD_COLOR) : cv::Mat();
+  };
+  clients::MapOptions one = options;
+  one.floor = 0;
+  const cv::Mat ground = decode(clients::RenderMapPng(*house, one));
+  one.floor = top;
+  const cv::Mat upper = decode(clients::RenderMapPng(*house, one));
+  const cv::Mat both = decode(clients::RenderFloorsPng(*house, options));
+  ASSERT_FALSE(ground.empty() || upper.empty() || both.empty());
+  EXPECT_EQ(both.rows, ground.rows + upper.rows);
+  EXPECT_EQ(both.cols, std::max(ground.cols, upper.cols));
+  // The highest floor on top: the first rows are the upper floor's image.
+  EXPECT_EQ(cv::norm(both(cv::Rect(0, 0, upper.cols, upper.rows)), upper, cv::NORM_INF), 0);
+  // A map with no start, trajectory or goal is floor 0 alone.
+  EXPECT_EQ(clients::FloorsOf(*house, {}), (std::vector<int>{0}));
+}
+
 }  // namespace
 }  // namespace navchat
