@@ -48,7 +48,16 @@ std::string RegionName(const sim::Scene& scene, int room) {
   return out;
 }
 
-absl::StatusOr<std::string> RenderMapPng(const sim::Scene& scene, const MapOptions& o) {
+namespace {
+
+absl::StatusOr<std::string> Png(const cv::Mat& img) {
+  std::vector<uchar> png;
+  if (!cv::imencode(".png", img, png)) return absl::InternalError("OpenCV could not encode the PNG");
+  return std::string(png.begin(), png.end());
+}
+
+// RenderMapPng's image, before it is encoded.
+absl::StatusOr<cv::Mat> RenderMap(const sim::Scene& scene, const MapOptions& o) {
   auto check = [&](int v, const char* what) -> absl::Status {
     if (v < 0 || v >= scene.num_viewpoints() || !scene.viewpoint(v).included) {
       return absl::InvalidArgumentError(absl::StrCat(what, ": viewpoint index ", v, " is not in scan ", scene.scan()));
@@ -168,9 +177,15 @@ absl::StatusOr<std::string> RenderMapPng(const sim::Scene& scene, const MapOptio
     cv::putText(img, absl::StrCat(scene.scan(), "  floor ", floor + 1, " of ", scene.num_floors()), cv::Point(8, 20),
                 cv::FONT_HERSHEY_SIMPLEX, 0.55, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
   }
-  std::vector<uchar> png;
-  if (!cv::imencode(".png", img, png)) return absl::InternalError("OpenCV could not encode the PNG");
-  return std::string(png.begin(), png.end());
+  return img;
+}
+
+}  // namespace
+
+absl::StatusOr<std::string> RenderMapPng(const sim::Scene& scene, const MapOptions& options) {
+  absl::StatusOr<cv::Mat> img = RenderMap(scene, options);
+  if (!img.ok()) return img.status();
+  return Png(*img);
 }
 
 std::vector<int> FloorsOf(const sim::Scene& scene, const MapOptions& o) {
@@ -195,21 +210,17 @@ absl::StatusOr<std::string> RenderFloorsPng(const sim::Scene& scene, const MapOp
   for (auto it = floors.rbegin(); it != floors.rend(); ++it) {
     MapOptions one = options;
     one.floor = *it;
-    absl::StatusOr<std::string> png = RenderMapPng(scene, one);
-    if (!png.ok()) return png.status();
-    cv::Mat img = cv::imdecode(cv::Mat(1, static_cast<int>(png->size()), CV_8UC1, png->data()), cv::IMREAD_COLOR);
-    if (img.empty()) return absl::InternalError("OpenCV could not decode a floor's PNG");
-    width = std::max(width, img.cols);
-    images.push_back(std::move(img));
+    absl::StatusOr<cv::Mat> img = RenderMap(scene, one);
+    if (!img.ok()) return img.status();
+    width = std::max(width, img->cols);
+    images.push_back(*std::move(img));
   }
   for (cv::Mat& img : images) {  // the same width, white on the right
     if (img.cols < width) cv::copyMakeBorder(img, img, 0, 0, 0, width - img.cols, cv::BORDER_CONSTANT, cv::Scalar(255, 255, 255));
   }
   cv::Mat all;
   cv::vconcat(images, all);
-  std::vector<uchar> png;
-  if (!cv::imencode(".png", all, png)) return absl::InternalError("OpenCV could not encode the PNG");
-  return std::string(png.begin(), png.end());
+  return Png(all);
 }
 
 }  // namespace navchat::clients

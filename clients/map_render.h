@@ -35,8 +35,8 @@ std::string RegionName(const sim::Scene& scene, int room);
 // PNG bytes; InvalidArgument naming the floor or viewpoint when out of range.
 absl::StatusOr<std::string> RenderMapPng(const sim::Scene& scene, const MapOptions& options);
 
-// The floors a game touches, lowest first: its start's, its trajectory's and its goal room's (the start's
-// floor alone when it has none of them, floor 0 when it has no start either).
+// The floors a game touches, lowest first: its start's, its trajectory's and its goal room's; floor 0
+// alone when it has none of them.
 std::vector<int> FloorsOf(const sim::Scene& scene, const MapOptions& options);
 // RenderMapPng of each of FloorsOf(options)'s floors (options.floor ignored), one above the other, as one
 // PNG: a game that takes the stairs shows where it went and the goal room.
