@@ -36,7 +36,7 @@ NavigatorImpl::NavigatorImpl(const ModelSizes& s) : sizes(s) {
   encoder = register_module("encoder", torch::nn::LSTM(torch::nn::LSTMOptions(s.word_embedding, s.hidden).batch_first(true)));
   encoder_to_decoder = register_module("encoder_to_decoder", torch::nn::Linear(s.hidden, s.hidden));
   action_embedding = register_module("action_embedding", torch::nn::Embedding(kStartAction + 2, s.action_embedding));
-  decoder = register_module("decoder", torch::nn::LSTMCell(s.action_embedding + s.feature, s.hidden));
+  decoder = register_module("decoder", torch::nn::LSTMCell(s.action_embedding + NavigatorInputWidth(s), s.hidden));
   attention = register_module("attention", SoftDotAttention(s.hidden, s.hidden));
   decoder_out = register_module("decoder_out", torch::nn::Linear(s.hidden, kNavActions));
   critic = register_module("critic", torch::nn::Sequential(torch::nn::Linear(s.hidden, s.hidden), torch::nn::ReLU(),

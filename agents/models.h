@@ -19,10 +19,17 @@ struct ModelSizes {
   int64_t hidden = 512;
   double dropout = 0.5;
   double feature_dropout = 0.3;  // speaker
+  // Navigator: beside each step's view features, kTargetCue numbers on the target object that its own
+  // viewpoint's semantic features give (NavigatorInput in agents/training.h). Off in the reference.
+  bool target_cue = false;
 };
 
 inline constexpr int64_t kNavActions = 6;    // left right up down forward stop
 inline constexpr int64_t kStartAction = 6;   // the previous action before the first step
+inline constexpr int64_t kTargetCue = 3;     // ModelSizes::target_cue's numbers a step
+
+// What the navigator's decoder reads a step beside the previous action: sizes.feature, and the target cue.
+inline int64_t NavigatorInputWidth(const ModelSizes& s) { return s.feature + (s.target_cue ? kTargetCue : 0); }
 
 // SoftDotAttention(dim, ctx_dim): q = W_in h; a = softmax(ctx q) (masked); h~ = tanh(W_out [c; h]).
 struct SoftDotAttentionImpl : torch::nn::Module {
@@ -70,7 +77,8 @@ struct NavigatorImpl : torch::nn::Module {
   // state after its last id.
   NavigatorState StartDecoder(const torch::Tensor& ctx, const torch::Tensor& mask, const torch::Tensor& h,
                               const torch::Tensor& c);
-  // One decoder step: previous action [B] int64 (kStartAction first), current view feature [B, feature].
+  // One decoder step: previous action [B] int64 (kStartAction first), current view feature [B,
+  // NavigatorInputWidth(sizes)].
   // Returns logits [B, 6]; `state.h`/`state.c` advance.
   torch::Tensor Step(NavigatorState& state, const torch::Tensor& prev_action, const torch::Tensor& feature);
   // Step for rows that share dialogue contexts (inference: the step batcher's rollouts, whose branches

@@ -2,6 +2,7 @@
 // examples, save -> load giving identical outputs, and speaker decoding.
 #include <filesystem>
 #include <numbers>
+#include <set>
 #include <span>
 #include <thread>
 
@@ -13,6 +14,7 @@
 #include "agents/training.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "simulator/catalogue.h"
 #include "simulator/house_gen.h"
 #include "simulator/planner.h"
 
@@ -159,6 +161,88 @@ TEST(ModelsTest, SaveThenLoadGivesIdenticalOutputs) {
   EXPECT_NE(ra.loss.item<double>(), rc.loss.item<double>());
   EXPECT_EQ(LoadWeights(dir + "-missing", *b).code(), absl::StatusCode::kInvalidArgument);
   std::filesystem::remove_all(dir);
+}
+
+// The target cue, from the viewpoint's own semantic features: the least over its level views of the
+// target's object field is 0.5 or more exactly where the target is in the room the navigator stands in;
+// the view features before it are the store's. A cue navigator saves, loads and rolls out with it.
+TEST(ModelsTest, TheTargetCueSaysWhetherTheTargetIsInTheRoomTheNavigatorStandsIn) {
+  ModelSizes sizes = F().Sizes();
+  sizes.target_cue = true;
+  const int64_t D = F().features->dim(), W = NavigatorInputWidth(sizes);
+  ASSERT_EQ(W, D + kTargetCue);
+  int in_room = 0, elsewhere = 0;
+  for (const sim::Episode& ep : F().episodes) {
+    const sim::Scene& scene = *F().world->Find(ep.view.scan);
+    const int target = TargetObject(ep.view.target);
+    ASSERT_GE(target, 0) << ep.view.target;
+    std::set<int> rooms;
+    for (const sim::ObjectPlacement& o : scene.objects()) {
+      if (o.category == ep.view.target) rooms.insert(o.rooms.begin(), o.rooms.end());
+    }
+    for (int v = 0; v < scene.num_viewpoints(); ++v) {
+      if (!scene.viewpoint(v).included || scene.viewpoint(v).room < 0) continue;
+      const sim::NavState s = sim::NavState::Start(&scene, v, 1.0).value();
+      std::vector<float> in(static_cast<size_t>(W));
+      NavigatorInput(sizes, *F().features, s, target, in.data());
+      const std::span<const float> row = F().features->Get(scene.scan(), scene.viewpoint(v).id).value();
+      ASSERT_TRUE(std::equal(in.begin(), in.begin() + D, row.begin() + static_cast<size_t>(s.view_index()) * D));
+      const float least = in[D], ahead = in[D + 1], most = in[D + 2];
+      EXPECT_EQ(ahead, row[static_cast<size_t>(s.view_index()) * D + sim::Semantic().objects + target]);
+      EXPECT_LE(least, ahead);
+      EXPECT_LE(ahead, most);
+      if (rooms.contains(scene.viewpoint(v).room)) {
+        EXPECT_GE(least, 0.5f) << ep.view.scan << " " << scene.viewpoint(v).id << " " << ep.view.target;
+        ++in_room;
+      } else {
+        EXPECT_LT(least, 0.5f) << ep.view.scan << " " << scene.viewpoint(v).id << " " << ep.view.target;
+        ++elsewhere;
+      }
+    }
+    std::vector<float> none(static_cast<size_t>(W));
+    NavigatorInput(sizes, *F().features, sim::NavState::Start(&scene, ep.view.start_viewpoint, 0).value(), -1, none.data());
+    EXPECT_EQ(none[D] + none[D + 1] + none[D + 2], 0.0f) << "a target outside the catalogue: no cue";
+  }
+  EXPECT_GT(in_room, 0);
+  EXPECT_GT(elsewhere, in_room);
+
+  const std::string dir = std::filesystem::temp_directory_path() / absl::StrCat("navchat-cue-", ::getpid());
+  torch::manual_seed(5);
+  Navigator a(sizes);
+  Manifest m{"navigator", sizes, F().features->kind(), "all", "test", 5, 0, "", "exchange"};
+  ASSERT_TRUE(SaveCheckpoint(dir, *a, nullptr, F().vocab, m).ok());
+  absl::StatusOr<Manifest> read = ReadManifest(dir);
+  ASSERT_TRUE(read.ok()) << read.status();
+  EXPECT_TRUE(read->sizes.target_cue);
+  Navigator b(read->sizes);
+  ASSERT_TRUE(LoadWeights(dir, *b).ok());
+  std::vector<NavExample> all = NavigatorExamples(F().episodes, *F().world, F().vocab, History::kAllQa);
+  all.resize(4);
+  std::vector<const NavExample*> batch;
+  for (const NavExample& e : all) {
+    const std::string id = e.id.substr(0, e.id.find('#'));
+    const auto ep = std::find_if(F().episodes.begin(), F().episodes.end(), [&](const sim::Episode& x) { return x.view.id == id; });
+    ASSERT_NE(ep, F().episodes.end()) << e.id;
+    EXPECT_EQ(e.target_object, sim::ObjectIndex(ep->view.target)) << e.id;
+    batch.push_back(&e);
+  }
+  a->eval();
+  b->eval();
+  torch::NoGradGuard no_grad;
+  EXPECT_EQ(Rollout(a, *F().features, batch, Feedback::kArgmax, 20, true).loss.item<double>(),
+            Rollout(b, *F().features, batch, Feedback::kArgmax, 20, true).loss.item<double>());
+  // A navigator without the cue reads none of it: the old manifests (no target_cue) read as off.
+  ModelSizes plain = F().Sizes();
+  EXPECT_EQ(NavigatorInputWidth(plain), D);
+  std::filesystem::remove_all(dir);
+
+  const std::string tsv = dir + ".tsv";
+  ASSERT_TRUE(sim::WriteFeatureTsv(tsv, {{"s", "v", std::vector<float>(sim::kNumViews * 4, 0.0f)}}).ok());
+  const absl::Status st = CheckTargetCue(*sim::FeatureStore::ReadTsv(tsv).value());
+  EXPECT_EQ(st.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(st.message(), ::testing::HasSubstr("semantic features' object fields; these are tsv:"));
+  EXPECT_TRUE(CheckTargetCue(*F().features).ok());
+  std::filesystem::remove(tsv);
 }
 
 // What a game shows the navigator: at exchange j, the dialogue up to and including it under the condition,

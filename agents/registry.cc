@@ -388,6 +388,7 @@ class LearnedNavigator final : public NavigatorAgent {
  private:
   void Encode(const EpisodeContext& c) {
     torch::NoGradGuard no_grad;
+    target_object_ = TargetObject(c.target);
     const std::vector<int> ids = vocab_->EncodeHistory(c.dialogue, c.target, c.history.value_or(history_));
     // The key: the real tokens (Encode runs the LSTM over those only; the context is zero past them).
     const int64_t real = std::max<int64_t>(1, std::count_if(ids.begin(), ids.end(), [](int id) { return id != kPad; }));
@@ -450,10 +451,8 @@ class LearnedNavigator final : public NavigatorAgent {
   }
   // The input feature of the view the navigator is at, [1, D] (zeros when the store has none).
   torch::Tensor Feature(const sim::NavState& s) const {
-    const int64_t D = features_->dim();
-    torch::Tensor feature = torch::zeros({1, D});
-    absl::StatusOr<std::span<const float>> row = features_->Get(s.scene().scan(), s.scene().viewpoint(s.viewpoint()).id);
-    if (row.ok()) std::memcpy(feature.data_ptr<float>(), row->data() + static_cast<size_t>(s.view_index()) * D, D * sizeof(float));
+    torch::Tensor feature = torch::empty({1, NavigatorInputWidth(model_->sizes)});
+    NavigatorInput(model_->sizes, *features_, s, target_object_, feature.data_ptr<float>());
     return feature;
   }
   // The entropy of the policy a step's logits [1, 6] give at `s` (forward masked as Choose masks it).
@@ -529,6 +528,7 @@ class LearnedNavigator final : public NavigatorAgent {
   std::shared_ptr<HistoryCache> cache_;  // may be null
   bool afresh_ = false;
   int64_t turns_ = 0;  // of the dialogue encoded
+  int target_object_ = -1;  // the episode's target, for the target cue
   NavigatorState state_;
   NavigatorState start_;      // state_ as Reset left it
   int since_start_ = 0;       // actions since then, or since the last restart
@@ -636,6 +636,9 @@ absl::StatusOr<Learned<Model>> LoadLearned(const std::string& dir, const std::st
   if (features == nullptr || features->dim() != m->sizes.feature) {
     return absl::InvalidArgumentError(absl::StrCat(dir, ": trained on ", m->sizes.feature, "-d features (", m->feature_kind,
                                                    "), the feature store has ", features ? features->dim() : 0));
+  }
+  if (m->sizes.target_cue) {
+    if (absl::Status st = CheckTargetCue(*features); !st.ok()) return absl::InvalidArgumentError(absl::StrCat(dir, ": ", st.message()));
   }
   absl::StatusOr<Vocab> vocab = Vocab::Load(dir + "/vocab.txt");
   if (!vocab.ok()) return vocab.status();

@@ -57,17 +57,6 @@ v1::HistoryCondition ConditionOf(History h) {
   return v1::HISTORY_ALL;
 }
 
-// The feature of the view an observation faces, [1, D] (zeros when the store lacks the viewpoint).
-void CopyFeature(const sim::FeatureStore& features, const sim::NavState& s, float* out) {
-  const int64_t D = features.dim();
-  absl::StatusOr<std::span<const float>> row = features.Get(s.scene().scan(), s.scene().viewpoint(s.viewpoint()).id);
-  if (row.ok()) {
-    std::memcpy(out, row->data() + static_cast<size_t>(s.view_index()) * D, D * sizeof(float));
-  } else {
-    std::memset(out, 0, D * sizeof(float));
-  }
-}
-
 }  // namespace
 
 std::string RmmLog::Json() const {
@@ -124,6 +113,9 @@ absl::StatusOr<std::unique_ptr<RmmTrainer>> RmmTrainer::Create(
       return absl::InvalidArgumentError(
           absl::StrCat(m->kind, ": a vocabulary of ", m->sizes.vocab, " words, the trainer's has ", vocab.size()));
     }
+  }
+  if (navigator_manifest.sizes.target_cue) {
+    if (absl::Status st = CheckTargetCue(*features); !st.ok()) return absl::InvalidArgumentError(absl::StrCat("navigator: ", st.message()));
   }
   if (train.empty()) return absl::InvalidArgumentError("training games: none");
   if (o.batch < 1 || o.iterations < 0 || o.checkpoint_every < 1 || o.val_every < 0) {
@@ -379,7 +371,7 @@ absl::StatusOr<std::vector<GameLosses>> RmmTrainer::BatchLosses(const std::vecto
   if (R > 0) {
     // Every game's histories encoded at once, then every game's chains stepped at once; each row's
     // dropout masks from its game's seed (NavigatorImpl::SetRowSeeds), so the batch changes nothing.
-    const int64_t D = m.features->dim();
+    const int64_t D = NavigatorInputWidth(navigator_->sizes);
     // A game's histories share their dialogue's prefixes: the encoder runs once over each (a trie a game).
     std::vector<std::vector<int64_t>> history;
     std::vector<int64_t> group;
@@ -450,7 +442,7 @@ absl::StatusOr<std::vector<GameLosses>> RmmTrainer::BatchLosses(const std::vecto
         const int t = row.chain.from + j;
         at_of[row.game][t] = offset + r;
         if (j > 0 || (!m.afresh && t > 0)) prev[r] = static_cast<int64_t>(G.actions[t - 1]);
-        CopyFeature(*m.features, G.states[t], feature[r].data_ptr<float>());
+        NavigatorInput(navigator_->sizes, *m.features, G.states[t], TargetObject(G.ep->view.target), feature[r].data_ptr<float>());
       }
       if (n < h.size(0)) {
         h = h.slice(0, 0, n);
@@ -640,7 +632,7 @@ absl::StatusOr<std::vector<NavExample>> RmmTrainer::Examples(const sim::Episode&
     if (!at.ok()) return at.status();
     const std::vector<int> ids = impl_->vocab->EncodeHistory(dialogue, ep.view.target, o_.history);
     out.push_back({absl::StrCat(ep.view.id, "@gen#", e), scene, at->viewpoint(), at->heading(), ep.goal.end_viewpoints,
-                   std::vector<int64_t>(ids.begin(), ids.end())});
+                   std::vector<int64_t>(ids.begin(), ids.end()), TargetObject(ep.view.target)});
   }
   return out;
 }

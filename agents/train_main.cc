@@ -467,7 +467,7 @@ int RunDa(RmmFlags& f, const DaFlags& d) {
       }
       history.resize(agents::kHistoryLength, 0);
       generated.push_back({e.at("id").get<std::string>(), scene, *start, e.at("heading").get<double>(),
-                           it->second->goal.end_viewpoints, std::move(history)});
+                           it->second->goal.end_viewpoints, std::move(history), agents::TargetObject(it->second->view.target)});
     }
     done.insert(it->first);
     return absl::OkStatus();
@@ -579,6 +579,10 @@ int main(int argc, char** argv) {
   navigator->add_option("--history", history_name, "target | last-qa | all")->capture_default_str();
   navigator->add_option("--feedback", feedback_name, "sample (student forcing) | teacher | argmax")->capture_default_str();
   navigator->add_option("--max-steps", nav.options.max_steps)->capture_default_str();
+  bool target_cue = false;
+  navigator->add_flag("--target-cue", target_cue,
+                      "beside each view, three numbers on the target object from the viewpoint's semantic features "
+                      "(in the room, ahead, nearest in sight): what it needs to know it has arrived (default: --init's)");
   navigator->add_option("--examples", examples_name,
                         "exchange (each exchange of a game, from where it was asked, the history up to it) | game "
                         "(each game from its start with its whole dialogue)")
@@ -726,6 +730,10 @@ int main(int argc, char** argv) {
       return Fail(absl::InvalidArgumentError(
           absl::StrCat("--hidden ", c.hidden, ": --init ", c.init, " has hidden size ", init->sizes.hidden)));
     }
+    if (*navigator && target_cue && !init->sizes.target_cue) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat("--target-cue: --init ", c.init, " was trained without it")));
+    }
+    target_cue = init->sizes.target_cue;
     // A fine-tune keeps what its starting point was trained to see (checked against the features below).
     absl::StatusOr<agents::AnswerViews> init_views = agents::CheckpointAnswerViews(c.init, *init, nullptr);
     if (!init_views.ok()) return Fail(init_views.status());
@@ -749,6 +757,12 @@ int main(int argc, char** argv) {
   sizes.vocab = vocab->size();
   sizes.feature = features->dim();
   if (c.hidden != 0) sizes.hidden = c.hidden;
+  sizes.target_cue = *navigator && target_cue;
+  if (sizes.target_cue) {
+    if (absl::Status st = agents::CheckTargetCue(*features); !st.ok()) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat("--target-cue: ", st.message())));
+    }
+  }
   c.options.data_description = absl::StrCat(c.data, ": ", absl::StrJoin(c.episode_files, ", "));
   c.options.init = c.init;
   // Fine-tuning starts from --init's weights (a --resume of this run's own checkpoint then overrides them).

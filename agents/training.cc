@@ -1,6 +1,8 @@
 #include "agents/training.h"
 
+#include <algorithm>
 #include <chrono>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <numeric>
@@ -14,6 +16,7 @@
 #include "agents/teacher.h"
 #include "nlohmann/json.hpp"
 #include "simulator/bleu.h"
+#include "simulator/catalogue.h"
 #include "simulator/json_util.h"
 #include "simulator/metrics.h"
 #include "simulator/planner.h"
@@ -38,6 +41,39 @@ std::vector<float> View(std::span<const float> row, int view, int dim) {
 }
 
 }  // namespace
+
+int TargetObject(absl::string_view target) { return sim::ObjectIndex(target); }
+
+absl::Status CheckTargetCue(const sim::FeatureStore& features) {
+  if (features.kind() == "semantic") return absl::OkStatus();
+  return absl::InvalidArgumentError(absl::StrCat("the target cue reads the semantic features' object fields; these are ",
+                                                 features.kind(), " features"));
+}
+
+void NavigatorInput(const ModelSizes& sizes, const sim::FeatureStore& features, const sim::NavState& s,
+                    int target_object, float* out) {
+  const int64_t D = features.dim();
+  absl::StatusOr<std::span<const float>> row = features.Get(s.scene().scan(), s.scene().viewpoint(s.viewpoint()).id);
+  if (row.ok()) {
+    std::memcpy(out, row->data() + static_cast<size_t>(s.view_index()) * D, D * sizeof(float));
+  } else {
+    std::memset(out, 0, D * sizeof(float));
+  }
+  if (!sizes.target_cue) return;
+  float* cue = out + D;
+  std::fill(cue, cue + kTargetCue, 0.0f);
+  const int field = sim::Semantic().objects + target_object;
+  if (!row.ok() || target_object < 0 || field >= D) return;
+  auto at = [&](int view) { return (*row)[static_cast<size_t>(view) * D + field]; };
+  float least = at(sim::ViewIndex(0, 1)), most = least;
+  for (int h = 1; h < sim::kHeadingSteps; ++h) {
+    least = std::min(least, at(sim::ViewIndex(h, 1)));
+    most = std::max(most, at(sim::ViewIndex(h, 1)));
+  }
+  cue[0] = least;
+  cue[1] = at(s.view_index());
+  cue[2] = most;
+}
 
 std::vector<Turn> EpisodeDialogue(const sim::Episode& episode) {
   const std::vector<sim::DialogTurn>& turns =
@@ -104,7 +140,8 @@ std::vector<NavExample> NavigatorExamples(const std::vector<sim::Episode>& episo
   auto add = [&](const sim::Episode& ep, const sim::Scene* scene, std::span<const Turn> turns, int start,
                  double heading, std::string id) {
     const std::vector<int> ids = vocab.EncodeHistory(turns, ep.view.target, history);
-    out.push_back({std::move(id), scene, start, heading, goal_of(ep), std::vector<int64_t>(ids.begin(), ids.end())});
+    out.push_back({std::move(id), scene, start, heading, goal_of(ep), std::vector<int64_t>(ids.begin(), ids.end()),
+                   TargetObject(ep.view.target)});
   };
   for (const sim::Episode& ep : episodes) {
     const sim::Scene* scene = world.Find(ep.view.scan);
@@ -138,7 +175,7 @@ absl::StatusOr<Feedback> ParseFeedback(absl::string_view name) {
 RolloutResult Rollout(Navigator& model, const sim::FeatureStore& features, const std::vector<const NavExample*>& batch,
                       Feedback feedback, int max_steps, bool with_loss, torch::Generator* rng) {
   const int64_t B = static_cast<int64_t>(batch.size());
-  const int64_t D = features.dim();
+  const int64_t D = NavigatorInputWidth(model->sizes);
   RolloutResult r;
   std::vector<sim::NavState> states;
   torch::Tensor history = torch::empty({B, kHistoryLength}, torch::kInt64);
@@ -167,8 +204,7 @@ RolloutResult Rollout(Navigator& model, const sim::FeatureStore& features, const
       teacher[b] = kIgnore;
       if (ended[b]) continue;
       const sim::NavState& s = states[b];
-      absl::StatusOr<std::span<const float>> row = Row(features, s.scene(), s.viewpoint());
-      if (row.ok()) std::memcpy(feature[b].data_ptr<float>(), row->data() + static_cast<size_t>(s.view_index()) * D, D * sizeof(float));
+      NavigatorInput(model->sizes, features, s, batch[b]->target_object, feature[b].data_ptr<float>());
       if (s.Navigable().empty()) forward_mask[b][static_cast<int>(sim::Action::kForward)] = true;
       if (need_teacher) teacher[b] = static_cast<int64_t>(TeacherAction(s, batch[b]->goal, to_goal[b]));
     }
@@ -522,7 +558,8 @@ absl::Status SaveCheckpoint(const std::string& dir, torch::nn::Module& model, to
                             {"sizes", {{"vocab", m.sizes.vocab}, {"feature", m.sizes.feature},
                                        {"word_embedding", m.sizes.word_embedding},
                                        {"action_embedding", m.sizes.action_embedding}, {"hidden", m.sizes.hidden},
-                                       {"dropout", m.sizes.dropout}, {"feature_dropout", m.sizes.feature_dropout}}},
+                                       {"dropout", m.sizes.dropout}, {"feature_dropout", m.sizes.feature_dropout},
+                                       {"target_cue", m.sizes.target_cue}}},
                             {"feature_kind", m.feature_kind},
                             {"history", m.history},
                             {"data", m.data},
@@ -558,6 +595,7 @@ absl::StatusOr<Manifest> ReadManifest(const std::string& dir) {
     m.sizes.hidden = s.at("hidden").get<int64_t>();
     m.sizes.dropout = s.at("dropout").get<double>();
     m.sizes.feature_dropout = s.at("feature_dropout").get<double>();
+    m.sizes.target_cue = s.value("target_cue", false);  // absent before the cue: off
     m.feature_kind = j.at("feature_kind").get<std::string>();
     m.history = j.value("history", "");
     m.data = j.value("data", "");
@@ -635,6 +673,10 @@ absl::StatusOr<double> Loop(torch::nn::Module& model, torch::optim::Optimizer& o
     if (old->sizes.hidden != manifest.sizes.hidden) {
       return absl::FailedPreconditionError(absl::StrCat(o.out, ": trained with hidden size ", old->sizes.hidden,
                                                         ", not ", manifest.sizes.hidden, " (--hidden)"));
+    }
+    if (old->sizes.target_cue != manifest.sizes.target_cue) {
+      return absl::FailedPreconditionError(absl::StrCat(o.out, ": trained ", old->sizes.target_cue ? "with" : "without",
+                                                        " the target cue (--target-cue)"));
     }
     if (absl::Status st = LoadWeights(o.out, model, &optimizer); !st.ok()) return st;
     start = old->iterations;

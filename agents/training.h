@@ -29,7 +29,21 @@ struct NavExample {
   double heading = 0;
   std::vector<int> goal;
   std::vector<int64_t> history;  // kHistoryLength ids
+  int target_object = -1;        // TargetObject(the episode's target): what the target cue reads
 };
+
+// The target's object category (sim::ObjectIndex), what the navigator's target cue reads; -1 when the
+// catalogue lacks it (its cue is then zeros).
+int TargetObject(absl::string_view target);
+// The target cue reads the semantic features' object fields: an error naming the features otherwise.
+absl::Status CheckTargetCue(const sim::FeatureStore& features);
+// What a navigator of `sizes` reads at `s`, NavigatorInputWidth(sizes) floats into `out`: the features of
+// the view s faces (zeros when the store lacks the viewpoint); then, with sizes.target_cue, the target
+// object's field (sim::Semantic().objects + target_object) of the viewpoint's features, over its 12 level
+// views: the least (0.5 or more only when the target is in the room s stands in), the view s faces, the
+// most (how near the nearest of its rooms in sight is). The navigator could read all of it by turning.
+void NavigatorInput(const ModelSizes& sizes, const sim::FeatureStore& features, const sim::NavState& s,
+                    int target_object, float* out);
 
 // The dialogue an episode carries: NDH's history before the start, a CVDN game's whole dialogue.
 std::vector<Turn> EpisodeDialogue(const sim::Episode& episode);

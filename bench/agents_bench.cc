@@ -155,11 +155,13 @@ void BM_NavigatorRollout(benchmark::State& state) {
 }
 BENCHMARK(BM_NavigatorRollout)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
 
-// One training iteration (batch 10, student forcing, backward, Adam); items = examples.
-void BM_NavigatorPretrainingIteration(benchmark::State& state) {
+// One training iteration (batch 10, backward, Adam) at hidden size `hidden`; items = examples.
+void PretrainingIterations(benchmark::State& state, int64_t hidden, Feedback feedback) {
   ModelSizes sizes;
   sizes.vocab = D().vocab.size();
   sizes.feature = D().features->dim();
+  sizes.hidden = hidden;
+  torch::manual_seed(1);
   Navigator model(sizes);
   torch::optim::Adam adam(model->parameters(), torch::optim::AdamOptions(1e-4));
   const std::vector<NavExample> examples = NavigatorExamples(D().episodes, *D().world, D().vocab, History::kAllQa);
@@ -167,13 +169,24 @@ void BM_NavigatorPretrainingIteration(benchmark::State& state) {
   for (int k = 0; k < 10; ++k) batch.push_back(&examples[k]);
   for (auto _ : state) {
     adam.zero_grad();
-    RolloutResult r = Rollout(model, *D().features, batch, Feedback::kSample, 80, true);
+    RolloutResult r = Rollout(model, *D().features, batch, feedback, 80, true);
     r.loss.backward();
     adam.step();
+    state.counters["steps"] = r.steps;
   }
   state.SetItemsProcessed(state.iterations() * 10);
 }
+
+// Student forcing at the reference's size, as `navchat train navigator` trains.
+void BM_NavigatorPretrainingIteration(benchmark::State& state) { PretrainingIterations(state, 512, Feedback::kSample); }
 BENCHMARK(BM_NavigatorPretrainingIteration)->Unit(benchmark::kMillisecond)->MinTime(3);
+
+// At hidden size state.range(0) (`navchat train --hidden`), teacher forcing so that every size walks the
+// same steps: the ratio of two sizes' times is what --hidden saves.
+void BM_NavigatorPretrainingIterationHidden(benchmark::State& state) {
+  PretrainingIterations(state, state.range(0), Feedback::kTeacher);
+}
+BENCHMARK(BM_NavigatorPretrainingIterationHidden)->Arg(512)->Arg(256)->Arg(128)->Unit(benchmark::kMillisecond)->MinTime(3);
 
 void BM_SpeakerPretrainingIteration(benchmark::State& state) {
   ModelSizes sizes;

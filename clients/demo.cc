@@ -84,6 +84,7 @@ absl::Status Child(const std::string& what, const std::string& binary, std::vect
 // The navigator's training budget, chosen on held-out games of the generated world's training houses
 // (bench/demo_knee.sh, docs/demo.md): at hidden size 256, 800 iterations made 48-58 % of the ceiling there
 // (three seeds), 400 made 22 % and 1200 38-46 %; the reference's 512 made 28 % after 400, in more time.
+// With the target cue, 800 made 42-54 % and its stops land (success 30-38 % against 28-35 %).
 constexpr int kTrainIterations = 800;
 constexpr int kTrainHidden = 256;
 constexpr double kTrainLr = 5e-4;
@@ -91,6 +92,7 @@ constexpr double kTrainLr = 5e-4;
 struct DemoFlags {
   std::string dir = "navchat-demo", data;
   int train_iterations = kTrainIterations, limit = 0, hidden = kTrainHidden;
+  bool target_cue = true;
   double lr = kTrainLr;
   std::string navigator, guide = "scripted", rule = "confidence";
   void Add(CLI::App* cmd) {
@@ -103,6 +105,9 @@ struct DemoFlags {
     cmd->add_option("--train-iterations", train_iterations, "of that training (batches of 10 exchanges)")->capture_default_str();
     cmd->add_option("--lr", lr, "of that training")->capture_default_str();
     cmd->add_option("--hidden", hidden, "the navigator's hidden size (navchat train navigator --hidden)")->capture_default_str();
+    cmd->add_flag("--target-cue,!--no-target-cue", target_cue,
+                  "the navigator reads whether the target is in its room (navchat train navigator --target-cue)")
+        ->capture_default_str();
     cmd->add_option("--guide", guide, "scripted | learned:CKPT")->capture_default_str();
     cmd->add_option("--rule", rule, "how N=3 picks a branch (navchat eval --rule)")->capture_default_str();
     cmd->add_option("--limit", limit,
@@ -343,16 +348,19 @@ int RunDemo(const DemoFlags& f) {
     if (absl::Status st = clock.Run("training", [&] {
           std::cerr << "navchat demo: training a navigator for " << f.train_iterations << " iterations into " << ckpt
                     << " (--resume: a rerun goes on from its last checkpoint)\n";
-          return Child("training", "navchat-train",
-                       {"navigator", "--data", w.train_root, "--history", "all", "--examples", "exchange", "--iterations",
-                        std::to_string(f.train_iterations), "--lr", absl::StrCat(f.lr), "--hidden",
-                        std::to_string(f.hidden), "--log-every", "100", "--out", ckpt, "--resume"});
+          std::vector<std::string> args = {"navigator", "--data", w.train_root, "--history", "all", "--examples",
+                                           "exchange", "--iterations", std::to_string(f.train_iterations), "--lr",
+                                           absl::StrCat(f.lr), "--hidden", std::to_string(f.hidden), "--log-every",
+                                           "100", "--out", ckpt, "--resume"};
+          if (f.target_cue) args.push_back("--target-cue");
+          return Child("training", "navchat-train", args);
         });
         !st.ok()) {
       return Fail(st);
     }
     navigator = "learned:" + ckpt;
-    trained = absl::StrFormat("%d iterations, hidden size %d, on %d scripted training games", f.train_iterations, f.hidden,
+    trained = absl::StrFormat("%d iterations, hidden size %d%s, on %d scripted training games", f.train_iterations, f.hidden,
+                              f.target_cue ? ", the target cue" : "",
                               ReadSplit(w.train_root + "/cvdn/train.json").size());
   }
   const std::string split_file = w.eval_root + "/cvdn/val_unseen.json";

@@ -117,7 +117,10 @@ def main():
         check(set(phases) == {"world", "training", "evaluation", "random baseline", "map"} and
               all(v >= 0 for v in phases.values()) and "Time: world " in p.stdout, f"every phase timed: {phases}")
         with open(os.path.join(out, "nav", "manifest.json")) as f:
-            check(json.load(f)["iterations"] == 20, "the navigator trained 20 iterations")
+            manifest = json.load(f)
+        check(manifest["iterations"] == 20, "the navigator trained 20 iterations")
+        check(manifest["sizes"]["hidden"] == 256 and manifest["sizes"]["target_cue"] is True and
+              "hidden size 256, the target cue," in p.stdout, "at hidden size 256, with the target cue, as the story says")
 
         lines = {d: sum(1 for _ in open(os.path.join(out, d, "games.jsonl"))) for d in ("eval-N1", "eval-N3", "eval-random")}
         again = demo(a.navchat, out)

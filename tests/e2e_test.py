@@ -250,9 +250,14 @@ try:
     # 6. RMM with N=3: 27 branches, concurrently, the most probable sequence kept; with a learned navigator.
     ckpt = os.path.join(tmp, "nav")
     subprocess.run([NAVCHAT, "train", "navigator", "--data", world, "--iterations", "3", "--batch", "4", "--hidden", "64",
-                    "--out", ckpt], check=True, capture_output=True)
-    checks.check(json.loads(read_file(os.path.join(ckpt, "manifest.json")))["sizes"]["hidden"] == 64,
-                 "--hidden 64 trains a navigator of that size (the learned navigator below plays it)")
+                    "--target-cue", "--out", ckpt], check=True, capture_output=True)
+    sizes = json.loads(read_file(os.path.join(ckpt, "manifest.json")))["sizes"]
+    checks.check(sizes["hidden"] == 64 and sizes["target_cue"] is True,
+                 "--hidden 64 --target-cue trains a navigator of that size with the cue (the learned navigator below plays it)")
+    r = navchat("train", "navigator", "--data", world, "--iterations", "4", "--batch", "4", "--hidden", "64",
+                "--out", ckpt, "--resume")
+    checks.check(r.returncode != 0 and "trained with the target cue (--target-cue)" in r.stderr,
+                 "--resume without --target-cue fails saying so: %s" % r.stderr.strip()[-120:])
     r = navchat("train", "navigator", "--data", world, "--iterations", "4", "--batch", "4", "--hidden", "32",
                 "--out", ckpt, "--resume")
     checks.check(r.returncode != 0 and "hidden size 64, not 32 (--hidden)" in r.stderr,
