@@ -53,6 +53,17 @@ struct World {
       nav->decoder_out->bias[kNavActions - 1].fill_(-1e4);
     }
     EXPECT_TRUE(SaveCheckpoint(dir + "/nav-go", *nav, nullptr, vocab, {"navigator", sizes, "semantic", "all", "", 3, 0, ""}).ok());
+    // One that reads the target cue, heavily (the cue's input weights scaled up): a clone that lost the
+    // cue acts otherwise.
+    ModelSizes cue = sizes;
+    cue.target_cue = true;
+    Navigator cued(cue);
+    {
+      torch::NoGradGuard no_grad;
+      cued->decoder_out->bias[kNavActions - 1].fill_(-1e4);
+      cued->decoder->weight_ih.narrow(1, NavigatorInputWidth(cue) + cue.action_embedding - kTargetCue, kTargetCue).mul_(50);
+    }
+    EXPECT_TRUE(SaveCheckpoint(dir + "/nav-go-cue", *cued, nullptr, vocab, {"navigator", cue, "semantic", "all", "", 3, 0, ""}).ok());
   }
   ~World() { std::filesystem::remove_all(dir); }
   std::shared_ptr<server::SimulatorCore> Core() const {
@@ -241,6 +252,30 @@ TEST(LocalAgentsTest, RmmGamesPlayTheSameWithARolloutBatchAsWithOneRolloutACall)
   EXPECT_GE(rows / batches, 8.0) << batched.raw->Usage();
   EXPECT_LE(batches, 2 * steps + 6) << batched.raw->Usage();
   std::cout << "batched: " << batched.raw->Usage() << "\none by one: " << single.raw->Usage() << "\n";
+}
+
+// A batch's clones (ResetAll, ActAll: a RolloutBatch, RMM's branches) read the target cue as a clone reset
+// and stepped alone does, in the goal room where the cue is on.
+TEST(LocalAgentsTest, ATargetCueNavigatorsClonesResetTogetherReadTheCueAsOneResetAlone) {
+  std::unique_ptr<NavigatorAgent> nav = MakeNavigator("learned:" + W().dir + "/nav-go-cue", W().features, 1, 32, 64).value();
+  ASSERT_TRUE(nav->batches());
+  const sim::Episode& ep = W().episodes[1];
+  const sim::Scene& scene = *W().world->Find(ep.view.scan);
+  const sim::NavState there = sim::NavState::Start(&scene, ep.goal.end_viewpoints.front(), 0).value();
+  const EpisodeContext c{ep.view.target, {{true, "where now?"}, {false, "turn left"}}, {}, History::kAllQa};
+  std::unique_ptr<NavigatorAgent> a = nav->Clone(), b = nav->Clone(), alone = nav->Clone();
+  const std::vector<NavigatorAgent*> both = {a.get(), b.get()};
+  const std::vector<EpisodeContext> contexts = {c, c};
+  nav->ResetAll(both, contexts);
+  alone->Reset(c);
+  const std::vector<const sim::NavState*> states = {&there, &there};
+  const std::vector<NavStep> together = nav->ActAll(both, states);
+  const NavStep one = alone->Act(there);
+  ASSERT_EQ(together.size(), 2u);
+  for (const NavStep& s : together) {
+    EXPECT_EQ(s.action, one.action);
+    EXPECT_NEAR(s.log_prob, one.log_prob, 1e-5);
+  }
 }
 
 // Issue #28 item 3: a learned navigator reports its policy's entropy at each action and, without acting,

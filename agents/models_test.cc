@@ -14,8 +14,11 @@
 #include "agents/training.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "nlohmann/json.hpp"
 #include "simulator/catalogue.h"
 #include "simulator/house_gen.h"
+#include "simulator/json_util.h"
+#include "simulator/metrics.h"
 #include "simulator/planner.h"
 
 namespace navchat::agents {
@@ -229,19 +232,41 @@ TEST(ModelsTest, TheTargetCueSaysWhetherTheTargetIsInTheRoomTheNavigatorStandsIn
   a->eval();
   b->eval();
   torch::NoGradGuard no_grad;
-  EXPECT_EQ(Rollout(a, *F().features, batch, Feedback::kArgmax, 20, true).loss.item<double>(),
-            Rollout(b, *F().features, batch, Feedback::kArgmax, 20, true).loss.item<double>());
-  // A navigator without the cue reads none of it: the old manifests (no target_cue) read as off.
-  ModelSizes plain = F().Sizes();
-  EXPECT_EQ(NavigatorInputWidth(plain), D);
+  const double loss = Rollout(a, *F().features, batch, Feedback::kArgmax, 20, true).loss.item<double>();
+  EXPECT_EQ(loss, Rollout(b, *F().features, batch, Feedback::kArgmax, 20, true).loss.item<double>());
+  // The navigator reads it: in a room that holds the target, a step from the same state gives other
+  // logits with the cue than with a zero one (a target outside the catalogue).
+  const sim::Episode& ep = F().episodes.front();
+  const sim::Scene& scene = *F().world->Find(ep.view.scan);
+  const int goal = ep.goal.end_viewpoints.front();
+  const sim::NavState there = sim::NavState::Start(&scene, goal, 0).value();
+  torch::Tensor seen = torch::empty({1, W}), unseen = torch::empty({1, W});
+  NavigatorInput(sizes, *F().features, there, TargetObject(ep.view.target), seen.data_ptr<float>());
+  NavigatorInput(sizes, *F().features, there, -1, unseen.data_ptr<float>());
+  ASSERT_GE(seen[0][D].item<float>(), 0.5f) << "the goal room holds the target";
+  const torch::Tensor history = torch::tensor(all.front().history, torch::kInt64).unsqueeze(0);
+  NavigatorState s1 = a->Encode(history), s2 = a->Encode(history);
+  const torch::Tensor prev = torch::full({1}, kStartAction, torch::kInt64);
+  EXPECT_FALSE(torch::allclose(a->Step(s1, prev, seen), a->Step(s2, prev, unseen)));
+  // A manifest from before the cue (no target_cue) reads as off, and such a navigator reads the view alone.
+  const std::string text = sim::json::ReadFile(dir + "/manifest.json").value();
+  nlohmann::json j = nlohmann::json::parse(text);
+  j["sizes"].erase("target_cue");
+  ASSERT_TRUE(sim::WriteFileAtomically(dir + "/manifest.json", j.dump()).ok());
+  absl::StatusOr<Manifest> old = ReadManifest(dir);
+  ASSERT_TRUE(old.ok()) << old.status();
+  EXPECT_FALSE(old->sizes.target_cue);
+  EXPECT_EQ(NavigatorInputWidth(old->sizes), D);
   std::filesystem::remove_all(dir);
 
   const std::string tsv = dir + ".tsv";
   ASSERT_TRUE(sim::WriteFeatureTsv(tsv, {{"s", "v", std::vector<float>(sim::kNumViews * 4, 0.0f)}}).ok());
-  const absl::Status st = CheckTargetCue(*sim::FeatureStore::ReadTsv(tsv).value());
+  const std::unique_ptr<sim::FeatureStore> tsv_store = sim::FeatureStore::ReadTsv(tsv).value();
+  const absl::Status st = CheckTargetCue(sizes, *tsv_store);
   EXPECT_EQ(st.code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(st.message(), ::testing::HasSubstr("semantic features' object fields; these are tsv:"));
-  EXPECT_TRUE(CheckTargetCue(*F().features).ok());
+  EXPECT_TRUE(CheckTargetCue(sizes, *F().features).ok());
+  EXPECT_TRUE(CheckTargetCue(F().Sizes(), *tsv_store).ok()) << "without the cue any features do";
   std::filesystem::remove(tsv);
 }
 

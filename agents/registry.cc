@@ -142,12 +142,7 @@ class LearnedNavigator final : public NavigatorAgent {
   }
   std::string name() const override { return "learned"; }
   bool batches() const override { return batcher_ != nullptr; }
-  void Reset(const EpisodeContext& c) override {
-    Encode(c);
-    prev_ = kStartAction;
-    turns_ = static_cast<int64_t>(c.dialogue.size());
-    Started();
-  }
+  void Reset(const EpisodeContext& c) override { Begin(c, Encode(c)); }
   void Update(const EpisodeContext& c) override {
     if (afresh_) {
       Reset(c);
@@ -155,11 +150,11 @@ class LearnedNavigator final : public NavigatorAgent {
     }
     // New dialogue: the history is encoded again; the decoder's recurrent state carries on (the
     // released code re-initialised it here, losing the navigation memory: brief B7).
-    turns_ = static_cast<int64_t>(c.dialogue.size());
     torch::NoGradGuard no_grad;
     const torch::Tensor h = state_.h, c_state = state_.c;
-    Encode(c);
-    Started();  // a restart goes back to the new dialogue's encoding
+    const int64_t prev = prev_;
+    Begin(c, Encode(c));  // a restart goes back to the new dialogue's encoding
+    prev_ = prev;
     state_.h = h;
     state_.c = c_state;
   }
@@ -289,12 +284,7 @@ class LearnedNavigator final : public NavigatorAgent {
       p->state = own[0]->model_->StartDecoder(torch::cat(p->outs, 1), p->history.eq(0), p->h, p->c);
       if (cache_) cache_->Insert(p->key, p->state);
     }
-    for (size_t i = 0; i < own.size(); ++i) {
-      own[i]->state_ = distinct[of[i]].state;
-      own[i]->prev_ = kStartAction;
-      own[i]->turns_ = static_cast<int64_t>(contexts[i].dialogue.size());
-      own[i]->Started();
-    }
+    for (size_t i = 0; i < own.size(); ++i) own[i]->Begin(contexts[i], distinct[of[i]].state);
   }
   void SetSampling(std::optional<uint64_t> seed) override {
     if (seed) {
@@ -386,9 +376,17 @@ class LearnedNavigator final : public NavigatorAgent {
   }
 
  private:
-  void Encode(const EpisodeContext& c) {
-    torch::NoGradGuard no_grad;
+  // The decoder's start on a context whose history is encoded as `encoded`: what Reset and ResetAll
+  // both do, so that a clone reset in a batch is the clone reset alone.
+  void Begin(const EpisodeContext& c, NavigatorState encoded) {
+    state_ = std::move(encoded);
     target_object_ = TargetObject(c.target);
+    prev_ = kStartAction;
+    turns_ = static_cast<int64_t>(c.dialogue.size());
+    Started();
+  }
+  NavigatorState Encode(const EpisodeContext& c) {
+    torch::NoGradGuard no_grad;
     const std::vector<int> ids = vocab_->EncodeHistory(c.dialogue, c.target, c.history.value_or(history_));
     // The key: the real tokens (Encode runs the LSTM over those only; the context is zero past them).
     const int64_t real = std::max<int64_t>(1, std::count_if(ids.begin(), ids.end(), [](int id) { return id != kPad; }));
@@ -398,7 +396,7 @@ class LearnedNavigator final : public NavigatorAgent {
       // Through the batcher, concurrent callers' histories are encoded together.
       return batcher_ ? EncodeInPieces(key, history) : model_->Encode(history);
     };
-    state_ = cache_ ? cache_->Get(key, encode) : encode();
+    return cache_ ? cache_->Get(key, encode) : encode();
   }
   // A history's encoding in two pieces: the dialogue (from the longest dialogue prefix encoded
   // before, when the history was not cut; kept for the next), then the target and <EOS>.
@@ -637,8 +635,8 @@ absl::StatusOr<Learned<Model>> LoadLearned(const std::string& dir, const std::st
     return absl::InvalidArgumentError(absl::StrCat(dir, ": trained on ", m->sizes.feature, "-d features (", m->feature_kind,
                                                    "), the feature store has ", features ? features->dim() : 0));
   }
-  if (m->sizes.target_cue) {
-    if (absl::Status st = CheckTargetCue(*features); !st.ok()) return absl::InvalidArgumentError(absl::StrCat(dir, ": ", st.message()));
+  if (absl::Status st = CheckTargetCue(m->sizes, *features); !st.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat(dir, ": ", st.message()));
   }
   absl::StatusOr<Vocab> vocab = Vocab::Load(dir + "/vocab.txt");
   if (!vocab.ok()) return vocab.status();

@@ -114,8 +114,8 @@ absl::StatusOr<std::unique_ptr<RmmTrainer>> RmmTrainer::Create(
           absl::StrCat(m->kind, ": a vocabulary of ", m->sizes.vocab, " words, the trainer's has ", vocab.size()));
     }
   }
-  if (navigator_manifest.sizes.target_cue) {
-    if (absl::Status st = CheckTargetCue(*features); !st.ok()) return absl::InvalidArgumentError(absl::StrCat("navigator: ", st.message()));
+  if (absl::Status st = CheckTargetCue(navigator_manifest.sizes, *features); !st.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("navigator: ", st.message()));
   }
   if (train.empty()) return absl::InvalidArgumentError("training games: none");
   if (o.batch < 1 || o.iterations < 0 || o.checkpoint_every < 1 || o.val_every < 0) {

@@ -579,7 +579,7 @@ int main(int argc, char** argv) {
   navigator->add_option("--history", history_name, "target | last-qa | all")->capture_default_str();
   navigator->add_option("--feedback", feedback_name, "sample (student forcing) | teacher | argmax")->capture_default_str();
   navigator->add_option("--max-steps", nav.options.max_steps)->capture_default_str();
-  bool target_cue = false;
+  bool target_cue = false, cue_from_init = false;
   navigator->add_flag("--target-cue", target_cue,
                       "beside each view, three numbers on the target object from the viewpoint's semantic features "
                       "(in the room, ahead, nearest in sight): what it needs to know it has arrived (default: --init's)");
@@ -733,6 +733,7 @@ int main(int argc, char** argv) {
     if (*navigator && target_cue && !init->sizes.target_cue) {
       return Fail(absl::InvalidArgumentError(absl::StrCat("--target-cue: --init ", c.init, " was trained without it")));
     }
+    cue_from_init = !target_cue && init->sizes.target_cue;
     target_cue = init->sizes.target_cue;
     // A fine-tune keeps what its starting point was trained to see (checked against the features below).
     absl::StatusOr<agents::AnswerViews> init_views = agents::CheckpointAnswerViews(c.init, *init, nullptr);
@@ -758,10 +759,10 @@ int main(int argc, char** argv) {
   sizes.feature = features->dim();
   if (c.hidden != 0) sizes.hidden = c.hidden;
   sizes.target_cue = *navigator && target_cue;
-  if (sizes.target_cue) {
-    if (absl::Status st = agents::CheckTargetCue(*features); !st.ok()) {
-      return Fail(absl::InvalidArgumentError(absl::StrCat("--target-cue: ", st.message())));
-    }
+  if (absl::Status st = agents::CheckTargetCue(sizes, *features); !st.ok()) {
+    return Fail(absl::InvalidArgumentError(
+        absl::StrCat(cue_from_init ? absl::StrCat("--init ", c.init, " (trained with the target cue)") : "--target-cue", ": ",
+                     st.message())));
   }
   c.options.data_description = absl::StrCat(c.data, ": ", absl::StrJoin(c.episode_files, ", "));
   c.options.init = c.init;

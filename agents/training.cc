@@ -44,8 +44,8 @@ std::vector<float> View(std::span<const float> row, int view, int dim) {
 
 int TargetObject(absl::string_view target) { return sim::ObjectIndex(target); }
 
-absl::Status CheckTargetCue(const sim::FeatureStore& features) {
-  if (features.kind() == "semantic") return absl::OkStatus();
+absl::Status CheckTargetCue(const ModelSizes& sizes, const sim::FeatureStore& features) {
+  if (!sizes.target_cue || features.kind() == "semantic") return absl::OkStatus();
   return absl::InvalidArgumentError(absl::StrCat("the target cue reads the semantic features' object fields; these are ",
                                                  features.kind(), " features"));
 }
@@ -676,7 +676,8 @@ absl::StatusOr<double> Loop(torch::nn::Module& model, torch::optim::Optimizer& o
     }
     if (old->sizes.target_cue != manifest.sizes.target_cue) {
       return absl::FailedPreconditionError(absl::StrCat(o.out, ": trained ", old->sizes.target_cue ? "with" : "without",
-                                                        " the target cue (--target-cue)"));
+                                                        " the target cue, this run ", manifest.sizes.target_cue ? "with" : "without",
+                                                        " it (--target-cue)"));
     }
     if (absl::Status st = LoadWeights(o.out, model, &optimizer); !st.ok()) return st;
     start = old->iterations;

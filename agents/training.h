@@ -35,8 +35,9 @@ struct NavExample {
 // The target's object category (sim::ObjectIndex), what the navigator's target cue reads; -1 when the
 // catalogue lacks it (its cue is then zeros).
 int TargetObject(absl::string_view target);
-// The target cue reads the semantic features' object fields: an error naming the features otherwise.
-absl::Status CheckTargetCue(const sim::FeatureStore& features);
+// A navigator of `sizes` with the target cue reads the semantic features' object fields: an error naming
+// the features otherwise (OK without the cue).
+absl::Status CheckTargetCue(const ModelSizes& sizes, const sim::FeatureStore& features);
 // What a navigator of `sizes` reads at `s`, NavigatorInputWidth(sizes) floats into `out`: the features of
 // the view s faces (zeros when the store lacks the viewpoint); then, with sizes.target_cue, the target
 // object's field (sim::Semantic().objects + target_object) of the viewpoint's features, over its 12 level

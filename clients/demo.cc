@@ -116,6 +116,22 @@ struct DemoFlags {
   }
 };
 
+// A rerun goes on from DIR/nav: the same navigator, or a clear refusal (a folder from an earlier demo).
+absl::Status SameRecipe(const DemoFlags& f, const std::string& ckpt) {
+  absl::StatusOr<std::string> text = sim::json::ReadFile(ckpt + "/manifest.json");
+  if (!text.ok()) return absl::OkStatus();  // nothing trained yet
+  const nlohmann::json m = nlohmann::json::parse(*text, nullptr, false);
+  if (m.is_discarded() || !m.contains("sizes")) return absl::OkStatus();  // navchat-train names what is wrong
+  const int64_t hidden = m["sizes"].value("hidden", int64_t{0});
+  const bool cue = m["sizes"].value("target_cue", false);
+  if (hidden == f.hidden && cue == f.target_cue) return absl::OkStatus();
+  return absl::FailedPreconditionError(absl::StrFormat(
+      "%s: a navigator of hidden size %d, %s the target cue, from an earlier demo; this one trains hidden size %d, %s "
+      "it: run again with --dir NEW (or --hidden %d%s to go on with it)",
+      ckpt, hidden, cue ? "with" : "without", f.hidden, f.target_cue ? "with" : "without", hidden,
+      cue ? " --target-cue" : " --no-target-cue"));
+}
+
 // Wall time of each phase, in order.
 class Clock {
  public:
@@ -345,6 +361,7 @@ int RunDemo(const DemoFlags& f) {
   std::string navigator = f.navigator, trained;
   if (navigator.empty()) {
     const std::string ckpt = f.dir + "/nav";
+    if (absl::Status st = SameRecipe(f, ckpt); !st.ok()) return Fail(st);
     if (absl::Status st = clock.Run("training", [&] {
           std::cerr << "navchat demo: training a navigator for " << f.train_iterations << " iterations into " << ckpt
                     << " (--resume: a rerun goes on from its last checkpoint)\n";

@@ -131,6 +131,10 @@ def main():
         check(all(sum(1 for _ in open(os.path.join(out, d, "games.jsonl"))) == n for d, n in lines.items()),
               "without playing a game again")
         check(story2["phases_seconds"]["training"] < 30, "or training again")
+        other = subprocess.run([a.navchat, "demo", "--dir", out, "--train-iterations", "20", "--limit", "2", "--no-target-cue"],
+                               capture_output=True, text=True, timeout=120)
+        check(other.returncode != 0 and "with the target cue, from an earlier demo" in other.stderr and "--dir NEW" in other.stderr,
+              f"a rerun of another recipe in the folder is refused, saying what to do: {other.stderr.strip()[-200:]}")
 
         bad = subprocess.run([a.navchat, "demo", "--dir", os.path.join(tmp, "bad"), "--data", os.path.join(tmp, "nowhere")],
                              capture_output=True, text=True, timeout=60)

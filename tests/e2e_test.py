@@ -256,7 +256,7 @@ try:
                  "--hidden 64 --target-cue trains a navigator of that size with the cue (the learned navigator below plays it)")
     r = navchat("train", "navigator", "--data", world, "--iterations", "4", "--batch", "4", "--hidden", "64",
                 "--out", ckpt, "--resume")
-    checks.check(r.returncode != 0 and "trained with the target cue (--target-cue)" in r.stderr,
+    checks.check(r.returncode != 0 and "trained with the target cue, this run without it (--target-cue)" in r.stderr,
                  "--resume without --target-cue fails saying so: %s" % r.stderr.strip()[-120:])
     r = navchat("train", "navigator", "--data", world, "--iterations", "4", "--batch", "4", "--hidden", "32",
                 "--out", ckpt, "--resume")
@@ -266,6 +266,10 @@ try:
                 "--init", ckpt, "--out", os.path.join(tmp, "nav-init"))
     checks.check(r.returncode != 0 and "--hidden 32: --init %s has hidden size 64" % ckpt in r.stderr,
                  "--init with another --hidden fails naming both: %s" % r.stderr.strip()[-120:])
+    tuned = os.path.join(tmp, "nav-tuned")
+    navchat("train", "navigator", "--data", world, "--iterations", "1", "--batch", "4", "--init", ckpt, "--out", tuned, check=True)
+    checks.check(json.loads(read_file(os.path.join(tuned, "manifest.json")))["sizes"]["target_cue"] is True,
+                 "a fine-tune keeps its --init's target cue without the flag")
     _, nav2_addr = serve(os.path.join(B, "agents/navchat-navigator"), "--address", "127.0.0.1:0", "--sim", sim_addr,
                          "--data", world, "--policy", "learned:" + ckpt, log="navchat-navigator-learned")
     _, coord2_addr = serve(os.path.join(B, "server/navchat-coordinator"), "--address", "127.0.0.1:0", "--sim", sim_addr,
