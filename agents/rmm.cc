@@ -881,6 +881,18 @@ absl::StatusOr<int> RmmTrainer::Restore() {
         path, ": the run was started with seed ", j.value("seed", uint64_t{0}), ", batch ", j.value("batch", 0), ", branches ",
         j.value("branches", 0), ", history ", j.value("history", ""), "; resume it with the same"));
   }
+  // The run's models are of this trainer's make: their sizes and the navigator's inputs.
+  for (const auto& [dir, sizes] : {std::pair{o_.out, navigator_->sizes}, std::pair{o_.out + "/speaker", speaker_->sizes}}) {
+    absl::StatusOr<Manifest> m = ReadManifest(dir);
+    if (!m.ok()) return m.status();
+    if (m->sizes.hidden != sizes.hidden || m->sizes.target_cue != sizes.target_cue) {
+      auto make = [](const ModelSizes& s) {
+        return absl::StrCat("hidden size ", s.hidden, s.target_cue ? ", with" : ", without", " the target cue");
+      };
+      return absl::FailedPreconditionError(absl::StrCat(dir, ": the run's ", m->kind, " has ", make(m->sizes),
+                                                        "; this one ", make(sizes), ": resume it with the same checkpoints"));
+    }
+  }
   if (absl::Status st = LoadWeights(o_.out, *navigator_, impl_->navigator_opt.get()); !st.ok()) return st;
   if (absl::Status st = LoadWeights(o_.out + "/speaker", *speaker_, impl_->speaker_opt.get()); !st.ok()) return st;
   // The anchor the run started with (a run started without one anchors to the speaker it was given now).

@@ -317,6 +317,20 @@ TEST(RmmTest, AResumedRunEndsWithTheParametersOfAnUninterruptedOne) {
   ASSERT_TRUE(mismatch.ok());
   const absl::Status st = (*mismatch)->Run(nullptr);
   EXPECT_THAT(std::string(st.message()), HasSubstr("rmm.json"));
+  // And so is a navigator of another make than the run's (here: one that reads the target cue).
+  ModelSizes cue = W().sizes;
+  cue.target_cue = true;
+  Navigator cued_nav(cue);
+  Speaker speaker(W().sizes);
+  auto cued = RmmTrainer::Create(W().world, W().features, W().episodes, W().episodes, W().speaker_examples, cued_nav,
+                                 {"navigator", cue, "semantic", "all", "", 1, 0, "", "exchange", ""}, speaker,
+                                 {"speaker", W().sizes, "semantic", "", "", 1, 0, "", "", "", "navigator+path"}, W().vocab,
+                                 second);
+  ASSERT_TRUE(cued.ok()) << cued.status();
+  const absl::Status make = (*cued)->Run(nullptr);
+  EXPECT_EQ(make.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(std::string(make.message()),
+              HasSubstr("the run's navigator has hidden size 128, without the target cue; this one hidden size 128, with the target cue"));
   std::filesystem::remove_all(o.out);
   std::filesystem::remove_all(first.out);
 }
