@@ -515,7 +515,22 @@ void AddDemoCommand(CLI::App& app, std::function<int()>* run) {
       "demo", "End to end on the generated world (or --data: the real houses): make the games, train a navigator, launch the "
               "four processes, evaluate on the unseen houses beside the ceiling and a random navigator, draw a game");
   demo->Add(demo_cmd);
-  demo_cmd->callback([demo, run] { *run = [demo] { return RunDemo(*demo); }; });
+  demo_cmd->callback([demo, run, demo_cmd] {
+    // The training flags shape the navigator the demo trains; with --navigator it trains none.
+    std::vector<std::string> unused;
+    for (const char* name : {"--train-iterations", "--lr", "--hidden", "--target-cue"}) {
+      if (!demo->navigator.empty() && demo_cmd->get_option(name)->count() > 0) unused.push_back(name);
+    }
+    if (!unused.empty()) {
+      *run = [unused] {
+        return Fail(absl::InvalidArgumentError(absl::StrCat(
+            absl::StrJoin(unused, ", "), ": with --navigator the demo trains no navigator (train one with navchat "
+                                         "train navigator, or leave --navigator out)")));
+      };
+      return;
+    }
+    *run = [demo] { return RunDemo(*demo); };
+  });
 }
 
 }  // namespace navchat::clients

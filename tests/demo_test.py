@@ -136,6 +136,10 @@ def main():
         check(other.returncode != 0 and "with the target cue, from an earlier demo" in other.stderr and "--dir NEW" in other.stderr,
               f"a rerun of another recipe in the folder is refused, saying what to do: {other.stderr.strip()[-200:]}")
 
+        unused = subprocess.run([a.navchat, "demo", "--dir", os.path.join(tmp, "given"), "--navigator", "random", "--hidden", "128",
+                                 "--no-target-cue"], capture_output=True, text=True, timeout=60)
+        check(unused.returncode != 0 and "--hidden, --target-cue: with --navigator the demo trains no navigator" in unused.stderr,
+              f"training flags with --navigator are refused, naming them: {unused.stderr.strip()}")
         bad = subprocess.run([a.navchat, "demo", "--dir", os.path.join(tmp, "bad"), "--data", os.path.join(tmp, "nowhere")],
                              capture_output=True, text=True, timeout=60)
         check(bad.returncode != 0 and "--data" in bad.stderr and "navchat data fetch" in bad.stderr,
