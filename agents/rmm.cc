@@ -284,6 +284,7 @@ absl::StatusOr<std::vector<GameLosses>> RmmTrainer::BatchLosses(const std::vecto
   };
   struct Game {
     const sim::Episode* ep = nullptr;
+    int target_object = -1;  // TargetObject(ep's target): the navigator's target cue
     const v1::GameRecord* record = nullptr;
     size_t index = 0;  // in the training games
     int T = 0;
@@ -303,6 +304,7 @@ absl::StatusOr<std::vector<GameLosses>> RmmTrainer::BatchLosses(const std::vecto
     const sim::Episode& ep = *eps[g];
     const v1::GameRecord& record = *records[g];
     G.ep = &ep;
+    G.target_object = TargetObject(ep.view.target);
     G.record = &record;
     G.index = static_cast<size_t>(&ep - m.train.data());
     if (m.world->Find(ep.view.scan) == nullptr || &ep < m.train.data() || G.index >= m.train.size()) {
@@ -442,7 +444,7 @@ absl::StatusOr<std::vector<GameLosses>> RmmTrainer::BatchLosses(const std::vecto
         const int t = row.chain.from + j;
         at_of[row.game][t] = offset + r;
         if (j > 0 || (!m.afresh && t > 0)) prev[r] = static_cast<int64_t>(G.actions[t - 1]);
-        NavigatorInput(navigator_->sizes, *m.features, G.states[t], TargetObject(G.ep->view.target), feature[r].data_ptr<float>());
+        NavigatorInput(navigator_->sizes, *m.features, G.states[t], G.target_object, feature[r].data_ptr<float>());
       }
       if (n < h.size(0)) {
         h = h.slice(0, 0, n);

@@ -53,7 +53,7 @@ absl::Status CheckTargetCue(const ModelSizes& sizes, const sim::FeatureStore& fe
 void NavigatorInput(const ModelSizes& sizes, const sim::FeatureStore& features, const sim::NavState& s,
                     int target_object, float* out) {
   const int64_t D = features.dim();
-  absl::StatusOr<std::span<const float>> row = features.Get(s.scene().scan(), s.scene().viewpoint(s.viewpoint()).id);
+  absl::StatusOr<std::span<const float>> row = Row(features, s.scene(), s.viewpoint());
   if (row.ok()) {
     std::memcpy(out, row->data() + static_cast<size_t>(s.view_index()) * D, D * sizeof(float));
   } else {
